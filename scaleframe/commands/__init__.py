@@ -1,0 +1,6 @@
+"""Sub-commands of the ``scaleframe`` command line, one module each."""
+
+from scaleframe.commands import config_cmd, plugins_cmd
+
+#: ``register(subparsers)`` of every sub-command, in the order ``--help`` lists them.
+COMMANDS = [plugins_cmd.register, config_cmd.register]

@@ -1,0 +1,88 @@
+"""What a plugin contributes: named, typed components of a fixed set of kinds.
+
+A component is a recipe: a pydantic model of its settings and a factory that turns validated
+settings into the object (an encoder, a planner, a world, ...). The factory receives only its own
+config; everything the object needs at run time comes through the methods of its protocol in
+:mod:`scaleframe.interfaces`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Literal, get_args
+
+from pydantic import BaseModel, ConfigDict
+
+Kind = Literal["encoder", "value", "affordance", "novelty", "planner", "world", "method"]
+KINDS: tuple[str, ...] = get_args(Kind)
+
+
+class ComponentConfig(BaseModel):
+    """Base for a component's settings: unknown fields are errors, values are re-validated on set."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class MethodConfig(ComponentConfig):
+    """Settings of a method: which component of each kind it uses, plus its own fields.
+
+    ``components`` maps a kind to a component name, e.g. ``{"planner": "mppi"}``; ``overrides``
+    maps a kind to field values for that component, e.g. ``{"value": {"goal_embedding": "absolute"}}``.
+    A user's explicit choice (TOML or ``--set``) always wins over the method's.
+    """
+
+    components: dict[str, str] = {}
+    overrides: dict[str, dict[str, Any]] = {}
+    recovery: bool = True
+
+
+@dataclass(frozen=True)
+class Component:
+    """One component a plugin provides.
+
+    kind:        one of :data:`KINDS`.
+    name:        what a user types, e.g. ``"rnd"`` in ``--novelty rnd``; unique per kind.
+    config:      a :class:`ComponentConfig` subclass; its defaults are the component's defaults.
+    factory:     ``factory(config) -> object`` implementing the protocol of the kind
+                 (:mod:`scaleframe.interfaces`). For ``method`` components the factory is not
+                 called by the core: the method's config (a :class:`MethodConfig`) is the composition.
+    description: one line for ``scaleframe plugins``.
+    """
+
+    kind: Kind
+    name: str
+    config: type[ComponentConfig]
+    factory: Callable[[Any], Any]
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"component kind {self.kind!r} is not one of {', '.join(KINDS)}")
+        if not self.name or not all(c.isalnum() or c in "-_" for c in self.name):
+            raise ValueError(f"component name {self.name!r} must be letters, digits, '-' or '_'")
+        if not (isinstance(self.config, type) and issubclass(self.config, BaseModel)):
+            raise ValueError(f"component {self.kind} {self.name!r}: config must be a pydantic model")
+        if self.kind == "method" and not issubclass(self.config, MethodConfig):
+            raise ValueError(f"method {self.name!r}: config must subclass MethodConfig")
+
+
+@dataclass(frozen=True)
+class ComponentInfo:
+    """A registered component and who provides it (filled in by the plugin manager)."""
+
+    component: Component
+    plugin: str  # the plugin's registered name: its entry-point name for installed plugins
+    module: str  # the module the plugin object lives in
+
+    @property
+    def kind(self) -> str:
+        return self.component.kind
+
+    @property
+    def name(self) -> str:
+        return self.component.name
+
+    def build(self, config: BaseModel | None = None) -> Any:
+        """Call the factory with ``config`` (the component's defaults when omitted)."""
+        return self.component.factory(config if config is not None else self.component.config())

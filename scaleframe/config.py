@@ -1,0 +1,363 @@
+"""Configuration: pydantic models, TOML in and out, ``--set section.field=value`` overrides.
+
+A resolved configuration has
+
+- core settings (:class:`CoreConfig`): the seed and the sections of the core runtime;
+- one section per component kind (``[encoder]``, ``[value]``, ``[affordance]``, ``[novelty]``,
+  ``[planner]``, ``[world]``, ``[method]``): ``name`` picks the component, the other keys are
+  fields of that component's own config model.
+
+Resolution order for each kind: the component's defaults, then the method's overrides (a
+method names one component per kind), then the TOML file, then ``--set``. The result is written
+back as TOML by :meth:`Config.to_toml`; reading that back gives the same configuration.
+
+Every mistake is a :class:`scaleframe.errors.ConfigError` with one line naming the key, the value
+and what is expected; unknown keys come with the nearest valid name.
+"""
+
+from __future__ import annotations
+
+import difflib
+import tomllib
+import typing
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from scaleframe.components import KINDS, ComponentInfo, MethodConfig
+from scaleframe.errors import ConfigError, PluginError
+from scaleframe.plugins import ScaleframePluginManager
+
+#: Component picked for a kind when neither the user nor the method names one (if installed).
+DEFAULT_COMPONENTS: dict[str, str] = {
+    "method": "scale",
+    "world": "garden",
+    "encoder": "vqvae",
+    "value": "iql",
+    "affordance": "cvae-gru",
+    "novelty": "rnd",
+    "planner": "mppi",
+}
+# The order in which kinds are resolved and written: the method first, since it picks the others.
+KIND_ORDER: tuple[str, ...] = ("method", "world", "encoder", "value", "affordance", "novelty",
+                               "planner")
+assert set(KIND_ORDER) == set(KINDS)
+
+
+class CoreConfig(BaseModel):
+    """Settings of the core runtime (not of any one component)."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    seed: int = 0  # every random choice of a run derives from this
+
+
+@dataclass(frozen=True)
+class Selection:
+    """The component chosen for one kind, with its validated config."""
+
+    kind: str
+    name: str
+    config: BaseModel
+    info: ComponentInfo
+
+
+@dataclass(frozen=True)
+class Config:
+    """A fully resolved configuration."""
+
+    core: CoreConfig
+    components: dict[str, Selection]
+
+    def __getitem__(self, kind: str) -> Selection:
+        if kind not in self.components:
+            raise ConfigError(f"no {kind} is configured; set {kind}.name (see `scaleframe plugins`)")
+        return self.components[kind]
+
+    def __contains__(self, kind: str) -> bool:
+        return kind in self.components
+
+    def build(self, kind: str) -> Any:
+        """Build the component of ``kind`` with its resolved config."""
+        selection = self[kind]
+        return selection.info.build(selection.config)
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = _drop_none(self.core.model_dump(mode="json"))
+        for kind in KIND_ORDER:
+            if kind in self.components:
+                sel = self.components[kind]
+                out[kind] = {"name": sel.name, **_drop_none(sel.config.model_dump(mode="json"))}
+        return out
+
+    def to_toml(self) -> str:
+        return tomli_w.dumps(self.to_dict())
+
+
+def _drop_none(value: Any) -> Any:
+    # TOML has no null: a None is written as an absent key, which reads back as the default.
+    if isinstance(value, dict):
+        return {k: _drop_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list):
+        return [_drop_none(v) for v in value]
+    return value
+
+
+# ------------------------------------------------------------------------------------------------
+# Reading: TOML files and --set overrides into one nested dict
+# ------------------------------------------------------------------------------------------------
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML config file; a missing or malformed file is a one-line ConfigError."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path} does not exist; check the path") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"config file {path} cannot be read: {exc}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+
+
+def parse_value(text: str) -> Any:
+    """A --set value: TOML syntax when it parses (1, 0.5, true, [1, 2], "x"), else a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def parse_override(item: str) -> tuple[list[str], Any]:
+    """``"section.field=value"`` -> (["section", "field"], value)."""
+    key, sep, value = item.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. --set world.scale=0.2")
+    parts = key.split(".")
+    if any(not p for p in parts):
+        raise ConfigError(f"--set {item!r}: {key!r} is not a dotted key like world.scale")
+    return parts, parse_value(value.strip())
+
+
+def merge(base: dict[str, Any], path: list[str], value: Any) -> None:
+    """Set ``base[path[0]]...[path[-1]] = value``, creating tables on the way."""
+    node = base
+    for i, part in enumerate(path[:-1]):
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            where = ".".join(path[: i + 1])
+            raise ConfigError(f"config key {where} is a value, not a section; cannot set "
+                              f"{'.'.join(path)}")
+        node = child
+    node[path[-1]] = value
+
+
+def raw_config(
+    files: Iterable[str | Path] = (), overrides: Iterable[str] = (), selections:
+    Mapping[str, str | None] | None = None
+) -> dict[str, Any]:
+    """Merge TOML files (in order), then ``--set`` items, then ``--KIND NAME`` selections."""
+    raw: dict[str, Any] = {}
+    for path in files:
+        for key, value in _flatten(read_toml(path)):
+            merge(raw, key, value)
+    for item in overrides:
+        key, value = parse_override(item)
+        merge(raw, key, value)
+    for kind, name in (selections or {}).items():
+        if name is not None:
+            merge(raw, [kind, "name"], name)
+    return raw
+
+
+def _flatten(tree: Mapping[str, Any], prefix: tuple[str, ...] = ()) -> list[tuple[list[str], Any]]:
+    out: list[tuple[list[str], Any]] = []
+    for key, value in tree.items():
+        if isinstance(value, Mapping) and value and not _is_free_table(prefix + (key,)):
+            out += _flatten(value, prefix + (key,))
+        else:
+            out.append(([*prefix, key], value))
+    return out
+
+
+def _is_free_table(path: tuple[str, ...]) -> bool:
+    # method.components / method.overrides are dict-valued fields, not sections
+    return len(path) == 2 and path[0] == "method"
+
+
+# ------------------------------------------------------------------------------------------------
+# Resolving: validate against the core model and the selected components' models
+# ------------------------------------------------------------------------------------------------
+
+
+def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
+    """Validate a merged raw config into a :class:`Config`; ConfigError on any mistake."""
+    raw = dict(raw)
+    core_raw = {k: v for k, v in raw.items() if k not in KINDS}
+    _check_unknown(core_raw, CoreConfig, (), pm, raw)
+    try:
+        core = CoreConfig(**core_raw)
+    except ValidationError as exc:
+        raise _validation_error(exc, CoreConfig, ()) from None
+
+    components: dict[str, Selection] = {}
+    method_cfg: MethodConfig | None = None
+    for kind in KIND_ORDER:
+        section = raw.get(kind, {})
+        if not isinstance(section, dict):
+            section = {"name": section}  # `method = "scale"` is short for [method] name = "scale"
+        fields = {k: v for k, v in section.items() if k != "name"}
+        explicit = section.get("name")
+        from_method = method_cfg.components.get(kind) if method_cfg else None
+        name = explicit or from_method
+        if name is None and DEFAULT_COMPONENTS.get(kind) in pm.names(kind):
+            name = DEFAULT_COMPONENTS[kind]
+        if name is None:
+            if fields:
+                choices = ", ".join(pm.names(kind)) or "none installed"
+                raise ConfigError(f"{kind}.{next(iter(fields))} is set but no {kind} is selected; "
+                                  f"set {kind}.name (available: {choices})")
+            continue
+        if not isinstance(name, str):
+            raise ConfigError(f"config field {kind}.name = {name!r}: expected a component name "
+                              "(string)")
+        try:
+            info = pm.get(kind, name)
+        except PluginError as exc:
+            raise ConfigError(f"config field {kind}.name: {exc}") from None
+        model = info.component.config
+        values: dict[str, Any] = {}
+        if method_cfg is not None and (explicit is None or explicit == from_method):
+            values.update(method_cfg.overrides.get(kind, {}))
+        values.update(fields)
+        _check_unknown(values, model, (kind,), pm, raw)
+        try:
+            config = model(**values)
+        except ValidationError as exc:
+            raise _validation_error(exc, model, (kind,)) from None
+        components[kind] = Selection(kind, name, config, info)
+        if kind == "method":
+            assert isinstance(config, MethodConfig)
+            for other in config.components:
+                if other not in KINDS or other == "method":
+                    raise ConfigError(f"method {name!r} names a component of unknown kind {other!r}")
+            method_cfg = config
+    return Config(core, components)
+
+
+def load_config(
+    pm: ScaleframePluginManager,
+    files: Iterable[str | Path] = (),
+    overrides: Iterable[str] = (),
+    selections: Mapping[str, str | None] | None = None,
+) -> Config:
+    """Files, overrides and ``--KIND NAME`` selections -> a resolved :class:`Config`."""
+    return resolve(raw_config(files, overrides, selections), pm)
+
+
+def valid_keys(pm: ScaleframePluginManager, raw: Mapping[str, Any] | None = None) -> list[str]:
+    """Every dotted key a config may set, for suggestions (component fields of every component)."""
+    keys = _model_keys(CoreConfig, ())
+    for kind in KINDS:
+        keys.append(f"{kind}.name")
+        for info in pm.components(kind):
+            keys += _model_keys(info.component.config, (kind,))
+    return sorted(set(keys))
+
+
+def _model_keys(model: type[BaseModel], prefix: tuple[str, ...]) -> list[str]:
+    keys = []
+    for name, field in model.model_fields.items():
+        sub = _submodel(field.annotation)
+        if sub is not None:
+            keys += _model_keys(sub, prefix + (name,))
+        else:
+            keys.append(".".join(prefix + (name,)))
+    return keys
+
+
+def _submodel(annotation: Any) -> type[BaseModel] | None:
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in typing.get_args(annotation):
+        if isinstance(arg, type) and issubclass(arg, BaseModel):
+            return arg
+    return None
+
+
+def _check_unknown(
+    values: Mapping[str, Any],
+    model: type[BaseModel],
+    prefix: tuple[str, ...],
+    pm: ScaleframePluginManager,
+    raw: Mapping[str, Any],
+) -> None:
+    for key, value in values.items():
+        path = prefix + (key,)
+        field = model.model_fields.get(key)
+        if field is None:
+            dotted = ".".join(path)
+            if isinstance(value, Mapping) and value:
+                dotted = ".".join(_flatten(value, path)[0][0])  # name the whole key as given
+            raise ConfigError(_unknown_message(dotted, model, prefix, pm, raw))
+        sub = _submodel(field.annotation)
+        if sub is not None and isinstance(value, Mapping):
+            _check_unknown(value, sub, path, pm, raw)
+
+
+def _unknown_message(
+    dotted: str,
+    model: type[BaseModel],
+    prefix: tuple[str, ...],
+    pm: ScaleframePluginManager,
+    raw: Mapping[str, Any],
+) -> str:
+    here = [".".join(prefix + (f,)) for f in model.model_fields]
+    if prefix and prefix[0] in KINDS:
+        here.append(f"{prefix[0]}.name")
+    candidates = here + valid_keys(pm, raw)
+    close = difflib.get_close_matches(dotted, candidates, n=1, cutoff=0.6)
+    if not close:  # try the last part alone: `world.scal` -> `world.scale`
+        tails = {c.rsplit(".", 1)[-1]: c for c in here}
+        near = difflib.get_close_matches(dotted.rsplit(".", 1)[-1], list(tails), n=1, cutoff=0.6)
+        close = [tails[near[0]]] if near else []
+    hint = f"; did you mean {close[0]}?" if close else (
+        f"; valid keys here: {', '.join(sorted(here))}" if prefix else
+        f"; valid sections and keys: {', '.join(sorted(set(KINDS) | set(model.model_fields)))}")
+    return f"unknown config key {dotted}{hint}"
+
+
+def _validation_error(exc: ValidationError, model: type[BaseModel], prefix: tuple[str, ...]
+                      ) -> ConfigError:
+    err = exc.errors()[0]
+    loc = [str(p) for p in err["loc"]]
+    dotted = ".".join(prefix + tuple(loc))
+    expected = _annotation_at(model, loc)
+    got = err.get("input")
+    shown = f"{got!r} ({type(got).__name__})" if "input" in err else "nothing"
+    message = err["msg"][0].lower() + err["msg"][1:]
+    return ConfigError(f"config field {dotted}: got {shown}, expected {expected}: {message}")
+
+
+def _annotation_at(model: type[BaseModel], loc: list[str]) -> str:
+    current: Any = model
+    annotation: Any = None
+    for part in loc:
+        fields = getattr(current, "model_fields", None)
+        if not fields or part not in fields:
+            break
+        annotation = fields[part].annotation
+        current = _submodel(annotation)
+    if annotation is None:
+        return "a valid value"
+    if isinstance(annotation, type):
+        return annotation.__name__
+    return str(annotation).replace("typing.", "")

@@ -1,0 +1,101 @@
+"""Configuration: resolution order, TOML round trip, and one-line errors."""
+
+from __future__ import annotations
+
+import tomllib
+
+import pytest
+from toy_components import ToyPlanner, ToyPlugin
+
+from scaleframe.config import load_config, parse_value, raw_config, resolve
+from scaleframe.errors import ConfigError
+from scaleframe.plugins import load_plugins
+
+
+@pytest.fixture(scope="module")
+def pm():
+    return load_plugins(autoload=False, extra=[("toy", ToyPlugin())])
+
+
+def test_method_picks_components_and_its_overrides(pm):
+    cfg = load_config(pm, selections={"method": "toy-method"})
+    assert cfg["planner"].name == "toy-planner"
+    assert cfg["planner"].config.samples == 16  # the method's override of the default 256
+    assert cfg["world"].name == "toy-world"
+
+
+def test_user_choice_wins_over_the_method(pm):
+    cfg = load_config(pm, overrides=["planner.samples=99"], selections={"method": "toy-method"})
+    assert cfg["planner"].config.samples == 99
+    other = load_config(pm, selections={"method": "toy-method", "planner": "toy-other"})
+    assert other["planner"].config.samples == 256  # the method's override is for toy-planner
+
+
+def test_resolved_toml_reads_back_to_the_same_config(pm, tmp_path):
+    cfg = load_config(pm, overrides=["seed=7", "world.lighting=dusk", "planner.noise=[0.3, 0.1]"],
+                      selections={"method": "toy-method"})
+    path = tmp_path / "resolved.toml"
+    path.write_text(cfg.to_toml())
+    again = load_config(pm, files=[path])
+    assert again.to_dict() == cfg.to_dict()
+    assert tomllib.loads(cfg.to_toml())["world"] == {"name": "toy-world", "scale": 1.0,
+                                                      "world_seed": 0, "lighting": "dusk"}
+
+
+def test_build_uses_the_resolved_config(pm):
+    planner = load_config(pm, overrides=["planner.name=toy-planner", "planner.horizon=2"]).build(
+        "planner")
+    assert isinstance(planner, ToyPlanner) and planner.config.horizon == 2
+
+
+def test_unknown_top_level_key_is_named_in_full(pm):
+    with pytest.raises(ConfigError, match=r"unknown config key no\.such\.key"):
+        load_config(pm, overrides=["no.such.key=1"])
+
+
+def test_unknown_field_suggests_the_nearest_valid_name(pm):
+    with pytest.raises(ConfigError, match=r"planner\.sampels; did you mean planner\.samples\?"):
+        load_config(pm, overrides=["planner.name=toy-planner", "planner.sampels=3"])
+    with pytest.raises(ConfigError, match=r"did you mean seed\?"):
+        load_config(pm, overrides=["sede=3"])
+
+
+def test_wrong_type_names_field_value_and_expected_type(pm):
+    with pytest.raises(ConfigError) as err:
+        load_config(pm, overrides=["world.name=toy-world", "world.scale=big"])
+    assert "world.scale" in str(err.value) and "'big'" in str(err.value)
+    assert "expected float" in str(err.value)
+    with pytest.raises(ConfigError, match=r"world\.lighting: got 'noon'"):
+        load_config(pm, overrides=["world.name=toy-world", "world.lighting=noon"])
+    with pytest.raises(ConfigError, match=r"world\.scale: got -1"):
+        load_config(pm, overrides=["world.name=toy-world", "world.scale=-1"])
+
+
+def test_unknown_component_name_lists_choices(pm):
+    with pytest.raises(ConfigError, match=r"planner\.name: no planner named 'mpi'; available: "
+                                          r"toy-other, toy-planner"):
+        load_config(pm, selections={"planner": "mpi"})
+
+
+def test_fields_without_a_selected_component_are_an_error(pm):
+    with pytest.raises(ConfigError, match=r"novelty\.k is set but no novelty is selected"):
+        load_config(pm, overrides=["novelty.k=3"])
+
+
+def test_set_values_parse_as_toml_else_as_strings():
+    assert parse_value("3") == 3 and parse_value("0.2") == 0.2 and parse_value("true") is True
+    assert parse_value("[1, 2]") == [1, 2] and parse_value("dusk") == "dusk"
+    assert raw_config(overrides=["a.b=1", "a.c=x"]) == {"a": {"b": 1, "c": "x"}}
+
+
+def test_malformed_set_and_files_are_one_line_errors(tmp_path, pm):
+    with pytest.raises(ConfigError, match="expected KEY=VALUE"):
+        raw_config(overrides=["world.scale"])
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[world\nscale = 1")
+    with pytest.raises(ConfigError, match=r"bad\.toml is not valid TOML"):
+        raw_config(files=[bad])
+    with pytest.raises(ConfigError, match=r"missing\.toml does not exist"):
+        raw_config(files=[tmp_path / "missing.toml"])
+    with pytest.raises(ConfigError, match="is a value, not a section"):
+        resolve(raw_config(overrides=["seed=1", "seed.x=2"]), pm)

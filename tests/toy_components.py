@@ -1,0 +1,43 @@
+"""A small plugin of toy components for configuration tests (registered with load_plugins(extra=...))."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from scaleframe import Component, hookimpl
+from scaleframe.components import ComponentConfig, MethodConfig
+
+
+class ToyWorldConfig(ComponentConfig):
+    scale: float = Field(1.0, gt=0)
+    world_seed: int = 0
+    lighting: Literal["morning", "afternoon", "dusk"] = "morning"
+
+
+class ToyPlannerConfig(ComponentConfig):
+    samples: int = Field(256, ge=1)
+    horizon: int = Field(4, ge=1)
+    noise: list[float] = [1.0, 0.5]
+
+
+class ToyMethodConfig(MethodConfig):
+    components: dict[str, str] = {"planner": "toy-planner", "world": "toy-world"}
+    overrides: dict[str, dict[str, object]] = {"planner": {"samples": 16}}
+
+
+class ToyPlanner:
+    def __init__(self, config: ToyPlannerConfig) -> None:
+        self.config = config
+
+
+class ToyPlugin:
+    @hookimpl
+    def scaleframe_components(self) -> list[Component]:
+        return [
+            Component("world", "toy-world", ToyWorldConfig, lambda c: c, "a toy world"),
+            Component("planner", "toy-planner", ToyPlannerConfig, ToyPlanner, "a toy planner"),
+            Component("planner", "toy-other", ToyPlannerConfig, ToyPlanner, "another"),
+            Component("method", "toy-method", ToyMethodConfig, lambda c: c, "a toy method"),
+        ]

@@ -1,0 +1,205 @@
+"""The CAN driver against a simulated Scout mini base on python-can's virtual bus."""
+
+import json
+import math
+import time
+
+import pytest
+from scaleframe_worlds.scout_real import protocol as p
+from scaleframe_worlds.scout_real.can_driver import DriveRefused, ScoutCanDriver, ScoutError
+from scout_base_sim import ScoutBaseSim, unique_channel
+
+
+@pytest.fixture
+def channel(request):
+    return unique_channel(request.node.name)
+
+
+def make_driver(channel, **kwargs):
+    kwargs.setdefault("connect_timeout_s", 0.5)
+    return ScoutCanDriver(channel, "virtual", **kwargs)
+
+
+def drive(driver, linear, angular, seconds):
+    """Command (linear, angular) every 100 ms for ``seconds``, like a 10 Hz caller."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        driver.command(linear, angular)
+        time.sleep(0.1)
+
+
+def test_enable_requests_can_command_mode_and_the_robot_enters_it(channel):
+    with ScoutBaseSim(channel) as base, make_driver(channel) as driver:
+        driver.enable()
+        assert base.control_mode == p.MODE_CAN
+        assert base.frames(p.CONTROL_MODE_COMMAND)[0].data == bytes.fromhex("0100000000000000")
+        status = driver.status()
+        assert status.protocol == 2 and status.enabled and status.system.voltage == 26.1
+
+
+def test_commands_go_on_the_wire_as_in_the_manual(channel):
+    with ScoutBaseSim(channel) as base, make_driver(channel) as driver:
+        driver.enable()
+        driver.command(0.15, 0.0)
+        time.sleep(0.06)
+        driver.command(0.0, 0.05)
+        time.sleep(0.06)
+        sent = {r.data for r in base.frames(p.MOTION_COMMAND)}
+        assert bytes.fromhex("0096000000000000") in sent
+        assert bytes.fromhex("0000003200000000") in sent
+
+
+def test_motion_commands_are_sent_at_50_hz(channel):
+    with ScoutBaseSim(channel) as base, make_driver(channel) as driver:
+        driver.enable()
+        drive(driver, 0.2, 0.0, 1.2)
+        stamps = [t for t, _, _ in base.motion_commands()]
+    window = [t for t in stamps if stamps[0] + 0.1 <= t <= stamps[0] + 1.1]
+    rate = (len(window) - 1) / (window[-1] - window[0])
+    assert 45.0 <= rate <= 55.0, f"sent at {rate:.1f} Hz"
+
+
+def test_dead_man_sends_zero_within_250_ms_of_the_last_command(channel):
+    with ScoutBaseSim(channel) as base, make_driver(channel) as driver:
+        driver.enable()
+        driver.command(0.5, 0.2)
+        t_command = time.time()
+        time.sleep(0.6)  # the caller hangs
+        after = [(t, v, w) for t, v, w in base.motion_commands() if t >= t_command]
+    moving = [t for t, v, w in after if (v, w) == (0.5, 0.2)]
+    first_zero = next(t for t, v, w in after if (v, w) == (0.0, 0.0))
+    assert moving and max(moving) < first_zero
+    delay = first_zero - t_command
+    # the zero comes on the first 20 ms tick after 250 ms; 50 ms margin for scheduling noise
+    assert 0.24 <= delay <= 0.25 + 0.02 + 0.05, f"zero after {1000 * delay:.0f} ms"
+    assert all((v, w) == (0.0, 0.0) for t, v, w in after if t >= first_zero)
+
+
+def test_commands_are_clamped_to_the_robot_limits(channel):
+    with ScoutBaseSim(channel) as base, make_driver(channel) as driver:
+        driver.enable()
+        assert driver.command(9.0, -9.0) == (3.0, -2.523)
+        time.sleep(0.06)
+        assert base.frames(p.MOTION_COMMAND)[-1].data == bytes.fromhex("0bb8 f625 0000 0000")
+
+
+def test_commands_are_clamped_to_a_configured_lower_maximum(channel):
+    with ScoutBaseSim(channel) as base, \
+            make_driver(channel, max_linear=0.5, max_angular=0.4) as driver:
+        driver.enable()
+        assert driver.command(-2.0, 2.0) == (-0.5, 0.4)
+        time.sleep(0.06)
+        assert p.decode_motion_command(base.frames(p.MOTION_COMMAND)[-1].data) == (-0.5, 0.4)
+
+
+@pytest.mark.parametrize(
+    ("base_kwargs", "error", "message"),
+    [
+        ({"vehicle_state": p.VEHICLE_ESTOP}, DriveRefused, "emergency stop"),
+        ({"error_code": 0x0100}, DriveRefused, r"error bits 0x0100 \(motor driver\)"),
+        ({"vehicle_state": p.VEHICLE_EXCEPTION}, DriveRefused, "exception"),
+        ({"protocol": 1}, DriveRefused, "protocol version 1"),
+        ({"control_mode": p.MODE_REMOTE}, ScoutError,
+         "did not enter CAN command mode.*'remote control'.*control-mode switch"),
+        ({"answers_mode_request": False}, ScoutError,
+         "did not enter CAN command mode.*'standby'"),
+    ],
+    ids=["e-stop", "error-bits", "exception", "v1", "remote-mode", "no-answer-to-0x421"],
+)
+def test_enable_refuses_a_robot_that_must_not_drive(channel, base_kwargs, error, message):
+    with ScoutBaseSim(channel, **base_kwargs) as base, make_driver(channel) as driver:
+        with pytest.raises(error, match=message):
+            driver.enable()
+        with pytest.raises(ScoutError):
+            driver.command(0.3, 0.0)
+        assert not base.frames(p.MOTION_COMMAND)  # it never sent a single motion frame
+
+
+def test_a_silent_bus_is_a_clear_error(channel):
+    with make_driver(channel, connect_timeout_s=0.2) as driver:
+        with pytest.raises(ScoutError, match="no frames from the robot.*ip link set"):
+            driver.enable()
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"vehicle_state": p.VEHICLE_ESTOP}, "emergency stop"),
+        ({"control_mode": p.MODE_REMOTE}, "remote control has taken over"),
+        ({"error_code": 0x0004}, "remote signal lost"),
+    ],
+    ids=["e-stop", "remote-takes-over", "error-bits"],
+)
+def test_a_fault_while_driving_stops_the_robot_and_refuses_commands(channel, change, message):
+    with ScoutBaseSim(channel) as base, make_driver(channel) as driver:
+        driver.enable()
+        driver.command(0.4, 0.0)
+        time.sleep(0.05)
+        base.set_state(**change)
+        time.sleep(0.15)  # the next 0x211 (100 ms) carries the fault
+        t_fault = time.time()
+        with pytest.raises(DriveRefused, match=message):
+            driver.command(0.4, 0.0)
+        time.sleep(0.05)
+        later = [(v, w) for t, v, w in base.motion_commands() if t > t_fault]
+        assert later and all(c == (0.0, 0.0) for c in later)
+        assert driver.status().fault is not None
+
+
+def test_can_silence_while_driving_is_a_fault(channel):
+    base = ScoutBaseSim(channel)
+    with make_driver(channel, status_timeout_s=0.3) as driver:
+        driver.enable()
+        driver.command(0.4, 0.0)
+        base.close()  # the robot goes quiet
+        time.sleep(0.4)
+        with pytest.raises(DriveRefused, match="no system state"):
+            driver.command(0.4, 0.0)
+
+
+def angle_diff(a, b):
+    return math.atan2(math.sin(a - b), math.cos(a - b))
+
+
+def test_odometry_follows_the_base_driving_straight_and_turning(channel):
+    with ScoutBaseSim(channel) as base, make_driver(channel) as driver:
+        driver.enable()
+        drive(driver, 0.5, 0.0, 0.8)
+        drive(driver, 0.3, 1.2, 1.0)
+        driver.stop()
+        time.sleep(0.1)  # let the last 0x311 frames arrive
+        truth, odom = base.pose, driver.pose
+    assert truth[0] > 0.5 and truth[2] > 1.0  # it really drove and turned
+    assert math.dist(truth[:2], odom[:2]) < 0.01
+    assert abs(angle_diff(truth[2], odom[2])) < 0.01
+
+
+def test_close_sends_zero_then_stops_sending(channel):
+    with ScoutBaseSim(channel) as base:
+        driver = make_driver(channel)
+        driver.enable()
+        driver.command(0.5, 0.0)
+        time.sleep(0.05)
+        driver.close()
+        t_closed = time.time()
+        time.sleep(0.1)
+        commands = base.motion_commands()
+    assert commands[-1][1:] == (0.0, 0.0)
+    assert not [t for t, _, _ in commands if t > t_closed]
+    assert not driver._receiver.is_alive()  # the threads are joined
+
+
+def test_every_frame_is_logged_as_json_lines(channel, tmp_path):
+    log_path = tmp_path / "can.jsonl"
+    with ScoutBaseSim(channel), make_driver(channel, log_path=log_path) as driver:
+        driver.enable()
+        driver.command(0.15, 0.0)
+        time.sleep(0.15)
+    records = [json.loads(line) for line in log_path.read_text().splitlines()]
+    frames = {(r["dir"], r["id"]) for r in records if "dir" in r}
+    assert {("tx", "0x421"), ("tx", "0x111"), ("rx", "0x211"), ("rx", "0x221"),
+            ("rx", "0x311")} <= frames
+    assert {"dir": "tx", "id": "0x111", "data": "0096000000000000", "linear": 0.15,
+            "angular": 0.0}.items() <= next(r for r in records if r.get("data") ==
+                                            "0096000000000000").items()
+    assert any(r.get("event") == "halted" for r in records)

@@ -1,0 +1,48 @@
+"""Settings of the ``scout-real`` world (``[world]`` with ``name = "scout-real"``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, model_validator
+from scaleframe_worlds.scout_real.protocol import ROBOT_MAX_ANGULAR, ROBOT_MAX_LINEAR
+
+from scaleframe.components import ComponentConfig
+
+
+class ScoutRealConfig(ComponentConfig):
+    """The real Scout mini on a CAN channel, with a forward camera."""
+
+    # CAN
+    can_channel: str = "can0"
+    can_interface: str = "socketcan"  # python-can interface; "virtual" in tests
+    # camera: a device path (/dev/video4), an index (4), a video file, or "realsense"
+    camera: str | int = 0
+    image_size: int = Field(64, gt=0)  # frames are image_size x image_size RGB, as in simulation
+    resize: Literal["center-crop", "stretch"] = "center-crop"
+    camera_timeout_s: float = Field(1.0, gt=0)  # no new frame for this long is a camera failure
+    camera_max_failures: int = Field(5, ge=1)  # failed reads in a row that are a failure
+    # motion: lower maxima than the robot's own limits (3.0 m/s, 2.5235 rad/s) for a first run
+    max_linear: float = Field(1.0, gt=0, le=ROBOT_MAX_LINEAR)
+    max_angular: float = Field(1.0, gt=0, le=ROBOT_MAX_ANGULAR)
+    control_rate_hz: float = Field(5.0, gt=0)  # World.step rate
+    command_rate_hz: float = Field(50.0, ge=50, le=200)  # 0x111 rate; the robot needs >= 50 Hz
+    # dead-man: zero velocity when no command came for this long (below the robot's own 500 ms)
+    command_timeout_s: float = Field(0.25, gt=0, lt=0.5)
+    status_timeout_s: float = Field(0.5, gt=0)  # no 0x211 for this long is CAN silence
+    connect_timeout_s: float = Field(1.0, gt=0)  # for the first frames and the 0x421 answer
+    # effective track of the wheel odometry (m); calibrate by turning in place
+    track_width: float = Field(0.42, gt=0)
+    tolerated_error_bits: int = Field(0, ge=0, le=0xFFFF)  # e.g. 0x0002 to drive on a battery warning
+    log_path: Path | None = None  # JSON lines: every CAN frame sent and received
+
+    @model_validator(mode="after")
+    def _step_fits_in_dead_man(self) -> ScoutRealConfig:
+        # World.step renews the command once a period; a period longer than the dead-man
+        # timeout would stop the robot between every two steps.
+        if 1.0 / self.control_rate_hz >= self.command_timeout_s:
+            raise ValueError(f"control_rate_hz = {self.control_rate_hz:g} gives a period of "
+                             f"{1.0 / self.control_rate_hz:g} s, not shorter than "
+                             f"command_timeout_s = {self.command_timeout_s:g} s; raise the rate")
+        return self

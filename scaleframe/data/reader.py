@@ -107,9 +107,11 @@ class OfflineDataset:
             if image_size is not None:
                 want = (image_size, image_size) if isinstance(image_size, int) else tuple(image_size)
                 if tuple(want) != size:
-                    raise DatasetError(f"{path} holds {size[0]}x{size[1]} images but the config expects "
-                                       f"{want[0]}x{want[1]}; set world.image_size={size[0]} or collect again")
-            arrays: dict[str, list[np.ndarray]] = {k: [] for k in ("rgb", "action", "collision", "odom", "time")}
+                    raise DatasetError(
+                        f"{path} holds {size[0]}x{size[1]} images but the config expects {want[0]}x{want[1]}; "
+                        f"set world.image_size={size[0]} or collect again")
+            keys = ("rgb", "action", "collision", "odom", "time")
+            arrays: dict[str, list[np.ndarray]] = {k: [] for k in keys}
             infos: list[TrajectoryInfo] = []
             start = 0
             names = sorted(n for n in f if n.startswith(GROUP_PREFIX))
@@ -172,14 +174,15 @@ class OfflineDataset:
         if self.path is None:
             raise DatasetError("this dataset was built in memory and has no ground truth")
         with _open_h5(self.path) as f:
-            return np.concatenate([_read(self.path, t.name, f[t.name], "gt_pose") for t in self.trajectories])
+            poses = [_read(self.path, t.name, f[t.name], "gt_pose") for t in self.trajectories]
+        return np.concatenate(poses)
 
 
 def _open_h5(path: Path) -> h5py.File:
     if not path.exists():
         raise DatasetError(f"dataset {path} does not exist; check the path or run `scaleframe collect`")
     if not h5py.is_hdf5(path):
-        raise DatasetError(f"{path} is not an HDF5 file; a scaleframe dataset is written by `scaleframe collect`")
+        raise DatasetError(f"{path} is not an HDF5 file; datasets are written by `scaleframe collect`")
     try:
         return h5py.File(path, "r")
     except OSError as exc:

@@ -27,8 +27,8 @@ class RelabelConfig(BaseModel):
 
     d_max: int = Field(29, ge=1, description="largest positive goal offset, in steps")
     negative_fraction: float = Field(0.5, ge=0.0, lt=1.0, description="share of negatives in a batch")
-    other_trajectory_share: float = Field(0.5, ge=0.0, le=1.0,
-                                          description="share of negatives whose goal is on another trajectory")
+    other_trajectory_share: float = Field(
+        0.5, ge=0.0, le=1.0, description="share of negatives whose goal is on another trajectory")
     history: int = Field(4, ge=1, description="H, latents in the affordance GRU's history")
     goal_reward: float = 0.0
     step_reward: float = -1.0

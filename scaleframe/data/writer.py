@@ -77,7 +77,7 @@ class DatasetWriter:
             raise DatasetError(f"{self.path} exists and is not an HDF5 file; choose another --out")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
-            self.file = h5py.File(self.path, "a", libver="latest")
+            self.file = h5py.File(self.path, "a")
         except OSError as exc:
             raise DatasetError(f"{self.path} cannot be opened for writing ({exc}); if it is "
                                "truncated, move it away and collect again") from None

@@ -29,8 +29,10 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from scaleframe.components import KINDS, ComponentInfo, MethodConfig
+from scaleframe.data.collect import CollectConfig
 from scaleframe.errors import ConfigError, PluginError
 from scaleframe.plugins import ScaleframePluginManager
+from scaleframe.training.config import TrainConfig
 
 #: Component picked for a kind when neither the user nor the method names one (if installed).
 DEFAULT_COMPONENTS: dict[str, str] = {
@@ -54,6 +56,8 @@ class CoreConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
     seed: int = 0  # every random choice of a run derives from this
+    train: TrainConfig = TrainConfig()  # the [train] section: how Algorithm 1 runs
+    collect: CollectConfig = CollectConfig()
 
 
 @dataclass(frozen=True)

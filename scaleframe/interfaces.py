@@ -178,3 +178,32 @@ class SimulatedWorld(World, Protocol):
     def render_at(self, pose: tuple[float, float, float]) -> np.ndarray:
         """``uint8 [H, W, 3]`` from the robot's camera placed at ``pose``; the episode is untouched."""
         ...
+
+
+@runtime_checkable
+class BehaviourPolicy(Protocol):
+    """A world's own driver for data collection (a simulated teleoperator)."""
+
+    def start_pose(self) -> tuple[float, float, float]:
+        """Where the trajectory starts (passed to ``reset(options={"start": ...})``)."""
+        ...
+
+    def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
+        """``float32 [2]`` (v, w) for this step; it may read ground truth in ``info``."""
+        ...
+
+
+@runtime_checkable
+class CollectingWorld(SimulatedWorld, Protocol):
+    """A simulated world that can drive itself to collect offline data (``scaleframe collect``)."""
+
+    def behaviour_policy(self, rng: np.random.Generator, config: Any, collide: bool,
+                         duration_s: float) -> BehaviourPolicy:
+        """A fresh behaviour policy for one trajectory; ``config`` is a
+        :class:`scaleframe.data.collect.BehaviourConfig`; ``collide``: end in a collision."""
+        ...
+
+    def dataset_attrs(self) -> dict[str, Any]:
+        """The dataset's root attributes: ``scenario``, ``world_seed``, ``rate_hz``, ``image_size``
+        ([H, W]), ``camera_fov_deg`` (horizontal), ``v_max``, ``w_max``."""
+        ...

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.metadata
 import tomllib
 
 import pytest
@@ -14,7 +15,9 @@ from scaleframe.plugins import load_plugins
 
 @pytest.fixture(scope="module")
 def pm():
-    return load_plugins(autoload=False, extra=[("toy", ToyPlugin())])
+    # only the toy components: the built-in ones would fill in defaults for every kind
+    builtins = [ep.name for ep in importlib.metadata.entry_points(group="scaleframe")]
+    return load_plugins(autoload=False, disabled=builtins, extra=[("toy", ToyPlugin())])
 
 
 def test_method_picks_components_and_its_overrides(pm):

@@ -108,7 +108,8 @@ class OfflineDataset:
                 want = (image_size, image_size) if isinstance(image_size, int) else tuple(image_size)
                 if tuple(want) != size:
                     raise DatasetError(
-                        f"{path} holds {size[0]}x{size[1]} images but the config expects {want[0]}x{want[1]}; "
+                        f"{path} holds {size[0]}x{size[1]} images but the config expects "
+                        f"{want[0]}x{want[1]}; "
                         f"set world.image_size={size[0]} or collect again")
             keys = ("rgb", "action", "collision", "odom", "time")
             arrays: dict[str, list[np.ndarray]] = {k: [] for k in keys}
@@ -212,4 +213,5 @@ def _read(path: Path, name: str, group: h5py.Group, key: str) -> np.ndarray:
     try:
         return group[key][()]
     except (OSError, KeyError) as exc:
-        raise DatasetError(f"{path}: {name}/{key} cannot be read, the file may be truncated ({exc})") from None
+        raise DatasetError(f"{path}: {name}/{key} cannot be read, the file may be truncated ({exc})"
+                           ) from None

@@ -1,0 +1,75 @@
+"""``scaleframe collect``: drive a world with its behaviour policy into an HDF5 dataset."""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import sys
+import time
+from typing import Any
+
+from scaleframe.commands.options import add_config_options, config_from_args
+from scaleframe.data.collect import collect
+from scaleframe.data.writer import Trajectory
+from scaleframe.errors import ConfigError
+from scaleframe.plugins import ScaleframePluginManager, load_plugins
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser("collect", help="collect an offline dataset in a world")
+    parser.add_argument("--out", required=True, help="HDF5 file to write (resumed if it exists)")
+    parser.add_argument("--minutes", type=float, help="simulated minutes (collect.minutes, default 35)")
+    parser.add_argument("--workers", type=int, help="parallel worker processes (collect.workers)")
+    parser.add_argument("--seed", type=int, help="seed of the collection (the config's seed)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_config_options(parser, kinds=("world",))
+    parser.set_defaults(handler=run_collect)
+
+
+def build_world(name: str, fields: dict[str, Any], disabled: tuple[str, ...]) -> Any:
+    """Build a world component from plain values (in a worker process, too)."""
+    pm = load_plugins(disabled=disabled)
+    info = pm.get("world", name)
+    return info.build(info.component.config(**fields))
+
+
+def run_collect(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    for flag, key in (("minutes", "collect.minutes"), ("workers", "collect.workers"), ("seed", "seed")):
+        value = getattr(args, flag)
+        if value is not None:
+            args.set.append(f"{key}={value}")
+    config = config_from_args(args, pm)
+    world_sel = config["world"]
+    fields = world_sel.config.model_dump()
+    make_world = functools.partial(build_world, world_sel.name, fields, tuple(args.disable_plugin))
+    probe = make_world()
+    try:
+        if not hasattr(probe, "behaviour_policy") or not hasattr(probe, "dataset_attrs"):
+            raise ConfigError(f"world {world_sel.name!r} cannot drive itself to collect data; "
+                              "use a simulated world such as garden")
+        attrs = {**probe.dataset_attrs(), "collect_config": config.to_toml()}
+    finally:
+        probe.close()
+
+    cfg = config.core.collect
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.minutes, unit="min", desc=f"collect {world_sel.name}", file=sys.stderr,
+                   bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim min [{elapsed}<{remaining}] {postfix}")
+
+    def progress(traj: Trajectory, done: int, total: int) -> None:
+        if bar is not None:
+            bar.update(traj.length / probe.control_rate_hz / 60.0)
+            bar.set_postfix_str(f"trajectory {done}/{total}")
+
+    start = time.time()
+    try:
+        counts = collect(make_world, args.out, cfg, config.core.seed, attrs, progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    print(f"{args.out}: {counts['written']} trajectories written, {counts['already_there']} were already "
+          f"there, {counts['planned']} planned ({time.time() - start:.0f} s)")
+    return 0

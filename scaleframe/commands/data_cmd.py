@@ -1,0 +1,48 @@
+"""``scaleframe data info | sheet | export-vint``: look at a dataset, and hand it to other tools."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from scaleframe.data import OfflineDataset, tools
+from scaleframe.plugins import ScaleframePluginManager
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser("data", help="inspect and export datasets")
+    actions = parser.add_subparsers(dest="data_action", metavar="ACTION", required=True,
+                                    parser_class=type(parser))
+    info = actions.add_parser("info", help="trajectories, frames, minutes, lighting, collisions")
+    info.add_argument("path")
+    info.add_argument("--json", action="store_true", help="print the summary as JSON")
+    info.set_defaults(handler=_info)
+    sheet = actions.add_parser("sheet", help="a contact sheet of frames, as a PNG")
+    sheet.add_argument("path")
+    sheet.add_argument("--out", required=True, help="PNG file to write")
+    sheet.add_argument("--columns", type=int, default=10)
+    sheet.add_argument("--rows", type=int, default=8)
+    sheet.set_defaults(handler=_sheet)
+    export = actions.add_parser("export-vint", help="export to the visualnav-transformer folder layout")
+    export.add_argument("path")
+    export.add_argument("out_dir")
+    export.set_defaults(handler=_export)
+
+
+def _info(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    summary = tools.summary(OfflineDataset.open(args.path))
+    print(json.dumps(summary, indent=2) if args.json else tools.format_summary(summary))
+    return 0
+
+
+def _sheet(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    ds = OfflineDataset.open(args.path)
+    tools.write_png(args.out, tools.contact_sheet(ds, args.columns, args.rows))
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _export(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    folders = tools.export_vint(OfflineDataset.open(args.path), args.out_dir)
+    print(f"wrote {len(folders)} trajectories to {args.out_dir}")
+    return 0

@@ -1,0 +1,191 @@
+"""``scaleframe collect``: drive a world with its behaviour policy and write the dataset.
+
+The collection is planned up front from the seed: trajectory i has its own seed, lighting
+(alternating ``morning`` / ``afternoon``), duration, and whether it ends in a collision. Planned
+trajectories missing from the output file are driven (by ``workers`` processes) and written one
+whole trajectory at a time by this process alone, so a re-run resumes with what is missing and the
+same seed always gives the same file contents, whatever the number of workers.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import os
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from scaleframe.data.format import DatasetError
+from scaleframe.data.writer import DatasetWriter, Trajectory
+from scaleframe.errors import ConfigError
+
+DATA_LIGHTING = ("morning", "afternoon")
+
+
+class BehaviourConfig(BaseModel):
+    """How the simulated teleoperator drives (see the world's behaviour policy)."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    speed_range: tuple[float, float] = (0.6, 1.3)  # m/s, cruise speed drawn per trajectory
+    lookahead_m: float = Field(1.5, gt=0)
+    heading_gain: float = Field(1.8, gt=0)  # rad/s per rad of heading error
+    steer_noise: float = Field(0.25, ge=0)  # rad/s, std of the OU noise on the steering
+    noise_tau_s: float = Field(1.5, gt=0)
+    excursion_per_min: float = Field(1.5, ge=0)  # leaves the path and comes back
+    excursion_m: tuple[float, float] = (2.0, 5.0)
+    sharp_turn_per_min: float = Field(1.0, ge=0)
+    reverse_per_min: float = Field(0.5, ge=0)
+    min_leg_m: float = Field(20.0, gt=0)  # shortest route leg at scale 1
+
+
+class CollectConfig(BaseModel):
+    """Settings of ``scaleframe collect``; the ``[collect]`` section of the config."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    minutes: float = Field(35.0, gt=0, description="simulated minutes to collect (the paper's 35)")
+    trajectory_seconds: tuple[float, float] = (40.0, 110.0)
+    collision_share: float = Field(0.1, ge=0, le=1,
+                                   description="share of trajectories that end in a collision")
+    workers: int = Field(1, ge=1)
+    behaviour: BehaviourConfig = BehaviourConfig()
+
+
+@dataclass(frozen=True)
+class TrajectoryPlan:
+    index: int
+    seed: int
+    lighting: str
+    duration_s: float
+    collide: bool
+
+
+def plan_collection(config: CollectConfig, seed: int) -> list[TrajectoryPlan]:
+    """The trajectories a collection consists of, from its config and seed alone.
+
+    Trajectory i depends only on (seed, i), never on how many there are, so collecting more
+    minutes into an existing file extends it without changing what is already there.
+    """
+    lo, hi = config.trajectory_seconds
+    if not 0 < lo <= hi:
+        raise ConfigError(f"collect.trajectory_seconds = {[lo, hi]}: expected 0 < min <= max")
+    # an exact share of collision trajectories in every prefix, at a phase set by the seed
+    phase = float(np.random.default_rng([seed, 0xC011]).random())
+    plans: list[TrajectoryPlan] = []
+    total = 0.0
+    while total < config.minutes * 60.0:
+        i = len(plans)
+        rng = np.random.default_rng([seed, i])
+        duration = float(rng.uniform(lo, hi))
+        collide = math.floor((i + 1) * config.collision_share + phase) > math.floor(
+            i * config.collision_share + phase)
+        plans.append(TrajectoryPlan(i, int(rng.integers(0, 2**31 - 1)), DATA_LIGHTING[i % 2], duration,
+                                    collide))
+        total += duration
+    return plans
+
+
+def drive_trajectory(world: Any, plan: TrajectoryPlan, behaviour: BehaviourConfig) -> Trajectory:
+    """Drive one planned trajectory with the world's behaviour policy and record it."""
+    rng = np.random.default_rng(plan.seed)
+    policy = world.behaviour_policy(rng, behaviour, plan.collide, plan.duration_s)
+    obs, info = world.reset(seed=plan.seed, options={"lighting": plan.lighting,
+                                                     "start": policy.start_pose()})
+    steps = max(2, int(round(plan.duration_s * world.control_rate_hz)))
+    rows: dict[str, list[Any]] = {k: [] for k in ("rgb", "odom", "action", "collision", "time", "gt_pose")}
+    for t in range(steps):
+        action = policy.act(obs, info)
+        rows["rgb"].append(obs["rgb"])
+        rows["odom"].append(obs["odom"])
+        rows["gt_pose"].append(info["pose"])
+        rows["time"].append(t / world.control_rate_hz)
+        obs, _, _, _, info = world.step(action)
+        rows["action"].append(np.asarray(action, np.float32))
+        rows["collision"].append(bool(info["collision"]))
+        if info["collision"]:
+            break  # the paper's collision is terminal: the trajectory ends with it
+    return Trajectory(index=plan.index, rgb=np.stack(rows["rgb"]), odom=np.stack(rows["odom"]),
+                      action=np.stack(rows["action"]), collision=np.array(rows["collision"]),
+                      time=np.array(rows["time"]), gt_pose=np.stack(rows["gt_pose"]),
+                      lighting=plan.lighting, seed=plan.seed,
+                      attrs={"planned_collision": plan.collide, "planned_seconds": plan.duration_s})
+
+
+# -- workers ----------------------------------------------------------------------------------
+
+_worker_world: Any = None
+_worker_behaviour: BehaviourConfig | None = None
+_parent_pid = 0
+
+
+def _init_worker(make_world: Callable[[], Any], behaviour: BehaviourConfig, parent: int) -> None:
+    global _worker_world, _worker_behaviour, _parent_pid
+    os.environ.setdefault("LP_NUM_THREADS", "1")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+    _worker_world, _worker_behaviour, _parent_pid = make_world(), behaviour, parent
+
+
+def _work(plan: TrajectoryPlan) -> Trajectory:
+    if os.getppid() != _parent_pid:  # the collector was killed: do not drive on alone
+        os._exit(1)
+    assert _worker_behaviour is not None
+    return drive_trajectory(_worker_world, plan, _worker_behaviour)
+
+
+def _driven(make_world: Callable[[], Any], todo: list[TrajectoryPlan], config: CollectConfig
+            ) -> Iterator[Trajectory]:
+    if config.workers == 1 or len(todo) <= 1:
+        world = make_world()
+        try:
+            for plan in todo:
+                yield drive_trajectory(world, plan, config.behaviour)
+        finally:
+            world.close()
+        return
+    ctx = mp.get_context("spawn")  # no inherited GL contexts or threads in the workers
+    with ctx.Pool(min(config.workers, len(todo)), _init_worker,
+                  (make_world, config.behaviour, os.getpid())) as pool:
+        yield from pool.imap_unordered(_work, todo)
+
+
+def collect(make_world: Callable[[], Any], out: str | Path, config: CollectConfig, seed: int,
+            attrs: dict[str, Any], progress: Callable[[Trajectory, int, int], None] | None = None
+            ) -> dict[str, int]:
+    """Collect every planned trajectory missing from ``out``; returns counts.
+
+    make_world: builds the world (called once per worker process; must be picklable for workers).
+    attrs:      the file's root attributes (scenario, world seed, rate, image size, field of view,
+                robot limits); a resumed file must have been collected with the same ones.
+    """
+    plans = plan_collection(config, seed)
+    with DatasetWriter(out, attrs) as writer:
+        done = writer.indices()
+        extra = sorted(done - {p.index for p in plans})
+        if extra:
+            raise DatasetError(f"{out} holds trajectories {extra[:3]} that this collection does not plan "
+                               "(another seed or --minutes?); use another --out")
+        todo = [p for p in plans if p.index not in done]
+        previous = writer.file.attrs.get("collect_seed")
+        if previous is not None and int(previous) != seed:
+            raise DatasetError(f"{out} was collected with --seed {int(previous)}, not {seed}; use the same "
+                               "seed to resume, or another --out")
+        writer.set_attr("collect_seed", seed)
+        written = 0
+        for traj in _driven(make_world, todo, config):
+            writer.write(traj)
+            written += 1
+            if progress is not None:
+                progress(traj, len(done) + written, len(plans))
+    return {"planned": len(plans), "already_there": len(done), "written": written}
+

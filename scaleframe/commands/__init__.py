@@ -4,3 +4,7 @@ from scaleframe.commands import config_cmd, plugins_cmd
 
 #: ``register(subparsers)`` of every sub-command, in the order ``--help`` lists them.
 COMMANDS = [plugins_cmd.register, config_cmd.register]
+
+from scaleframe.commands import world_cmd  # noqa: E402  (a command per line eases merges)
+
+COMMANDS.append(world_cmd.register)

@@ -1,0 +1,68 @@
+"""Settings of a MuJoCo Scout-mini world, shared by the three scenarios."""
+
+from __future__ import annotations
+
+from typing import Any, Literal, get_args
+
+from pydantic import Field, ValidationError
+
+from scaleframe.components import ComponentConfig
+from scaleframe.errors import ConfigError
+
+Lighting = Literal["morning", "afternoon", "noon", "dusk", "overcast"]
+LIGHTINGS: tuple[str, ...] = get_args(Lighting)
+Scenario = Literal["garden", "office_park", "plaza"]
+SCENARIOS: tuple[str, ...] = get_args(Scenario)
+
+
+class ScoutWorldConfig(ComponentConfig):
+    """One scenario of the simulated Scout mini; every field can be set with ``--set world.X=``.
+
+    ``lighting``, ``slip`` and ``actuator_noise`` are the defaults of each episode; a reset may
+    override them through ``options`` without recompiling the model.
+    """
+
+    scale: float = Field(1.0, gt=0.0, le=2.0)  # 1.0 = the paper's sizes; 0.2 for fast tests
+    world_seed: int = Field(0, ge=0)  # a different layout of the same kind of place
+    lighting: Lighting = "afternoon"  # morning / afternoon are the data; the others evaluate
+    image_size: int = Field(64, ge=16, le=1024)  # square frames, pixels a side
+    slip: float = Field(0.0, ge=0.0, le=1.0)  # share of commanded motion lost to wheel slip
+    actuator_noise: float = Field(0.0, ge=0.0, le=1.0)  # std of wheel speed error / command
+    odom_noise: float = Field(0.01, ge=0.0, le=1.0)  # std of encoder error / wheel speed
+    control_rate_hz: float = Field(5.0, gt=0.0, le=50.0)
+    physics_dt: float = Field(0.02, gt=0.0, le=0.05)  # s per mj_step; substeps = 1/(rate*dt)
+    max_steps: int = Field(1000, ge=1)  # truncation of an episode, in control steps
+    goal_radius: float = Field(1.0, gt=0.0)  # m; Habitat ImageNav counts success within 1 m
+    pedestrians: int = Field(4, ge=0, le=16)  # walkers in office_park and plaza
+    shuttle: bool = True  # the shuttle bus on its loop (office_park and plaza)
+    obstacle_pool: int = Field(9, ge=0, le=30)  # hidden novel obstacles a reset can place
+
+
+def config_from_kwargs(config: ScoutWorldConfig | None, kwargs: dict[str, Any]
+                       ) -> ScoutWorldConfig:
+    """A config from gymnasium keyword settings; a bad value is one-line ConfigError."""
+    base = config.model_dump() if config is not None else {}
+    base.update(kwargs)
+    try:
+        return ScoutWorldConfig(**base)
+    except ValidationError as exc:
+        raise config_error(exc) from None
+
+
+def config_error(exc: ValidationError, prefix: str = "world") -> ConfigError:
+    """The first pydantic error as one line: the field, what came, what is expected."""
+    err = exc.errors()[0]
+    field = ".".join([prefix, *map(str, err["loc"])])
+    if err["type"] == "extra_forbidden":
+        known = ", ".join(ScoutWorldConfig.model_fields)
+        return ConfigError(f"unknown setting {field}; valid settings: {known}")
+    return ConfigError(f"{field}: got {err.get('input')!r}: {err['msg'].lower()}; "
+                       f"{_fix(str(err['loc'][0]))}")
+
+
+def _fix(name: str) -> str:
+    if name == "lighting":
+        return f"use one of {', '.join(LIGHTINGS)}"
+    field = ScoutWorldConfig.model_fields.get(name)
+    default = field.default if field is not None else None
+    return f"set a valid value (default {default!r})"

@@ -70,8 +70,8 @@ def test_dead_man_sends_zero_within_250_ms_of_the_last_command(channel):
     first_zero = next(t for t, v, w in after if (v, w) == (0.0, 0.0))
     assert moving and max(moving) < first_zero
     delay = first_zero - t_command
-    # the zero comes on the first 20 ms tick after 250 ms; 50 ms margin for scheduling noise
-    assert 0.24 <= delay <= 0.25 + 0.02 + 0.05, f"zero after {1000 * delay:.0f} ms"
+    # the zero comes on the last 20 ms tick before 250 ms; 30 ms margin for scheduling noise
+    assert 0.25 - 0.02 <= delay <= 0.25 + 0.03, f"zero after {1000 * delay:.0f} ms"
     assert all((v, w) == (0.0, 0.0) for t, v, w in after if t >= first_zero)
 
 

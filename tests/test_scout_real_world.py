@@ -186,3 +186,12 @@ def test_the_plugin_imports_without_python_can_and_says_how_to_install_it(tmp_pa
                          timeout=60, check=True).stdout.strip()
     assert out == ("the scout-real world needs python-can, which is not installed: "
                    "pip install 'scaleframe[real]'")
+
+
+def test_a_nan_action_stops_the_robot(base, tmp_path):
+    with build_world(config_for(base, tmp_path)) as world:
+        world.reset()
+        world.step(np.array([0.5, 0.0], np.float32))
+        with pytest.raises(ValueError, match="not finite"):
+            world.step(np.array([np.nan, 0.0], np.float32))
+        assert zero_then_silent(base, time.time())

@@ -7,7 +7,8 @@ Threads:
 - the *sender* (only while enabled) sends 0x111 every 20 ms. It sends the last commanded
   velocity while commands keep coming, and zero once none has come for ``command_timeout_s``
   (250 ms): a caller that hangs must not leave the robot driving on its last command. A Python
-  sender is preferred over kernel periodic sends for exactly that reason.
+  sender is preferred over kernel periodic sends for exactly that reason. The zero is sent on
+  the last tick before the timeout would pass, so it is on the wire within 250 ms.
 
 Any fault seen while enabled (e-stop, the remote taking over, error bits, CAN silence) is
 latched: the sender sends zero and :meth:`ScoutCanDriver.command` raises :class:`DriveRefused`
@@ -411,7 +412,8 @@ class ScoutCanDriver:
                 linear, angular = self._target
                 if self._halting or self._fault is not None:
                     linear = angular = 0.0
-                elif now - self._target_stamp > self.command_timeout_s:
+                elif now - self._target_stamp > self.command_timeout_s - self.period:
+                    # one tick early, so that the zero is on the wire by command_timeout_s
                     if not self._deadman:
                         self._deadman = True
                         log.warning("scout on %s: no command for %.0f ms, sending zero velocity",

@@ -41,8 +41,10 @@ class ScoutRealConfig(ComponentConfig):
     def _step_fits_in_dead_man(self) -> ScoutRealConfig:
         # World.step renews the command once a period; a period longer than the dead-man
         # timeout would stop the robot between every two steps.
-        if 1.0 / self.control_rate_hz >= self.command_timeout_s:
+        # The dead-man fires one command tick early (see can_driver).
+        if 1.0 / self.control_rate_hz >= self.command_timeout_s - 1.0 / self.command_rate_hz:
             raise ValueError(f"control_rate_hz = {self.control_rate_hz:g} gives a period of "
                              f"{1.0 / self.control_rate_hz:g} s, not shorter than "
-                             f"command_timeout_s = {self.command_timeout_s:g} s; raise the rate")
+                             f"command_timeout_s = {self.command_timeout_s:g} s less one command "
+                             "period; raise the rate")
         return self

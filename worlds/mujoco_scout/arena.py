@@ -57,6 +57,42 @@ def _palette(rng: np.random.Generator) -> list[tuple[str, tuple, tuple, tuple]]:
     return out
 
 
+def _cylinder(x: float, y: float, z0: float, z1: float, r: float, n: int = 8
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """A closed n-sided prism: vertices [2n + 2, 3] and triangles [4n, 3]."""
+    a = np.arange(n) * 2 * np.pi / n
+    ring = np.stack([x + r * np.cos(a), y + r * np.sin(a)], 1)
+    v = np.vstack([np.c_[ring, np.full(n, z0)], np.c_[ring, np.full(n, z1)],
+                   [[x, y, z0], [x, y, z1]]])
+    i, j = np.arange(n), (np.arange(n) + 1) % n
+    sides = np.vstack([np.stack([i, j, n + j], 1), np.stack([i, n + j, n + i], 1)])
+    caps = np.vstack([np.stack([np.full(n, 2 * n), j, i], 1),
+                      np.stack([np.full(n, 2 * n + 1), n + i, n + j], 1)])
+    return v, np.vstack([sides, caps])
+
+
+def _ellipsoid(centre: tuple[float, float, float], radii: tuple[float, float, float],
+               n_lon: int = 8, n_lat: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """A low-poly closed ellipsoid (poles + latitude rings)."""
+    lat = np.linspace(0, np.pi, n_lat + 2)[1:-1]
+    lon = np.arange(n_lon) * 2 * np.pi / n_lon
+    la, lo = np.meshgrid(lat, lon, indexing="ij")
+    unit = np.stack([np.sin(la) * np.cos(lo), np.sin(la) * np.sin(lo), np.cos(la)], -1)
+    v = np.vstack([[[0, 0, 1]], unit.reshape(-1, 3), [[0, 0, -1]]]) * radii + centre
+    faces = []
+    top, bottom = 0, len(v) - 1
+    for k in range(n_lon):
+        k1 = (k + 1) % n_lon
+        faces.append((top, 1 + k, 1 + k1))
+        for r in range(n_lat - 1):
+            a, b = 1 + r * n_lon + k, 1 + r * n_lon + k1
+            c, d = a + n_lon, b + n_lon
+            faces += [(a, c, d), (a, d, b)]
+        last = 1 + (n_lat - 1) * n_lon
+        faces.append((bottom, last + k1, last + k))
+    return v, np.array(faces)
+
+
 class Arena:
     """Builds the MJCF of one layout; ``mjcf_model`` is the root to compile."""
 
@@ -176,20 +212,45 @@ class Arena:
             wb.add("geom", type="cylinder", material="square", pos=(x, y, 0.3), size=(r, 0.3))
             wb.add("geom", type="cylinder", material="water", pos=(x, y, 0.6),
                    size=(r * 0.85, 0.02), contype=0)
+        # software GL pays per draw call: trees and lamps are drawn as a few merged meshes, and
+        # collide through invisible primitives (group 3 is not rendered)
+        hidden = {"group": 3, "rgba": (0, 0, 0, 0)}
+        trunks, crowns = [], [[] for _ in range(N_CROWN_MATERIALS)]
         for t in lay.trees:
-            wb.add("geom", type="cylinder", material="trunk", pos=(t.x, t.y, t.height / 2),
-                   size=(t.trunk, t.height / 2))
-            wb.add("geom", type="ellipsoid", material=f"crown{t.material}", contype=0,
-                   pos=(t.x, t.y, t.height), size=(t.crown, t.crown, t.crown * 1.2))
+            wb.add("geom", type="cylinder", pos=(t.x, t.y, t.height / 2),
+                   size=(t.trunk, t.height / 2), **hidden)
+            trunks.append(_cylinder(t.x, t.y, 0.0, t.height, t.trunk))
+            crowns[t.material].append(_ellipsoid((t.x, t.y, t.height),
+                                                 (t.crown, t.crown, t.crown * 1.2)))
+        poles, heads = [], []
         for x, y in lay.lamps:
-            wb.add("geom", type="cylinder", material="metal", pos=(x, y, 2.0), size=(0.06, 2.0))
-            wb.add("geom", type="sphere", material="lamp", pos=(x, y, 4.1), size=(0.2,),
-                   contype=0)
+            wb.add("geom", type="cylinder", pos=(x, y, 2.0), size=(0.06, 2.0), **hidden)
+            poles.append(_cylinder(x, y, 0.0, 4.0, 0.06))
+            heads.append(_ellipsoid((x, y, 4.1), (0.2, 0.2, 0.2)))
+        for name, parts, material in [("trunks", trunks, "trunk"), ("poles", poles, "metal"),
+                                      ("heads", heads, "lamp"),
+                                      *((f"crowns{i}", c, f"crown{i}")
+                                        for i, c in enumerate(crowns))]:
+            self._mesh(name, parts, material)
         # a fence around the scenario: the robot cannot leave it
         for cx, cy, sx, sy in ((0, h / 2, w / 2, 0.1), (0, -h / 2, w / 2, 0.1),
                                (w / 2, 0, 0.1, h / 2), (-w / 2, 0, 0.1, h / 2)):
             wb.add("geom", name=f"fence_{cx:+.0f}_{cy:+.0f}", type="box", material="metal",
                    pos=(cx, cy, 0.5), size=(sx, sy, 0.5))
+
+    def _mesh(self, name: str, parts: list[tuple[np.ndarray, np.ndarray]], material: str
+              ) -> None:
+        if not parts:
+            return
+        verts, faces, base = [], [], 0
+        for v, f in parts:
+            verts.append(v)
+            faces.append(f + base)
+            base += len(v)
+        self.mjcf_model.asset.add("mesh", name=name, vertex=np.concatenate(verts).ravel(),
+                                  face=np.concatenate(faces).ravel())
+        self.mjcf_model.worldbody.add("geom", type="mesh", mesh=name, material=material,
+                                      contype=0, conaffinity=0, mass=0)
 
     def _box(self, b: Block, material: str, z0: float = 0.0, collide: bool = True) -> None:
         self.mjcf_model.worldbody.add(

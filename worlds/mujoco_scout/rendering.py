@@ -17,7 +17,7 @@ def make_renderer(model: mujoco.MjModel, size: int) -> mujoco.Renderer:
     except Exception as exc:  # the GL stack reports failures with many exception types
         raise ConfigError(f"cannot open a headless GL context with MUJOCO_GL="
                           f"{os.environ.get('MUJOCO_GL')!r} ({exc}); set MUJOCO_GL=egl or "
-                          "MUJOCO_GL=osmesa") from None
+                          "MUJOCO_GL=osmesa before mujoco is first imported") from None
     flags = renderer.scene.flags
     for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
                  mujoco.mjtRndFlag.mjRND_FOG, mujoco.mjtRndFlag.mjRND_HAZE):

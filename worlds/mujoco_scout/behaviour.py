@@ -86,8 +86,21 @@ class RouteFollowingBehaviour:
                 self.mode = "route"
                 self._new_route(pose, keep_goal=True)
             else:
-                return np.array(self._pursue(pose, self.target, 0.7 * self.v_cruise), np.float32)
-        return np.array(self._follow_route(pose), np.float32)
+                return self._safe(pose, self._pursue(pose, self.target, 0.7 * self.v_cruise))
+        return self._safe(pose, self._follow_route(pose))
+
+    def _safe(self, pose: np.ndarray, command: tuple[float, float]) -> np.ndarray:
+        """A careful driver brakes before an obstacle: collisions happen only when planned."""
+        v, w = command
+        for horizon in (0.4, 0.8, 1.2):
+            yaw = pose[2] + w * horizon
+            ahead = pose[:2] + v * horizon * np.array([math.cos(yaw), math.sin(yaw)])
+            if not self.env.grid.is_free(ahead):
+                if self.mode == "excursion":  # give up the excursion, go back to the route
+                    self.mode = "route"
+                    self._new_route(pose, keep_goal=True)
+                return np.array([0.0, w if abs(w) > 0.3 else math.copysign(0.8, w or 1.0)], np.float32)
+        return np.array([v, w], np.float32)
 
     # -- route following ---------------------------------------------------------------------
 
@@ -104,7 +117,7 @@ class RouteFollowingBehaviour:
                     continue
             route = self.env.planner.route(pose[:2], goal)
             if route is not None and len(route.waypoints) >= 2:
-                self.waypoints, self.progress = route.waypoints, 0
+                self.waypoints, self.progress = _densify(route.waypoints, 0.5), 0
                 return
             goal = None
         self.waypoints, self.progress = np.array([pose[:2], pose[:2]]), 0
@@ -170,3 +183,13 @@ class RouteFollowingBehaviour:
         near = np.flatnonzero(d < max(np.min(d) + 3.0, 1.0))
         return self._obstacles[int(self.rng.choice(near))]
 
+
+
+def _densify(points: np.ndarray, spacing: float) -> np.ndarray:
+    """Points every ``spacing`` m along a polyline, so the pursuit point slides along its segments
+    instead of jumping from corner to corner (which would let the robot drift off the path)."""
+    out = [points[0]]
+    for a, b in zip(points[:-1], points[1:], strict=True):
+        n = max(1, int(math.ceil(np.hypot(*(b - a)) / spacing)))
+        out += [a + (b - a) * (k / n) for k in range(1, n + 1)]
+    return np.asarray(out)

@@ -123,7 +123,9 @@ class DatasetWriter:
                                      compression_opts=4, shuffle=True)
             else:
                 group.create_dataset(name, data=value)
-        for key, value in {**traj.attrs, "lighting": traj.lighting, "seed": traj.seed,
+        # the file's attributes are repeated on the group, so a group copied elsewhere describes itself
+        described = {key: self.file.attrs[key] for key in FILE_ATTRS}
+        for key, value in {**described, **traj.attrs, "lighting": traj.lighting, "seed": traj.seed,
                            "index": traj.index, "length": traj.length}.items():
             group.attrs[key] = value
         group.attrs["complete"] = True

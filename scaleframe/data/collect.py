@@ -66,8 +66,10 @@ class TrajectoryPlan:
     collide: bool
 
 
-def plan_collection(config: CollectConfig, seed: int) -> list[TrajectoryPlan]:
-    """The trajectories a collection consists of, from its config and seed alone.
+def plan_collection(config: CollectConfig, seed: int, start: int = 0,
+                    seconds: float | None = None) -> list[TrajectoryPlan]:
+    """Trajectories ``start, start+1, ...`` until their planned durations cover ``seconds``
+    (default: the config's minutes), from the config and seed alone.
 
     Trajectory i depends only on (seed, i), never on how many there are, so collecting more
     minutes into an existing file extends it without changing what is already there.
@@ -75,16 +77,17 @@ def plan_collection(config: CollectConfig, seed: int) -> list[TrajectoryPlan]:
     lo, hi = config.trajectory_seconds
     if not 0 < lo <= hi:
         raise ConfigError(f"collect.trajectory_seconds = {[lo, hi]}: expected 0 < min <= max")
+    budget = config.minutes * 60.0 if seconds is None else seconds
     # an exact share of collision trajectories in every prefix, at a phase set by the seed
     phase = float(np.random.default_rng([seed, 0xC011]).random())
+    share = config.collision_share
     plans: list[TrajectoryPlan] = []
     total = 0.0
-    while total < config.minutes * 60.0:
-        i = len(plans)
+    while total < budget:
+        i = start + len(plans)
         rng = np.random.default_rng([seed, i])
         duration = float(rng.uniform(lo, hi))
-        collide = math.floor((i + 1) * config.collision_share + phase) > math.floor(
-            i * config.collision_share + phase)
+        collide = math.floor((i + 1) * share + phase) > math.floor(i * share + phase)
         plans.append(TrajectoryPlan(i, int(rng.integers(0, 2**31 - 1)), DATA_LIGHTING[i % 2], duration,
                                     collide))
         total += duration
@@ -168,24 +171,29 @@ def collect(make_world: Callable[[], Any], out: str | Path, config: CollectConfi
     attrs:      the file's root attributes (scenario, world seed, rate, image size, field of view,
                 robot limits); a resumed file must have been collected with the same ones.
     """
-    plans = plan_collection(config, seed)
+    target_s = config.minutes * 60.0
     with DatasetWriter(out, attrs) as writer:
-        done = writer.indices()
-        extra = sorted(done - {p.index for p in plans})
-        if extra:
-            raise DatasetError(f"{out} holds trajectories {extra[:3]} that this collection does not plan "
-                               "(another seed or --minutes?); use another --out")
-        todo = [p for p in plans if p.index not in done]
         previous = writer.file.attrs.get("collect_seed")
         if previous is not None and int(previous) != seed:
             raise DatasetError(f"{out} was collected with --seed {int(previous)}, not {seed}; use the same "
                                "seed to resume, or another --out")
         writer.set_attr("collect_seed", seed)
+        lengths = writer.lengths()
+        already = len(lengths)
+        plans = plan_collection(config, seed)
         written = 0
-        for traj in _driven(make_world, todo, config):
-            writer.write(traj)
-            written += 1
-            if progress is not None:
-                progress(traj, len(done) + written, len(plans))
-    return {"planned": len(plans), "already_there": len(done), "written": written}
+        while True:
+            todo = [p for p in plans if p.index not in lengths]
+            for traj in _driven(make_world, todo, config):
+                writer.write(traj)
+                lengths[traj.index] = traj.length
+                written += 1
+                if progress is not None:
+                    progress(traj, len(lengths), len(plans))
+            # collisions end trajectories early: plan more until the frames cover the minutes
+            driven_s = sum(lengths[p.index] for p in plans) / float(attrs["rate_hz"])
+            if driven_s >= target_s:
+                break
+            plans += plan_collection(config, seed, start=len(plans), seconds=target_s - driven_s)
+    return {"planned": len(plans), "already_there": already, "written": written}
 

@@ -106,6 +106,10 @@ class DatasetWriter:
                 out.add(int(name[len(GROUP_PREFIX):]))
         return out
 
+    def lengths(self) -> dict[int, int]:
+        """Frames of each complete trajectory already in the file, by index."""
+        return {i: int(self.file[group_name(i)].attrs["length"]) for i in sorted(self.indices())}
+
     def write(self, traj: Trajectory) -> None:
         """Write one trajectory whole; a trajectory index already present is an error."""
         final = group_name(traj.index)

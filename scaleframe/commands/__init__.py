@@ -8,3 +8,9 @@ COMMANDS = [plugins_cmd.register, config_cmd.register, collect_cmd.register, dat
 from scaleframe.commands import world_cmd  # noqa: E402  (a command per line eases merges)
 
 COMMANDS.append(world_cmd.register)
+from scaleframe.commands import train_cmd  # noqa: E402
+
+COMMANDS.append(train_cmd.register)
+from scaleframe.commands import diagnose_cmd  # noqa: E402
+
+COMMANDS.append(diagnose_cmd.register)

@@ -1,0 +1,40 @@
+"""Training settings (the ``[train]`` section of a config) and named presets."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class TrainConfig(BaseModel):
+    """How the three stages of Algorithm 1 run; the networks' own sizes live in their components."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    stage1_steps: int = Field(3000, ge=0, description="VQ-VAE updates (stage 1)")
+    stage2_steps: int = Field(30000, ge=0, description="IQL + affordance updates (stage 2; official 30k)")
+    batch_size: int = Field(128, ge=1)
+    lr: float = Field(3e-4, gt=0.0, description="AdamW learning rate, every stage")
+    weight_decay: float = Field(1e-4, ge=0.0)
+    negative_fraction: float = Field(0.5, ge=0.0, lt=1.0, description="share of negatives in a batch")
+    holdout_fraction: float = Field(0.2, ge=0.0, lt=1.0,
+                                    description="share of trajectories held out for diagnostics")
+    checkpoint_every: int = Field(1000, ge=1, description="steps between checkpoints")
+    log_every: int = Field(50, ge=1, description="steps between progress/TensorBoard updates")
+    threads: int = Field(1, ge=1, le=2, description="torch CPU threads")
+    tensorboard: bool = True  # write logs/ when tensorboard is installed
+    reconstructions: int = Field(8, ge=0, description="frames shown in reconstructions.png")
+    diagnostic_anchors: int = Field(300, ge=1, description="held-out anchor frames for the diagnostics")
+
+
+#: ``--preset NAME``: ``--set`` items applied before the user's own. A key the selected
+#: component does not have is skipped, so a preset works with any component choice.
+PRESETS: dict[str, list[str]] = {
+    "quick": [
+        "train.stage1_steps=150", "train.stage2_steps=1500", "train.batch_size=32",
+        "train.checkpoint_every=100", "train.log_every=10", "train.diagnostic_anchors=60",
+        "encoder.channels=[16, 32]", "encoder.residual_blocks=1", "encoder.codebook_size=64",
+        "encoder.dead_code_restart_every=50",
+        "value.hidden=64", "affordance.hidden=64", "affordance.gru_hidden=64",
+        "novelty.hidden=64", "novelty.steps=200", "novelty.batch_size=64",
+    ],
+}

@@ -1,0 +1,167 @@
+"""Runs the stages of Algorithm 1 into a bundle folder, resumably.
+
+``out/state.json`` records the finished stages; ``out/checkpoints/stageN.pt`` the unfinished
+one. A stage's results are written into the bundle's weight files as soon as it ends, so a later
+stage (or a later ``--stage N`` call) starts from them.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from scaleframe.bundle import WEIGHTS, Bundle, read_weights, write_manifest, write_weights
+from scaleframe.config import Config
+from scaleframe.errors import ConfigError
+from scaleframe.training.loop import StepCallback
+from scaleframe.training.run import TrainingRun
+
+STAGES = (1, 2, 3)
+#: the weight files each stage (re)writes
+STAGE_OUTPUTS = {1: ("encoder",), 2: ("encoder", "value", "affordance"), 3: ("novelty",)}
+STATE = "state.json"
+
+
+def holdout_split(num_trajectories: int, fraction: float, seed: int) -> tuple[list[int], list[int]]:
+    """(training, held-out) trajectory positions: a fixed share held out, chosen by the seed."""
+    if num_trajectories < 2 or fraction <= 0.0:
+        return list(range(num_trajectories)), []
+    held_n = min(num_trajectories - 1, max(1, round(fraction * num_trajectories)))
+    held = sorted(int(i) for i in np.random.default_rng([seed, 17]).permutation(num_trajectories)[:held_n])
+    return [i for i in range(num_trajectories) if i not in held], held
+
+
+def build_components(config: Config) -> dict[str, Any]:
+    torch.manual_seed(config.core.seed)  # initial weights come from the seed alone
+    components = {kind: config.build(kind) for kind in WEIGHTS}
+    encoder = components["encoder"]
+    for kind in ("value", "affordance", "novelty"):
+        dim = getattr(config[kind].config, "latent_dim", encoder.latent_dim)
+        if dim != encoder.latent_dim:
+            raise ConfigError(f"config field {kind}.latent_dim = {dim} but encoder.latent_dim = "
+                              f"{encoder.latent_dim}; set them to the same size")
+    return components
+
+
+def _comparable(config: Config) -> dict[str, Any]:
+    out = config.to_dict()
+    out.pop("train", None)  # step counts may grow on resume; the networks may not change
+    return out
+
+
+def _read_state(out: Path) -> dict[str, Any] | None:
+    path = out / STATE
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _write_state(out: Path, state: dict[str, Any]) -> None:
+    tmp = out / (STATE + ".tmp")
+    tmp.write_text(json.dumps(state, indent=2) + "\n")
+    tmp.replace(out / STATE)
+
+
+def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...] = STAGES,
+          resume: bool = False, force: bool = False, callback: StepCallback | None = None,
+          show_progress: bool = True) -> dict[str, Any]:
+    """Train ``stages`` of ``config`` on ``dataset`` (an OfflineDataset) into the bundle folder ``out``.
+
+    resume:   continue an earlier run in ``out``: finished stages are skipped, an unfinished one
+              continues from its checkpoint (same config and dataset required).
+    force:    start over in a folder that already holds a run.
+    callback: called after every update with (stage, step, metrics); raising KeyboardInterrupt
+              there stops the run as Ctrl-C does (a checkpoint is written first).
+    Returns the metrics written to ``metrics.json``.
+    """
+    out = Path(out)
+    train_cfg = config.core.train
+    torch.set_num_threads(train_cfg.threads)
+    encoder_cfg = config["encoder"].config
+    size = getattr(encoder_cfg, "image_size", None)
+    if size is not None and tuple(dataset.image_size) != (size, size):
+        h, w = dataset.image_size
+        raise ConfigError(f"the dataset holds {h}x{w} images but encoder.image_size = {size}; "
+                          f"pass --set encoder.image_size={h}")
+
+    fingerprint = dataset.fingerprint()
+    state = _read_state(out)
+    if state is not None and not resume:
+        if force:
+            for path in (out / STATE, out / "checkpoints"):
+                shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
+            state = None
+        elif stages == STAGES:
+            raise ConfigError(f"{out} already holds a training run; pass --resume to continue it or --force "
+                              "to start over")
+    if state is not None:
+        if state["fingerprint"] != fingerprint:
+            raise ConfigError(f"{out} was trained on another dataset (fingerprint {state['fingerprint']}, "
+                              f"this one {fingerprint}); use another --out or --force")
+        if state["config"] != _comparable(config):
+            raise ConfigError(f"{out / 'config.toml'} differs from this run's config outside [train]; use "
+                              "the same settings to resume, or another --out, or --force")
+    out.mkdir(parents=True, exist_ok=True)
+    state = state or {"fingerprint": fingerprint, "config": _comparable(config), "completed": []}
+
+    train_ids, held_ids = holdout_split(len(dataset.trajectories), train_cfg.holdout_fraction,
+                                        config.core.seed)
+    train_data = dataset.subset(train_ids)
+    held_data = dataset.subset(held_ids) if held_ids else None
+    components = build_components(config)
+    # earlier stages' results, from the bundle's weight files
+    for kind in WEIGHTS:
+        path = out / WEIGHTS[kind]
+        producers = [s for s in STAGES if kind in STAGE_OUTPUTS[s] and s in state["completed"]]
+        if producers and path.is_file():
+            components[kind].load_state_dict(read_weights(path))
+    (out / "config.toml").write_text(config.to_toml())
+    dataset_info = {
+        "fingerprint": fingerprint, "path": str(getattr(dataset, "path", "") or ""),
+        "image_size": list(dataset.image_size), "num_frames": int(dataset.num_frames),
+        "train_trajectories": [dataset.trajectories[i].name for i in train_ids],
+        "heldout_trajectories": [dataset.trajectories[i].name for i in held_ids],
+    }
+    (out / "dataset.json").write_text(json.dumps(dataset_info, indent=2) + "\n")
+
+    run = TrainingRun(config, components, train_data, held_data, out, resume=resume,
+                      show_progress=show_progress, callback=callback)
+    metrics_path = out / "metrics.json"
+    keep = metrics_path.is_file() and state["completed"]
+    metrics: dict[str, Any] = json.loads(metrics_path.read_text()) if keep else {}
+    from scaleframe.training.stage1 import train_stage1
+    from scaleframe.training.stage2 import train_stage2
+    from scaleframe.training.stage3 import train_stage3
+
+    runners = {1: train_stage1, 2: train_stage2, 3: train_stage3}
+    for stage in sorted(stages):
+        if resume and stage in state["completed"]:
+            continue
+        missing = [s for s in range(1, stage) if s not in state["completed"]]
+        if missing:
+            raise ConfigError(f"stage {stage} needs stage {missing[0]} first: run `scaleframe train --stage "
+                              f"{missing[0]}` (or --stage all) into {out}")
+        metrics.update(runners[stage](run))
+        metrics.setdefault("timings", {}).update(run.timings)
+        for kind in STAGE_OUTPUTS[stage]:
+            write_weights(out / WEIGHTS[kind], components[kind])
+        # a stage re-run invalidates the stages after it
+        state["completed"] = sorted({s for s in state["completed"] if s < stage} | {stage})
+        _write_state(out, state)
+        metrics_path.write_text(json.dumps(metrics, indent=2) + "\n")
+
+    if all(s in state["completed"] for s in STAGES):
+        if held_data is not None:
+            from scaleframe.diagnostics import diagnose, verdicts
+
+            bundle = Bundle(config, components, dataset_info)
+            diag = diagnose(bundle, held_data, seed=config.core.seed, anchors=train_cfg.diagnostic_anchors)
+            metrics["diagnostics"] = diag
+            metrics["diagnostics_pass"] = verdicts(diag)
+            metrics["diagnostics_data"] = f"{len(held_ids)} held-out trajectories"
+        metrics_path.write_text(json.dumps(metrics, indent=2) + "\n")
+        write_manifest(out)
+    return metrics

@@ -1,0 +1,39 @@
+"""Stage 3 of Algorithm 1: fit the novelty estimator f_omega on the frozen latents of the training data."""
+
+from __future__ import annotations
+
+import time
+
+import torch
+
+from scaleframe.training.run import TrainingRun
+from scaleframe.training.stage2 import cache_codes
+
+
+@torch.no_grad()
+def latents_of(encoder: torch.nn.Module, rgb, batch_size: int = 256) -> torch.Tensor:  # noqa: ANN001
+    """z for every frame, through the fine-tuned head."""
+    codes = cache_codes(encoder, rgb, batch_size)
+    return torch.cat([encoder.latent_from_codes(codes[i:i + batch_size])
+                      for i in range(0, len(codes), batch_size)])
+
+
+def train_stage3(run: TrainingRun) -> dict[str, float]:
+    """Short and deterministic: an interrupted stage 3 simply runs again from its start."""
+    encoder, novelty = run.components["encoder"], run.components["novelty"]
+    latents = latents_of(encoder, run.train_data.rgb)
+    began = time.perf_counter()
+    if isinstance(novelty, torch.nn.Module):
+        novelty.train()
+    fit = novelty.fit(latents, generator=run.generator(3))
+    if isinstance(novelty, torch.nn.Module):
+        novelty.eval()
+    seconds = time.perf_counter() - began
+    steps = float(getattr(novelty.config, "steps", 0)) if hasattr(novelty, "config") else 0.0
+    rate = steps / seconds if seconds else 0.0
+    run.timings["stage3"] = {"steps": steps, "seconds": seconds, "steps_per_s": rate}
+    out = {f"stage3_{k}": float(v) for k, v in fit.items()}
+    out["novelty_train_mean"] = novelty.novelty(latents).mean().item()
+    if run.heldout_data is not None:
+        out["novelty_heldout_mean"] = novelty.novelty(latents_of(encoder, run.heldout_data.rgb)).mean().item()
+    return out

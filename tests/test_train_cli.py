@@ -1,0 +1,51 @@
+"""`scaleframe train` and `scaleframe diagnose` on a dataset file, end to end through the command line."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from test_train_quick import LENGTH, SIZE, moving_pattern_dataset
+
+from scaleframe.cli import main
+from scaleframe.data import DatasetWriter, Trajectory
+
+ATTRS = {"scenario": "garden", "world_seed": 0, "rate_hz": 5.0, "image_size": [SIZE, SIZE],
+         "camera_fov_deg": 69.0, "v_max": 3.0, "w_max": 2.52}
+FAST = ["--set", "train.stage1_steps=20", "--set", "train.stage2_steps=60", "--set", "novelty.steps=20",
+        "--set", f"encoder.image_size={SIZE}", "--set", "train.tensorboard=false"]
+
+
+@pytest.fixture
+def dataset_file(tmp_path):
+    ds = moving_pattern_dataset(n_traj=3)
+    path = tmp_path / "garden.h5"
+    with DatasetWriter(path, ATTRS) as writer:
+        for i, info in enumerate(ds.trajectories):
+            s = slice(info.start, info.start + info.length)
+            writer.write(Trajectory(index=i, rgb=ds.rgb[s], odom=ds.odom[s], action=ds.actions[s],
+                                    collision=ds.collisions[s], time=np.arange(LENGTH) / 5.0,
+                                    gt_pose=np.zeros((LENGTH, 3)), lighting=info.lighting, seed=i))
+    return path
+
+
+@pytest.mark.slow
+def test_train_then_diagnose_from_the_command_line(dataset_file, tmp_path, capsys):
+    out = tmp_path / "bundles" / "garden"
+    args = ["train", "--dataset", str(dataset_file), "--out", str(out), "--preset", "quick", "--quiet", *FAST]
+    assert main(args) == 0
+    assert "bundle written to" in capsys.readouterr().out
+    assert main(args) == 2  # the folder holds a run now: --resume or --force
+    assert "--resume" in capsys.readouterr().err
+    assert main([*args, "--resume"]) == 0
+    capsys.readouterr()
+    assert main(["diagnose", "--bundle", str(out), "--dataset", str(dataset_file)]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["data"] == "1 held-out trajectories" and "value_spearman" in report["metrics"]
+
+
+def test_diagnose_refuses_a_missing_bundle_in_one_line(dataset_file, tmp_path, capsys):
+    assert main(["diagnose", "--bundle", str(tmp_path / "none"), "--dataset", str(dataset_file)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "does not exist" in err and "\n" not in err

@@ -31,6 +31,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from scaleframe.components import KINDS, ComponentInfo, MethodConfig
 from scaleframe.data.collect import CollectConfig
 from scaleframe.errors import ConfigError, PluginError
+from scaleframe.navigation.config import MapConfig, NavigationConfig, RecoveryConfig
 from scaleframe.plugins import ScaleframePluginManager
 from scaleframe.training.config import TrainConfig
 
@@ -57,7 +58,10 @@ class CoreConfig(BaseModel):
 
     seed: int = 0  # every random choice of a run derives from this
     train: TrainConfig = TrainConfig()  # the [train] section: how Algorithm 1 runs
-    collect: CollectConfig = CollectConfig()
+    collect: CollectConfig = CollectConfig()  # [collect]: scaleframe collect
+    map: MapConfig = MapConfig()  # [map]: building the topological map
+    navigation: NavigationConfig = NavigationConfig()  # [navigation]: localization and driving
+    recovery: RecoveryConfig = RecoveryConfig()  # [recovery]: the cost and horizon of Algorithm 2
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,1 @@
+"""Planners over sequences of affordance codes: MPPI (SCALE's), CEM and random shooting."""

@@ -1,0 +1,1 @@
+"""Deployment (Algorithm 2): topological map, localization, routing, navigation and recovery."""

@@ -1,0 +1,54 @@
+"""Settings of the map, localization, navigation and recovery: the ``[map]``, ``[navigation]``
+and ``[recovery]`` sections of the config. Defaults from the paper and its official code."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class MapConfig(_Section):
+    """Building the topological map from a dataset (``scaleframe map``)."""
+
+    node_min_distance_m: float = Field(1.0, gt=0)  # keep a frame when the robot moved this far ...
+    node_min_turn_rad: float = Field(0.5, gt=0)  # ... or turned this much (odometry)
+    v_edge: float = -8.0  # edge i -> j when V(z_i, z_j) >= v_edge (about 8 steps apart)
+    prune_below: float = -15.0  # drop an edge when V doubts it both ways: V_ij and V_ji below this
+    candidates: int = Field(48, ge=1)  # latent nearest neighbours per node scored by V for edges
+    batch: int = Field(8192, ge=1)  # value evaluations per batch
+
+
+class NavigationConfig(_Section):
+    """Localization and driving along the route."""
+
+    v_loc: float = -10.0  # lost when max_node V(z_t, z_node) < v_loc (the paper's V_loc)
+    window: int = Field(6, ge=0)  # nodes either side of the last node, and its graph neighbours
+    prefilter: int = Field(256, ge=1)  # global search: V re-ranks this many latent nearest nodes
+    v_reached: float = -3.0  # a waypoint counts as reached when V(z_t, z_wp) >= v_reached
+    lookahead: int = Field(3, ge=1)  # waypoint at most this many nodes ahead on the route
+    v_arrive: float = -2.0  # arrived when at the goal node and V(z_t, z_g) >= v_arrive
+    max_steps: int = Field(1500, ge=1)  # time limit in control steps (5 minutes at 5 Hz)
+    no_progress_s: float = Field(30.0, gt=0)  # intervention: no progress toward the goal for this long
+    success_radius_m: float = Field(1.0, gt=0)
+
+
+class RecoveryConfig(_Section):
+    """The recovery cost (the paper's cost function) and its planner's horizon.
+
+    c = nov * T(z_K) + goal * ||z_K - z_g||^2 + sum_k [reach * max(0, V_loc - V_k)
+        - prior * log p(u_k)] + aggressive * max(0, dtheta_min - |dtheta_K|)
+    """
+
+    enabled: bool = True
+    horizon: int = Field(4, ge=1)  # K imagined subgoals
+    weight_novelty: float = Field(1.0, ge=0)
+    weight_goal: float = Field(0.0, ge=0)  # official code: 1, but latents far from the goal are the norm when lost
+    weight_reach: float = Field(1.0, ge=0)
+    weight_prior: float = Field(0.2, ge=0)  # -0.2 log p(u) = 0.1 ||u||^2 + const, as the official code
+    weight_aggressive: float = Field(0.0, ge=0)  # official code: 100 with dtheta_min 0.25
+    dtheta_min: float = Field(0.25, ge=0)
+    subgoal_seconds: float = Field(1.0, gt=0)  # time to reach one imagined subgoal, for dtheta
+    seed: int = 0

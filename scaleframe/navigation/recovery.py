@@ -1,0 +1,139 @@
+"""Localization recovery (Algorithm 2, lines 2-8): imagine, score, plan, take one step.
+
+When lost, candidate code sequences u_{1:K} are rolled out by the affordance model from the
+history of the last localized latents (plus the current one), giving imagined subgoals
+z_1 .. z_K. Each candidate is scored by the paper's cost function (signs made explicit: every
+constraint is a hinge that is zero when it holds, and log p(u) enters so that likely codes are
+cheaper):
+
+    c(u) = w_nov * T(z_K)                                   anti-novelty (RND, Eq. rnd)
+         + w_goal * ||z_K - z_g||^2                         if a goal is given
+         + sum_k w_reach * max(0, V_loc - V(z_{k-1}, z_k))  each hop must be reachable
+         - sum_k w_prior * log p(u_k)                       likely codes
+         + w_aggr * max(0, dtheta_min - |dtheta_K|)         turn enough to see anew
+
+dtheta_K integrates the policy's yaw rate while following the subgoals. The planner refines u;
+the robot executes the first step toward z_1 with the policy, and plans again on the next step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import torch
+
+from scaleframe.interfaces import Plan
+from scaleframe.navigation.config import RecoveryConfig
+
+
+class RecoveryModel(Protocol):
+    code_dim: int
+
+    def value(self, z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor: ...
+    def policy(self, z: torch.Tensor, z_goal: torch.Tensor, deterministic: bool = True) -> torch.Tensor: ...
+    def novelty(self, z: torch.Tensor) -> torch.Tensor: ...
+    def rollout(self, history: torch.Tensor, codes: torch.Tensor) -> torch.Tensor: ...
+    def prior_log_prob(self, u: torch.Tensor) -> torch.Tensor: ...
+
+
+@dataclass
+class CostTerms:
+    """Per-candidate terms ``[N]`` of the recovery cost, and the imagined subgoals ``[N, K, D]``."""
+
+    novelty: torch.Tensor
+    goal: torch.Tensor
+    reach: torch.Tensor
+    prior: torch.Tensor
+    aggressive: torch.Tensor
+    subgoals: torch.Tensor
+
+    def total(self, cfg: RecoveryConfig) -> torch.Tensor:
+        return (cfg.weight_novelty * self.novelty + cfg.weight_goal * self.goal + cfg.weight_reach * self.reach
+                + cfg.weight_prior * self.prior + cfg.weight_aggressive * self.aggressive)
+
+    def weighted(self, cfg: RecoveryConfig, i: int) -> dict[str, float]:
+        return {"novelty": cfg.weight_novelty * float(self.novelty[i]),
+                "goal": cfg.weight_goal * float(self.goal[i]),
+                "reach": cfg.weight_reach * float(self.reach[i]),
+                "prior": cfg.weight_prior * float(self.prior[i]),
+                "aggressive": cfg.weight_aggressive * float(self.aggressive[i])}
+
+
+@torch.no_grad()
+def cost_terms(model: RecoveryModel, z_t: torch.Tensor, history: torch.Tensor, codes: torch.Tensor,
+               z_goal: torch.Tensor | None, cfg: RecoveryConfig, v_loc: float, use_novelty: bool = True
+               ) -> CostTerms:
+    """The cost terms of every candidate: ``codes [N, K, U]``, ``history [H, D]``, ``z_t [D]``."""
+    n, k, _ = codes.shape
+    subgoals = model.rollout(history[None].expand(n, -1, -1), codes)  # psi rolled out: [N, K, D]
+    d = subgoals.shape[-1]
+    z_k = subgoals[:, -1]
+    novelty = model.novelty(z_k) if use_novelty and cfg.weight_novelty > 0 else torch.zeros(n)
+    goal = ((z_k - z_goal) ** 2).sum(-1) if z_goal is not None and cfg.weight_goal > 0 else torch.zeros(n)
+    # V_k = V(z_{k-1}, z_k), with z_0 = z_t: one batch of N * K hops
+    previous = torch.cat([z_t.reshape(1, 1, d).expand(n, 1, d), subgoals[:, :-1]], 1)
+    flat_prev, flat_next = previous.reshape(-1, d), subgoals.reshape(-1, d)
+    v_k = model.value(flat_prev, flat_next).reshape(n, k)
+    reach = torch.clamp(v_loc - v_k, min=0).sum(1)
+    prior = -model.prior_log_prob(codes).sum(1)
+    if cfg.weight_aggressive > 0:
+        w = model.policy(flat_prev, flat_next)[:, 1].reshape(n, k)
+        dtheta = (w * cfg.subgoal_seconds).sum(1)
+        aggressive = torch.clamp(cfg.dtheta_min - dtheta.abs(), min=0)
+    else:
+        aggressive = torch.zeros(n)
+    return CostTerms(novelty, goal, reach, prior, aggressive, subgoals)
+
+
+def make_cost(model: RecoveryModel, z_t: torch.Tensor, history: torch.Tensor, z_goal: torch.Tensor | None,
+              cfg: RecoveryConfig, v_loc: float, use_novelty: bool = True
+              ) -> Callable[[torch.Tensor], torch.Tensor]:
+    """The batched cost the planner minimises: ``[N, K, U] -> [N]``."""
+
+    def cost(codes: torch.Tensor) -> torch.Tensor:
+        return cost_terms(model, z_t, history, codes, z_goal, cfg, v_loc, use_novelty).total(cfg)
+
+    return cost
+
+
+@dataclass
+class RecoveryStep:
+    action: torch.Tensor  # [2]
+    plan: Plan
+    subgoals: torch.Tensor  # [K, D] of the chosen plan
+    cost_terms: dict[str, float]
+    candidate_subgoals: torch.Tensor | None  # [N, K, D] of the last planner iteration, if asked for
+
+
+class Recovery:
+    """Plans over u with a planner component and returns the first action of the best plan."""
+
+    def __init__(self, model: RecoveryModel, planner: Any, cfg: RecoveryConfig, v_loc: float,
+                 use_novelty: bool = True, keep_candidates: bool = False) -> None:
+        self.model, self.planner, self.cfg = model, planner, cfg
+        self.v_loc, self.use_novelty = v_loc, use_novelty
+        self.keep_candidates = keep_candidates  # imagine every candidate's subgoals, for observers
+        self.generator = torch.Generator().manual_seed(cfg.seed)
+        self.warm: torch.Tensor | None = None
+
+    def reset(self) -> None:
+        self.warm = None
+        self.generator.manual_seed(self.cfg.seed)
+
+    @torch.no_grad()
+    def step(self, z_t: torch.Tensor, history: torch.Tensor, z_goal: torch.Tensor | None) -> RecoveryStep:
+        cost = make_cost(self.model, z_t, history, z_goal, self.cfg, self.v_loc, self.use_novelty)
+        plan = self.planner.plan(cost, self.cfg.horizon, self.model.code_dim, self.generator, self.warm)
+        terms = cost_terms(self.model, z_t, history, plan.codes[None], z_goal, self.cfg, self.v_loc,
+                           self.use_novelty)
+        subgoals = terms.subgoals[0]
+        action = self.model.policy(z_t[None], subgoals[:1])[0]
+        # warm start: the plan shifted by one step, the prior mean at the end
+        self.warm = torch.cat([plan.codes[1:], torch.zeros(1, plan.codes.shape[1])])
+        candidates = None
+        if self.keep_candidates:
+            n = len(plan.candidate_codes)
+            candidates = self.model.rollout(history[None].expand(n, -1, -1), plan.candidate_codes)
+        return RecoveryStep(action, plan, subgoals, terms.weighted(self.cfg, 0), candidates)

@@ -9,6 +9,7 @@ import time
 from typing import Any
 
 from scaleframe.commands.options import add_config_options, config_from_args
+from scaleframe.config import parse_value
 from scaleframe.data.collect import collect
 from scaleframe.data.writer import Trajectory
 from scaleframe.errors import ConfigError
@@ -22,6 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--workers", type=int, help="parallel worker processes (collect.workers)")
     parser.add_argument("--seed", type=int, help="seed of the collection (the config's seed)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--teleop", action="store_true",
+                        help="drive the world from the keyboard and record (worlds with teleoperation, "
+                             "e.g. scout-real); label lighting with --set collect.lighting=morning|afternoon")
     add_config_options(parser, kinds=("world",))
     parser.set_defaults(handler=run_collect)
 
@@ -38,6 +42,8 @@ def run_collect(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
         value = getattr(args, flag)
         if value is not None:
             args.set.append(f"{key}={value}")
+    if args.teleop:
+        return run_teleop(args, pm)
     config = config_from_args(args, pm)
     world_sel = config["world"]
     fields = world_sel.config.model_dump()
@@ -72,4 +78,28 @@ def run_collect(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
             bar.close()
     print(f"{args.out}: {counts['written']} trajectories written, {counts['already_there']} were already "
           f"there, {counts['planned']} planned ({time.time() - start:.0f} s)")
+    return 0
+
+
+def run_teleop(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    """``collect --teleop``: the world drives itself from the keyboard through its ``teleop`` method."""
+    # collect.lighting labels teleoperated trajectories only; the planned collection has no such field
+    lighting = None
+    for item in [s for s in args.set if s.partition("=")[0].strip() == "collect.lighting"]:
+        args.set.remove(item)
+        lighting = str(parse_value(item.partition("=")[2].strip()))
+    config = config_from_args(args, pm)
+    world = config.build("world")
+    try:
+        teleop = getattr(world, "teleop", None)
+        if not callable(teleop) or not hasattr(world, "dataset_attrs"):
+            raise ConfigError(f"world {config['world'].name!r} has no teleoperation; use scout-real")
+        attrs = {**world.dataset_attrs(), "collect_config": config.to_toml()}
+        counts = teleop(args.out, attrs, lighting=lighting)
+    finally:
+        close = getattr(world, "close", None)
+        if callable(close):
+            close()
+    print(f"{args.out}: {counts['written']} trajectories written ({counts['frames']} frames), "
+          f"{counts['already_there']} were already there")
     return 0

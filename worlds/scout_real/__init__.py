@@ -2,5 +2,6 @@
 
 Modules, in the order a frame travels: ``protocol`` (bytes), ``odometry`` (wheel distances to a
 pose), ``can_driver`` (threads, command mode, dead-man, faults), ``camera`` (frames), ``world``
-(the gymnasium World), ``config`` and ``plugin`` (the ``scout-real`` world component).
+(the gymnasium World), ``teleop`` (keyboard driving recorded into a dataset), ``config`` and
+``plugin`` (the ``scout-real`` world component).
 """

@@ -36,6 +36,11 @@ class ScoutRealConfig(ComponentConfig):
     track_width: float = Field(0.42, gt=0)
     tolerated_error_bits: int = Field(0, ge=0, le=0xFFFF)  # e.g. 0x0002 to drive on a battery warning
     log_path: Path | None = None  # JSON lines: every CAN frame sent and received
+    # recorded in a dataset's attributes: the lens's horizontal field of view (a D435's colour stream)
+    camera_fov_deg: float = Field(69.0, gt=0, lt=180)
+    # keyboard teleoperation: key presses from zero to the maximum, so a step is max / steps
+    teleop_linear_steps: int = Field(10, ge=1)
+    teleop_angular_steps: int = Field(5, ge=1)
 
     @model_validator(mode="after")
     def _step_fits_in_dead_man(self) -> ScoutRealConfig:

@@ -13,14 +13,18 @@ gets zero velocity from the driver's dead-man until it commands again.
 Safety: any exception inside ``reset`` or ``step`` (Ctrl-C, a camera that stops, a robot fault)
 first stops the robot — zero velocity, then no more motion frames — and then propagates; errors
 a user can act on come back with "the robot was stopped" appended. ``close`` does the same.
+
+Data: ``teleop`` drives the robot from the keyboard and records a dataset (``collect --teleop``,
+see ``teleop.py``); ``dataset_attrs`` are that dataset's root attributes.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
-from typing import Any, TypeVar
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TextIO, TypeVar
 
 import gymnasium as gym
 import numpy as np
@@ -30,6 +34,9 @@ from scaleframe_worlds.scout_real.can_driver import ScoutCanDriver
 from scaleframe_worlds.scout_real.config import ScoutRealConfig
 
 from scaleframe.errors import ScaleframeError
+
+if TYPE_CHECKING:
+    from scaleframe_worlds.scout_real.teleop import KeySource
 
 log = logging.getLogger("scaleframe.scout_real.world")
 
@@ -109,6 +116,24 @@ class ScoutRealWorld(gym.Env):
             self._driver.close()
         finally:
             self._camera.close()
+
+    # -- data collection by keyboard (``scaleframe collect --teleop``) ----------------------
+
+    def dataset_attrs(self) -> dict[str, Any]:
+        """Root attributes of a dataset recorded on the robot; it has no ground truth."""
+        config, n = self.config, self.config.image_size
+        return {"scenario": "scout-real", "world_seed": 0, "rate_hz": self.control_rate_hz,
+                "image_size": [n, n], "camera_fov_deg": config.camera_fov_deg,
+                "v_max": config.max_linear, "w_max": config.max_angular,
+                "ground_truth": False, "teleoperated": True}
+
+    def teleop(self, out: str | Path, attrs: Mapping[str, Any], *, lighting: str | None = None,
+               keys: KeySource | None = None, stream: TextIO | None = None) -> dict[str, int]:
+        """Drive from the keyboard and record trajectories into ``out`` (see ``teleop.py``);
+        ``attrs`` are the file's root attributes, e.g. :meth:`dataset_attrs` plus the config."""
+        from scaleframe_worlds.scout_real.teleop import teleop_session
+
+        return teleop_session(self, out, attrs, lighting=lighting, keys=keys, stream=stream)
 
     # -- inside the guard ------------------------------------------------------------------
 

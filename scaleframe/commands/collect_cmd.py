@@ -9,7 +9,6 @@ import time
 from typing import Any
 
 from scaleframe.commands.options import add_config_options, config_from_args
-from scaleframe.config import parse_value
 from scaleframe.data.collect import collect
 from scaleframe.data.writer import Trajectory
 from scaleframe.errors import ConfigError
@@ -83,12 +82,8 @@ def run_collect(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
 def run_teleop(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     """``collect --teleop``: the world drives itself from the keyboard through its ``teleop`` method."""
-    # collect.lighting labels teleoperated trajectories only; the planned collection has no such field
-    lighting = None
-    for item in [s for s in args.set if s.partition("=")[0].strip() == "collect.lighting"]:
-        args.set.remove(item)
-        lighting = str(parse_value(item.partition("=")[2].strip()))
     config = config_from_args(args, pm)
+    lighting = config.core.collect.lighting
     world = config.build("world")
     try:
         teleop = getattr(world, "teleop", None)

@@ -15,7 +15,7 @@ import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -54,6 +54,8 @@ class CollectConfig(BaseModel):
     collision_share: float = Field(0.1, ge=0, le=1,
                                    description="share of trajectories that end in a collision")
     workers: int = Field(1, ge=1)
+    # the label of teleoperated trajectories (a simulated collection alternates morning / afternoon)
+    lighting: Literal["morning", "afternoon"] | None = None
     behaviour: BehaviourConfig = BehaviourConfig()
 
 

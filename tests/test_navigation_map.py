@@ -1,0 +1,93 @@
+"""The topological map, localization and routes on hand-checkable inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from navigation_stubs import StubModel, frame_at
+from scaleframe.data import OfflineDataset
+from scaleframe.navigation.config import MapConfig, NavigationConfig
+from scaleframe.navigation.localization import Localizer, best_of
+from scaleframe.navigation.routing import route_field
+from scaleframe.navigation.topological_map import MapError, TopologicalMap, build_map, select_nodes
+
+
+def straight_and_turning_dataset() -> OfflineDataset:
+    # trajectory 0 drives 0.3 m per frame along x; trajectory 1 turns 0.2 rad per frame on the spot
+    t0 = np.c_[np.arange(13) * 0.3, np.zeros(13), np.zeros(13)]
+    t1 = np.c_[np.zeros(7), np.zeros(7), np.arange(7) * 0.2]
+    odom = np.vstack([t0, t1]).astype(np.float32)
+    # the stub encodes frame i of trajectory 0 at (x, 0) and trajectory 1 at (10, yaw)
+    rgb = np.stack([frame_at(x, 0) for x in t0[:, 0]] + [frame_at(10, 2 + yaw) for yaw in t1[:, 2]])
+    n = len(odom)
+    collisions = np.zeros(n, bool)
+    return OfflineDataset.from_arrays(rgb, [13, 7], np.zeros((n, 2), np.float32), collisions, odom,
+                                      ["morning", "afternoon"])
+
+
+def test_nodes_are_kept_every_metre_or_half_radian_of_odometry():
+    ds = straight_and_turning_dataset()
+    nodes = select_nodes(ds.odom, ds.traj_start, ds.traj_length, MapConfig())
+    # 0.3 m steps: kept at 0, 1.2 m (frame 4), 2.4 m (8), 3.6 m (12); 0.2 rad steps: every 3rd frame
+    assert nodes.tolist() == [0, 4, 8, 12, 13, 16, 19]
+
+
+def test_edges_follow_trajectories_and_value_and_routes_take_them(tmp_path):
+    ds = straight_and_turning_dataset()
+    tmap = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, prune_below=-15.0, candidates=6))
+    edges = {tuple(e) for e in tmap.edges.tolist()}
+    assert {(0, 1), (1, 2), (2, 3), (4, 5), (5, 6)} <= edges  # along each trajectory
+    # V = -2 * latent distance: nodes 1.2 apart give V = -2.4 >= -3 both ways; 2.4 apart do not
+    assert (1, 0) in edges and (0, 2) not in edges
+    assert not any(a < 4 <= b or b < 4 <= a for a, b in edges)  # the trajectories never meet in latent space
+    weights = dict(zip(map(tuple, tmap.edges.tolist()), tmap.weights.tolist(), strict=True))
+    assert weights[(0, 1)] == pytest.approx(2.4, abs=1e-5)
+
+    field = route_field(tmap, goal=3)
+    assert field.route(0) == [0, 1, 2, 3] and field.distance[0] == pytest.approx(3 * 2.4, abs=1e-4)
+    assert not field.reachable(5)
+
+    path = tmp_path / "map.h5"
+    tmap.save(path)
+    again = TopologicalMap.load(path)
+    assert np.array_equal(again.edges, tmap.edges) and torch.equal(again.latents, tmap.latents)
+    assert again.rgb is not None and again.rgb.shape == (7, 8, 8, 3)
+
+
+def test_bad_map_files_are_one_line_errors(tmp_path):
+    with pytest.raises(MapError, match="does not exist"):
+        TopologicalMap.load(tmp_path / "none.h5")
+    (tmp_path / "notes.h5").write_text("x")
+    with pytest.raises(MapError, match="not a map file"):
+        TopologicalMap.load(tmp_path / "notes.h5")
+
+
+def line_map(n: int = 20) -> TopologicalMap:
+    """Two trajectories of 10 nodes each; node i at latent (i, 0), both rows far apart in y."""
+    lat = torch.tensor([[float(i % 10), 0.0 if i < 10 else 50.0] for i in range(n)])
+    traj = np.array([0] * 10 + [1] * 10)
+    edges = np.array([[i, i + 1] for i in range(n - 1) if traj[i] == traj[i + 1]])
+    return TopologicalMap(lat, np.arange(n), traj, np.zeros((n, 3), np.float32), None, edges,
+                          np.ones(len(edges), np.float32))
+
+
+def test_best_of_maps_the_window_index_back_to_the_global_node_id():
+    candidates = np.array([13, 14, 15, 16, 17])
+    node, value = best_of(torch.tensor([-5.0, -4.0, -3.0, -0.5, -2.0]), candidates)
+    assert (node, value) == (16, -0.5)  # the 4th candidate is node 16, not node 3
+
+
+def test_window_localization_returns_global_ids_and_falls_back_to_global_search():
+    loc = Localizer(line_map(), StubModel(), NavigationConfig(window=2, v_loc=-10.0))
+    assert loc.window(15).tolist() == [13, 14, 15, 16, 17]
+    z = torch.tensor([6.0, 50.0])  # exactly node 16 (6th node of the second trajectory)
+    found = loc.localize(z, last=15)
+    assert (found.node, found.searched, found.lost) == (16, "window", False)
+    # the window around node 2 holds nothing near: the global search finds node 16 anyway
+    found = loc.localize(z, last=2)
+    assert (found.node, found.searched, found.lost) == (16, "global", False)
+    # far from every node: lost, and the best node is still reported
+    lost = loc.localize(torch.tensor([6.0, 25.0]), last=15)
+    assert lost.lost and lost.value < -10.0 and lost.searched == "global"

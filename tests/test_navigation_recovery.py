@@ -1,0 +1,103 @@
+"""Planners, the recovery cost and the navigator's decisions, on the stub model."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from navigation_stubs import StubModel, frame_at
+from scaleframe.navigation.config import NavigationConfig, RecoveryConfig
+from scaleframe.navigation.navigator import Navigator
+from scaleframe.navigation.recovery import Recovery, cost_terms
+from scaleframe.navigation.topological_map import TopologicalMap
+from scaleframe.plugins import load_plugins
+
+TARGET = torch.tensor([[1.0, -2.0], [0.5, 0.5], [-1.0, 0.0]])  # K = 3, U = 2
+
+
+def quadratic(codes: torch.Tensor) -> torch.Tensor:
+    return ((codes - TARGET) ** 2).sum(dim=(1, 2))
+
+
+@pytest.mark.parametrize("name", ["mppi", "cem", "random"])
+def test_each_planner_lowers_a_quadratic_cost_and_reports_its_candidates(name):
+    planner = load_plugins(autoload=False).build("planner", name)
+    plan = planner.plan(quadratic, horizon=3, code_dim=2, generator=torch.Generator().manual_seed(0))
+    start = float(quadratic(torch.zeros(1, 3, 2))[0])  # 7.5 at the prior mean
+    assert plan.codes.shape == (3, 2)
+    assert plan.cost == pytest.approx(float(quadratic(plan.codes[None])[0]), rel=1e-5)
+    assert plan.cost < (0.2 if name != "random" else 0.8) * start
+    assert plan.candidate_codes.ndim == 3 and plan.candidate_costs.shape == (len(plan.candidate_codes),)
+
+
+def test_planners_are_deterministic_for_a_seed():
+    planner = load_plugins(autoload=False).build("planner", "mppi")
+    a = planner.plan(quadratic, 3, 2, torch.Generator().manual_seed(4))
+    b = planner.plan(quadratic, 3, 2, torch.Generator().manual_seed(4))
+    assert torch.equal(a.codes, b.codes)
+
+
+def test_cost_hinges_are_zero_when_constraints_hold_and_likely_codes_are_cheaper():
+    model, cfg = StubModel(), RecoveryConfig(weight_aggressive=1.0, dtheta_min=0.25, subgoal_seconds=1.0)
+    z_t = torch.tensor([1.0, 1.0])
+    history = torch.stack([z_t, z_t])
+    small = torch.full((1, 4, 2), 0.1)  # hops of 0.05 * sqrt(2): V about -0.14 >= V_loc
+    huge = torch.full((1, 4, 2), 30.0)  # hops of 21 latent units: V = -42 per hop
+    t_small = cost_terms(model, z_t, history, small, None, cfg, v_loc=-10.0)
+    t_huge = cost_terms(model, z_t, history, huge, None, cfg, v_loc=-10.0)
+    assert float(t_small.reach[0]) == 0.0
+    assert float(t_huge.reach[0]) == pytest.approx(4 * (42.43 - 10.0), rel=1e-3)
+    assert float(t_small.prior[0]) < float(t_huge.prior[0])  # -log p(u) grows with ||u||
+    # novelty T(z_K) of the last subgoal: z_K = z_t + 0.5 * 4 * 0.1 = (1.2, 1.2)
+    assert float(t_small.novelty[0]) == pytest.approx(2 * 1.2**2, rel=1e-5)
+    # the policy turns toward (1.2, 1.2) - z at 0.05 rad/s per hop: |dtheta| < 0.25 costs the rest
+    assert float(t_small.aggressive[0]) == pytest.approx(0.25 - 4 * 0.05, abs=1e-5)
+    assert float(t_huge.aggressive[0]) == pytest.approx(0.0)
+
+
+def line_map() -> TopologicalMap:
+    lat = torch.tensor([[float(i), 0.0] for i in range(10)])
+    edges = np.array([[i, i + 1] for i in range(9)] + [[i + 1, i] for i in range(9)])
+    return TopologicalMap(lat, np.arange(10), np.zeros(10, np.int64), np.zeros((10, 3), np.float32), None,
+                          edges, np.full(len(edges), 2.0, np.float32))
+
+
+def navigator(recover: bool) -> Navigator:
+    model = StubModel()
+    planner = load_plugins(autoload=False).build("planner", "mppi")
+    recovery = Recovery(model, planner, RecoveryConfig(), v_loc=-10.0) if recover else None
+    nav = Navigator(model, line_map(), NavigationConfig(window=2, v_reached=-1.0), recovery)
+    nav.set_goal(frame_at(9, 0))
+    return nav
+
+
+def test_navigator_drives_toward_the_next_waypoint_on_the_route():
+    nav = navigator(recover=True)
+    d = nav.decide(frame_at(2, 0))
+    assert d.mode == "navigate" and d.localization.node == 2
+    assert d.route[:3] == (2, 3, 4) and d.waypoint == 3
+    assert d.action[0] > 0 and abs(d.action[1]) < 1e-6  # straight on toward (3, 0)
+
+
+def test_lost_robot_recovers_toward_familiar_latents_and_is_localized_again():
+    nav = navigator(recover=True)
+    nav.decide(frame_at(2, 0))
+    lost = nav.decide(frame_at(2, 9))  # 9 latent units off the map: V = -18 < V_loc
+    assert lost.mode == "recover" and lost.localization.lost and lost.recovery is not None
+    # anti-novelty pulls the imagined subgoal toward the origin: the action points back down
+    assert float(lost.recovery.subgoals[-1, 1]) < 9.0 and lost.action[1] < 0
+    back = nav.decide(frame_at(3, 1))
+    assert back.mode == "navigate" and back.recovered and back.localization.node == 3
+
+
+def test_without_recovery_a_lost_robot_takes_its_best_node_anyway():
+    nav = navigator(recover=False)
+    d = nav.decide(frame_at(5, 9))
+    assert d.localization.lost and d.mode == "navigate" and d.localization.node == 5
+
+
+def test_arrival_at_the_goal_node_stops_the_robot():
+    nav = navigator(recover=True)
+    d = nav.decide(frame_at(9, 0))
+    assert d.mode == "arrived" and not d.action.any()

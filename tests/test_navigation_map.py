@@ -91,3 +91,17 @@ def test_window_localization_returns_global_ids_and_falls_back_to_global_search(
     # far from every node: lost, and the best node is still reported
     lost = loc.localize(torch.tensor([6.0, 25.0]), last=15)
     assert lost.lost and lost.value < -10.0 and lost.searched == "global"
+
+
+def test_large_maps_prefilter_in_a_pca_projection_and_still_find_the_node():
+    gen = torch.Generator().manual_seed(0)
+    n = 25_000
+    # latents of low intrinsic dimension, as a trajectory's frames are
+    lat = torch.randn(n, 6, generator=gen) @ torch.randn(6, 32, generator=gen) * 3
+    tmap = TopologicalMap(lat, np.arange(n), np.zeros(n, np.int64), np.zeros((n, 3), np.float32), None,
+                          np.array([[0, 1]]), np.ones(1, np.float32))
+    loc = Localizer(tmap, StubModel(), NavigationConfig(exact_prefilter_below=20_000, prefilter_dims=8))
+    assert loc.basis is not None and loc.keys.shape == (n, 8)
+    for node in (7, 12_345, 24_999):
+        z = lat[node] + 0.01 * torch.randn(32, generator=gen)
+        assert loc.localize(z, None).node == node

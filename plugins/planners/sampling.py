@@ -17,11 +17,12 @@ from scaleframe.interfaces import CostFunction, Plan
 class MPPIConfig(ComponentConfig):
     """Model predictive path integral over u (the paper's planner).
 
-    The official code uses N 1024, 5 iterations with noise 1.0 / 0.5 / 0.2 / 0.1 / 0.1; three
-    iterations of 256 reach the same plans here at an eighth of the work (benchmarks/bench_deploy.py).
+    The official code uses N 1024 and 5 iterations with noise 1.0 / 0.5 / 0.2 / 0.1 / 0.1 (about
+    0.55 s a step on one core here); scaleframe's default, 3 iterations of 128 samples warm-started
+    from the previous step's plan, does a thirteenth of that work (benchmarks/bench_deploy.py).
     """
 
-    samples: int = Field(256, ge=2)
+    samples: int = Field(128, ge=2)
     iterations: int = Field(3, ge=1)
     noise: list[float] = Field(default_factory=lambda: [1.0, 0.5, 0.2], min_length=1)  # std per iteration
     temperature: float = Field(0.1, gt=0)

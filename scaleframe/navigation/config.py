@@ -27,6 +27,10 @@ class NavigationConfig(_Section):
     v_loc: float = -10.0  # lost when max_node V(z_t, z_node) < v_loc (the paper's V_loc)
     window: int = Field(6, ge=0)  # nodes either side of the last node, and its graph neighbours
     prefilter: int = Field(256, ge=1)  # global search: V re-ranks this many latent nearest nodes
+    # maps larger than this prefilter in a PCA projection of the latents (approximate, 4x less memory
+    # traffic); smaller ones use exact latent distances
+    exact_prefilter_below: int = Field(20_000, ge=1)
+    prefilter_dims: int = Field(32, ge=1)
     v_reached: float = -3.0  # a waypoint counts as reached when V(z_t, z_wp) >= v_reached
     lookahead: int = Field(3, ge=1)  # waypoint at most this many nodes ahead on the route
     v_arrive: float = -2.0  # arrived when at the goal node and V(z_t, z_g) >= v_arrive

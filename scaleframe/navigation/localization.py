@@ -2,8 +2,9 @@
 
 V(z_t, z_node) is evaluated in one batch over a window of candidate nodes around the last node
 (its neighbours by index and in the graph). When the best value in the window is below V_loc, a
-global search follows: the ``prefilter`` nodes nearest in latent space (exact, by matrix product)
-are re-ranked by V. The robot is lost when even the global best is below V_loc.
+global search follows: the ``prefilter`` nodes nearest in latent space (exact, by one matrix
+product; on very large maps in a PCA projection of the latents) are re-ranked by V. The robot is
+lost when even the global best is below V_loc.
 
 Candidates are always kept as **global node ids**: the index of the best candidate within the
 window is mapped back through the candidate array, never used as a node id itself (a classic bug
@@ -44,8 +45,19 @@ class Localizer:
     def __init__(self, tmap: TopologicalMap, model: ValueModel, config: NavigationConfig) -> None:
         self.map, self.model, self.config = tmap, model, config
         self.latents = tmap.latents.float().contiguous()
-        self.sq_norms = (self.latents**2).sum(1)
         self.neighbours = tmap.neighbours()
+        # the prefilter's space: the latents themselves, or their leading principal components
+        self.mean = torch.zeros(self.latents.shape[1])
+        self.basis: torch.Tensor | None = None
+        keys = self.latents
+        if tmap.num_nodes >= config.exact_prefilter_below and config.prefilter_dims < self.latents.shape[1]:
+            sample = self.latents[torch.randperm(tmap.num_nodes, generator=torch.Generator().manual_seed(0))[:20_000]]
+            self.mean = sample.mean(0)
+            _, _, vh = torch.linalg.svd(sample - self.mean, full_matrices=False)
+            self.basis = vh[: config.prefilter_dims].T.contiguous()
+            keys = (self.latents - self.mean) @ self.basis
+        self.keys = keys.contiguous()
+        self.sq_norms = (self.keys**2).sum(1)
 
     def window(self, last: int) -> np.ndarray:
         """Global ids of the nodes near ``last``: +-window by index on its trajectory, and graph neighbours."""
@@ -56,8 +68,9 @@ class Localizer:
 
     @torch.no_grad()
     def nearest(self, z: torch.Tensor, k: int) -> np.ndarray:
-        """Global ids of the k nodes nearest to z in latent space (squared L2, one matrix product)."""
-        d = self.sq_norms - 2.0 * (self.latents @ z.reshape(-1))
+        """Global ids of the k nodes nearest to z in the prefilter space (squared L2, one matrix product)."""
+        q = z.reshape(-1) if self.basis is None else (z.reshape(-1) - self.mean) @ self.basis
+        d = self.sq_norms - 2.0 * (self.keys @ q)
         k = min(k, self.map.num_nodes)
         return torch.topk(d, k, largest=False).indices.numpy()
 

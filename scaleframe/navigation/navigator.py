@@ -68,8 +68,15 @@ class Navigator:
         self.field = route_field(self.map, loc.node)
         return loc
 
-    def route_from(self, node: int) -> tuple[int, ...]:
-        return tuple(self.field.route(node)) if self.field is not None else (node,)
+    def route_from(self, node: int, limit: int = 50) -> tuple[int, ...]:
+        """The next ``limit`` nodes of the route from ``node`` (the whole route is never needed)."""
+        return tuple(self.field.route(node, limit)) if self.field is not None else (node,)
+
+    @torch.no_grad()
+    def planned_route(self, rgb: np.ndarray, limit: int = 50) -> tuple[int, ...]:
+        """The route from where ``rgb`` localizes (globally) to the goal node."""
+        loc = self.localizer.localize(self.model.encode(rgb[None])[0], None)
+        return self.route_from(loc.node, limit)
 
     @torch.no_grad()
     def decide(self, rgb: np.ndarray) -> Decision:
@@ -143,12 +150,12 @@ def run_trial(world: Any, navigator: Navigator, hook: Any, reset_options: dict[s
             raise ValueError("a trial needs a goal pose or a goal image")
         goal_rgb = world.render_at(goal_pose)
     navigator.reset()
-    goal_loc = navigator.set_goal(goal_rgb)
+    navigator.set_goal(goal_rgb)
     start_pose = _pose(info)
     hook.scaleframe_trial_start(event=TrialStart(
         trial_id, method, world_name, start_pose, None if goal_pose is None else tuple(goal_pose), goal_rgb,
         {k: v for k, v in reset_options.items() if k not in ("start", "goal")}, world, navigator.map,
-        navigator.route_from(goal_loc.node)))
+        navigator.planned_route(obs["rgb"], limit=100_000)))
 
     rate = float(getattr(world, "control_rate_hz", 5.0))
     no_progress_steps = int(math.ceil(cfg.no_progress_s * rate))

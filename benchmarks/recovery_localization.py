@@ -1,0 +1,96 @@
+"""Does recovery bring a robot started off the mapped paths back to a localized state?
+
+For each of ``--seeds`` fixed seeds the robot starts away from the paths (the world's
+``start_off_path``), facing a random way, with the goal of a sampled easy route. It drives for
+``--steps`` control steps with recovery and, from the same start, without (a method without
+recovery takes its best node anyway). Reported per mode: the share of starts localized (V >= V_loc)
+within the steps, the share whose localized node is truly near the robot (ground truth within
+``--near`` m: diagnostics only), the median step of the first localization, and collisions.
+
+    python benchmarks/recovery_localization.py --bundle bundles/garden --map maps/garden.h5 --seeds 20
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from scaleframe.config import load_config
+from scaleframe.deployment import build_navigator
+from scaleframe.plugins import load_plugins
+
+OUT = Path(__file__).parent / "results" / "recovery_localization.json"
+
+
+def trial(world, navigator, seed: int, steps: int, near_m: float) -> dict:
+    world.reset(seed=seed, options={"difficulty": "easy"})
+    goal = tuple(world.goal)
+    obs, info = world.reset(seed=seed, options={"start_off_path": True, "goal": goal})
+    navigator.reset()
+    navigator.set_goal(world.render_at(goal))
+    first, first_near, collided, lost_steps = None, None, False, 0
+    for t in range(steps):
+        d = navigator.decide(obs["rgb"])
+        if d.localization.lost:
+            lost_steps += 1
+        elif first is None:
+            first = t
+        if not d.localization.lost and first_near is None and navigator.map.gt_pose is not None:
+            node_xy = navigator.map.gt_pose[d.localization.node][:2]
+            if math.dist(node_xy, info["pose"][:2]) <= near_m:
+                first_near = t
+        obs, _, _, _, info = world.step(d.action)
+        if info["collision"]:
+            collided = True
+            break
+    return {"seed": seed, "localized_at": first, "correctly_localized_at": first_near, "collision": collided,
+            "lost_steps": lost_steps}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--bundle", required=True)
+    parser.add_argument("--map", required=True)
+    parser.add_argument("--world", default="garden")
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--first-seed", type=int, default=1000)
+    parser.add_argument("--steps", type=int, default=60)
+    parser.add_argument("--near", type=float, default=3.0)
+    parser.add_argument("--set", action="append", default=[])
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    pm = load_plugins()
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    results: dict[str, object] = {"bundle": args.bundle, "map": args.map, "world": args.world,
+                                  "steps": args.steps, "seeds": seeds}
+    for mode in ("recovery", "no_recovery"):
+        overrides = [*args.set, f"recovery.enabled={'true' if mode == 'recovery' else 'false'}"]
+        config = load_config(pm, overrides=overrides, selections={"world": args.world})
+        world = config.build("world")
+        navigator, _, _ = build_navigator(config, Path(args.bundle), Path(args.map), pm)
+        start = time.time()
+        rows = [trial(world, navigator, s, args.steps, args.near) for s in seeds]
+        world.close()
+        localized = [r["localized_at"] for r in rows if r["localized_at"] is not None]
+        correct = [r for r in rows if r["correctly_localized_at"] is not None]
+        results[mode] = {
+            "localized_share": len(localized) / len(rows),
+            "correctly_localized_share": len(correct) / len(rows),
+            "median_first_localized_step": float(np.median(localized)) if localized else None,
+            "collisions": sum(r["collision"] for r in rows),
+            "wall_s": round(time.time() - start, 1),
+            "trials": rows,
+        }
+        print(mode, {k: v for k, v in results[mode].items() if k != "trials"}, flush=True)  # type: ignore[union-attr]
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    OUT.write_text(json.dumps(results, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
 from navigation_stubs import StubModel, frame_at
+
 from scaleframe.navigation.config import NavigationConfig, RecoveryConfig
 from scaleframe.navigation.navigator import Navigator
 from scaleframe.navigation.recovery import Recovery, cost_terms

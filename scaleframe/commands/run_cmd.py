@@ -37,6 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, help="seed of the trial (start, goal, conditions)")
     parser.add_argument("--out", help="write the trajectory, decisions and outcome as JSON")
     parser.add_argument("--quiet", action="store_true", help="print only the outcome")
+    parser.add_argument("--viz", action="store_true", help="draw the run live in a browser (prints the URL)")
+    parser.add_argument("--viz-host", default="127.0.0.1", help="address the visualizer listens on")
+    parser.add_argument("--static-html", metavar="FILE.html", help="write the run as a self-contained page")
     add_config_options(parser)
     parser.set_defaults(handler=run_navigation)
 
@@ -52,6 +55,8 @@ def parse_pose(text: str, flag: str) -> tuple[float, float, float]:
 
 
 def read_goal_image(path: str, size: int) -> np.ndarray:
+    if not Path(path).is_file():
+        raise ConfigError(f"--goal-image {path}: no such file")
     bgr = cv2.imread(path, cv2.IMREAD_COLOR)
     if bgr is None:
         raise ConfigError(f"--goal-image {path}: not a readable image file")
@@ -73,6 +78,12 @@ def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int
     if args.seed is not None:
         args.set.append(f"seed={args.seed}")
     config = config_from_args(args, pm)
+    viz = None
+    if args.viz or args.static_html:  # registered before the navigator, so it keeps the candidates
+        from scaleframe.viz.visualizer import Visualizer
+
+        viz = Visualizer.start(serve=args.viz, host=args.viz_host, static_html=args.static_html)
+        pm.register(viz, name="visualizer")
     bundle_path, map_path = default_assets(args.bundle, args.map_path)
     world_sel = config["world"]
     world = config.build("world")
@@ -126,6 +137,8 @@ def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int
     print(f"outcome: {'success' if result.success else 'failure'} ({result.reason}), {summary['steps']} steps, "
           f"{result.distance_m:.1f} m, lost {result.time_lost_s:.1f} s, recoveries "
           f"{result.recoveries_succeeded}/{result.recoveries}")
+    if viz is not None:
+        viz.close(hold=True)
     return 0 if result.success else 1
 
 

@@ -1,0 +1,68 @@
+"""The whole command-line pipeline on a small world: collect, train (quick), map, run."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+WORLD = ["--world", "garden", "--set", "world.scale=0.25"]
+
+
+def cli(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    proc = subprocess.run([sys.executable, "-m", "scaleframe.cli", *args], capture_output=True, text=True,
+                          env=env, timeout=600)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"scaleframe {' '.join(args)} exited {proc.returncode}:\n{proc.stderr[-2000:]}")
+    return proc
+
+
+@pytest.fixture(scope="module")
+def assets(tmp_path_factory):
+    root = tmp_path_factory.mktemp("pipeline")
+    data, bundle, tmap = root / "data.h5", root / "bundle", root / "map.h5"
+    cli("collect", *WORLD, "--minutes", "2", "--out", str(data), "--quiet")
+    # the pipeline, not the model's quality, is under test here: a few hundred updates do
+    cli("train", "--dataset", str(data), "--out", str(bundle), "--preset", "quick", "--quiet",
+        "--set", "train.stage1_steps=60", "--set", "train.stage2_steps=300", "--set", "novelty.steps=100")
+    out = cli("map", "--dataset", str(data), "--bundle", str(bundle), "--out", str(tmap)).stdout
+    assert "nodes" in out and "edges" in out
+    return root, bundle, tmap
+
+
+def test_run_drives_a_trial_prints_what_happens_and_writes_the_trajectory(assets):
+    root, bundle, tmap = assets
+    out = root / "run.json"
+    proc = cli("run", *WORLD, "--bundle", str(bundle), "--map", str(tmap), "--difficulty", "easy", "--seed", "3",
+               "--max-steps", "40", "--out", str(out), check=False)
+    assert proc.returncode in (0, 1), proc.stderr
+    assert "m to go" in proc.stdout and "outcome:" in proc.stdout
+    run = json.loads(out.read_text())
+    assert run["outcome"]["steps"] == len(run["steps"]) or run["outcome"]["reason"] == "arrived_elsewhere"
+    step = run["steps"][0]
+    assert {"pose", "action", "node", "lost", "mode", "route", "plan"} <= set(step)
+    assert (proc.returncode == 0) == run["outcome"]["success"]
+
+
+def test_run_off_the_paths_without_recovery_and_with_another_planner(assets):
+    _, bundle, tmap = assets
+    for extra in (["--no-recovery"], ["--planner", "cem", "--novelty", "ensemble"]):
+        proc = cli("run", *WORLD, "--bundle", str(bundle), "--map", str(tmap), "--start-off-path", "--seed", "4",
+                   "--max-steps", "15", "--quiet", *extra, check=False)
+        assert proc.returncode in (0, 1), proc.stderr
+        assert proc.stdout.startswith("outcome:")
+
+
+def test_run_refuses_bad_inputs_in_one_line(assets):
+    _, bundle, tmap = assets
+    for args, needle in ((["--start", "1,x"], "--start '1,x'"), (["--goal-image", "missing.png"], "missing.png"),
+                         (["--set", "world.image_size=32"], "image_size")):
+        proc = cli("run", *WORLD, "--bundle", str(bundle), "--map", str(tmap), *args, check=False)
+        assert proc.returncode == 2, (args, proc.stderr)
+        assert len(proc.stderr.strip().splitlines()) == 1 and needle in proc.stderr

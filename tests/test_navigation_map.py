@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
 from navigation_stubs import StubModel, frame_at
+
 from scaleframe.data import OfflineDataset
 from scaleframe.navigation.config import MapConfig, NavigationConfig
 from scaleframe.navigation.localization import Localizer, best_of

@@ -34,7 +34,8 @@ class MethodConfig(ComponentConfig):
 
     components: dict[str, str] = {}
     overrides: dict[str, dict[str, Any]] = {}
-    recovery: bool = True
+    recovery: bool = True  # recover when lost (Algorithm 2); without, take the best node anyway
+    novelty_cost: bool = True  # the recovery cost includes the novelty term (off: the w/o RND ablations)
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from scaleframe.components import KINDS, ComponentInfo, MethodConfig
 from scaleframe.data.collect import CollectConfig
 from scaleframe.errors import ConfigError, PluginError
+from scaleframe.evaluation.config import EvalConfig
 from scaleframe.navigation.config import MapConfig, NavigationConfig, RecoveryConfig
 from scaleframe.plugins import ScaleframePluginManager
 from scaleframe.training.config import TrainConfig
@@ -62,6 +63,7 @@ class CoreConfig(BaseModel):
     map: MapConfig = MapConfig()  # [map]: building the topological map
     navigation: NavigationConfig = NavigationConfig()  # [navigation]: localization and driving
     recovery: RecoveryConfig = RecoveryConfig()  # [recovery]: the cost and horizon of Algorithm 2
+    eval: EvalConfig = EvalConfig()  # [eval]: the fixed trials of scaleframe eval / ablate
 
 
 @dataclass(frozen=True)

@@ -54,11 +54,11 @@ def build_navigator(config: Config, bundle_path: Path, map_path: Path, pm: Scale
         raise ConfigError(f"map {map_path} holds {tmap.latents.shape[1]}-d latents but the bundle makes "
                           f"{bundle.latent_dim}-d ones; build the map with this bundle (scaleframe map)")
     swap_novelty(bundle, config, tmap)
-    method_recovers = config["method"].config.recovery if "method" in config else True
+    method = config["method"].config if "method" in config else None
     recovery = None
-    if config.core.recovery.enabled and method_recovers:
+    if config.core.recovery.enabled and (method is None or method.recovery):
         planner = config.build("planner")
         keep = bool(pm.hook.scaleframe_plan_chosen.get_hookimpls())
         recovery = Recovery(bundle, planner, config.core.recovery, config.core.navigation.v_loc,
-                            keep_candidates=keep)
+                            use_novelty=method is None or method.novelty_cost, keep_candidates=keep)
     return Navigator(bundle, tmap, config.core.navigation, recovery), bundle, tmap

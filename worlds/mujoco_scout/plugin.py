@@ -6,6 +6,7 @@ loaded when a world is built.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 from scaleframe_worlds.mujoco_scout.config import ScoutWorldConfig
@@ -38,6 +39,19 @@ class ScoutWorldFactory:
 
         layout = make_layout(self.scenario, config.scale, config.world_seed)
         return TopDownMap(layout, px_per_m).image()
+
+    def top_down_trajectories(self, config: ScoutWorldConfig, trajectories: Sequence[Sequence[Sequence[float]]],
+                              colors: Sequence[tuple[int, int, int]], px_per_m: float | None = None) -> Any:
+        """The top-down picture (BGR) with each trajectory (poses x, y[, yaw]) drawn in its BGR colour."""
+        from scaleframe_worlds.mujoco_scout.layout import make_layout
+        from scaleframe_worlds.mujoco_scout.topdown import TopDownMap
+
+        view = TopDownMap(make_layout(self.scenario, config.scale, config.world_seed), px_per_m)
+        img = view.image()
+        for poses, color in zip(trajectories, colors, strict=True):
+            if len(poses) > 1:
+                view.draw_trajectory(img, poses, color)
+        return img
 
 
 @hookimpl

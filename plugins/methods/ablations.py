@@ -1,0 +1,64 @@
+"""SCALE without recovery and the ablations of the paper's Table II, as methods.
+
+Each is SCALE with one part taken away: no recovery at all (``scale-norecovery``; ``scale-no-affordance``
+imagines nothing, which is the same loop), no GRU over the history (the ``cvae`` affordance), or no
+novelty term in the recovery cost. A method without recovery, when lost, takes its best node anyway
+and follows the route from there, as ReViND and ViNG do.
+"""
+
+from __future__ import annotations
+
+from scaleframe_plugins.methods.plugin import ScaleMethodConfig
+
+from scaleframe.components import Component
+from scaleframe.hookspecs import hookimpl
+
+_NO_GRU = {"encoder": "vqvae", "value": "iql", "affordance": "cvae", "novelty": "rnd", "planner": "mppi"}
+
+
+class NoRecoveryConfig(ScaleMethodConfig):
+    """SCALE w/o recovery: the same networks, lost means best node anyway."""
+
+    recovery: bool = False
+
+
+class NoAffordanceConfig(ScaleMethodConfig):
+    """w/o affordance: no imagined trajectories, hence no recovery (Table II, last row)."""
+
+    recovery: bool = False
+
+
+class NoRnnNoRndConfig(ScaleMethodConfig):
+    """w/o RNN and RND: the affordance sees only the current latent; the cost has no novelty term."""
+
+    components: dict[str, str] = _NO_GRU
+    novelty_cost: bool = False
+
+
+class NoRndConfig(ScaleMethodConfig):
+    """w/o RND: the GRU affordance, but a recovery cost without the novelty term."""
+
+    novelty_cost: bool = False
+
+
+class NoRnnConfig(ScaleMethodConfig):
+    """w/o RNN: the affordance sees only the current latent; the cost keeps the novelty term."""
+
+    components: dict[str, str] = _NO_GRU
+
+
+def _composition(config: ScaleMethodConfig) -> ScaleMethodConfig:
+    return config
+
+
+@hookimpl
+def scaleframe_components() -> list[Component]:
+    return [
+        Component("method", "scale-norecovery", NoRecoveryConfig, _composition, "SCALE without recovery"),
+        Component("method", "scale-no-affordance", NoAffordanceConfig, _composition,
+                  "ablation: no imagined trajectories (no recovery)"),
+        Component("method", "scale-no-rnn-rnd", NoRnnNoRndConfig, _composition,
+                  "ablation: affordance without GRU, cost without novelty"),
+        Component("method", "scale-no-rnd", NoRndConfig, _composition, "ablation: cost without novelty"),
+        Component("method", "scale-no-rnn", NoRnnConfig, _composition, "ablation: affordance without GRU"),
+    ]

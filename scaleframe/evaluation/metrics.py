@@ -1,0 +1,96 @@
+"""Metrics of the paper's tables: success, distance until intervention, SPL, and paired intervals.
+
+- success: within the success radius of the goal pose with no intervention;
+- distance until intervention: metres driven until the first intervention (collision, no progress,
+  leaving the world, time limit), or the whole trial's distance when it succeeded;
+- SPL = S * l / max(p, l), l the geodesic route length, p the path driven (Anderson et al.);
+- Wilson score intervals for success rates; a paired bootstrap over the trials two methods share
+  for the difference in success and the ratio of mean distances until intervention.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from typing import Any
+
+import numpy as np
+
+INTERVENTIONS = ("collision", "no_progress", "left_world", "time_limit", "arrived_elsewhere")
+
+
+def spl(success: bool, route_length_m: float, driven_m: float) -> float:
+    return float(success) * route_length_m / max(driven_m, route_length_m, 1e-9)
+
+
+def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a success rate."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def summarize(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per method: success rate, mean distance until intervention, SPL, counts per cell."""
+    by_method: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        by_method[r["method"]].append(r)
+    out = {}
+    for method, rs in sorted(by_method.items()):
+        cells: dict[str, dict[str, int]] = defaultdict(lambda: {"success": 0, "trials": 0})
+        for r in rs:
+            cell = cells[f"{r['scenario']}/{r['difficulty']}"]
+            cell["trials"] += 1
+            cell["success"] += int(r["success"])
+        out[method] = {
+            "success_rate": float(np.mean([r["success"] for r in rs])),
+            "distance_until_intervention_m": float(np.mean([r["distance_until_intervention_m"] for r in rs])),
+            "spl": float(np.mean([r["spl"] for r in rs])),
+            "trials": len(rs),
+            "cells": dict(sorted(cells.items())),
+            "time_lost_s": float(np.mean([r.get("time_lost_s", 0.0) for r in rs])),
+            "recoveries": int(sum(r.get("recoveries", 0) for r in rs)),
+            "recoveries_succeeded": int(sum(r.get("recoveries_succeeded", 0) for r in rs)),
+        }
+    return out
+
+
+def paired(rows: list[dict[str, Any]], a: str, b: str, resamples: int, seed: int = 0) -> dict[str, Any] | None:
+    """Method a against b over their shared trials: success difference and distance ratio, with
+    paired bootstrap 95 % intervals (trials resampled together for both methods)."""
+    ra = {r["trial_id"]: r for r in rows if r["method"] == a}
+    rb = {r["trial_id"]: r for r in rows if r["method"] == b}
+    shared = sorted(set(ra) & set(rb))
+    if not shared:
+        return None
+    sa = np.array([float(ra[t]["success"]) for t in shared])
+    sb = np.array([float(rb[t]["success"]) for t in shared])
+    da = np.array([ra[t]["distance_until_intervention_m"] for t in shared])
+    db = np.array([rb[t]["distance_until_intervention_m"] for t in shared])
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(shared), (resamples, len(shared)))
+    diff = (sa[idx] - sb[idx]).mean(1)
+    ratio = da[idx].mean(1) / np.maximum(db[idx].mean(1), 1e-9)
+
+    def interval(point: float, samples: np.ndarray) -> dict[str, float]:
+        lo, hi = np.percentile(samples, [2.5, 97.5])
+        return {"mean": float(point), "lo": float(lo), "hi": float(hi)}
+
+    return {"trials": len(shared),
+            "success_diff": interval(float((sa - sb).mean()), diff),
+            "distance_ratio": interval(float(da.mean() / max(db.mean(), 1e-9)), ratio)}
+
+
+def paired_all(rows: list[dict[str, Any]], resamples: int, seed: int = 0) -> dict[str, Any]:
+    methods = sorted({r["method"] for r in rows})
+    out = {}
+    for a in methods:
+        for b in methods:
+            if a != b:
+                result = paired(rows, a, b, resamples, seed)
+                if result is not None:
+                    out[f"{a}__vs__{b}"] = result
+    return out

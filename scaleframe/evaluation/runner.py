@@ -1,0 +1,192 @@
+"""Running trials for methods, in this process, in worker processes, or as Ray tasks.
+
+A worker keeps one world per scenario and one navigator per (method, scenario), so a worker
+builds each once. Every trial is deterministic from its spec (world reset seed, recovery planner
+seed), so any executor and any number of workers give the same rows; rows carry no wall-clock
+time (that goes to ``timing``) and the results file is written sorted at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from scaleframe.evaluation.metrics import spl
+from scaleframe.evaluation.trials import TrialSpec
+
+
+@dataclass(frozen=True)
+class Task:
+    """One trial for one method, with everything a fresh process needs to run it."""
+
+    method: str
+    spec: TrialSpec
+    bundle: str
+    map: str
+    overrides: tuple[str, ...]  # --set items of the evaluation (world scale, recovery weights, ...)
+    disabled: tuple[str, ...] = ()
+
+    @property
+    def key(self) -> tuple[str, str]:
+        return self.method, self.spec.trial_id
+
+
+class TrialRunner:
+    """Runs tasks; caches worlds and navigators between them."""
+
+    def __init__(self, disabled: tuple[str, ...] = ()) -> None:
+        from scaleframe.plugins import load_plugins
+
+        self.pm = load_plugins(disabled=disabled)
+        self.worlds: dict[tuple[str, tuple[str, ...]], Any] = {}
+        self.navigators: dict[tuple[str, str, str, str, tuple[str, ...]], Any] = {}
+
+    def _config(self, task: Task) -> Any:
+        from scaleframe.config import load_config
+
+        return load_config(self.pm, overrides=list(task.overrides),
+                           selections={"method": task.method, "world": task.spec.scenario})
+
+    def run(self, task: Task) -> tuple[dict[str, Any], float]:
+        from scaleframe.deployment import build_navigator
+        from scaleframe.navigation.navigator import run_trial
+
+        config = self._config(task)
+        wkey = (task.spec.scenario, task.overrides)
+        if wkey not in self.worlds:
+            self.worlds[wkey] = config.build("world")
+        world = self.worlds[wkey]
+        nkey = (task.method, task.spec.scenario, task.bundle, task.map, task.overrides)
+        if nkey not in self.navigators:
+            self.navigators[nkey] = build_navigator(config, Path(task.bundle), Path(task.map), self.pm)[0]
+        navigator = self.navigators[nkey]
+        navigator.config = config.core.navigation.model_copy(update={"max_steps": task.spec.max_steps})
+        started = time.time()
+        result = run_trial(world, navigator, self.pm.hook, task.spec.reset_options(), task.spec.seed,
+                           trial_id=task.spec.trial_id, method=task.method, world_name=task.spec.scenario)
+        return trial_row(task, result), time.time() - started
+
+
+def trial_row(task: Task, result: Any) -> dict[str, Any]:
+    spec = task.spec
+    poses = [r["pose"] for r in result.records if r["pose"] is not None]
+    return {
+        "method": task.method, "trial_id": spec.trial_id, "scenario": spec.scenario,
+        "difficulty": spec.difficulty, "condition": spec.condition, "seed": spec.seed,
+        "route_length_m": round(spec.route_length_m, 3),
+        "success": bool(result.success), "reason": result.reason, "steps": result.steps,
+        "distance_m": round(result.distance_m, 3),
+        # until the first intervention: a trial ends at its first intervention, so it is the trial's distance
+        "distance_until_intervention_m": round(result.distance_m, 3),
+        "spl": round(spl(result.success, spec.route_length_m, result.distance_m), 4),
+        "time_lost_s": round(result.time_lost_s, 2), "recoveries": result.recoveries,
+        "recoveries_succeeded": result.recoveries_succeeded,
+        "final_distance_m": None if result.final_distance_m is None else round(result.final_distance_m, 3),
+        "path": [[round(p[0], 2), round(p[1], 2)] for p in poses[::5]],
+    }
+
+
+# -- results file ----------------------------------------------------------------------------
+
+
+def read_rows(path: Path) -> list[dict[str, Any]]:
+    """Rows of a results file; an interrupted last line is dropped (it is rerun)."""
+    if not path.is_file():
+        return []
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            break  # a line cut by a kill: everything before it is whole
+    return rows
+
+
+def append_row(path: Path, row: dict[str, Any]) -> None:
+    with open(path, "a") as f:
+        f.write(json.dumps(row, sort_keys=True) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def write_sorted(path: Path, rows: list[dict[str, Any]]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    rows = sorted(rows, key=lambda r: (r["method"], r["trial_id"]))
+    tmp.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in rows))
+    tmp.replace(path)
+
+
+# -- executors ---------------------------------------------------------------------------------
+
+_runner: TrialRunner | None = None
+
+
+def _init(disabled: tuple[str, ...]) -> None:
+    global _runner
+    import torch
+
+    torch.set_num_threads(1)
+    _runner = TrialRunner(disabled)
+
+
+def _work(task: Task) -> tuple[dict[str, Any], float]:
+    assert _runner is not None
+    return _runner.run(task)
+
+
+def run_local(tasks: list[Task], workers: int) -> Iterator[tuple[dict[str, Any], float]]:
+    disabled = tasks[0].disabled if tasks else ()
+    if workers <= 1 or len(tasks) <= 1:
+        _init(disabled)
+        for task in tasks:
+            yield _work(task)
+        return
+    with mp.get_context("spawn").Pool(min(workers, len(tasks)), _init, (disabled,)) as pool:
+        yield from pool.imap_unordered(_work, tasks)
+
+
+def run_ray(tasks: list[Task], workers: int, address: str | None = None
+            ) -> Iterator[tuple[dict[str, Any], float]]:
+    from scaleframe.errors import ConfigError
+
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError("--executor ray needs Ray: pip install 'scaleframe[ray]'") from None
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+        else:
+            ray.init(num_cpus=max(1, workers), ignore_reinit_error=True, log_to_driver=False,
+                     include_dashboard=False)
+
+    @ray.remote(num_cpus=1)
+    class RayWorker:  # an actor keeps its worlds and navigators between trials, as a local worker does
+        def __init__(self, disabled: tuple[str, ...]) -> None:
+            _init(disabled)
+
+        def run(self, task: Task) -> tuple[dict[str, Any], float]:
+            return _work(task)
+
+    disabled = tasks[0].disabled if tasks else ()
+    actors = [RayWorker.remote(disabled) for _ in range(max(1, min(workers, len(tasks))))]
+    pending = {actors[i % len(actors)].run.remote(t): t for i, t in enumerate(tasks)}
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1)
+        for ref in done:
+            pending.pop(ref)
+            yield ray.get(ref)
+
+
+def execute(tasks: Iterable[Task], executor: str, workers: int, address: str | None,
+            on_row: Callable[[dict[str, Any], float], None]) -> None:
+    tasks = list(tasks)
+    stream = run_ray(tasks, workers, address) if executor == "ray" else run_local(tasks, workers)
+    for row, seconds in stream:
+        on_row(row, seconds)

@@ -1,0 +1,115 @@
+"""Trials fixed by a seed: every method meets the same starts, goals and conditions.
+
+Per scenario and difficulty, ``trials`` trials: a start and goal on the paths whose route length
+lies in the difficulty band (scaled with the world), wheel slip always on, and in fixed shares of
+the trials one challenge each: a lighting preset the data never saw, novel obstacles on the route,
+or a start off the mapped paths beside the route's start ("active initialization").
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from scaleframe.evaluation.config import EvalConfig
+
+CONDITIONS = ("nominal", "unseen_lighting", "obstacles", "active_init")
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    trial_id: str  # "<scenario>/<difficulty>/<index>"
+    scenario: str
+    difficulty: str
+    index: int
+    seed: int
+    condition: str
+    start: tuple[float, float, float]
+    goal: tuple[float, float, float]
+    route_length_m: float
+    lighting: str | None  # None: the world's own default
+    slip: float
+    obstacles: int
+    max_steps: int
+
+    def reset_options(self) -> dict[str, Any]:
+        options: dict[str, Any] = {"start": self.start, "goal": self.goal, "slip": self.slip}
+        if self.lighting is not None:
+            options["lighting"] = self.lighting
+        if self.obstacles:
+            options["obstacles"] = self.obstacles
+        return options
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrialSpec:
+        return cls(**{**d, "start": tuple(d["start"]), "goal": tuple(d["goal"])})
+
+
+def condition_schedule(n: int, cfg: EvalConfig, rng: np.random.Generator) -> list[str]:
+    """Exactly round(share * n) trials of each challenge, the rest nominal, in a seeded order."""
+    counts = [round(cfg.share_unseen_lighting * n), round(cfg.share_obstacles * n), round(cfg.share_active_init * n)]
+    while sum(counts) > n:
+        counts[int(np.argmax(counts))] -= 1
+    schedule = (["unseen_lighting"] * counts[0] + ["obstacles"] * counts[1] + ["active_init"] * counts[2])
+    schedule += ["nominal"] * (n - len(schedule))
+    return [schedule[i] for i in rng.permutation(n)]
+
+
+def _beside(world: Any, start: tuple[float, float, float], lo: float, hi: float, rng: np.random.Generator
+            ) -> tuple[float, float, float]:
+    """A free pose off the paths, ``lo``-``hi`` m from ``start``, facing a random way."""
+    grid = world.grid
+    rows, cols = np.nonzero(grid.free & ~grid.paths)
+    xy = grid.to_world(rows, cols)
+    d = np.hypot(*(xy - np.asarray(start[:2])).T)
+    ok = np.flatnonzero((d >= lo) & (d <= hi))
+    if len(ok) == 0:  # a cramped scenario: the nearest off-path free cell
+        ok = np.array([int(np.argmin(np.where(d >= 1.0, d, np.inf)))])
+    x, y = xy[int(rng.choice(ok))]
+    return float(x), float(y), float(rng.uniform(-math.pi, math.pi))
+
+
+def make_trials(world: Any, scenario: str, cfg: EvalConfig, difficulty: str, rate_hz: float = 5.0
+                ) -> list[TrialSpec]:
+    """The fixed trials of one scenario and difficulty.
+
+    ``world`` samples the routes: ``reset(seed, options={"difficulty": d})`` must leave the sampled
+    route in ``world.route`` (start, goal, length), as the simulated Scout world does.
+    """
+    base = [cfg.seed, CONDITIONS_SEED, _stable(scenario), _stable(difficulty)]
+    schedule = condition_schedule(cfg.trials, cfg, np.random.default_rng(base))
+    trials = []
+    for i, condition in enumerate(schedule):
+        seed = int(np.random.default_rng([*base, i]).integers(0, 2**31 - 1))
+        rng = np.random.default_rng([seed, 1])
+        world.reset(seed=seed, options={"difficulty": difficulty})
+        route = getattr(world, "route", None)
+        if route is None:
+            raise ValueError(f"world {scenario!r} did not sample a route; it cannot run the evaluation")
+        start, goal, length = tuple(route.start), tuple(route.goal), float(route.length)
+        lighting, obstacles = None, 0
+        if condition == "unseen_lighting":
+            lighting = str(rng.choice(cfg.unseen_lighting))
+        elif condition == "obstacles":
+            obstacles = cfg.obstacles
+        elif condition == "active_init":
+            start = _beside(world, start, *cfg.active_init_offset_m, rng)
+        max_steps = int(math.ceil((cfg.time_per_metre_s * length + cfg.time_slack_s) * rate_hz))
+        trials.append(TrialSpec(f"{scenario}/{difficulty}/{i:02d}", scenario, difficulty, i, seed, condition,
+                                start, goal, length, lighting, cfg.slip, obstacles, max_steps))
+    return trials
+
+
+CONDITIONS_SEED = 0x7E57
+
+
+def _stable(name: str) -> int:
+    """A number for a name that does not change between runs (unlike ``hash``)."""
+    return zlib.crc32(name.encode()) % (2**31)

@@ -15,3 +15,6 @@ COMMANDS.append(train_cmd.register)
 from scaleframe.commands import diagnose_cmd  # noqa: E402
 
 COMMANDS.append(diagnose_cmd.register)
+from scaleframe.commands import viz_cmd  # noqa: E402
+
+COMMANDS.append(viz_cmd.register)

@@ -1,4 +1,4 @@
-"""A small synthetic trial to see the visualizer without a trained bundle (``scaleframe viz demo``).
+"""A small synthetic trial to see the visualizer without a trained bundle (tests, benchmark).
 
 The real MuJoCo world, a short map laid along one of its routes, and a stand-in model that
 reads the simulator's ground truth instead of learning: the latent of a frame is the robot's

@@ -66,3 +66,37 @@ def test_run_refuses_bad_inputs_in_one_line(assets):
         proc = cli("run", *WORLD, "--bundle", str(bundle), "--map", str(tmap), *args, check=False)
         assert proc.returncode == 2, (args, proc.stderr)
         assert len(proc.stderr.strip().splitlines()) == 1 and needle in proc.stderr
+
+
+def test_eval_killed_and_resumed_runs_every_trial_exactly_once(assets):
+    import signal
+    import time
+
+    root, bundle, tmap = assets
+    out = root / "eval"
+    args = ["eval", "--methods", "scale,scale-norecovery", "--scenarios", "garden", "--trials", "2",
+            "--set", "world.scale=0.25", "--set", 'eval.difficulties=["easy"]', "--set", "eval.time_per_metre_s=1.0",
+            "--bundle", str(bundle), "--map", str(tmap), "--out", str(out)]
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    proc = subprocess.Popen([sys.executable, "-m", "scaleframe.cli", *args], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    results = out / "trials.jsonl"
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if results.is_file() and results.read_text().count("\n") >= 1:
+            break
+        time.sleep(0.2)
+    assert proc.poll() is None, "the evaluation ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert cli(*args, check=False).returncode == 2  # an existing run is not overwritten without --resume
+    cli(*args, "--resume", "--quiet")
+    rows = [json.loads(line) for line in results.read_text().splitlines()]
+    keys = [(r["method"], r["trial_id"]) for r in rows]
+    assert sorted(keys) == sorted({(m, f"garden/easy/{i:02d}") for m in ("scale", "scale-norecovery")
+                                   for i in range(2)})
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["methods"]) == {"scale", "scale-norecovery"}
+    assert {"success_diff", "distance_ratio"} <= set(summary["paired"]["scale__vs__scale-norecovery"])
+    assert (out / "table.md").read_text().startswith("# Table I")
+    assert (out / "success_by_difficulty.png").is_file() and (out / "trajectories_garden.png").is_file()

@@ -1,0 +1,71 @@
+"""Evaluation: fixed trials, metrics and the paired comparison, on values checkable by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scaleframe.evaluation.config import EvalConfig
+from scaleframe.evaluation.metrics import paired, spl, summarize, wilson
+from scaleframe.evaluation.report import table_markdown
+from scaleframe.evaluation.trials import condition_schedule, make_trials
+
+
+def test_wilson_interval_and_spl_match_hand_computed_values():
+    lo, hi = wilson(5, 10)
+    assert lo == pytest.approx(0.2366, abs=1e-3) and hi == pytest.approx(0.7634, abs=1e-3)
+    assert wilson(0, 10)[0] == 0.0 and wilson(10, 10)[1] == 1.0
+    assert spl(True, 20.0, 25.0) == pytest.approx(0.8) and spl(True, 20.0, 15.0) == 1.0
+    assert spl(False, 20.0, 20.0) == 0.0
+
+
+def rows(method: str, successes: list[bool], distances: list[float]) -> list[dict]:
+    return [{"method": method, "trial_id": f"garden/easy/{i:02d}", "scenario": "garden", "difficulty": "easy",
+             "success": s, "distance_until_intervention_m": d, "spl": float(s)}
+            for i, (s, d) in enumerate(zip(successes, distances, strict=True))]
+
+
+def test_paired_comparison_uses_shared_trials_and_brackets_the_point_estimate():
+    a = rows("a", [True, True, True, False, True, True], [30, 40, 35, 10, 50, 45])
+    b = rows("b", [False, True, False, False, True, False], [10, 40, 12, 8, 50, 20])
+    result = paired(a + b, "a", "b", resamples=2000, seed=0)
+    assert result is not None and result["trials"] == 6
+    diff = result["success_diff"]
+    assert diff["mean"] == pytest.approx(3 / 6)
+    assert diff["lo"] <= diff["mean"] <= diff["hi"] and diff["lo"] > 0
+    ratio = result["distance_ratio"]
+    assert ratio["mean"] == pytest.approx(210 / 140) and ratio["lo"] > 1.0
+    assert paired(a + b, "a", "b", 2000, 0) == result  # seeded
+    summary = summarize(a + b)
+    assert summary["a"]["success_rate"] == pytest.approx(5 / 6)
+    assert summary["a"]["cells"]["garden/easy"] == {"success": 5, "trials": 6}
+    table = table_markdown(summary, ["a", "b"], ["garden"], ["easy"], "T")
+    assert "| a | 5/6 | 0.83 | 35.0 | 0.83 |" in table
+
+
+def test_condition_schedule_has_exact_shares_in_a_seeded_order():
+    cfg = EvalConfig(share_unseen_lighting=0.2, share_obstacles=0.2, share_active_init=0.2)
+    s = condition_schedule(10, cfg, np.random.default_rng(0))
+    assert sorted(s) == sorted(["unseen_lighting"] * 2 + ["obstacles"] * 2 + ["active_init"] * 2 + ["nominal"] * 4)
+    assert s == condition_schedule(10, cfg, np.random.default_rng(0))
+
+
+@pytest.mark.slow
+def test_trials_are_fixed_by_the_seed_and_carry_their_conditions():
+    from scaleframe_worlds.mujoco_scout.env import ScoutMiniEnv
+
+    world = ScoutMiniEnv("garden", scale=0.3)
+    cfg = EvalConfig(trials=5, share_unseen_lighting=0.2, share_obstacles=0.2, share_active_init=0.2)
+    trials = make_trials(world, "garden", cfg, "easy")
+    assert trials == make_trials(world, "garden", cfg, "easy")
+    assert trials != make_trials(world, "garden", cfg.model_copy(update={"seed": 1}), "easy")
+    lo, hi = 10 * 0.3, 50 * 0.3
+    by = {t.condition: t for t in trials}
+    assert set(by) == {"nominal", "unseen_lighting", "obstacles", "active_init"}
+    for t in trials:
+        assert lo <= t.route_length_m <= hi and t.slip == cfg.slip
+        assert t.max_steps == int(np.ceil((3.0 * t.route_length_m + 60.0) * 5.0))
+    assert by["unseen_lighting"].lighting in cfg.unseen_lighting and by["obstacles"].obstacles == cfg.obstacles
+    assert not world.grid.on_path(by["active_init"].start) and world.grid.is_free(by["active_init"].start)
+    assert by["nominal"].lighting is None and by["nominal"].obstacles == 0
+    world.close()

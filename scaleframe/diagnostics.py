@@ -5,7 +5,9 @@
 - affordance: distance of imagined subgoals (posterior code) to the true future latents, over the
   distance of prior samples' subgoals (target ratio <= 0.5), and the same for the best of 16 prior
   samples;
-- novelty: AUROC of novelty scores between frames of seen and unseen conditions.
+- novelty: AUROC of novelty scores between frames of seen and unseen conditions; with a
+  simulated world, the unseen sets are rendered by the world itself (:func:`render_unseen_sets`):
+  the data's places under an unseen lighting, unseen obstacles in view, and places off the data.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import torch
 
 #: the targets each figure is judged against
 TARGETS = {"value_spearman": (">=", 0.9), "negatives_below_v_loc": (">=", 0.95),
-           "affordance_ratio": ("<=", 0.5), "novelty_auroc": (">=", 0.8)}
+           "affordance_ratio": ("<=", 0.5), "novelty_auroc": (">=", 0.95)}
 
 
 def _ranks(x: np.ndarray) -> np.ndarray:
@@ -56,6 +58,103 @@ def novelty_auroc(bundle: Any, seen_rgb: np.ndarray, unseen_rgb: np.ndarray) -> 
     seen = bundle.novelty(bundle.encode(seen_rgb))
     unseen = bundle.novelty(bundle.encode(unseen_rgb))
     return auroc(seen.numpy(), unseen.numpy())
+
+
+def render_unseen_sets(dataset: Any, count: int = 100, seed: int = 0, lighting: str = "dusk",
+                       min_distance: float = 3.0) -> dict[str, np.ndarray]:
+    """Frames of conditions the data never showed, rendered by the dataset's own simulated world.
+
+    ``dusk``: the poses of ``count`` dataset frames under ``lighting`` (seen places, unseen light);
+    ``obstacles``: a seen lighting, the camera 2.5-5 m before an obstacle placed on a path and
+    facing it; ``unvisited``: off-path poses at least ``min_distance`` m from every pose of the
+    data, under a seen lighting. Needs the dataset's ground-truth poses and its world attributes.
+    """
+    from scaleframe_worlds.mujoco_scout.env import ScoutMiniEnv
+    from scaleframe_worlds.mujoco_scout.routes import sample_pose
+
+    rng = np.random.default_rng([seed, 3])
+    poses = dataset.load_gt_pose()
+    scenario = str(dataset.attrs.get("scenario", "garden"))
+    seen_lighting = sorted({str(t.lighting) for t in dataset.trajectories})
+    # the layout must be the data's: same world seed and scale
+    env = ScoutMiniEnv(scenario, world_seed=int(dataset.attrs.get("world_seed", 0)),
+                       scale=float(dataset.attrs.get("scale", 1.0)), image_size=int(dataset.image_size[0]))
+    out: dict[str, np.ndarray] = {}
+    env.reset(seed=seed, options={"lighting": lighting})
+    pick = rng.choice(len(poses), size=min(count, len(poses)), replace=False)
+    out[lighting] = np.stack([env.render_at(poses[i]) for i in pick])
+
+    frames = []
+    for i in range(count):
+        light = seen_lighting[int(rng.integers(len(seen_lighting)))]
+        env.reset(seed=seed * 10007 + i, options={"lighting": light, "obstacles": 1})
+        _, (x, y, _) = env.obstacles[0]
+        heading, back = rng.uniform(-np.pi, np.pi), rng.uniform(2.5, 5.0)
+        frames.append(env.render_at((x - back * np.cos(heading), y - back * np.sin(heading), heading)))
+    out["obstacles"] = np.stack(frames)
+
+    frames, tries = [], 0
+    env.reset(seed=seed, options={"lighting": seen_lighting[0]})
+    while len(frames) < count and tries < 50 * count:
+        tries += 1
+        pose = sample_pose(rng, env.grid, on_path=False)
+        if np.linalg.norm(poses[:, :2] - np.asarray(pose[:2]), axis=1).min() >= min_distance:
+            frames.append(env.render_at(pose))
+    if frames:
+        out["unvisited"] = np.stack(frames)
+    env.close()
+    return out
+
+
+def novelty_diagnostics(score: Any, seen_rgb: np.ndarray, unseen: dict[str, np.ndarray],
+                        encode: Any) -> dict[str, float]:
+    """AUROC of ``score(encode(frames))`` for each unseen set against the seen frames, and pooled."""
+    seen = np.asarray(score(encode(seen_rgb)))
+    out, pooled = {}, []
+    for name, frames in unseen.items():
+        scores = np.asarray(score(encode(frames)))
+        out[f"novelty_auroc_{name}"] = auroc(seen, scores)
+        pooled.append(scores)
+    if pooled:
+        out["novelty_auroc"] = auroc(seen, np.concatenate(pooled))
+    return out
+
+
+def world_novelty(bundle: Any, dataset: Any, seen: Any, count: int = 100, seed: int = 0
+                  ) -> dict[str, float]:
+    """Novelty AUROC of ``bundle`` with unseen sets rendered from ``dataset``'s world (seen: a dataset).
+
+    ``seen`` frames are a random ``3 * count`` of its frames: held-out trajectories, so places and
+    lightings the data has, in frames the estimator was not fitted on.
+    """
+    unseen = render_unseen_sets(dataset, count, seed)
+    rng = np.random.default_rng([seed, 4])
+    pick = np.sort(rng.choice(seen.num_frames, size=min(3 * count, seen.num_frames), replace=False))
+    return novelty_diagnostics(bundle.novelty, seen.rgb[pick], unseen, bundle.encode)
+
+
+def novelty_plugin_comparison(pm: Any, config: Any, bundle: Any, train_rgb: np.ndarray, seen_rgb: np.ndarray,
+                              unseen: dict[str, np.ndarray], seed: int = 0) -> dict[str, dict[str, float]]:
+    """Each registered novelty estimator fitted on the bundle's training latents, then scored alike.
+
+    The bundle's own estimator is taken as trained; the others are fitted here with their default
+    settings (each takes seconds on latents), so the figures compare estimators on one encoder.
+    """
+    z_train = bundle.encode(train_rgb)
+    own = config["novelty"].name
+    results = {own: novelty_diagnostics(bundle.novelty, seen_rgb, unseen, bundle.encode)}
+    for info in pm.components("novelty"):
+        component = info.component
+        if component.name == own:
+            continue
+        cfg = component.config(latent_dim=bundle.latent_dim)
+        torch.manual_seed(seed)
+        estimator = component.factory(cfg)
+        estimator.fit(z_train, generator=torch.Generator().manual_seed(seed))
+        if isinstance(estimator, torch.nn.Module):
+            estimator.eval()
+        results[component.name] = novelty_diagnostics(estimator.novelty, seen_rgb, unseen, bundle.encode)
+    return results
 
 
 def _anchors(dataset: Any, count: int, rng: np.random.Generator) -> np.ndarray:

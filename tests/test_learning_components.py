@@ -196,6 +196,7 @@ def test_novelty_estimators_score_far_latents_above_training_latents(name):
 def test_scale_method_names_its_components():
     pm = load_plugins()
     cfg = pm.get("method", "scale").component.config()
-    assert cfg.components == {"encoder": "vqvae", "value": "iql", "affordance": "cvae-gru", "novelty": "rnd"}
+    assert cfg.components == {"encoder": "vqvae", "value": "iql", "affordance": "cvae-gru", "novelty": "rnd",
+                              "planner": "mppi"}
     for kind, name in cfg.components.items():
         assert name in pm.names(kind)

@@ -7,10 +7,10 @@ from scaleframe.hookspecs import hookimpl
 
 
 class ScaleMethodConfig(MethodConfig):
-    """SCALE: VQ-VAE encoder, IQL, GRU affordance model and RND novelty (its planner is added with mppi)."""
+    """SCALE: VQ-VAE encoder, IQL, GRU affordance model, RND novelty and the MPPI planner."""
 
     components: dict[str, str] = {"encoder": "vqvae", "value": "iql", "affordance": "cvae-gru",
-                                  "novelty": "rnd"}
+                                  "novelty": "rnd", "planner": "mppi"}
 
 
 def _no_object(config: ScaleMethodConfig) -> ScaleMethodConfig:
@@ -20,4 +20,4 @@ def _no_object(config: ScaleMethodConfig) -> ScaleMethodConfig:
 @hookimpl
 def scaleframe_components() -> list[Component]:
     return [Component("method", "scale", ScaleMethodConfig, _no_object,
-                      "SCALE: vqvae + iql + cvae-gru + rnd, with localization recovery")]
+                      "SCALE: vqvae + iql + cvae-gru + rnd + mppi, with localization recovery")]

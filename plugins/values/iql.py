@@ -29,12 +29,15 @@ class IQLConfig(ComponentConfig):
     latent_dim: int = Field(128, ge=1, description="D, must equal encoder.latent_dim")
     hidden: int = Field(256, ge=1)
     layers: int = Field(2, ge=1)
+    layer_norm: bool = Field(False, description="LayerNorm in the hidden layers of Q and V")
     gamma: float = Field(0.99, gt=0.0, le=1.0)
     expectile: float = Field(0.7, gt=0.0, lt=1.0, description="tau of Eq. 2")
     inverse_temperature: float = Field(3.0, ge=0.0, description="beta of Eq. 3")
     max_weight: float = Field(100.0, gt=0.0, description="clip of the AWR weight exp(beta A)")
     target_update: float = Field(0.005, gt=0.0, le=1.0, description="soft update rate of the target Q")
     d_max: int = Field(29, ge=1, description="largest positive goal offset; V_min = -(d_max + 1)")
+    n_step: int = Field(1, ge=1, description="steps of real reward in Q's target before bootstrapping "
+                        "from V (1: Eq. 1 as printed)")
     negative_weight: float = Field(1.0, ge=0.0, description="weight of the V_min regression on negatives")
     goal_embedding: Literal["relative", "absolute"] = "relative"
     action_limits: tuple[float, float] = (3.0, 2.52)  # |v| m/s, |w| rad/s: the Scout mini's limits
@@ -62,8 +65,12 @@ def expectile_loss(u: torch.Tensor, tau: float) -> torch.Tensor:
 
 
 def q_loss_eq1(q1: torch.Tensor, q2: torch.Tensor, reward: torch.Tensor, terminal: torch.Tensor,
-               v_next: torch.Tensor, gamma: float, mask: torch.Tensor) -> torch.Tensor:
-    """Eq. 1: (r + gamma V(s', g) - Q(s, a, g))^2 for both twin Qs, over the positives in ``mask``."""
+               v_next: torch.Tensor, gamma: float | torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Eq. 1: (r + gamma V(s', g) - Q(s, a, g))^2 for both twin Qs, over the positives in ``mask``.
+
+    For an n-step target, ``reward`` is the discounted sum of n rewards, ``gamma`` the per-sample
+    gamma^n and ``v_next`` V(s_{t+n}, g).
+    """
     target = reward + gamma * (1.0 - terminal) * v_next
     return masked_mean((q1 - target).pow(2) + (q2 - target).pow(2), mask)
 
@@ -118,11 +125,12 @@ class IQL(nn.Module):
         super().__init__()
         self.config = config
         d = config.latent_dim
-        self.q1 = mlp(2 * d + 2, config.hidden, 1, config.layers)
-        self.q2 = mlp(2 * d + 2, config.hidden, 1, config.layers)
+        ln = config.layer_norm
+        self.q1 = mlp(2 * d + 2, config.hidden, 1, config.layers, layer_norm=ln)
+        self.q2 = mlp(2 * d + 2, config.hidden, 1, config.layers, layer_norm=ln)
         self.q1_target = copy.deepcopy(self.q1).requires_grad_(False)
         self.q2_target = copy.deepcopy(self.q2).requires_grad_(False)
-        self.v = mlp(2 * d, config.hidden, 1, config.layers)
+        self.v = mlp(2 * d, config.hidden, 1, config.layers, layer_norm=ln)
         self.policy = GaussianPolicy(2 * d, config)
 
     def goal_input(self, z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
@@ -152,11 +160,12 @@ class IQL(nn.Module):
     # -- training (stage 2) ----------------------------------------------------------------------
 
     def loss(self, z_t: torch.Tensor, z_g: torch.Tensor, z_next: torch.Tensor, action: torch.Tensor,
-             reward: torch.Tensor, terminal: torch.Tensor, negative: torch.Tensor
-             ) -> tuple[torch.Tensor, dict[str, float]]:
+             reward: torch.Tensor, terminal: torch.Tensor, negative: torch.Tensor,
+             discount: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
         """Eq. 1-3 plus the negatives' V_min regression, summed.
 
         ``z_t`` and ``z_g`` may carry the encoder's graph: only the Q terms use them undetached.
+        ``discount`` (per sample, default gamma) is gamma^n when ``z_next`` is n steps ahead.
         """
         cfg = self.config
         pos = ~negative
@@ -165,7 +174,8 @@ class IQL(nn.Module):
             v_next = self.value(z_next.detach(), z_g.detach())
         x_q = torch.cat([self.goal_input(z_t, z_g), action], dim=-1)
         q1, q2 = self.q1(x_q).squeeze(-1), self.q2(x_q).squeeze(-1)
-        loss_q = q_loss_eq1(q1, q2, reward, terminal, v_next, cfg.gamma, pos)
+        gamma = cfg.gamma if discount is None else discount
+        loss_q = q_loss_eq1(q1, q2, reward, terminal, v_next, gamma, pos)
         loss_q_neg = negative_loss(q1, cfg.v_min, negative) + negative_loss(q2, cfg.v_min, negative)
 
         # Eq. 2: V(z_t, z_g) <- expectile of min Q_hat, on detached latents
@@ -195,6 +205,6 @@ class IQL(nn.Module):
     def soft_update_targets(self) -> None:
         """Q_hat <- (1 - rate) Q_hat + rate Q (Algorithm 1, line 7)."""
         rate = self.config.target_update
-        for online, target in ((self.q1, self.q1_target), (self.q2, self.q2_target)):
-            for p, p_t in zip(online.parameters(), target.parameters(), strict=True):
-                p_t.lerp_(p, rate)
+        online = [*self.q1.parameters(), *self.q2.parameters()]
+        target = [*self.q1_target.parameters(), *self.q2_target.parameters()]
+        torch._foreach_lerp_(target, online, rate)  # one call instead of a Python loop per tensor

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+import numpy as np
+
 from scaleframe.plugins import ScaleframePluginManager
 
 
@@ -16,6 +18,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="use every trajectory, not only those the bundle held out from training")
     parser.add_argument("--unseen", metavar="PATH",
                         help="a dataset of unseen conditions: adds the novelty AUROC against --dataset")
+    parser.add_argument("--render-unseen", type=int, default=100, metavar="N",
+                        help="frames per unseen set (unseen lighting, obstacles, unvisited places) the "
+                             "dataset's simulated world renders for the novelty AUROC (0: skip; default 100)")
+    parser.add_argument("--novelty-plugins", action="store_true",
+                        help="also fit every other novelty estimator on the bundle's training latents "
+                             "and report its AUROC on the same sets")
     parser.add_argument("--anchors", type=int, default=300, help="anchor frames sampled (default 300)")
     parser.add_argument("--seed", type=int, default=0)
     parser.set_defaults(handler=run_diagnose)
@@ -24,7 +32,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     from scaleframe.bundle import load_bundle
     from scaleframe.data import OfflineDataset
-    from scaleframe.diagnostics import diagnose, novelty_auroc, verdicts
+    from scaleframe.diagnostics import (
+        diagnose,
+        novelty_auroc,
+        novelty_diagnostics,
+        novelty_plugin_comparison,
+        render_unseen_sets,
+        verdicts,
+    )
+    from scaleframe.errors import ScaleframeError
 
     bundle = load_bundle(args.bundle, pm=pm)
     dataset = OfflineDataset.open(args.dataset, image_size=bundle.image_size)
@@ -36,8 +52,26 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     else:
         data, what = dataset, f"all {len(dataset.trajectories)} trajectories"
     out = diagnose(bundle, data, seed=args.seed, anchors=args.anchors)
+    report: dict = {"data": what}
     if args.unseen:
         unseen = OfflineDataset.open(args.unseen, image_size=bundle.image_size)
-        out["novelty_auroc"] = novelty_auroc(bundle, data.rgb, unseen.rgb)
-    print(json.dumps({"data": what, "metrics": out, "pass": verdicts(out)}, indent=2))
+        out["novelty_auroc_dataset"] = out["novelty_auroc"] = novelty_auroc(bundle, data.rgb, unseen.rgb)
+    elif args.render_unseen:
+        try:
+            sets = render_unseen_sets(dataset, args.render_unseen, args.seed)
+        except (ScaleframeError, ImportError, KeyError, ValueError) as exc:
+            report["novelty_skipped"] = f"{type(exc).__name__}: {exc}"
+        else:
+            rng = np.random.default_rng([args.seed, 4])
+            pick = np.sort(rng.choice(data.num_frames, size=min(3 * args.render_unseen, data.num_frames),
+                                      replace=False))
+            seen = data.rgb[pick]
+            out.update(novelty_diagnostics(bundle.novelty, seen, sets, bundle.encode))
+            if args.novelty_plugins:
+                train_ids = [i for i, t in enumerate(dataset.trajectories) if t.name not in held] or \
+                    list(range(len(dataset.trajectories)))
+                report["novelty_plugins"] = novelty_plugin_comparison(
+                    pm, bundle.config, bundle, dataset.subset(train_ids).rgb, seen, sets, args.seed)
+    report.update({"metrics": out, "pass": verdicts(out)})
+    print(json.dumps(report, indent=2))
     return 0

@@ -24,6 +24,8 @@ class TrainConfig(BaseModel):
     tensorboard: bool = True  # write logs/ when tensorboard is installed
     reconstructions: int = Field(8, ge=0, description="frames shown in reconstructions.png")
     diagnostic_anchors: int = Field(300, ge=1, description="held-out anchor frames for the diagnostics")
+    novelty_frames: int = Field(100, ge=0, description="frames per unseen set the simulated world renders "
+                                "for the novelty AUROC (0: skip; needs a dataset of a simulated world)")
 
 
 #: ``--preset NAME``: ``--set`` items applied before the user's own. A key the selected
@@ -32,6 +34,7 @@ PRESETS: dict[str, list[str]] = {
     "quick": [
         "train.stage1_steps=150", "train.stage2_steps=1500", "train.batch_size=32",
         "train.checkpoint_every=100", "train.log_every=10", "train.diagnostic_anchors=60",
+        "train.novelty_frames=30",
         "encoder.channels=[16, 32]", "encoder.residual_blocks=1", "encoder.codebook_size=64",
         "encoder.dead_code_restart_every=50",
         "value.hidden=64", "affordance.hidden=64", "affordance.gru_hidden=64",

@@ -65,6 +65,19 @@ def _write_state(out: Path, state: dict[str, Any]) -> None:
     tmp.replace(out / STATE)
 
 
+def _world_novelty(bundle: Bundle, dataset: Any, held: Any, count: int, seed: int,
+                   metrics: dict[str, Any]) -> dict[str, float]:
+    """The novelty AUROC on world-rendered unseen sets, or nothing (and why) when there is no world."""
+    from scaleframe.diagnostics import world_novelty
+    from scaleframe.errors import ScaleframeError
+
+    try:
+        return world_novelty(bundle, dataset, held, count, seed)
+    except (ScaleframeError, ImportError, KeyError, ValueError) as exc:  # in-memory data, other worlds
+        metrics["novelty_auroc_skipped"] = f"{type(exc).__name__}: {exc}"
+        return {}
+
+
 def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...] = STAGES,
           resume: bool = False, force: bool = False, callback: StepCallback | None = None,
           show_progress: bool = True) -> dict[str, Any]:
@@ -159,6 +172,9 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
 
             bundle = Bundle(config, components, dataset_info)
             diag = diagnose(bundle, held_data, seed=config.core.seed, anchors=train_cfg.diagnostic_anchors)
+            if train_cfg.novelty_frames:
+                diag.update(_world_novelty(bundle, dataset, held_data, train_cfg.novelty_frames,
+                                           config.core.seed, metrics))
             metrics["diagnostics"] = diag
             metrics["diagnostics_pass"] = verdicts(diag)
             metrics["diagnostics_data"] = f"{len(held_ids)} held-out trajectories"

@@ -34,14 +34,52 @@ def relabel_config(run: TrainingRun) -> RelabelConfig:
                          negative_fraction=run.train.negative_fraction)
 
 
+def n_step_targets(batch: dict[str, torch.Tensor], collisions: np.ndarray, n: int, gamma: float,
+                   cfg: RelabelConfig) -> dict[str, torch.Tensor]:
+    """The positives' Q targets over up to ``n`` real steps: (reward sum, discount, t_next, terminal).
+
+    Why: a one-step backup moves the goal's value back one frame per sweep of the target network,
+    so reaching d_max frames takes d_max sweeps; n real rewards move it n frames per sweep.
+    A positive with offset k takes m = min(n, k) steps and ends terminal at its goal when m = k
+    (the goal reward is 0), or at the first collision on the way (collision reward); otherwise
+    its target bootstraps from V(s_{t+m}, g) with discount gamma^m. k = 0 keeps its one-step
+    target (reached, terminal); negatives keep theirs (Q's positive term ignores them).
+    """
+    t, k, negative = batch["t"].numpy(), batch["offset"].numpy(), batch["negative"].numpy()
+    positive = ~negative & (k > 0)
+    m = np.where(positive, np.clip(k, 1, n), 1)
+    j = np.arange(n)
+    window = np.minimum(t[:, None] + j[None, :], len(collisions) - 1)
+    hit = collisions[window] & (j[None, :] < m[:, None])
+    crashed = hit.any(1)
+    steps = np.where(crashed, hit.argmax(1) + 1, m)  # rewards collected before the episode ends
+    geometric = steps.astype(np.float64) if gamma == 1.0 else (1.0 - gamma ** steps) / (1.0 - gamma)
+    reward_sum = cfg.step_reward * geometric + crashed * gamma ** (steps - 1) * (
+        cfg.collision_reward - cfg.step_reward)
+    terminal = crashed | (steps == k)
+    out = {"reward": batch["reward"].clone(), "terminal": batch["terminal"].clone(),
+           "t_next": batch["t_next"].clone(), "discount": torch.full_like(batch["reward"], gamma)}
+    sel = torch.from_numpy(positive)
+    out["reward"][sel] = torch.from_numpy(reward_sum.astype(np.float32))[sel]
+    out["terminal"][sel] = torch.from_numpy(terminal.astype(np.float32))[sel]
+    out["t_next"][sel] = torch.from_numpy((t + steps).astype(np.int64))[sel]
+    out["discount"][sel] = torch.from_numpy((gamma ** steps).astype(np.float32))[sel]
+    return out
+
+
 def train_stage2(run: TrainingRun) -> dict[str, float]:
     encoder, value, affordance = (run.components[k] for k in ("encoder", "value", "affordance"))
     train = run.train
     gen = run.generator(2)
     codes = cache_codes(encoder, run.train_data.rgb)
     sampler = RelabelledSampler(run.train_data, relabel_config(run), seed=run.config.core.seed * 1009 + 2)
+    relabel = sampler.config
+    value_cfg = run.config["value"].config
+    n_step, gamma = int(getattr(value_cfg, "n_step", 1)), float(getattr(value_cfg, "gamma", 0.99))
+    collisions = run.train_data.collisions
     params = [*encoder.finetune_parameters(), *value.trainable_parameters(), *affordance.parameters()]
-    optimiser = torch.optim.AdamW(params, lr=train.lr, weight_decay=train.weight_decay)
+    # foreach: one fused update over all tensors; the per-tensor loop costs more than the maths here
+    optimiser = torch.optim.AdamW(params, lr=train.lr, weight_decay=train.weight_decay, foreach=True)
     modules = {"encoder": encoder, "value": value, "affordance": affordance}
     state = LoopState(modules, optimiser, gen, sampler=sampler)
     for m in modules.values():
@@ -49,14 +87,18 @@ def train_stage2(run: TrainingRun) -> dict[str, float]:
 
     def update(step: int) -> dict[str, float]:
         b = sampler.sample(train.batch_size)
-        # phi fine-tuned through Q only: z_t and z_g keep their graph, the rest is detached
-        z_t = encoder.latent_from_codes(codes[b["t"]])
-        z_g = encoder.latent_from_codes(codes[b["goal"]])
+        target = n_step_targets(b, collisions, n_step, gamma, relabel) if n_step > 1 else \
+            {"reward": b["reward"], "terminal": b["terminal"], "t_next": b["t_next"], "discount": None}
+        n, h = b["history"].shape
+        # phi fine-tuned through Q only: z_t and z_g keep their graph, the rest is detached;
+        # one head call per group rather than one per tensor
+        z_t, z_g = encoder.latent_from_codes(codes[torch.cat([b["t"], b["goal"]])]).split(n)
         with torch.no_grad():
-            z_next = encoder.latent_from_codes(codes[b["t_next"]])
-            n, h = b["history"].shape
-            history = encoder.latent_from_codes(codes[b["history"].flatten()]).view(n, h, -1)
-        loss_iql, m_iql = value.loss(z_t, z_g, z_next, b["action"], b["reward"], b["terminal"], b["negative"])
+            rest = encoder.latent_from_codes(codes[torch.cat([target["t_next"], b["history"].flatten()])])
+            z_next, history = rest[:n], rest[n:].view(n, h, -1)
+        extra = {"discount": target["discount"]} if n_step > 1 else {}  # n_step = 1: Eq. 1 as printed
+        loss_iql, m_iql = value.loss(z_t, z_g, z_next, b["action"], target["reward"], target["terminal"],
+                                     b["negative"], **extra)
         loss_aff, m_aff = affordance.loss(history, z_g, ~b["negative"], gen)
         optimiser.zero_grad(set_to_none=True)
         (loss_iql + loss_aff).backward()

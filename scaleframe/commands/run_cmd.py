@@ -103,6 +103,9 @@ def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int
         elif args.start_off_path:
             options["start_off_path"] = True
         goal_rgb = None
+        if not args.goal_image and not hasattr(world, "render_at"):
+            raise ConfigError(f"world {world_sel.name!r} cannot render a goal pose; give the goal as "
+                              "--goal-image PNG")
         if args.goal:
             options["goal"] = parse_pose(args.goal, "--goal")
         elif args.goal_image:

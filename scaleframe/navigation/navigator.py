@@ -192,7 +192,8 @@ def run_trial(world: Any, navigator: Navigator, hook: Any, reset_options: dict[s
                     hook.scaleframe_localized(event=LocalizedEvent(trial_id, t, loc.node, loc.value,
                                                                    decision.recovered))
             if decision.mode == "arrived":
-                reason = "arrived_elsewhere"
+                # with ground truth the radius judges; a real robot has only its own word for it
+                reason, success = ("arrived_elsewhere", False) if goal_pose is not None else ("arrived", True)
                 break
             rgb, odom = obs["rgb"], obs["odom"]
             obs, _, terminated, truncated, info = world.step(decision.action)

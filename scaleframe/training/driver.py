@@ -150,6 +150,12 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
     from scaleframe.training.stage3 import train_stage3
 
     runners = {1: train_stage1, 2: train_stage2, 3: train_stage3}
+    # a component may bring its own training for a stage (the baselines do): ``train_stageN(run)``
+    for stage, kinds in ((1, ("encoder",)), (2, ("value", "encoder")), (3, ("novelty",))):
+        own = next((getattr(components[k], f"train_stage{stage}") for k in kinds
+                    if callable(getattr(components[k], f"train_stage{stage}", None))), None)
+        if own is not None:
+            runners[stage] = own
     for stage in sorted(stages):
         if resume and stage in state["completed"]:
             continue

@@ -35,7 +35,8 @@ class ReViNDMethodConfig(MethodConfig):
     components: dict[str, str] = {"encoder": "conv", "value": "iql", "affordance": "cvae-gru",
                                   "novelty": "rnd", "planner": "mppi"}
     overrides: dict[str, dict[str, Any]] = {
-        "value": {"goal_embedding": "absolute", "expectile": 0.9, "inverse_temperature": 1.0}}
+        # ReViND is one-step IQL (Eq. 1 as printed), whatever scaleframe's own IQL default is
+        "value": {"goal_embedding": "absolute", "expectile": 0.9, "inverse_temperature": 1.0, "n_step": 1}}
     recovery: bool = False
 
 

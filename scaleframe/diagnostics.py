@@ -134,11 +134,13 @@ def world_novelty(bundle: Any, dataset: Any, seen: Any, count: int = 100, seed: 
 
 
 def novelty_plugin_comparison(pm: Any, config: Any, bundle: Any, train_rgb: np.ndarray, seen_rgb: np.ndarray,
-                              unseen: dict[str, np.ndarray], seed: int = 0) -> dict[str, dict[str, float]]:
+                              unseen: dict[str, np.ndarray], seed: int = 0, steps: int | None = None
+                              ) -> dict[str, dict[str, float]]:
     """Each registered novelty estimator fitted on the bundle's training latents, then scored alike.
 
     The bundle's own estimator is taken as trained; the others are fitted here with their default
-    settings (each takes seconds on latents), so the figures compare estimators on one encoder.
+    settings (``steps`` overrides their fitting steps), so the figures compare estimators on one
+    encoder.
     """
     z_train = bundle.encode(train_rgb)
     own = config["novelty"].name
@@ -147,7 +149,10 @@ def novelty_plugin_comparison(pm: Any, config: Any, bundle: Any, train_rgb: np.n
         component = info.component
         if component.name == own:
             continue
-        cfg = component.config(latent_dim=bundle.latent_dim)
+        fields = {"latent_dim": bundle.latent_dim}
+        if steps is not None and "steps" in component.config.model_fields:
+            fields["steps"] = steps
+        cfg = component.config(**fields)
         torch.manual_seed(seed)
         estimator = component.factory(cfg)
         estimator.fit(z_train, generator=torch.Generator().manual_seed(seed))

@@ -31,6 +31,15 @@ from scaleframe.plugins import load_plugins
 ALL = torch.tensor([True, True])
 
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    """One torch thread, as training runs: on a shared CPU, more threads than cores are far slower."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
 def test_expectile_loss_weighs_residuals_above_v_by_tau():
     u = torch.tensor([2.0, -2.0, 0.0])
     # |0.7 - 0| * 4 = 2.8 ; |0.7 - 1| * 4 = 1.2 ; 0

@@ -14,7 +14,8 @@ from scaleframe.data import DatasetWriter, Trajectory
 ATTRS = {"scenario": "garden", "world_seed": 0, "rate_hz": 5.0, "image_size": [SIZE, SIZE],
          "camera_fov_deg": 69.0, "v_max": 3.0, "w_max": 2.52}
 FAST = ["--set", "train.stage1_steps=20", "--set", "train.stage2_steps=60", "--set", "novelty.steps=20",
-        "--set", f"encoder.image_size={SIZE}", "--set", "train.tensorboard=false"]
+        "--set", f"encoder.image_size={SIZE}", "--set", "train.tensorboard=false",
+        "--set", "train.novelty_frames=4"]
 
 
 @pytest.fixture
@@ -40,9 +41,14 @@ def test_train_then_diagnose_from_the_command_line(dataset_file, tmp_path, capsy
     assert "--resume" in capsys.readouterr().err
     assert main([*args, "--resume"]) == 0
     capsys.readouterr()
-    assert main(["diagnose", "--bundle", str(out), "--dataset", str(dataset_file)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert 0.0 <= metrics["diagnostics"]["novelty_auroc_dusk"] <= 1.0  # the world rendered the unseen sets
+    assert main(["diagnose", "--bundle", str(out), "--dataset", str(dataset_file), "--render-unseen", "4",
+                 "--novelty-plugins", "--novelty-steps", "20"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["data"] == "1 held-out trajectories" and "value_spearman" in report["metrics"]
+    assert {"novelty_auroc", "novelty_auroc_obstacles", "novelty_auroc_unvisited"} <= set(report["metrics"])
+    assert set(report["novelty_plugins"]) == {"rnd", "ensemble", "cvae"}
 
 
 def test_diagnose_refuses_a_missing_bundle_in_one_line(dataset_file, tmp_path, capsys):

@@ -30,8 +30,11 @@ class VQVAEConfig(ComponentConfig):
     """Settings of the ``vqvae`` encoder (FACTS.md numbers scaled from 256x256 to 64x64 images)."""
 
     image_size: int = Field(64, ge=16, description="square input size; the latent grid is image_size / 4")
-    channels: tuple[int, int] = (32, 64)  # the two stride-2 convs (official: 64, 128 at 256x256)
-    residual_blocks: int = Field(2, ge=0)
+    # the two stride-2 convs (official: 64, 128 at 256x256). 16, 32 and one residual block: on one
+    # CPU thread the convs are the whole cost of stage 1, and 32, 64 with two blocks took ~3x longer
+    # per frame for reconstructions that are only a little sharper
+    channels: tuple[int, int] = (16, 32)
+    residual_blocks: int = Field(1, ge=0)
     code_dim: int = Field(8, ge=1, description="channels of the latent grid = codebook vector size")
     codebook_size: int = Field(512, ge=2)
     commitment: float = Field(0.25, ge=0.0, description="beta of the commitment term")
@@ -46,6 +49,9 @@ class VQVAEConfig(ComponentConfig):
     tint: float = Field(0.1, ge=0.0, lt=1.0, description="largest per-channel gain change")
     max_shift: int = Field(4, ge=0, description="largest random shift in pixels (a small random crop)")
     reconstruct_clean: bool = True  # decode to the un-jittered frame, so the code must ignore lighting
+    embedding_spread: float = Field(0.0, ge=0.0, description="std of a fixed random offset given to each "
+                                    "code's head embedding at the start of stage 2, in units of the "
+                                    "codebook's std (0: the codebook itself)")
 
 
 # --------------------------------------------------------------------------------------------
@@ -220,8 +226,19 @@ class VQVAEEncoder(nn.Module):
         return self.latent_from_codes(self.codes(rgb))
 
     def sync_code_embedding(self) -> None:
-        """Start the head's embeddings from the trained codebook (beginning of stage 2)."""
-        self.code_embedding.weight.data.copy_(self.codebook.weight.data)
+        """Start the head's embeddings from the trained codebook (beginning of stage 2).
+
+        With ``embedding_spread``, each code also gets its own fixed random offset. Why: the
+        illumination augmentation makes a frame under an unseen lighting use other codes whose
+        vectors lie close to familiar ones, so its latent looks familiar to the novelty estimator;
+        distinct offsets keep rarely used codes apart in z while similar codes stay near.
+        """
+        weight = self.codebook.weight.data
+        self.code_embedding.weight.data.copy_(weight)
+        if self.config.embedding_spread > 0.0:
+            gen = torch.Generator().manual_seed(0)  # a fixed draw: the offsets are part of the weights
+            noise = torch.randn(weight.shape, generator=gen)
+            self.code_embedding.weight.data.add_(noise * weight.std(0) * self.config.embedding_spread)
 
     def stage1_parameters(self) -> list[nn.Parameter]:
         return [*self.trunk.parameters(), *self.codebook.parameters(), *self.decoder.parameters()]

@@ -24,6 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--novelty-plugins", action="store_true",
                         help="also fit every other novelty estimator on the bundle's training latents "
                              "and report its AUROC on the same sets")
+    parser.add_argument("--novelty-steps", type=int, metavar="N",
+                        help="fitting steps of the other novelty estimators (default: their own)")
     parser.add_argument("--anchors", type=int, default=300, help="anchor frames sampled (default 300)")
     parser.add_argument("--seed", type=int, default=0)
     parser.set_defaults(handler=run_diagnose)
@@ -71,7 +73,8 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
                 train_ids = [i for i, t in enumerate(dataset.trajectories) if t.name not in held] or \
                     list(range(len(dataset.trajectories)))
                 report["novelty_plugins"] = novelty_plugin_comparison(
-                    pm, bundle.config, bundle, dataset.subset(train_ids).rgb, seen, sets, args.seed)
+                    pm, bundle.config, bundle, dataset.subset(train_ids).rgb, seen, sets, args.seed,
+                    steps=args.novelty_steps)
     report.update({"metrics": out, "pass": verdicts(out)})
     print(json.dumps(report, indent=2))
     return 0

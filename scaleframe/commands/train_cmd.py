@@ -63,6 +63,8 @@ def run_train(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
         raise ConfigError("--resume and --force contradict each other; pass one")
     metrics = train(config, dataset, args.out, stages=stages, resume=args.resume, force=args.force,
                     show_progress=not args.quiet)
+    for stage, t in sorted(metrics.get("timings", {}).items()):
+        print(f"{stage}: {t['steps']:.0f} updates in {t['seconds']:.0f} s ({t['steps_per_s']:.1f} updates/s)")
     diag = metrics.get("diagnostics")
     if diag:
         shown = {k: round(v, 3) for k, v in diag.items() if k in metrics.get("diagnostics_pass", {})}

@@ -10,9 +10,12 @@ class TrainConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
-    stage1_steps: int = Field(3000, ge=0, description="VQ-VAE updates (stage 1)")
-    stage2_steps: int = Field(30000, ge=0, description="IQL + affordance updates (stage 2; official 30k)")
-    batch_size: int = Field(128, ge=1)
+    # sized so that the three stages fit in 30 minutes on one CPU thread (about 6 VQ-VAE and 30
+    # stage-2 updates/s at batch 64): stage 2 gets the time, since V needs many backups to
+    # carry the goal's value d_max steps back; stage 1 only has to make the codes recognisable
+    stage1_steps: int = Field(2000, ge=0, description="VQ-VAE updates (stage 1)")
+    stage2_steps: int = Field(20000, ge=0, description="IQL + affordance updates (stage 2; official 30k)")
+    batch_size: int = Field(64, ge=1, description="every stage (official stage 2: 32 positives + 32 negatives)")
     lr: float = Field(3e-4, gt=0.0, description="AdamW learning rate, every stage")
     weight_decay: float = Field(1e-4, ge=0.0)
     negative_fraction: float = Field(0.5, ge=0.0, lt=1.0, description="share of negatives in a batch")

@@ -231,7 +231,10 @@ class VQVAEEncoder(nn.Module):
         With ``embedding_spread``, each code also gets its own fixed random offset. Why: the
         illumination augmentation makes a frame under an unseen lighting use other codes whose
         vectors lie close to familiar ones, so its latent looks familiar to the novelty estimator;
-        distinct offsets keep rarely used codes apart in z while similar codes stay near.
+        distinct offsets keep rarely used codes apart in z while similar codes stay near. The
+        cost: V generalises worse to new trajectories (on the garden data, 2-6 raised RND's
+        unseen-lighting AUROC on the stage-1 latent from 0.08 to 0.80-0.86; 4 lowered the held-out
+        Spearman of V after stage 2 from 0.65 to 0.51), hence the default 0.
         """
         weight = self.codebook.weight.data
         self.code_embedding.weight.data.copy_(weight)

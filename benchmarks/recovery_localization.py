@@ -1,7 +1,8 @@
 """Does recovery bring a robot started off the mapped paths back to a localized state?
 
-For each of ``--seeds`` fixed seeds the robot starts away from the paths (the world's
-``start_off_path``), facing a random way, with the goal of a sampled easy route. It drives for
+For each of ``--seeds`` fixed seeds the robot starts off the paths 2-6 m beside the start of a
+sampled easy route, facing a random way, with that route's goal (as ``scaleframe run
+--start-off-path`` and the evaluation's active-initialization trials do). It drives for
 ``--steps`` control steps with recovery and, from the same start, without (a method without
 recovery takes its best node anyway). Reported per mode: the share of starts localized (V >= V_loc)
 within the steps, the share whose localized node is truly near the robot (ground truth within
@@ -23,6 +24,7 @@ import torch
 
 from scaleframe.config import load_config
 from scaleframe.deployment import build_navigator
+from scaleframe.evaluation.trials import pose_beside
 from scaleframe.plugins import load_plugins
 
 OUT = Path(__file__).parent / "results" / "recovery_localization.json"
@@ -30,8 +32,9 @@ OUT = Path(__file__).parent / "results" / "recovery_localization.json"
 
 def trial(world, navigator, seed: int, steps: int, near_m: float) -> dict:
     world.reset(seed=seed, options={"difficulty": "easy"})
-    goal = tuple(world.goal)
-    obs, info = world.reset(seed=seed, options={"start_off_path": True, "goal": goal})
+    goal, route_start = tuple(world.route.goal), tuple(world.route.start)
+    start = pose_beside(world, route_start, 2.0, 6.0, np.random.default_rng([seed, 1]))
+    obs, info = world.reset(seed=seed, options={"start": start, "goal": goal})
     navigator.reset()
     navigator.set_goal(world.render_at(goal))
     first, first_near, collided, lost_steps = None, None, False, 0

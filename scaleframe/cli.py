@@ -45,10 +45,30 @@ def _format_warning(message, category, filename, lineno, line=None) -> str:  # n
     return f"scaleframe: warning: {message}\n"
 
 
+#: options whose value may start with a minus sign (a pose such as -99.3,16.4,0.2)
+SIGNED_VALUES = ("--start", "--goal")
+
+
+def _join_signed_values(argv: list[str]) -> list[str]:
+    """``--start -99.3,16.4,0.2`` -> ``--start=-99.3,16.4,0.2``: argparse would take the value for
+    an option, since only plain negative numbers are recognised as values."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        if argv[i] in SIGNED_VALUES and i + 1 < len(argv) and argv[i + 1][:1] == "-" and \
+                argv[i + 1][1:2].replace(".", "0").isdigit():
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(argv[i])
+        i += 1
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_signed_values(list(sys.argv[1:] if argv is None else argv)))
     if args.command is None:
         parser.print_help()
         return 2

@@ -114,10 +114,16 @@ def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int
             raise ConfigError("--start needs a goal: give --goal x,y,yaw or --goal-image")
         else:
             options["difficulty"] = args.difficulty or "easy"
-            if options.get("start_off_path"):
-                # the goal of a sampled route, and a start away from the paths
+            if options.pop("start_off_path", False):
+                # a sampled route's goal, and a start off the paths beside the route's start
+                # ("active initialization", as in the evaluation)
+                from scaleframe.evaluation.trials import pose_beside
+
                 world.reset(seed=config.core.seed, options={"difficulty": options.pop("difficulty")})
-                options["goal"] = tuple(world.goal)
+                options["goal"] = tuple(world.route.goal)
+                lo, hi = config.core.eval.active_init_offset_m
+                options["start"] = pose_beside(world, tuple(world.route.start), lo, hi,
+                                               np.random.default_rng([config.core.seed, 1]))
         if args.obstacles:
             options["obstacles"] = args.obstacles
         if not args.quiet:

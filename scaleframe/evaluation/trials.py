@@ -62,7 +62,7 @@ def condition_schedule(n: int, cfg: EvalConfig, rng: np.random.Generator) -> lis
     return [schedule[i] for i in rng.permutation(n)]
 
 
-def _beside(world: Any, start: tuple[float, float, float], lo: float, hi: float, rng: np.random.Generator
+def pose_beside(world: Any, start: tuple[float, float, float], lo: float, hi: float, rng: np.random.Generator
             ) -> tuple[float, float, float]:
     """A free pose off the paths, ``lo``-``hi`` m from ``start``, facing a random way."""
     grid = world.grid
@@ -100,7 +100,7 @@ def make_trials(world: Any, scenario: str, cfg: EvalConfig, difficulty: str, rat
         elif condition == "obstacles":
             obstacles = cfg.obstacles
         elif condition == "active_init":
-            start = _beside(world, start, *cfg.active_init_offset_m, rng)
+            start = pose_beside(world, start, *cfg.active_init_offset_m, rng)
         max_steps = int(math.ceil((cfg.time_per_metre_s * length + cfg.time_slack_s) * rate_hz))
         trials.append(TrialSpec(f"{scenario}/{difficulty}/{i:02d}", scenario, difficulty, i, seed, condition,
                                 start, goal, length, lighting, cfg.slip, obstacles, max_steps))

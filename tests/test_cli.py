@@ -70,3 +70,10 @@ def test_disable_plugin_on_the_command_line(knn_site):
     proc = run_cli("--disable-plugin", "knn-novelty", "plugins", "--json", pythonpath=knn_site)
     assert proc.returncode == 0, proc.stderr
     assert not [r for r in json.loads(proc.stdout) if r["plugin"] == "knn-novelty"]
+
+
+def test_pose_values_may_start_with_a_minus_sign():
+    from scaleframe.cli import _join_signed_values
+
+    argv = ["run", "--start", "-99.3,16.4,0.2", "--goal", "-82,1.1", "--seed", "-1"]
+    assert _join_signed_values(argv) == ["run", "--start=-99.3,16.4,0.2", "--goal=-82,1.1", "--seed", "-1"]

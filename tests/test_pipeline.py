@@ -33,7 +33,25 @@ def assets(tmp_path_factory):
         "--set", "train.stage1_steps=60", "--set", "train.stage2_steps=300", "--set", "novelty.steps=100")
     out = cli("map", "--dataset", str(data), "--bundle", str(bundle), "--out", str(tmap)).stdout
     assert "nodes" in out and "edges" in out
+    # the baselines, trained as briefly, for the evaluation of all four methods
+    for method, steps in (("ving", "value.steps=100"), ("revind", "encoder.steps=20")):
+        cli("train", "--dataset", str(data), "--out", str(root / method), "--method", method, "--preset", "quick",
+            "--quiet", "--set", "train.stage1_steps=30", "--set", steps, "--set", "novelty.steps=50")
+        cli("map", "--dataset", str(data), "--bundle", str(root / method), "--out", str(root / f"{method}.h5"))
     return root, bundle, tmap
+
+
+EVAL = ["--scenarios", "garden", "--trials", "2", "--set", "world.scale=0.25", "--set", 'eval.difficulties=["easy"]',
+        "--set", "eval.time_per_metre_s=1.0"]
+
+
+def four_methods(root, bundle, tmap) -> list[str]:
+    args = ["--methods", "scale,scale-norecovery,revind,ving"]
+    for method in ("scale", "scale-norecovery"):
+        args += ["--bundle", f"{method}={bundle}", "--map", f"{method}={tmap}"]
+    for method in ("ving", "revind"):
+        args += ["--bundle", f"{method}={root / method}", "--map", f"{method}={root / f'{method}.h5'}"]
+    return args
 
 
 def test_run_drives_a_trial_prints_what_happens_and_writes_the_trajectory(assets):
@@ -68,22 +86,20 @@ def test_run_refuses_bad_inputs_in_one_line(assets):
         assert len(proc.stderr.strip().splitlines()) == 1 and needle in proc.stderr
 
 
-def test_eval_killed_and_resumed_runs_every_trial_exactly_once(assets):
+def test_eval_of_four_methods_killed_and_resumed_runs_every_trial_exactly_once(assets):
     import signal
     import time
 
     root, bundle, tmap = assets
     out = root / "eval"
-    args = ["eval", "--methods", "scale,scale-norecovery", "--scenarios", "garden", "--trials", "2",
-            "--set", "world.scale=0.25", "--set", 'eval.difficulties=["easy"]', "--set", "eval.time_per_metre_s=1.0",
-            "--bundle", str(bundle), "--map", str(tmap), "--out", str(out)]
+    args = ["eval", *four_methods(root, bundle, tmap), *EVAL, "--out", str(out)]
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     proc = subprocess.Popen([sys.executable, "-m", "scaleframe.cli", *args], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     results = out / "trials.jsonl"
     deadline = time.time() + 300
     while time.time() < deadline and proc.poll() is None:
-        if results.is_file() and results.read_text().count("\n") >= 1:
+        if results.is_file() and results.read_text().count("\n") >= 2:
             break
         time.sleep(0.2)
     assert proc.poll() is None, "the evaluation ended before it could be killed"
@@ -92,11 +108,23 @@ def test_eval_killed_and_resumed_runs_every_trial_exactly_once(assets):
     assert cli(*args, check=False).returncode == 2  # an existing run is not overwritten without --resume
     cli(*args, "--resume", "--quiet")
     rows = [json.loads(line) for line in results.read_text().splitlines()]
-    keys = [(r["method"], r["trial_id"]) for r in rows]
-    assert sorted(keys) == sorted({(m, f"garden/easy/{i:02d}") for m in ("scale", "scale-norecovery")
-                                   for i in range(2)})
+    methods = ("scale", "scale-norecovery", "revind", "ving")
+    assert sorted((r["method"], r["trial_id"]) for r in rows) == sorted(
+        (m, f"garden/easy/{i:02d}") for m in methods for i in range(2))
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary["methods"]) == {"scale", "scale-norecovery"}
+    assert set(summary["methods"]) == set(methods)
     assert {"success_diff", "distance_ratio"} <= set(summary["paired"]["scale__vs__scale-norecovery"])
-    assert (out / "table.md").read_text().startswith("# Table I")
+    table = (out / "table.md").read_text()
+    assert table.startswith("# Table I") and all(name in table for name in ("ViNG", "ReViND", "SCALE w/ recovery"))
     assert (out / "success_by_difficulty.png").is_file() and (out / "trajectories_garden.png").is_file()
+
+
+def test_ray_and_local_executors_give_the_same_trials(assets):
+    pytest.importorskip("ray", reason="Ray is the optional extra scaleframe[ray]")
+    root, bundle, tmap = assets
+    methods = ["--methods", "scale,ving", "--bundle", f"scale={bundle}", "--map", f"scale={tmap}",
+               "--bundle", f"ving={root / 'ving'}", "--map", f"ving={root / 'ving.h5'}"]
+    cli("eval", *methods, *EVAL, "--out", str(root / "local"), "--workers", "2", "--quiet")
+    cli("eval", *methods, *EVAL, "--out", str(root / "ray"), "--executor", "ray", "--workers", "2", "--quiet")
+    local = (root / "local" / "trials.jsonl").read_text()
+    assert local.count("\n") == 4 and (root / "ray" / "trials.jsonl").read_text() == local

@@ -11,7 +11,7 @@ import pytest
 
 pytestmark = pytest.mark.slow
 
-WORLD = ["--world", "garden", "--set", "world.scale=0.25"]
+WORLD = ["--world", "garden", "--set", "world.scale=0.2"]
 
 
 def cli(*args: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -41,7 +41,7 @@ def assets(tmp_path_factory):
     return root, bundle, tmap
 
 
-EVAL = ["--scenarios", "garden", "--trials", "2", "--set", "world.scale=0.25", "--set", 'eval.difficulties=["easy"]',
+EVAL = ["--scenarios", "garden", "--trials", "2", "--set", "world.scale=0.2", "--set", 'eval.difficulties=["easy"]',
         "--set", "eval.time_per_metre_s=1.0"]
 
 
@@ -128,3 +128,17 @@ def test_ray_and_local_executors_give_the_same_trials(assets):
     cli("eval", *methods, *EVAL, "--out", str(root / "ray"), "--executor", "ray", "--workers", "2", "--quiet")
     local = (root / "local" / "trials.jsonl").read_text()
     assert local.count("\n") == 4 and (root / "ray" / "trials.jsonl").read_text() == local
+
+
+def test_eval_collects_trains_and_maps_what_is_missing(tmp_path):
+    out, cache = tmp_path / "eval", tmp_path / "cache"
+    args = ["eval", "--methods", "scale-norecovery", "--scenarios", "garden", "--trials", "1",
+            "--set", "world.scale=0.2", "--set", 'eval.difficulties=["easy"]', "--set", "collect.minutes=1",
+            "--set", "collect.trajectory_seconds=[10.0, 20.0]", "--train-preset", "quick",
+            "--set", "train.stage1_steps=20", "--set", "train.stage2_steps=50", "--set", "novelty.steps=20",
+            "--out", str(out), "--cache", str(cache), "--quiet"]
+    cli(*args)
+    assert len(list((cache / "data").glob("*.h5"))) == 1
+    assert len(list((cache / "bundles").glob("*/manifest.json"))) == 1 and len(list((cache / "maps").glob("*.h5"))) == 1
+    rows = [json.loads(line) for line in (out / "trials.jsonl").read_text().splitlines()]
+    assert [(r["method"], r["trial_id"]) for r in rows] == [("scale-norecovery", "garden/easy/00")]

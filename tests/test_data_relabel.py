@@ -72,7 +72,8 @@ def test_same_seed_same_batches_and_dataset_items_are_reproducible():
     a = RelabelledSampler(ds, seed=7).sample(64)
     b = RelabelledSampler(ds, seed=7).sample(64)
     assert all(torch.equal(a[k], b[k]) for k in a)
-    pairs = RelabelledPairs(ds, seed=5)
-    assert torch.equal(pairs[10]["goal"], pairs[10]["goal"]) and len(pairs) == 60 + 45 + 50 - 3
+    pairs, again = RelabelledPairs(ds, seed=5), RelabelledPairs(ds, seed=5)
+    assert all(torch.equal(pairs[i][k], again[i][k]) for i in (0, 10, 99) for k in pairs[0])
+    assert len(pairs) == 60 + 45 + 50 - 3  # every frame with a successor
     batch = torch.utils.data.default_collate([pairs[i] for i in range(8)])
     assert batch["history"].shape == (8, 4)

@@ -54,8 +54,12 @@ def _initial_mean(horizon: int, code_dim: int, warm_start: torch.Tensor | None) 
     return warm_start.detach().clone().float()
 
 
-def _best(codes: torch.Tensor, costs: torch.Tensor) -> tuple[torch.Tensor, float]:
+def _best(codes: torch.Tensor, costs: torch.Tensor, than: tuple[torch.Tensor, float] | None = None
+          ) -> tuple[torch.Tensor, float]:
+    """The cheapest candidate, or ``than`` (an earlier best) when that is cheaper still."""
     i = int(torch.argmin(costs))
+    if than is not None and than[1] <= float(costs[i]):
+        return than
     return codes[i], float(costs[i])
 
 
@@ -70,24 +74,22 @@ class MPPIPlanner:
              warm_start: torch.Tensor | None = None) -> Plan:
         cfg = self.config
         mean = _initial_mean(horizon, code_dim, warm_start)
-        best_u, best_c = mean, float("inf")
+        best: tuple[torch.Tensor, float] | None = None
         codes = costs = torch.empty(0)
         for it in range(cfg.iterations):
             std = cfg.noise[min(it, len(cfg.noise) - 1)]
             eps = torch.randn(cfg.samples - 1, horizon, code_dim, generator=generator) * std
             codes = torch.cat([mean[None], mean[None] + eps])  # the current mean competes too
             costs = cost(codes)
-            u, c = _best(codes, costs)
-            if c < best_c:
-                best_u, best_c = u, c
+            best = _best(codes, costs, best)
             shifted = costs - costs.min()
             if cfg.normalize_costs:
                 shifted = shifted / (costs.std() + 1e-6)
             weights = torch.softmax(-shifted / cfg.temperature, dim=0)
             mean = (weights[:, None, None] * codes).sum(0)
-        mean_cost = float(cost(mean[None])[0])
-        if mean_cost <= best_c:  # the path-integral mean, unless a sample was better
-            best_u, best_c = mean, mean_cost
+        # the path-integral mean, unless a sample was better
+        assert best is not None
+        best_u, best_c = _best(mean[None], cost(mean[None]), best)
         return Plan(best_u, best_c, codes, costs)
 
 
@@ -104,19 +106,18 @@ class CEMPlanner:
         mean = _initial_mean(horizon, code_dim, warm_start)
         std = torch.full((horizon, code_dim), cfg.init_std)
         n_elite = max(1, int(round(cfg.elite_fraction * cfg.samples)))
-        best_u, best_c = mean, float("inf")
+        best: tuple[torch.Tensor, float] | None = None
         codes = costs = torch.empty(0)
         for _ in range(cfg.iterations):
             eps = torch.randn(cfg.samples, horizon, code_dim, generator=generator)
             codes = mean[None] + std[None] * eps
             costs = cost(codes)
-            u, c = _best(codes, costs)
-            if c < best_c:
-                best_u, best_c = u, c
+            best = _best(codes, costs, best)
             elites = codes[torch.topk(costs, n_elite, largest=False).indices]
             mean = cfg.momentum * mean + (1 - cfg.momentum) * elites.mean(0)
             std = (cfg.momentum * std + (1 - cfg.momentum) * elites.std(0, unbiased=False)).clamp_min(cfg.min_std)
-        return Plan(best_u, best_c, codes, costs)
+        assert best is not None
+        return Plan(best[0], best[1], codes, costs)
 
 
 class RandomShootingPlanner:

@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import functools
 import sys
 import time
-from typing import Any
 
 from scaleframe.commands.options import add_config_options, config_from_args
-from scaleframe.data.collect import collect
+from scaleframe.data.collect import collect, collection_world
 from scaleframe.data.writer import Trajectory
 from scaleframe.errors import ConfigError
-from scaleframe.plugins import ScaleframePluginManager, load_plugins
+from scaleframe.plugins import ScaleframePluginManager
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,13 +27,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run_collect)
 
 
-def build_world(name: str, fields: dict[str, Any], disabled: tuple[str, ...]) -> Any:
-    """Build a world component from plain values (in a worker process, too)."""
-    pm = load_plugins(disabled=disabled)
-    info = pm.get("world", name)
-    return info.build(info.component.config(**fields))
-
-
 def run_collect(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     for flag, key in (("minutes", "collect.minutes"), ("workers", "collect.workers"), ("seed", "seed")):
         value = getattr(args, flag)
@@ -45,16 +36,8 @@ def run_collect(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
         return run_teleop(args, pm)
     config = config_from_args(args, pm)
     world_sel = config["world"]
-    fields = world_sel.config.model_dump()
-    make_world = functools.partial(build_world, world_sel.name, fields, tuple(args.disable_plugin))
-    probe = make_world()
-    try:
-        if not hasattr(probe, "behaviour_policy") or not hasattr(probe, "dataset_attrs"):
-            raise ConfigError(f"world {world_sel.name!r} cannot drive itself to collect data; "
-                              "use a simulated world such as garden")
-        attrs = {**probe.dataset_attrs(), "collect_config": config.to_toml()}
-    finally:
-        probe.close()
+    make_world, attrs = collection_world(world_sel.name, world_sel.config.model_dump(), config.to_toml(),
+                                         tuple(args.disable_plugin))
 
     cfg = config.core.collect
     bar = None
@@ -66,7 +49,7 @@ def run_collect(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
     def progress(traj: Trajectory, done: int, total: int) -> None:
         if bar is not None:
-            bar.update(traj.length / probe.control_rate_hz / 60.0)
+            bar.update(traj.length / float(attrs["rate_hz"]) / 60.0)
             bar.set_postfix_str(f"trajectory {done}/{total}")
 
     start = time.time()

@@ -63,10 +63,10 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
     methods = [m for m in args.methods.split(",") if m]
     scenarios = [s for s in args.scenarios.split(",") if s]
-    for m in methods:
-        pm.get("method", m) if m in pm.names("method") else _unknown("method", m, pm)
-    for s in scenarios:
-        pm.get("world", s) if s in pm.names("world") else _unknown("world", s, pm)
+    for kind, flag, names in (("method", "--methods", methods), ("world", "--scenarios", scenarios)):
+        unknown = [n for n in names if n not in pm.names(kind)]
+        if unknown:
+            raise ConfigError(f"{flag}: no {kind} named {unknown[0]!r}; available: {', '.join(pm.names(kind))}")
     overrides = list(args.set) + ([f"eval.trials={args.trials}"] if args.trials else [])
     base = load_config(pm, files=args.config, overrides=overrides, selections={"world": scenarios[0]})
     ecfg = base.core.eval
@@ -150,7 +150,3 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     print((out / "table.md").read_text())
     return 0
 
-
-def _unknown(kind: str, name: str, pm: ScaleframePluginManager) -> None:
-    raise ConfigError(f"--{'methods' if kind == 'method' else 'scenarios'}: no {kind} named {name!r}; "
-                      f"available: {', '.join(pm.names(kind))}")

@@ -9,6 +9,7 @@ same seed always gives the same file contents, whatever the number of workers.
 
 from __future__ import annotations
 
+import functools
 import math
 import multiprocessing as mp
 import os
@@ -122,6 +123,29 @@ def drive_trajectory(world: Any, plan: TrajectoryPlan, behaviour: BehaviourConfi
                       attrs={"planned_collision": plan.collide, "planned_seconds": plan.duration_s})
 
 
+def build_world(name: str, fields: dict[str, Any], disabled: tuple[str, ...] = ()) -> Any:
+    """Build a world component from plain values (in a worker process, too)."""
+    from scaleframe.plugins import load_plugins
+
+    info = load_plugins(disabled=disabled).get("world", name)
+    return info.build(info.component.config(**fields))
+
+
+def collection_world(name: str, fields: dict[str, Any], config_toml: str, disabled: tuple[str, ...] = ()
+                     ) -> tuple[Callable[[], Any], dict[str, Any]]:
+    """A picklable builder of the world and the dataset's root attributes, once the world is known
+    to drive itself (it has a behaviour policy)."""
+    make_world = functools.partial(build_world, name, fields, tuple(disabled))
+    probe = make_world()
+    try:
+        if not hasattr(probe, "behaviour_policy") or not hasattr(probe, "dataset_attrs"):
+            raise ConfigError(f"world {name!r} cannot drive itself to collect data; "
+                              "use a simulated world such as garden")
+        return make_world, {**probe.dataset_attrs(), "collect_config": config_toml}
+    finally:
+        probe.close()
+
+
 # -- workers ----------------------------------------------------------------------------------
 
 _worker_world: Any = None
@@ -150,6 +174,8 @@ def _work(plan: TrajectoryPlan) -> Trajectory:
 
 def _driven(make_world: Callable[[], Any], todo: list[TrajectoryPlan], config: CollectConfig
             ) -> Iterator[Trajectory]:
+    if not todo:  # a complete file: no world to build
+        return
     if config.workers == 1 or len(todo) <= 1:
         world = make_world()
         try:

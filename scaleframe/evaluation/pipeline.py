@@ -32,26 +32,18 @@ def world_tag(config: Config) -> str:
 def ensure_assets(pm: ScaleframePluginManager, method: str, scenario: str, overrides: list[str], cache: Path,
                   train_overrides: list[str], log: Any = print) -> tuple[Path, Path]:
     """(bundle, map) for ``method`` in ``scenario``, collecting, training and mapping what is missing."""
-    from scaleframe.commands.collect_cmd import build_world
     from scaleframe.data import OfflineDataset
-    from scaleframe.data.collect import collect
+    from scaleframe.data.collect import collect, collection_world
     from scaleframe.training.driver import train
 
     config = load_config(pm, overrides=[*overrides, *train_overrides], selections={"method": method,
                                                                                     "world": scenario})
     tag = world_tag(config)
     data = cache / "data" / f"{tag}.h5"
-    if not (data.is_file() and (cache / "data" / f"{tag}.done").is_file()):
-        log(f"collecting {data}")
-        fields = config["world"].config.model_dump()
-        import functools
-
-        make_world = functools.partial(build_world, scenario, fields, ())
-        probe = make_world()
-        attrs = {**probe.dataset_attrs(), "collect_config": config.to_toml()}
-        probe.close()
-        collect(make_world, data, config.core.collect, config.core.seed, attrs)
-        (cache / "data" / f"{tag}.done").write_text("")
+    # collect() resumes: a complete file costs only a look at the world, an interrupted one is finished
+    log(f"dataset {data}")
+    make_world, attrs = collection_world(scenario, config["world"].config.model_dump(), config.to_toml())
+    collect(make_world, data, config.core.collect, config.core.seed, attrs)
     key = training_key(config)
     bundle = cache / "bundles" / f"{tag}-{key}"
     if not (bundle / "manifest.json").is_file():

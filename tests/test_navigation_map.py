@@ -36,7 +36,7 @@ def test_nodes_are_kept_every_metre_or_half_radian_of_odometry():
 
 def test_edges_follow_trajectories_and_value_and_routes_take_them(tmp_path):
     ds = straight_and_turning_dataset()
-    tmap = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, prune_below=-15.0, candidates=6))
+    tmap = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, prune_below=-15.0, candidates=6, sequence=1))
     edges = {tuple(e) for e in tmap.edges.tolist()}
     assert {(0, 1), (1, 2), (2, 3), (4, 5), (5, 6)} <= edges  # along each trajectory
     # V = -2 * latent distance: nodes 1.2 apart give V = -2.4 >= -3 both ways; 2.4 apart do not
@@ -54,6 +54,32 @@ def test_edges_follow_trajectories_and_value_and_routes_take_them(tmp_path):
     again = TopologicalMap.load(path)
     assert np.array_equal(again.edges, tmap.edges) and torch.equal(again.latents, tmap.latents)
     assert again.rgb is not None and again.rgb.shape == (7, 8, 8, 3)
+
+
+def aliased_dataset() -> OfflineDataset:
+    """Two 1.2 m-per-frame trajectories far apart in latent space, except one frame of the second
+    that looks exactly like a frame of the first (a perceptual alias), and a third trajectory that
+    retraces the first one for real."""
+    first = [frame_at(x, 0) for x in np.arange(8) * 1.2]
+    second = [frame_at(x, 20) for x in np.arange(8) * 1.2]
+    second[4] = frame_at(4 * 1.2, 0)  # looks like frame 4 of the first trajectory
+    third = [frame_at(x, 0.05) for x in np.arange(8) * 1.2]
+    rgb = np.stack(first + second + third)
+    odom = np.tile(np.c_[np.arange(8) * 1.2, np.zeros(8), np.zeros(8)], (3, 1)).astype(np.float32)
+    n = len(rgb)
+    return OfflineDataset.from_arrays(rgb, [8, 8, 8], np.zeros((n, 2), np.float32), np.zeros(n, bool), odom,
+                                      ["morning"] * 3)
+
+
+def test_edges_off_the_trajectories_need_matching_sequences_so_aliases_make_no_wormholes():
+    ds = aliased_dataset()
+    crossing = lambda tmap, a, b: {(i, j) for i, j in tmap.edges.tolist()  # noqa: E731
+                                   if {int(tmap.trajectory[i]), int(tmap.trajectory[j])} == {a, b}}
+    v_only = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, candidates=6, sequence=0))
+    assert (4, 12) in crossing(v_only, 0, 1)  # V alone joins the alias to the first trajectory
+    matched = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, candidates=6, sequence=2))
+    assert crossing(matched, 0, 1) == set()  # its neighbours do not match: no wormhole
+    assert (3, 19) in crossing(matched, 0, 2) and (19, 3) in crossing(matched, 0, 2)  # the real retrace stays
 
 
 def test_bad_map_files_are_one_line_errors(tmp_path):

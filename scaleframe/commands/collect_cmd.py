@@ -49,7 +49,8 @@ def run_collect(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
     def progress(traj: Trajectory, done: int, total: int) -> None:
         if bar is not None:
-            bar.update(traj.length / float(attrs["rate_hz"]) / 60.0)
+            # the last trajectory may run past the planned minutes; the bar stops at its total
+            bar.update(min(traj.length / float(attrs["rate_hz"]) / 60.0, max(0.0, bar.total - bar.n)))
             bar.set_postfix_str(f"trajectory {done}/{total}")
 
     start = time.time()

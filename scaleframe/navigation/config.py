@@ -17,6 +17,10 @@ class MapConfig(_Section):
     node_min_turn_rad: float = Field(0.5, gt=0)  # ... or turned this much (odometry)
     v_edge: float = -8.0  # edge i -> j when V(z_i, z_j) >= v_edge (about 8 steps apart)
     prune_below: float = -15.0  # drop an edge when V doubts it both ways: V_ij and V_ji below this
+    # an edge that is not a trajectory step needs the sequences around its ends to match too: the
+    # median V over the s nodes before and after both ends >= v_edge (0 turns the check off).
+    # Measured on the garden: 59 % of V-only cross edges joined places > 5 m apart, 2 % with s = 3.
+    sequence: int = Field(3, ge=0)
     candidates: int = Field(48, ge=1)  # latent nearest neighbours per node scored by V for edges
     batch: int = Field(8192, ge=1)  # value evaluations per batch
 

@@ -6,6 +6,12 @@ V(z_i, z_j) >= V_edge; the weight of an edge is -V(z_i, z_j) (steps), so route s
 fewest expected steps. Edges V doubts both ways (V_ij and V_ji below ``prune_below``) are pruned,
 which removes trajectory edges across a collision or a teleport-like gap.
 
+Places that look alike (perceptual aliasing: grass, trees and paving repeat) make V vouch for
+pairs of frames that are far apart, and one such "wormhole" edge sends routes through walls. An
+edge that is not a trajectory step must therefore be backed by a sequence (sequence matching, as
+in SeqSLAM): the nodes before and after i must match the nodes before and after j, the median of
+V(z_{i+k}, z_{j+k}) over k = -s..s (k != 0, within each node's own trajectory) at least V_edge.
+
 Candidate pairs for V come from each node's nearest neighbours in latent space, so building is
 O(M k) value evaluations instead of O(M^2).
 """
@@ -136,6 +142,28 @@ def pairwise_values(model: ValueModel, latents: torch.Tensor, pairs: np.ndarray,
     return out
 
 
+def sequence_support(model: ValueModel, latents: torch.Tensor, traj: np.ndarray, pairs: np.ndarray,
+                     config: MapConfig) -> np.ndarray:
+    """Median of V(z_{i+k}, z_{j+k}) over k = -s..s, k != 0, for each pair (i, j): how well the
+    sequences around i and j match. Offsets that leave either node's trajectory are skipped; a
+    pair with fewer than ``config.sequence`` usable offsets gets -inf (too little evidence)."""
+    m = len(latents)
+    offsets = [k for k in range(-config.sequence, config.sequence + 1) if k != 0]
+    values = np.full((len(pairs), len(offsets)), np.nan, np.float32)
+    for c, k in enumerate(offsets):
+        a, b = pairs[:, 0] + k, pairs[:, 1] + k
+        ok = (a >= 0) & (a < m) & (b >= 0) & (b < m)
+        a, b = np.clip(a, 0, m - 1), np.clip(b, 0, m - 1)
+        ok &= (traj[a] == traj[pairs[:, 0]]) & (traj[b] == traj[pairs[:, 1]])
+        if ok.any():
+            values[ok, c] = pairwise_values(model, latents, np.stack([a[ok], b[ok]], 1), config.batch)
+    enough = np.sum(~np.isnan(values), 1) >= config.sequence
+    out = np.full(len(pairs), -np.inf, np.float32)
+    if enough.any():
+        out[enough] = np.nanmedian(values[enough], 1)
+    return out
+
+
 @torch.no_grad()
 def latent_neighbours(latents: torch.Tensor, k: int, chunk: int = 2048) -> np.ndarray:
     """``[M, k]`` indices of each node's k nearest other nodes in latent space (exact)."""
@@ -177,6 +205,9 @@ def build_map(dataset: OfflineDataset, model: ValueModel, config: MapConfig, wit
     is_seq = np.array([(int(a), int(b)) in seq_set for a, b in candidates], bool)
     keep = (v_ij >= config.v_edge) | is_seq
     keep &= ~((v_ij < config.prune_below) & (v_ji < config.prune_below))  # V doubts it both ways
+    if config.sequence > 0:
+        check = np.flatnonzero(keep & ~is_seq)
+        keep[check] = sequence_support(model, latents, traj, candidates[check], config) >= config.v_edge
     edges = candidates[keep]
     weights = np.maximum(-v_ij[keep], 0.0).astype(np.float32)
     return TopologicalMap(

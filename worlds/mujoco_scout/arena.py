@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from dm_control import mjcf
 from scaleframe_worlds.mujoco_scout.layout import (
+    MARKER_COLOURS,
+    MARKER_SIZE,
     N_BUILDING_MATERIALS,
     N_CROWN_MATERIALS,
     Block,
@@ -57,10 +59,10 @@ def _palette(rng: np.random.Generator) -> list[tuple[str, tuple, tuple, tuple]]:
     return out
 
 
-def _cylinder(x: float, y: float, z0: float, z1: float, r: float, n: int = 8
+def _cylinder(x: float, y: float, z0: float, z1: float, r: float, n: int = 8, turn: float = 0.0
               ) -> tuple[np.ndarray, np.ndarray]:
     """A closed n-sided prism: vertices [2n + 2, 3] and triangles [4n, 3]."""
-    a = np.arange(n) * 2 * np.pi / n
+    a = np.arange(n) * 2 * np.pi / n + turn
     ring = np.stack([x + r * np.cos(a), y + r * np.sin(a)], 1)
     v = np.vstack([np.c_[ring, np.full(n, z0)], np.c_[ring, np.full(n, z1)],
                    [[x, y, z0], [x, y, z1]]])
@@ -166,6 +168,8 @@ class Arena:
         asset.add("material", name="metal", rgba=(0.2, 0.2, 0.22, 1))
         asset.add("material", name="lamp", rgba=(1.0, 0.95, 0.7, 1), emission=0.6)
         asset.add("material", name="water", rgba=(0.3, 0.5, 0.7, 1))
+        for i, rgb in enumerate(MARKER_COLOURS):
+            asset.add("material", name=f"marker{i}", rgba=(*rgb, 1))
 
     # -- static scenery ----------------------------------------------------------------------
 
@@ -227,8 +231,17 @@ class Arena:
             wb.add("geom", type="cylinder", pos=(x, y, 2.0), size=(0.06, 2.0), **hidden)
             poles.append(_cylinder(x, y, 0.0, 4.0, 0.06))
             heads.append(_ellipsoid((x, y, 4.1), (0.2, 0.2, 0.2)))
+        markers = [[] for _ in MARKER_COLOURS]
+        side, height = MARKER_SIZE
+        for m in lay.markers:
+            wb.add("geom", type="box", pos=(m.x, m.y, height / 2), size=(side / 2, side / 2, height / 2),
+                   **hidden)
+            r = side / math.sqrt(2)  # a square column: a 4-sided prism turned by 45 degrees
+            markers[m.lower].append(_cylinder(m.x, m.y, 0.0, height / 2, r, n=4, turn=math.pi / 4))
+            markers[m.upper].append(_cylinder(m.x, m.y, height / 2, height, r, n=4, turn=math.pi / 4))
         for name, parts, material in [("trunks", trunks, "trunk"), ("poles", poles, "metal"),
                                       ("heads", heads, "lamp"),
+                                      *((f"markers{i}", c, f"marker{i}") for i, c in enumerate(markers)),
                                       *((f"crowns{i}", c, f"crown{i}")
                                         for i, c in enumerate(crowns))]:
             self._mesh(name, parts, material)

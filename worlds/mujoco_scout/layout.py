@@ -24,6 +24,12 @@ SIZES: dict[str, tuple[float, float]] = {
 GRID_RES = 0.25  # m per occupancy cell
 N_BUILDING_MATERIALS = 12
 N_CROWN_MATERIALS = 4
+#: saturated colours of the wayfinding markers; a marker shows two of them, one above the other
+MARKER_COLOURS: tuple[tuple[float, float, float], ...] = (
+    (0.85, 0.15, 0.12), (0.95, 0.75, 0.1), (0.15, 0.35, 0.85), (0.9, 0.45, 0.1),
+    (0.6, 0.2, 0.7), (0.95, 0.95, 0.95), (0.1, 0.1, 0.12), (0.1, 0.7, 0.75))
+MARKER_EVERY = 12.0  # m of path between two markers
+MARKER_SIZE = (1.0, 4.0)  # width of the square column, height (m)
 
 
 @dataclass(frozen=True)
@@ -64,6 +70,19 @@ class Tree:
     trunk: float = 0.15  # trunk radius
 
 
+@dataclass(frozen=True)
+class Marker:
+    """A wayfinding column beside a path: a lower and an upper colour (indices of MARKER_COLOURS).
+
+    Gardens and parks look alike from place to place (grass, trees, paving); the markers give
+    every stretch of path something of its own, as signs, sculptures and kiosks do in real parks."""
+
+    x: float
+    y: float
+    lower: int
+    upper: int
+
+
 @dataclass
 class Layout:
     """Everything placed in one scenario."""
@@ -80,6 +99,7 @@ class Layout:
     fountains: list[tuple[float, float, float]] = field(default_factory=list)  # x, y, radius
     trees: list[Tree] = field(default_factory=list)
     lamps: list[tuple[float, float]] = field(default_factory=list)
+    markers: list[Marker] = field(default_factory=list)
     bus_loop: np.ndarray | None = None  # [N, 2] closed polyline
     walker_routes: list[np.ndarray] = field(default_factory=list)  # [N, 2] each, walked back and forth
 
@@ -117,6 +137,8 @@ class Layout:
             _disc(mask, self.to_cell((t.x, t.y)), t.trunk / GRID_RES)
         for x, y in self.lamps:
             _disc(mask, self.to_cell((x, y)), 0.1 / GRID_RES)
+        for m in self.markers:
+            _disc(mask, self.to_cell((m.x, m.y)), MARKER_SIZE[0] * 0.71 / GRID_RES)
         mask[0, :] = mask[-1, :] = mask[:, 0] = mask[:, -1] = 1  # the boundary fence
         return mask
 
@@ -124,7 +146,7 @@ class Layout:
         """Scenery geoms the arena will build: keeps rendering cost visible."""
         return (len(self.paths) * 8 + len(self.squares) + 2 * len(self.buildings)
                 + len(self.hedges) + 2 * len(self.benches) + len(self.fountains)
-                + 2 * len(self.trees) + 2 * len(self.lamps))
+                + 2 * len(self.trees) + 2 * len(self.lamps) + len(self.markers))
 
 
 def _fill(mask: np.ndarray, cells: np.ndarray) -> None:
@@ -326,6 +348,7 @@ def _dress(lay: Layout, rng: np.random.Generator) -> None:
     lay.lamps = [p for p in lay.lamps if _clear_disc(lay, paved, p, 0.4)]
     lay.benches = [b for b in lay.benches if _clear_block(lay, paved, b)]
     lay.hedges = [b for b in lay.hedges if _clear_block(lay, paved, b)]
+    _place_markers(lay, rng, paved)
     # trees: about one per 90 m^2 of open ground, never on pavement or in buildings
     free = _free_mask(lay, 1.5)
     area = w * h
@@ -351,6 +374,36 @@ def _dress(lay: Layout, rng: np.random.Generator) -> None:
             seg = pts[-1] - pts[0]
             normal = np.array([-seg[1], seg[0]]) / max(float(np.linalg.norm(seg)), 1e-9)
             lay.walker_routes.append(pts + normal * offset)
+
+
+def _place_markers(lay: Layout, rng: np.random.Generator, paved: np.ndarray) -> None:
+    """A marker every MARKER_EVERY m along each path, sides alternating, never two alike in a row:
+    the colour pairs are dealt from a shuffled deck of all ordered pairs of distinct colours."""
+    n = len(MARKER_COLOURS)
+    deck = [(a, b) for a in range(n) for b in range(n) if a != b]
+    order = rng.permutation(len(deck))
+    taken = lay.obstacle_mask().astype(bool)
+    k = 0
+    for a, b, width in _segments(lay):
+        seg = b - a
+        length = float(np.linalg.norm(seg))
+        if length < MARKER_EVERY / 2:
+            continue
+        t_hat = seg / length
+        n_hat = np.array([-t_hat[1], t_hat[0]])
+        for t in np.arange(rng.uniform(0.3, 0.7) * MARKER_EVERY, length, MARKER_EVERY):
+            side = 1 if k % 2 == 0 else -1
+            xy = a + t_hat * t + n_hat * side * (width / 2 + 1.6)
+            r = MARKER_SIZE[0] * 0.71
+            if not _clear_disc(lay, paved, (float(xy[0]), float(xy[1])), r + 0.3):
+                continue
+            cell = lay.to_cell(xy).astype(int)
+            rows, cols = taken.shape
+            if not (0 <= cell[1] < rows and 0 <= cell[0] < cols) or taken[cell[1], cell[0]]:
+                continue
+            lower, upper = deck[order[k % len(deck)]]
+            lay.markers.append(Marker(float(xy[0]), float(xy[1]), lower, upper))
+            k += 1
 
 
 def _clear_disc(lay: Layout, paved: np.ndarray, xy: tuple[float, float], r: float) -> bool:

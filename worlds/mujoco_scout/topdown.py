@@ -10,7 +10,7 @@ from collections.abc import Iterable, Sequence
 
 import cv2
 import numpy as np
-from scaleframe_worlds.mujoco_scout.layout import N_BUILDING_MATERIALS, Block, Layout
+from scaleframe_worlds.mujoco_scout.layout import MARKER_COLOURS, MARKER_SIZE, N_BUILDING_MATERIALS, Block, Layout
 
 Color = tuple[int, int, int]  # BGR
 GRASS: Color = (70, 140, 85)
@@ -81,6 +81,9 @@ class TopDownMap:
         for x, y in lay.lamps:
             cv2.circle(img, tuple(self.to_px((x, y))), max(16, round(0.4 * s * 16)), LAMP, -1,
                        cv2.LINE_AA, shift=4)
+        for m in lay.markers:
+            bgr = tuple(int(255 * c) for c in MARKER_COLOURS[m.upper][::-1])
+            self._poly(img, Block(m.x, m.y, MARKER_SIZE[0] * 1.5, MARKER_SIZE[0] * 1.5, 0.0).corners(), bgr)
         if lay.bus_loop is not None:
             cv2.polylines(img, [self.to_px(lay.bus_loop)], True, BUS, 1, cv2.LINE_AA, shift=4)
         return img

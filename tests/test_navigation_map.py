@@ -11,7 +11,7 @@ from scaleframe.data import OfflineDataset
 from scaleframe.navigation.config import MapConfig, NavigationConfig
 from scaleframe.navigation.localization import Localizer, best_of
 from scaleframe.navigation.routing import route_field
-from scaleframe.navigation.topological_map import MapError, TopologicalMap, build_map, select_nodes
+from scaleframe.navigation.topological_map import MapError, TopologicalMap, build_map, map_quality, select_nodes
 
 
 def straight_and_turning_dataset() -> OfflineDataset:
@@ -75,11 +75,14 @@ def test_edges_off_the_trajectories_need_matching_sequences_so_aliases_make_no_w
     ds = aliased_dataset()
     crossing = lambda tmap, a, b: {(i, j) for i, j in tmap.edges.tolist()  # noqa: E731
                                    if {int(tmap.trajectory[i]), int(tmap.trajectory[j])} == {a, b}}
-    v_only = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, candidates=6, sequence=0))
+    # where the frames were really taken: the second trajectory runs 20 m beside the other two
+    gt = np.c_[ds.odom[:, 0], np.repeat([0.0, 20.0, 0.5], 8), np.zeros(24)].astype(np.float32)
+    v_only = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, candidates=6, sequence=0), gt_pose=gt)
     assert (4, 12) in crossing(v_only, 0, 1)  # V alone joins the alias to the first trajectory
-    matched = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, candidates=6, sequence=2))
+    matched = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, candidates=6, sequence=2), gt_pose=gt)
     assert crossing(matched, 0, 1) == set()  # its neighbours do not match: no wormhole
     assert (3, 19) in crossing(matched, 0, 2) and (19, 3) in crossing(matched, 0, 2)  # the real retrace stays
+    assert map_quality(v_only)["wormhole_share"] > 0 and map_quality(matched)["wormhole_share"] == 0
 
 
 def test_bad_map_files_are_one_line_errors(tmp_path):

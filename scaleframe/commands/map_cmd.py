@@ -7,7 +7,7 @@ import time
 
 from scaleframe.commands.options import add_config_options, config_from_args
 from scaleframe.data import OfflineDataset
-from scaleframe.navigation.topological_map import build_map
+from scaleframe.navigation.topological_map import build_map, map_quality
 from scaleframe.plugins import ScaleframePluginManager
 
 
@@ -37,4 +37,10 @@ def run_map(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     degree = len(tmap.edges) / max(tmap.num_nodes, 1)
     print(f"{args.out}: {tmap.num_nodes} nodes, {len(tmap.edges)} edges ({degree:.1f} per node), "
           f"built in {time.time() - start:.1f} s")
+    quality = map_quality(tmap)
+    line = f"  node pairs with a route: {100 * quality['routable_share']:.0f} %"
+    if "wormhole_share" in quality:
+        line += (f"; edges joining places > 5 m apart (ground truth): {100 * quality['wormhole_share']:.1f} %, "
+                 f"median edge {quality['median_edge_m']:.1f} m")
+    print(line)
     return 0

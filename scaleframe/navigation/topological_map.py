@@ -142,6 +142,23 @@ def pairwise_values(model: ValueModel, latents: torch.Tensor, pairs: np.ndarray,
     return out
 
 
+def map_quality(tmap: TopologicalMap, far_m: float = 5.0, goals: int = 64, seed: int = 0) -> dict[str, float]:
+    """What a map is worth for routing: the share of ordered node pairs joined by a route (sampled
+    goals), and with ground truth the share of edges that join places more than ``far_m`` apart
+    (wormholes: V mistook one place for another) and their median length."""
+    from scipy.sparse.csgraph import dijkstra
+
+    rng = np.random.default_rng(seed)
+    targets = rng.choice(tmap.num_nodes, size=min(goals, tmap.num_nodes), replace=False)
+    to_goal = dijkstra(tmap.graph().T.tocsr(), indices=targets)  # from every node to each goal
+    out = {"routable_share": float(np.isfinite(to_goal).mean())}
+    if tmap.gt_pose is not None and len(tmap.edges):
+        length = np.linalg.norm(tmap.gt_pose[tmap.edges[:, 0], :2] - tmap.gt_pose[tmap.edges[:, 1], :2], axis=1)
+        out["wormhole_share"] = float(np.mean(length > far_m))
+        out["median_edge_m"] = float(np.median(length))
+    return out
+
+
 def sequence_support(model: ValueModel, latents: torch.Tensor, traj: np.ndarray, pairs: np.ndarray,
                      config: MapConfig) -> np.ndarray:
     """Median of V(z_{i+k}, z_{j+k}) over k = -s..s, k != 0, for each pair (i, j): how well the

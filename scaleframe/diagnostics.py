@@ -7,7 +7,11 @@
   samples;
 - novelty: AUROC of novelty scores between frames of seen and unseen conditions; with a
   simulated world, the unseen sets are rendered by the world itself (:func:`render_unseen_sets`):
-  the data's places under an unseen lighting, unseen obstacles in view, and places off the data.
+  the data's places under an unseen lighting, unseen obstacles in view, and places off the data;
+- place recognition (with a map and ground truth): the share of frames whose best node by V, among
+  the nodes of the other trajectories, is truly within 3 m and 0.6 rad, beside the same share for
+  the nearest node in pixels and the ceiling (a frame with no such node cannot be recognised).
+  It tells whether a robot that localizes wrongly has V to blame or a world that looks alike.
 """
 
 from __future__ import annotations
@@ -247,6 +251,44 @@ def diagnose(bundle: Any, dataset: Any, seed: int = 0, anchors: int = 300, v_loc
     z = bundle.encode(dataset.rgb)
     out = value_diagnostics(bundle, dataset, z, d_max, v_loc, anchors, np.random.default_rng([seed, 1]))
     out.update(affordance_diagnostics(bundle, dataset, z, d_max, anchors, np.random.default_rng([seed, 2])))
+    return out
+
+
+@torch.no_grad()
+def place_recognition(bundle: Any, tmap: Any, dataset: Any, gt: np.ndarray, count: int = 300, seed: int = 0,
+                      near_m: float = 3.0, max_turn: float = 0.6) -> dict[str, float]:
+    """Place recognition against the map's nodes of *other* trajectories (see the module doc).
+
+    ``gt``: the dataset's ground-truth poses [N, 3]; ``tmap`` must hold them too and its nodes'
+    trajectory ids must be ``dataset``'s (the map was built from this dataset)."""
+    if tmap.gt_pose is None:
+        raise ValueError("the map holds no ground-truth poses; build it from a simulated dataset")
+    rng = np.random.default_rng([seed, 5])
+    frames = np.sort(rng.choice(dataset.num_frames, size=min(count, dataset.num_frames), replace=False))
+    z = bundle.encode(dataset.rgb[frames])
+    nodes_z = tmap.latents.float()
+    pixels = None
+    if tmap.rgb is not None and tmap.rgb.shape[1:] == dataset.rgb.shape[1:]:
+        pixels = torch.from_numpy(tmap.rgb.reshape(tmap.num_nodes, -1)).float() / 255.0
+    hits = {"v": 0, "pixels": 0, "ceiling": 0}
+    for row, f in enumerate(frames):
+        other = tmap.trajectory != dataset.traj_id[f]
+        if not other.any():
+            continue
+        dist = np.linalg.norm(tmap.gt_pose[:, :2] - gt[f, :2], axis=1)
+        turn = np.abs(np.angle(np.exp(1j * (tmap.gt_pose[:, 2] - gt[f, 2]))))
+        good = (dist <= near_m) & (turn <= max_turn) & other
+        hits["ceiling"] += bool(good.any())
+        idx = np.flatnonzero(other)
+        v = bundle.value(z[row:row + 1].expand(len(idx), -1), nodes_z[idx])
+        hits["v"] += bool(good[idx[int(torch.argmax(v))]])
+        if pixels is not None:
+            q = torch.from_numpy(np.ascontiguousarray(dataset.rgb[f])).reshape(-1).float() / 255.0
+            hits["pixels"] += bool(good[idx[int(torch.argmin(((pixels[idx] - q) ** 2).sum(1)))]])
+    n = len(frames)
+    out = {"place_recognition_v": hits["v"] / n, "place_recognition_ceiling": hits["ceiling"] / n}
+    if pixels is not None:
+        out["place_recognition_pixels"] = hits["pixels"] / n
     return out
 
 

@@ -8,6 +8,7 @@ import torch
 from navigation_stubs import StubModel, frame_at
 
 from scaleframe.data import OfflineDataset
+from scaleframe.diagnostics import place_recognition
 from scaleframe.navigation.config import MapConfig, NavigationConfig
 from scaleframe.navigation.localization import Localizer, best_of
 from scaleframe.navigation.routing import route_field
@@ -134,3 +135,14 @@ def test_large_maps_prefilter_in_a_pca_projection_and_still_find_the_node():
     for node in (7, 12_345, 24_999):
         z = lat[node] + 0.01 * torch.randn(32, generator=gen)
         assert loc.localize(z, None).node == node
+
+
+def test_place_recognition_counts_frames_fooled_by_an_alias():
+    ds = aliased_dataset()
+    gt = np.c_[ds.odom[:, 0], np.repeat([0.0, 20.0, 0.5], 8), np.zeros(24)].astype(np.float32)
+    tmap = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, candidates=6), gt_pose=gt)
+    out = place_recognition(StubModel(), tmap, ds, gt, count=24)
+    # the second trajectory has no true match anywhere else; the alias fools frame 4 of the first
+    assert out["place_recognition_ceiling"] == pytest.approx(16 / 24)
+    assert 14 / 24 <= out["place_recognition_v"] < out["place_recognition_ceiling"]
+    assert 14 / 24 <= out["place_recognition_pixels"] < out["place_recognition_ceiling"]

@@ -26,6 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                              "and report its AUROC on the same sets")
     parser.add_argument("--novelty-steps", type=int, metavar="N",
                         help="fitting steps of the other novelty estimators (default: their own)")
+    parser.add_argument("--map", metavar="PATH",
+                        help="a map built from --dataset (with ground truth): adds place recognition")
     parser.add_argument("--anchors", type=int, default=300, help="anchor frames sampled (default 300)")
     parser.add_argument("--seed", type=int, default=0)
     parser.set_defaults(handler=run_diagnose)
@@ -75,6 +77,19 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
                 report["novelty_plugins"] = novelty_plugin_comparison(
                     pm, bundle.config, bundle, dataset.subset(train_ids).rgb, seen, sets, args.seed,
                     steps=args.novelty_steps)
+    if args.map:
+        from scaleframe.diagnostics import place_recognition
+        from scaleframe.navigation.topological_map import TopologicalMap, map_quality
+
+        tmap = TopologicalMap.load(args.map)
+        if tmap.attrs.get("dataset_fingerprint") not in (None, dataset.fingerprint()):
+            raise ScaleframeError(f"map {args.map} was built from another dataset than {args.dataset}; "
+                                  "pass the dataset it was built from")
+        if tmap.gt_pose is None:
+            raise ScaleframeError(f"map {args.map} holds no ground-truth poses; place recognition needs them")
+        out.update(place_recognition(bundle, tmap, dataset, dataset.load_gt_pose(), count=args.anchors,
+                                      seed=args.seed))
+        out.update({f"map_{k}": v for k, v in map_quality(tmap).items()})
     report.update({"metrics": out, "pass": verdicts(out)})
     print(json.dumps(report, indent=2))
     return 0

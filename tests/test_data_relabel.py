@@ -30,6 +30,29 @@ def test_positives_lie_within_d_max_ahead_on_the_same_trajectory():
     assert set(np.unique(g - t)) == set(range(30))  # every offset 0..d_max occurs
 
 
+def test_negatives_on_other_trajectories_share_the_frames_condition_unless_it_has_no_other():
+    # morning: trajectories 0, 2 and 3; afternoon: trajectory 1 alone
+    ds = OfflineDataset.from_arrays(np.zeros((200, 4, 4, 3), np.uint8), [60, 45, 50, 45],
+                                    np.zeros((200, 2), np.float32), np.zeros(200, bool), np.zeros((200, 3)),
+                                    ["morning", "afternoon", "morning", "morning"])
+    cfg = RelabelConfig(d_max=29, negative_fraction=0.9, other_trajectory_share=1.0)
+    b = RelabelledSampler(ds, cfg, seed=3).sample(6000)
+    neg = b["negative"].numpy()
+    t, g = b["t"].numpy()[neg], b["goal"].numpy()[neg]
+    light = np.array(["morning", "afternoon", "morning", "morning"])
+    src, dst = ds.traj_id[t], ds.traj_id[g]
+    assert (src != dst).all()
+    morning = light[src] == "morning"
+    assert (light[dst][morning] == "morning").all()  # never the afternoon trajectory
+    assert set(np.unique(dst[src == 0])) == {2, 3}  # both other morning trajectories are drawn
+    assert (light[dst][~morning] == "morning").all()  # the lone afternoon one falls back to any other
+    # off: any other trajectory, the afternoon one included
+    b = RelabelledSampler(ds, RelabelConfig(d_max=29, negative_fraction=0.9, other_trajectory_share=1.0,
+                                            other_same_condition=False), seed=3).sample(6000)
+    neg = b["negative"].numpy()
+    assert 1 in set(ds.traj_id[b["goal"].numpy()[neg]][ds.traj_id[b["t"].numpy()[neg]] == 0])
+
+
 def test_negatives_are_beyond_d_max_or_on_another_trajectory():
     ds = dataset()
     b = RelabelledSampler(ds, RelabelConfig(d_max=29, negative_fraction=0.5), seed=2).sample(4000)

@@ -5,7 +5,12 @@ uniform in [0, min(d_max, steps left)]. The paper's reward: 0 and terminal when 
 reached (k = 0), -10 and terminal when the action at t ended in a collision, else -1.
 
 Negatives (``B_-``): the goal is more than d_max steps away on the same trajectory, or on another
-trajectory; the learner regresses V (and Q) on them to V_min = -(d_max + 1).
+trajectory; the learner regresses V (and Q) on them to V_min = -(d_max + 1). A positive's goal
+always shares its frame's recording condition (lighting); if negatives from other trajectories
+came from any condition, "the goal is lit differently" would mark a negative for certain, and V
+would learn that shortcut instead of places: then a robot driving in the afternoon would never
+recognise the map's morning nodes. By default they come from trajectories recorded under the same
+condition (``other_same_condition``), from any when the frame's condition has no other trajectory.
 
 Everything is returned as **frame indices** into the dataset's global frame index, so the learner
 looks up cached features instead of decoding images.
@@ -29,6 +34,8 @@ class RelabelConfig(BaseModel):
     negative_fraction: float = Field(0.5, ge=0.0, lt=1.0, description="share of negatives in a batch")
     other_trajectory_share: float = Field(
         0.5, ge=0.0, le=1.0, description="share of negatives whose goal is on another trajectory")
+    other_same_condition: bool = Field(
+        True, description="negatives on other trajectories come from ones of the same condition")
     history: int = Field(4, ge=1, description="H, latents in the affordance GRU's history")
     goal_reward: float = 0.0
     step_reward: float = -1.0
@@ -55,9 +62,10 @@ class RelabelledSampler:
         self.candidates = np.flatnonzero(dataset.step < dataset.traj_length[dataset.traj_id] - 1)
         if len(self.candidates) == 0:
             raise ValueError("the dataset has no transition: every trajectory has a single frame")
+        self.pools = condition_pools(dataset) if self.config.other_same_condition else None
 
     def sample(self, batch_size: int) -> dict[str, torch.Tensor]:
-        return sample_relabelled(self.dataset, self.config, self.rng, self.candidates, batch_size)
+        return sample_relabelled(self.dataset, self.config, self.rng, self.candidates, batch_size, self.pools)
 
 
 class RelabelledPairs(torch.utils.data.Dataset):
@@ -76,12 +84,37 @@ class RelabelledPairs(torch.utils.data.Dataset):
         if not 0 <= i < self.length:
             raise IndexError(i)
         rng = np.random.default_rng([self.seed, i])
-        batch = sample_relabelled(self.sampler.dataset, self.sampler.config, rng, self.sampler.candidates, 1)
+        batch = sample_relabelled(self.sampler.dataset, self.sampler.config, rng, self.sampler.candidates, 1,
+                                  self.sampler.pools)
         return {k: v[0] for k, v in batch.items()}
 
 
+class ConditionPools:
+    """Frames grouped by recording condition: ``frames[offset[c]:offset[c + 1]]`` are condition c's,
+    in dataset order, so each trajectory's frames are one contiguous run inside its pool."""
+
+    def __init__(self, dataset: OfflineDataset) -> None:
+        names = [t.lighting for t in dataset.trajectories]
+        _, traj_cond = np.unique(np.asarray(names, dtype=object).astype(str), return_inverse=True)
+        self.traj_condition = traj_cond.astype(np.int64)
+        frame_cond = self.traj_condition[dataset.traj_id]
+        order = np.argsort(frame_cond, kind="stable")
+        self.frames = order.astype(np.int64)
+        counts = np.bincount(frame_cond, minlength=int(self.traj_condition.max()) + 1)
+        self.offset = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        # where each trajectory's run begins inside its condition's pool
+        position = np.empty(dataset.num_frames, np.int64)
+        position[order] = np.arange(dataset.num_frames)
+        self.traj_position = position[dataset.traj_start] - self.offset[self.traj_condition]
+
+
+def condition_pools(dataset: OfflineDataset) -> ConditionPools:
+    return ConditionPools(dataset)
+
+
 def sample_relabelled(dataset: OfflineDataset, cfg: RelabelConfig, rng: np.random.Generator,
-                      candidates: np.ndarray, batch_size: int) -> dict[str, torch.Tensor]:
+                      candidates: np.ndarray, batch_size: int, pools: ConditionPools | None = None
+                      ) -> dict[str, torch.Tensor]:
     """One batch of relabelled samples (see the module docstring for the rules)."""
     t = candidates[rng.integers(0, len(candidates), batch_size)]
     traj = dataset.traj_id[t]
@@ -107,6 +140,15 @@ def sample_relabelled(dataset: OfflineDataset, cfg: RelabelConfig, rng: np.rando
     # negatives on another trajectory: uniform over the frames outside this one
     r_other = np.floor(rng.random(batch_size) * np.maximum(dataset.num_frames - length, 1)).astype(np.int64)
     other_goal = np.where(r_other >= start, r_other + length, r_other)
+    if pools is not None:  # the same, inside the pool of the frame's own condition
+        cond = pools.traj_condition[traj]
+        pool_size = pools.offset[cond + 1] - pools.offset[cond]
+        room = pool_size - length
+        r_pool = np.floor(rng.random(batch_size) * np.maximum(room, 1)).astype(np.int64)
+        own = pools.traj_position[traj]
+        in_pool = pools.frames[pools.offset[cond] + np.where(r_pool >= own, r_pool + length, r_pool)
+                               .clip(0, np.maximum(pool_size - 1, 0))]
+        other_goal = np.where(room > 0, in_pool, other_goal)
     neg_goal = np.where(other, other_goal, same_goal)
     possible = other | (n_same > 0)  # a short lone trajectory may have no negative at all
     negative &= possible

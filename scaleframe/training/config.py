@@ -19,6 +19,9 @@ class TrainConfig(BaseModel):
     lr: float = Field(3e-4, gt=0.0, description="AdamW learning rate, every stage")
     weight_decay: float = Field(1e-4, ge=0.0)
     negative_fraction: float = Field(0.5, ge=0.0, lt=1.0, description="share of negatives in a batch")
+    negatives_same_condition: bool = Field(
+        True, description="negatives from other trajectories come from ones recorded under the same "
+                          "condition (lighting), so the condition alone never tells a negative")
     holdout_fraction: float = Field(0.2, ge=0.0, lt=1.0,
                                     description="share of trajectories held out for diagnostics")
     checkpoint_every: int = Field(1000, ge=1, description="steps between checkpoints")

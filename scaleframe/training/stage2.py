@@ -31,7 +31,8 @@ def cache_codes(encoder: torch.nn.Module, rgb: np.ndarray, batch_size: int = 256
 def relabel_config(run: TrainingRun) -> RelabelConfig:
     value_cfg, aff_cfg = run.config["value"].config, run.config["affordance"].config
     return RelabelConfig(d_max=getattr(value_cfg, "d_max", 29), history=getattr(aff_cfg, "history", 4),
-                         negative_fraction=run.train.negative_fraction)
+                         negative_fraction=run.train.negative_fraction,
+                         other_same_condition=run.train.negatives_same_condition)
 
 
 def n_step_targets(batch: dict[str, torch.Tensor], collisions: np.ndarray, n: int, gamma: float,

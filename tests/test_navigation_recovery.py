@@ -101,3 +101,18 @@ def test_arrival_at_the_goal_node_stops_the_robot():
     nav = navigator(recover=True)
     d = nav.decide(frame_at(9, 0))
     assert d.mode == "arrived" and not d.action.any()
+
+
+def test_a_robot_localized_on_a_dead_end_routes_from_the_same_place_on_a_trajectory_that_leads_on():
+    # trajectory 0 (nodes 0-4) leads to the goal at node 4; trajectory 1 (nodes 5-9) drove the same
+    # stretch 0.3 latent units beside it and joins nothing
+    lat = torch.tensor([[float(i), 0.0] for i in range(5)] + [[float(i), 0.3] for i in range(5)])
+    traj = np.array([0] * 5 + [1] * 5)
+    edges = np.array([[i, i + 1] for i in range(4)] + [[i + 1, i + 2] for i in range(4, 8)])
+    tmap = TopologicalMap(lat, np.arange(10), traj, np.zeros((10, 3), np.float32), None, edges,
+                          np.full(len(edges), 2.0, np.float32))
+    nav = Navigator(StubModel(), tmap, NavigationConfig(window=1, v_reached=-1.0), None)
+    nav.set_goal(frame_at(4, 0))
+    d = nav.decide(frame_at(1, 0.3))
+    assert d.localization.node == 6  # the dead end's node is where the robot is best localized
+    assert d.route[:4] == (1, 2, 3, 4) and d.waypoint == 2

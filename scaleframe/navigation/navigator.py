@@ -19,7 +19,7 @@ import torch
 
 from scaleframe.events import LocalizedEvent, LostEvent, PlanChosenEvent, StepEvent, TrialEnd, TrialStart
 from scaleframe.navigation.config import NavigationConfig
-from scaleframe.navigation.localization import Localization, Localizer
+from scaleframe.navigation.localization import Localization, Localizer, best_of
 from scaleframe.navigation.recovery import Recovery, RecoveryStep
 from scaleframe.navigation.routing import RouteField, route_field
 from scaleframe.navigation.topological_map import TopologicalMap
@@ -79,6 +79,22 @@ class Navigator:
         return self.route_from(loc.node, limit)
 
     @torch.no_grad()
+    def routable_node(self, z_t: torch.Tensor, loc: Localization) -> int:
+        """The node to route from: the localized one, or, when no route leads from it to the goal,
+        the best node V still counts as here (V >= V_loc) among the window and the latent
+        neighbours that has a route (one trajectory's nodes may lead nowhere near the goal while
+        another trajectory's nodes of the same place do)."""
+        assert self.field is not None
+        if self.field.reachable(loc.node):
+            return loc.node
+        cand = np.union1d(self.localizer.window(loc.node), self.localizer.nearest(z_t, self.config.prefilter))
+        cand = cand[np.isfinite(self.field.distance[cand])]
+        if len(cand) == 0:
+            return loc.node
+        node, value = best_of(self.localizer.values(z_t, cand), cand)
+        return node if value >= self.config.v_loc else loc.node
+
+    @torch.no_grad()
     def decide(self, rgb: np.ndarray) -> Decision:
         assert self.field is not None and self.z_goal is not None, "call set_goal first"
         cfg = self.config
@@ -99,7 +115,7 @@ class Navigator:
         self.lost = loc.lost  # without recovery a lost robot takes its best node anyway
         self.last_node = loc.node
         self.history.append(z_t)
-        route = self.route_from(loc.node)
+        route = self.route_from(self.routable_node(z_t, loc))
         if loc.node == self.goal_node and v_goal >= cfg.v_arrive:
             return Decision(np.zeros(2, np.float32), "arrived", loc, None, route, recovered, None, v_goal)
         # the waypoint: the first node ahead on the route that V does not yet count as reached

@@ -15,12 +15,17 @@ class MapConfig(_Section):
 
     node_min_distance_m: float = Field(1.0, gt=0)  # keep a frame when the robot moved this far ...
     node_min_turn_rad: float = Field(0.5, gt=0)  # ... or turned this much (odometry)
-    v_edge: float = -8.0  # edge i -> j when V(z_i, z_j) >= v_edge (about 8 steps apart)
-    prune_below: float = -15.0  # drop an edge when V doubts it both ways: V_ij and V_ji below this
+    # edge i -> j when V(z_i, z_j) >= v_edge (about 14 steps apart) and its sequences match as well
+    v_edge: float = -14.0
+    # drop an edge when V doubts it both ways: V_ij and V_ji below this. Near V_min (-30), as only a
+    # trajectory step can be that doubtful: at -15 it cut 109 of the garden's steps, nearly all
+    # turns on the spot (0.4 m, 0.6 rad apart), and broke the trajectories' chains
+    prune_below: float = -25.0
     # an edge that is not a trajectory step needs the sequences around its ends to match too: the
     # median V over the s nodes before and after both ends >= v_edge (0 turns the check off).
-    # Measured on the garden: 59 % of V-only cross edges joined places > 5 m apart, 2 % with s = 3.
-    sequence: int = Field(3, ge=0)
+    # Measured on the garden (world seed 0): V alone at -8 joined places > 5 m apart with 47 % of its
+    # edges; s = 4 at -14: 2.8 % of the edges, 84 % of node pairs routable (see results/README.md).
+    sequence: int = Field(4, ge=0)
     candidates: int = Field(48, ge=1)  # latent nearest neighbours per node scored by V for edges
     batch: int = Field(8192, ge=1)  # value evaluations per batch
 

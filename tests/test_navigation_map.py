@@ -10,7 +10,7 @@ from navigation_stubs import StubModel, frame_at
 from scaleframe.data import OfflineDataset
 from scaleframe.diagnostics import place_recognition
 from scaleframe.navigation.config import MapConfig, NavigationConfig
-from scaleframe.navigation.localization import Localizer, best_of
+from scaleframe.navigation.localization import BeliefTracker, Localizer, best_of
 from scaleframe.navigation.routing import route_field
 from scaleframe.navigation.topological_map import MapError, TopologicalMap, build_map, map_quality, select_nodes
 
@@ -146,3 +146,33 @@ def test_place_recognition_counts_frames_fooled_by_an_alias():
     assert out["place_recognition_ceiling"] == pytest.approx(16 / 24)
     assert 14 / 24 <= out["place_recognition_v"] < out["place_recognition_ceiling"]
     assert 14 / 24 <= out["place_recognition_pixels"] < out["place_recognition_ceiling"]
+
+
+def aliased_line_map() -> TopologicalMap:
+    """Trajectory 0 (nodes 0-9) at latents (i, 0.2); trajectory 1 (nodes 10-19) at (i, 20), except
+    node 15, a perceptual alias of the place of node 5: latent (5, 0)."""
+    lat = torch.tensor([[float(i), 0.2] for i in range(10)] + [[float(i), 20.0] for i in range(10)])
+    lat[15] = torch.tensor([5.0, 0.0])
+    traj = np.array([0] * 10 + [1] * 10)
+    edges = np.array([[i, i + 1] for i in range(19) if traj[i] == traj[i + 1]])
+    return TopologicalMap(lat, np.arange(20), traj, np.zeros((20, 3), np.float32), None, edges,
+                          np.ones(len(edges), np.float32))
+
+
+def test_the_belief_keeps_to_the_driven_track_through_an_alias_and_follows_a_kidnapped_robot():
+    tmap = aliased_line_map()
+    cfg = NavigationConfig(v_loc=-10.0, prefilter=20, belief_stay=0.2)  # a node per frame, as driven here
+    tracker = BeliefTracker(Localizer(tmap, StubModel(), cfg))
+    global_only = Localizer(tmap, StubModel(), cfg)
+    modes = []
+    for i in range(10):  # drive along trajectory 0, one node per frame
+        z = torch.tensor([float(i), 0.0])
+        modes.append(tracker.localize(z).node)
+        if i == 5:  # one frame alone prefers the alias
+            assert global_only.localize(z, None).node == 15
+    assert modes[3:] == list(range(3, 10))  # the belief stayed on the track, node 5 included
+    for i in range(3):  # kidnapped onto trajectory 1: the belief follows within a few frames
+        loc = tracker.localize(torch.tensor([float(i), 20.0]))
+    assert loc.node == 12 and not loc.lost and loc.searched == "belief"
+    lost = tracker.localize(torch.tensor([3.0, 40.0]))  # nowhere on the map
+    assert lost.lost

@@ -40,6 +40,17 @@ class NavigationConfig(_Section):
     # traffic); smaller ones use exact latent distances
     exact_prefilter_below: int = Field(20_000, ge=1)
     prefilter_dims: int = Field(32, ge=1)
+    # "bayes": a belief over the nodes carried from frame to frame (BeliefTracker); "window": the
+    # best node by V in a window around the last one, a global search when the window fails
+    localization: str = Field("bayes", pattern="^(bayes|window)$")
+    belief_stay: float = Field(0.8, gt=0, le=1)  # chance of staying at a node from one frame to the next
+    # chance of being anywhere (kidnapping, a wrong belief), and the likelihood's exp(V / temperature),
+    # V in steps. On 6 held-out garden trajectories driven through the map without their own nodes,
+    # the share of frames localized within 3 m: window 0.57, bayes 0.63 (T 2, eps 1e-2) to 0.67 (T 5,
+    # eps 1e-4); T 10, stay 0.6 or 0.9 and a support of 1024 gave 0.66-0.67
+    belief_eps: float = Field(1e-4, ge=0, lt=1)
+    belief_temperature: float = Field(5.0, gt=0)
+    belief_support: int = Field(256, ge=1)  # nodes of the belief's mass that V scores every frame
     v_reached: float = -3.0  # a waypoint counts as reached when V(z_t, z_wp) >= v_reached
     lookahead: int = Field(3, ge=1)  # waypoint at most this many nodes ahead on the route
     v_arrive: float = -2.0  # arrived when at the goal node and V(z_t, z_g) >= v_arrive

@@ -89,3 +89,66 @@ class Localizer:
         cand = self.nearest(z, self.config.prefilter)
         node, value = best_of(self.values(z, cand), cand)
         return Localization(node, value, value < v_loc, "global")
+
+
+class BeliefTracker:
+    """A discrete Bayes filter over the map's nodes (the ``bayes`` localization).
+
+    One frame is often not enough to tell two places apart (perceptual aliasing: V ranks the true
+    node first for about 60 % of single frames on the garden), but a wrong match rarely stays
+    consistent as the robot moves, while the true one moves along the map's edges with it. The
+    belief b over nodes is therefore carried from frame to frame:
+
+    - predict: b <- (1 - eps) * T^T b + eps / M, where T stays at a node with ``stay`` and moves to
+      each successor along an edge with the rest (the robot covers a 1 m node in about 5 frames);
+    - update: b <- b * exp(V(z_t, z_n) / temperature), V evaluated in one batch on the nodes that
+      hold the belief's mass (its ``support`` largest) and the latent prefilter's candidates;
+      every other node gets the likelihood of V_min (it looks like nowhere in particular).
+
+    The localized node is the belief's mode; the robot is lost when V at that node is below V_loc.
+    Candidates are global node ids throughout, as in :class:`Localizer`.
+    """
+
+    def __init__(self, localizer: Localizer, v_min: float = -30.0) -> None:
+        import scipy.sparse as sp
+
+        self.localizer = localizer
+        cfg = localizer.config
+        self.config, self.v_min = cfg, v_min
+        m = localizer.map.num_nodes
+        adj = localizer.map.graph().tocsr().copy()
+        adj.data[:] = 1.0
+        adj.setdiag(0.0)
+        adj.eliminate_zeros()
+        out_degree = np.asarray(adj.sum(1)).ravel()
+        move = np.where(out_degree > 0, (1.0 - cfg.belief_stay) / np.maximum(out_degree, 1), 0.0)
+        stay = np.where(out_degree > 0, cfg.belief_stay, 1.0)
+        self.transition_t = (sp.diags(move) @ adj + sp.diags(stay)).T.tocsr()  # column-stochastic
+        self.belief: np.ndarray | None = None
+        self.m = m
+
+    def reset(self) -> None:
+        self.belief = None
+
+    @torch.no_grad()
+    def localize(self, z: torch.Tensor) -> Localization:
+        cfg = self.config
+        if self.belief is None:
+            prior = np.full(self.m, 1.0 / self.m)
+        else:
+            prior = (1.0 - cfg.belief_eps) * (self.transition_t @ self.belief) + cfg.belief_eps / self.m
+        support = min(cfg.belief_support, self.m)
+        held = np.argpartition(-prior, support - 1)[:support] if self.belief is not None else np.zeros(0, np.int64)
+        cand = np.union1d(held, self.localizer.nearest(z, cfg.prefilter))
+        values = self.localizer.values(z, cand).numpy().astype(np.float64)
+        log_like = np.full(self.m, self.v_min / cfg.belief_temperature)
+        log_like[cand] = np.maximum(values, self.v_min) / cfg.belief_temperature
+        log_post = np.log(np.maximum(prior, 1e-300)) + log_like
+        log_post -= log_post.max()
+        post = np.exp(log_post)
+        self.belief = post / post.sum()
+        node = int(np.argmax(self.belief))
+        at = np.searchsorted(cand, node)
+        value = float(values[at]) if at < len(cand) and cand[at] == node else \
+            float(self.localizer.values(z, np.array([node]))[0])
+        return Localization(node, value, value < cfg.v_loc, "belief")

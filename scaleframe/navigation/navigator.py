@@ -19,7 +19,7 @@ import torch
 
 from scaleframe.events import LocalizedEvent, LostEvent, PlanChosenEvent, StepEvent, TrialEnd, TrialStart
 from scaleframe.navigation.config import NavigationConfig
-from scaleframe.navigation.localization import Localization, Localizer, best_of
+from scaleframe.navigation.localization import BeliefTracker, Localization, Localizer, best_of
 from scaleframe.navigation.recovery import Recovery, RecoveryStep
 from scaleframe.navigation.routing import RouteField, route_field
 from scaleframe.navigation.topological_map import TopologicalMap
@@ -46,6 +46,9 @@ class Navigator:
                  recovery: Recovery | None) -> None:
         self.model, self.map, self.config, self.recovery = model, tmap, config, recovery
         self.localizer = Localizer(tmap, model, config)
+        value_config = getattr(getattr(model, "value_function", None), "config", None)
+        v_min = -(float(getattr(value_config, "d_max", 29)) + 1.0)  # V of a goal that is nowhere near
+        self.tracker = BeliefTracker(self.localizer, v_min) if config.localization == "bayes" else None
         self.history: deque[torch.Tensor] = deque(maxlen=max(1, int(getattr(model, "history_len", 1))))
         self.last_node: int | None = None
         self.lost = False
@@ -56,6 +59,8 @@ class Navigator:
     def reset(self) -> None:
         self.history.clear()
         self.last_node, self.lost = None, False
+        if self.tracker is not None:
+            self.tracker.reset()
         if self.recovery is not None:
             self.recovery.reset()
 
@@ -99,7 +104,7 @@ class Navigator:
         assert self.field is not None and self.z_goal is not None, "call set_goal first"
         cfg = self.config
         z_t = self.model.encode(rgb[None])[0]
-        loc = self.localizer.localize(z_t, self.last_node)
+        loc = self.tracker.localize(z_t) if self.tracker is not None else self.localizer.localize(z_t, self.last_node)
         v_goal = float(self.model.value(z_t[None], self.z_goal[None])[0])
 
         if loc.lost and self.recovery is not None:

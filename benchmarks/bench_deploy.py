@@ -22,7 +22,7 @@ import torch
 from scaleframe.bundle import Bundle
 from scaleframe.config import load_config
 from scaleframe.navigation.config import NavigationConfig
-from scaleframe.navigation.localization import Localizer
+from scaleframe.navigation.localization import BeliefTracker, Localizer
 from scaleframe.navigation.navigator import Navigator
 from scaleframe.navigation.recovery import Recovery
 from scaleframe.navigation.topological_map import TopologicalMap
@@ -62,15 +62,19 @@ def main() -> None:
     frame = rng.integers(0, 256, (1, 64, 64, 3), dtype=np.uint8)
     results: dict[str, object] = {"threads": 1, "image_size": 64, "latent_dim": d}
 
-    # navigation step: encode + localize on 2,000 nodes (window, then global) + policy
-    tmap = synthetic_map(2000, d, rng)
-    nav = Navigator(bundle, tmap, config.core.navigation, None)
-    nav.z_goal = tmap.latents[1999]
+    # navigation step: encode + localize on 2,000 nodes + policy, with the belief (default) and with
+    # the window (then global search when the window fails)
     from scaleframe.navigation.routing import route_field
 
-    nav.field, nav.goal_node = route_field(tmap, 1999), 1999
-    nav.last_node = 1000
-    results["navigation_step_ms"] = timed(lambda: nav.decide(frame[0]), args.repeats)
+    tmap = synthetic_map(2000, d, rng)
+    for mode in ("bayes", "window"):
+        nav = Navigator(bundle, tmap, config.core.navigation.model_copy(update={"localization": mode}), None)
+        nav.z_goal = tmap.latents[1999]
+        nav.field, nav.goal_node = route_field(tmap, 1999), 1999
+        nav.last_node = 1000
+        nav.decide(frame[0])  # the belief's first frame is a global one
+        key = "navigation_step_ms" if mode == "bayes" else "navigation_step_window_ms"
+        results[key] = timed(lambda nav=nav: nav.decide(frame[0]), args.repeats)
     z = bundle.encode(frame)[0]
     results["encode_ms"] = timed(lambda: bundle.encode(frame), args.repeats)
 
@@ -78,6 +82,9 @@ def main() -> None:
     for n in (1_000, 10_000, 100_000):
         loc = Localizer(synthetic_map(n, d, rng), bundle, NavigationConfig())
         results[f"localize_global_{n}_ms"] = timed(lambda loc=loc: loc.localize(z, None), args.repeats)
+        tracker = BeliefTracker(loc)
+        tracker.localize(z)
+        results[f"localize_belief_{n}_ms"] = timed(lambda t=tracker: t.localize(z), args.repeats)
 
     # recovery step with the default planner, and with the official code's sizes
     history = torch.randn(bundle.history_len, d)
@@ -88,7 +95,8 @@ def main() -> None:
         results[f"recovery_step_{label}_ms"] = timed(lambda r=recovery: r.step(z, history, None),
                                                      max(3, args.repeats // 5))
         results[f"recovery_{label}_planner"] = cfg["planner"].config.model_dump()
-    results["goals_ms"] = {"navigation_step": 5, "localize_global_100000": 10, "recovery_step_default": 50}
+    results["goals_ms"] = {"navigation_step": 5, "localize_global_100000": 10, "localize_belief_100000": 10,
+                           "recovery_step_default": 50}
     results["machine"] = platform.machine()
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(results, indent=2))

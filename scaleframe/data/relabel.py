@@ -62,7 +62,7 @@ class RelabelledSampler:
         self.candidates = np.flatnonzero(dataset.step < dataset.traj_length[dataset.traj_id] - 1)
         if len(self.candidates) == 0:
             raise ValueError("the dataset has no transition: every trajectory has a single frame")
-        self.pools = condition_pools(dataset) if self.config.other_same_condition else None
+        self.pools = ConditionPools(dataset) if self.config.other_same_condition else None
 
     def sample(self, batch_size: int) -> dict[str, torch.Tensor]:
         return sample_relabelled(self.dataset, self.config, self.rng, self.candidates, batch_size, self.pools)
@@ -106,10 +106,6 @@ class ConditionPools:
         position = np.empty(dataset.num_frames, np.int64)
         position[order] = np.arange(dataset.num_frames)
         self.traj_position = position[dataset.traj_start] - self.offset[self.traj_condition]
-
-
-def condition_pools(dataset: OfflineDataset) -> ConditionPools:
-    return ConditionPools(dataset)
 
 
 def sample_relabelled(dataset: OfflineDataset, cfg: RelabelConfig, rng: np.random.Generator,

@@ -95,7 +95,7 @@ class BeliefTracker:
     """A discrete Bayes filter over the map's nodes (the ``bayes`` localization).
 
     One frame is often not enough to tell two places apart (perceptual aliasing: V ranks the true
-    node first for about 60 % of single frames on the garden), but a wrong match rarely stays
+    node first for about 55 % of single frames on the garden), but a wrong match rarely stays
     consistent as the robot moves, while the true one moves along the map's edges with it. The
     belief b over nodes is therefore carried from frame to frame:
 

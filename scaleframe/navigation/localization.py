@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+import scipy.sparse as sp
 import torch
 
 from scaleframe.navigation.config import NavigationConfig
@@ -110,13 +111,11 @@ class BeliefTracker:
     """
 
     def __init__(self, localizer: Localizer, v_min: float = -30.0) -> None:
-        import scipy.sparse as sp
-
         self.localizer = localizer
         cfg = localizer.config
         self.config, self.v_min = cfg, v_min
-        m = localizer.map.num_nodes
-        adj = localizer.map.graph().tocsr().copy()
+        self.m = localizer.map.num_nodes
+        adj = localizer.map.graph()  # a fresh matrix: its weights become ones in place
         adj.data[:] = 1.0
         adj.setdiag(0.0)
         adj.eliminate_zeros()
@@ -125,7 +124,6 @@ class BeliefTracker:
         stay = np.where(out_degree > 0, cfg.belief_stay, 1.0)
         self.transition_t = (sp.diags(move) @ adj + sp.diags(stay)).T.tocsr()  # column-stochastic
         self.belief: np.ndarray | None = None
-        self.m = m
 
     def reset(self) -> None:
         self.belief = None

@@ -2,7 +2,8 @@
 
 For each of ``--seeds`` fixed seeds the robot starts off the paths 2-6 m beside the start of a
 sampled easy route, facing a random way, with that route's goal (as ``scaleframe run
---start-off-path`` and the evaluation's active-initialization trials do). It drives for
+--start-off-path`` and the evaluation's active-initialization trials do); with ``--off-map LO HI``
+it starts instead LO-HI m from every node of the map (ground truth), where no frame was recorded. It drives for
 ``--steps`` control steps with recovery and, from the same start, without (a method without
 recovery takes its best node anyway). Reported per mode: the share of starts localized (V >= V_loc)
 within the steps, the share whose localized node is truly near the robot (ground truth within
@@ -21,19 +22,35 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
 from scaleframe.config import load_config
 from scaleframe.deployment import build_navigator
 from scaleframe.evaluation.trials import pose_beside
+from scaleframe.navigation.topological_map import TopologicalMap
 from scaleframe.plugins import load_plugins
 
 OUT = Path(__file__).parent / "results" / "recovery_localization.json"
 
 
-def trial(world, navigator, seed: int, steps: int, near_m: float) -> dict:
+def off_map_cells(world, tmap: TopologicalMap, lo: float, hi: float) -> np.ndarray:
+    """Free cells off the paths whose nearest map node (ground truth) is lo-hi m away."""
+    grid = world.grid
+    rows, cols = np.nonzero(grid.free & ~grid.paths)
+    xy = grid.to_world(rows, cols)
+    nearest, _ = cKDTree(tmap.gt_pose[:, :2]).query(xy)
+    return xy[(nearest >= lo) & (nearest <= hi)]
+
+
+def trial(world, navigator, seed: int, steps: int, near_m: float, off_map: np.ndarray | None) -> dict:
     world.reset(seed=seed, options={"difficulty": "easy"})
     goal, route_start = tuple(world.route.goal), tuple(world.route.start)
-    start = pose_beside(world, route_start, 2.0, 6.0, np.random.default_rng([seed, 1]))
+    rng = np.random.default_rng([seed, 1])
+    if off_map is None:
+        start = pose_beside(world, route_start, 2.0, 6.0, rng)
+    else:
+        x, y = off_map[int(rng.integers(len(off_map)))]
+        start = (float(x), float(y), float(rng.uniform(-math.pi, math.pi)))
     obs, info = world.reset(seed=seed, options={"start": start, "goal": goal})
     navigator.reset()
     navigator.set_goal(world.render_at(goal))
@@ -65,20 +82,29 @@ def main() -> None:
     parser.add_argument("--first-seed", type=int, default=1000)
     parser.add_argument("--steps", type=int, default=60)
     parser.add_argument("--near", type=float, default=3.0)
+    parser.add_argument("--off-map", type=float, nargs=2, metavar=("LO", "HI"),
+                        help="start LO-HI m from every map node instead of beside a route's start")
     parser.add_argument("--set", action="append", default=[])
+    parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
     torch.set_num_threads(1)
     pm = load_plugins()
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     results: dict[str, object] = {"bundle": args.bundle, "map": args.map, "world": args.world,
-                                  "steps": args.steps, "seeds": seeds}
+                                  "steps": args.steps, "seeds": seeds, "off_map": args.off_map,
+                                  "set": args.set}
+    off_map = None
     for mode in ("recovery", "no_recovery"):
         overrides = [*args.set, f"recovery.enabled={'true' if mode == 'recovery' else 'false'}"]
         config = load_config(pm, overrides=overrides, selections={"world": args.world})
         world = config.build("world")
-        navigator, _, _ = build_navigator(config, Path(args.bundle), Path(args.map), pm)
+        navigator, _, tmap = build_navigator(config, Path(args.bundle), Path(args.map), pm)
+        if args.off_map and off_map is None:
+            off_map = off_map_cells(world, tmap, *args.off_map)
+            if len(off_map) == 0:
+                parser.error(f"no free cell lies {args.off_map[0]}-{args.off_map[1]} m from the map's nodes")
         start = time.time()
-        rows = [trial(world, navigator, s, args.steps, args.near) for s in seeds]
+        rows = [trial(world, navigator, s, args.steps, args.near, off_map) for s in seeds]
         world.close()
         localized = [r["localized_at"] for r in rows if r["localized_at"] is not None]
         correct = [r for r in rows if r["correctly_localized_at"] is not None]
@@ -91,8 +117,8 @@ def main() -> None:
             "trials": rows,
         }
         print(mode, {k: v for k, v in results[mode].items() if k != "trials"}, flush=True)  # type: ignore[union-attr]
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps(results, indent=2))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=2))
 
 
 if __name__ == "__main__":

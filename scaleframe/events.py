@@ -59,13 +59,16 @@ class LocalizedEvent:
 
 @dataclass(frozen=True)
 class LostEvent:
-    """Localization failed: the best node's value is below the threshold V_loc."""
+    """Localization failed: the best node's value is below the threshold V_loc, or (with
+    ``navigation.lost_novelty_quantile``) the recent frames' novelty is above its threshold."""
 
     trial_id: str
     t: int
     best_node: int
     best_value: float
     threshold: float
+    novelty: float | None = None  # set when the novelty gate, not V, found the robot lost
+    novelty_threshold: float | None = None
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ import pytest
 import torch
 from navigation_stubs import StubModel, frame_at
 
+from scaleframe.errors import ConfigError
 from scaleframe.navigation.config import NavigationConfig, RecoveryConfig
 from scaleframe.navigation.navigator import Navigator
 from scaleframe.navigation.recovery import Recovery, cost_terms
@@ -118,3 +119,38 @@ def test_a_robot_localized_on_a_dead_end_routes_from_the_same_place_on_a_traject
     d = nav.decide(frame_at(1, 0.3))
     assert d.localization.node == 6  # the dead end's node is where the robot is best localized
     assert d.route[:4] == (1, 2, 3, 4) and d.waypoint == 2
+
+
+def gated(frames: int) -> Navigator:
+    cfg = NavigationConfig(window=2, v_reached=-1.0, belief_stay=0.2, lost_novelty_quantile=0.8,
+                           lost_novelty_frames=frames)
+    nav = Navigator(StubModel(), line_map(), cfg, None)
+    nav.set_goal(frame_at(9, 0))
+    return nav
+
+
+def test_the_novelty_gate_finds_a_robot_lost_where_v_alone_is_fooled():
+    nav = gated(frames=1)
+    # the map nodes' novelty is i^2 for i = 0..9: its 0.8 quantile lies between 49 and 64
+    assert nav.novelty_threshold == pytest.approx(float(np.quantile(np.arange(10.0) ** 2, 0.8)))
+    fooled = nav.decide(frame_at(7, 3))  # 3 units beside node 7: V = -6 >= V_loc, novelty 58
+    assert fooled.localization.value >= -10.0 and fooled.localization.lost and fooled.localization.novel
+    plain = navigator(recover=False)
+    assert not plain.decide(frame_at(7, 3)).localization.lost  # V alone counts it as localized
+    back = nav.decide(frame_at(2, 0))
+    assert not back.localization.lost and not back.localization.novel
+
+
+def test_the_novelty_gate_averages_the_recent_frames_and_a_model_without_novelty_is_refused():
+    nav = gated(frames=3)
+    for _ in range(2):
+        nav.decide(frame_at(2, 0))  # novelty 4
+    one_odd = nav.decide(frame_at(7, 3))  # mean (4 + 4 + 58) / 3 = 22 is below the threshold
+    assert not one_odd.localization.lost and one_odd.localization.novelty == pytest.approx(22.0, abs=1e-4)
+
+    class NoNovelty(StubModel):
+        novelty = None
+
+    cfg = NavigationConfig(lost_novelty_quantile=0.8)
+    with pytest.raises(ConfigError, match="lost_novelty_quantile"):
+        Navigator(NoNovelty(), line_map(), cfg, None)

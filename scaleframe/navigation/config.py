@@ -51,6 +51,13 @@ class NavigationConfig(_Section):
     belief_eps: float = Field(1e-4, ge=0, lt=1)
     belief_temperature: float = Field(5.0, gt=0)
     belief_support: int = Field(256, ge=1)  # nodes of the belief's mass that V scores every frame
+    # the paper's "lost" is V alone, and V is overconfident away from the data: 6 m and more from
+    # any garden node, facing anywhere, the best node's V is -4.3 (median), inside V_loc. When set,
+    # the robot is also lost while the novelty of its frames (the mean over the last
+    # ``lost_novelty_frames``) is above this quantile of the map nodes' own novelty; it then counts
+    # as localized again only once both V and the novelty say so
+    lost_novelty_quantile: float | None = Field(None, gt=0, lt=1)
+    lost_novelty_frames: int = Field(5, ge=1)
     v_reached: float = -3.0  # a waypoint counts as reached when V(z_t, z_wp) >= v_reached
     lookahead: int = Field(3, ge=1)  # waypoint at most this many nodes ahead on the route
     v_arrive: float = -2.0  # arrived when at the goal node and V(z_t, z_g) >= v_arrive

@@ -32,8 +32,12 @@ class ConsoleReporter:
     def scaleframe_lost(self, event: LostEvent) -> None:
         if self.lost_since is None:
             self.lost_since = event.t
-            self._say(f"  t={event.t:4d}  LOST: best node {event.best_node} has V = {event.best_value:.1f} "
-                      f"< V_loc = {event.threshold:.0f}")
+            if event.best_value < event.threshold or event.novelty is None:
+                self._say(f"  t={event.t:4d}  LOST: best node {event.best_node} has V = {event.best_value:.1f} "
+                          f"< V_loc = {event.threshold:.0f}")
+            else:
+                self._say(f"  t={event.t:4d}  LOST: the frames look novel ({event.novelty:.1f} > "
+                          f"{event.novelty_threshold:.1f}); best node {event.best_node}, V = {event.best_value:.1f}")
 
     @hookimpl
     def scaleframe_plan_chosen(self, event: PlanChosenEvent) -> None:

@@ -33,7 +33,16 @@ class Localization:
     node: int  # best node (global id), also when lost
     value: float  # V(z_t, z_node)
     lost: bool
-    searched: str  # "window" or "global"
+    searched: str  # "window", "global" or "belief"
+    # the recent frames' mean novelty, when ``navigation.lost_novelty_quantile`` gates "lost" on it
+    novelty: float | None = None
+    novelty_threshold: float | None = None
+
+    @property
+    def novel(self) -> bool:
+        """Lost because the frames look unlike the map's, whatever V says."""
+        return self.novelty is not None and self.novelty_threshold is not None \
+            and self.novelty > self.novelty_threshold
 
 
 def best_of(values: torch.Tensor, candidates: np.ndarray) -> tuple[int, float]:

@@ -8,6 +8,7 @@ event hooks.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections import deque
@@ -17,6 +18,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from scaleframe.errors import ConfigError
 from scaleframe.events import LocalizedEvent, LostEvent, PlanChosenEvent, StepEvent, TrialEnd, TrialStart
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import BeliefTracker, Localization, Localizer, best_of
@@ -55,9 +57,12 @@ class Navigator:
         self.field: RouteField | None = None
         self.z_goal: torch.Tensor | None = None
         self.goal_node: int | None = None
+        self.novelty_threshold = novelty_threshold(model, tmap, config)
+        self.recent_novelty: deque[float] = deque(maxlen=config.lost_novelty_frames)
 
     def reset(self) -> None:
         self.history.clear()
+        self.recent_novelty.clear()
         self.last_node, self.lost = None, False
         if self.tracker is not None:
             self.tracker.reset()
@@ -105,6 +110,11 @@ class Navigator:
         cfg = self.config
         z_t = self.model.encode(rgb[None])[0]
         loc = self.tracker.localize(z_t) if self.tracker is not None else self.localizer.localize(z_t, self.last_node)
+        if self.novelty_threshold is not None:
+            self.recent_novelty.append(float(self.model.novelty(z_t[None])[0]))
+            novelty = sum(self.recent_novelty) / len(self.recent_novelty)
+            loc = dataclasses.replace(loc, novelty=novelty, novelty_threshold=self.novelty_threshold,
+                                      lost=loc.lost or novelty > self.novelty_threshold)
         v_goal = float(self.model.value(z_t[None], self.z_goal[None])[0])
 
         if loc.lost and self.recovery is not None:
@@ -133,6 +143,20 @@ class Navigator:
         action = self.model.policy(z_t[None], goal_latent[None])[0]
         return Decision(action.numpy().astype(np.float32), "navigate", loc, waypoint, route, recovered, None,
                         v_goal)
+
+
+@torch.no_grad()
+def novelty_threshold(model: Any, tmap: TopologicalMap, config: NavigationConfig) -> float | None:
+    """The novelty above which the robot counts as lost (``lost_novelty_quantile`` of the map
+    nodes' own novelty), or None when the gate is off."""
+    q = config.lost_novelty_quantile
+    if q is None:
+        return None
+    if not callable(getattr(model, "novelty", None)):
+        raise ConfigError("navigation.lost_novelty_quantile needs a bundle with a novelty estimator; "
+                          "unset it or train the bundle with one")
+    novelty = torch.cat([model.novelty(chunk) for chunk in tmap.latents.split(8192)]).double()
+    return float(torch.quantile(novelty, q))
 
 
 @dataclass
@@ -195,7 +219,8 @@ def run_trial(world: Any, navigator: Navigator, hook: Any, reset_options: dict[s
                     recoveries += 1
                 was_lost = True
                 lost_steps += 1
-                hook.scaleframe_lost(event=LostEvent(trial_id, t, loc.node, loc.value, cfg.v_loc))
+                hook.scaleframe_lost(event=LostEvent(trial_id, t, loc.node, loc.value, cfg.v_loc, loc.novelty,
+                                                     loc.novelty_threshold))
                 step = decision.recovery
                 assert step is not None
                 hook.scaleframe_plan_chosen(event=PlanChosenEvent(
@@ -205,7 +230,8 @@ def run_trial(world: Any, navigator: Navigator, hook: Any, reset_options: dict[s
             else:
                 if loc.lost:  # no recovery: lost, but carrying on from the best node
                     lost_steps += 1
-                    hook.scaleframe_lost(event=LostEvent(trial_id, t, loc.node, loc.value, cfg.v_loc))
+                    hook.scaleframe_lost(event=LostEvent(trial_id, t, loc.node, loc.value, cfg.v_loc, loc.novelty,
+                                                     loc.novelty_threshold))
                 if decision.recovered and was_lost:
                     recovered_count += 1
                 if not loc.lost:

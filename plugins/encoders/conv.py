@@ -103,36 +103,28 @@ class ConvEncoder(nn.Module):
 
     def train_stage2(self, run: TrainingRun) -> dict[str, float]:
         """IQL end to end from pixels through this encoder (Algorithm 1, lines 5-7, without psi)."""
-        from scaleframe.data import RelabelledSampler
         from scaleframe.training.run import LoopState, run_updates
-        from scaleframe.training.stage2 import n_step_targets, relabel_config
+        from scaleframe.training.stage2 import IQLBatches
 
         value = run.components["value"]
         train = run.train
         gen = run.generator(2)
         rgb = torch.from_numpy(run.train_data.rgb)  # shares the array: frames are decoded per batch
-        sampler = RelabelledSampler(run.train_data, relabel_config(run), seed=run.config.core.seed * 1009 + 2)
-        relabel = sampler.config
-        value_cfg = run.config["value"].config
-        n_step, gamma = int(getattr(value_cfg, "n_step", 1)), float(getattr(value_cfg, "gamma", 0.99))
-        collisions = run.train_data.collisions
+        batches = IQLBatches(run)
         params = [*self.parameters(), *value.trainable_parameters()]
         optimiser = torch.optim.AdamW(params, lr=train.lr, weight_decay=train.weight_decay, foreach=True)
         modules = {"encoder": self, "value": value}
-        state = LoopState(modules, optimiser, gen, sampler=sampler)
+        state = LoopState(modules, optimiser, gen, sampler=batches.sampler)
         for m in modules.values():
             m.train()
 
         def update(step: int) -> dict[str, float]:
-            b = sampler.sample(train.batch_size)
-            target = n_step_targets(b, collisions, n_step, gamma, relabel) if n_step > 1 else \
-                {"reward": b["reward"], "terminal": b["terminal"], "t_next": b["t_next"]}
+            b, target, extra = batches.sample()
             n = len(b["t"])
             # z_t and z_g keep their graph: Q's loss trains the convs; V and pi detach them
             z_t, z_g = self.latent_from_codes(rgb[torch.cat([b["t"], b["goal"]])]).split(n)
             with torch.no_grad():
                 z_next = self.latent_from_codes(rgb[target["t_next"]])
-            extra = {"discount": target["discount"]} if n_step > 1 else {}
             loss, metrics = value.loss(z_t, z_g, z_next, b["action"], target["reward"], target["terminal"],
                                        b["negative"], **extra)
             optimiser.zero_grad(set_to_none=True)

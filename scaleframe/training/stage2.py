@@ -68,28 +68,42 @@ def n_step_targets(batch: dict[str, torch.Tensor], collisions: np.ndarray, n: in
     return out
 
 
+class IQLBatches:
+    """Relabelled batches with their Q targets, as every IQL loop draws them (this stage and the
+    conv encoder's pixel loop): one-step (Eq. 1 as printed) or n-step (``value.n_step``)."""
+
+    def __init__(self, run: TrainingRun) -> None:
+        self.sampler = RelabelledSampler(run.train_data, relabel_config(run), seed=run.config.core.seed * 1009 + 2)
+        value_cfg = run.config["value"].config
+        self.n_step, self.gamma = int(getattr(value_cfg, "n_step", 1)), float(getattr(value_cfg, "gamma", 0.99))
+        self.collisions = run.train_data.collisions
+        self.batch_size = run.train.batch_size
+
+    def sample(self) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        """(batch, targets: reward, terminal, t_next, extra keyword arguments of ``value.loss``)."""
+        b = self.sampler.sample(self.batch_size)
+        if self.n_step > 1:
+            target = n_step_targets(b, self.collisions, self.n_step, self.gamma, self.sampler.config)
+            return b, target, {"discount": target["discount"]}
+        return b, {"reward": b["reward"], "terminal": b["terminal"], "t_next": b["t_next"]}, {}
+
+
 def train_stage2(run: TrainingRun) -> dict[str, float]:
     encoder, value, affordance = (run.components[k] for k in ("encoder", "value", "affordance"))
     train = run.train
     gen = run.generator(2)
     codes = cache_codes(encoder, run.train_data.rgb)
-    sampler = RelabelledSampler(run.train_data, relabel_config(run), seed=run.config.core.seed * 1009 + 2)
-    relabel = sampler.config
-    value_cfg = run.config["value"].config
-    n_step, gamma = int(getattr(value_cfg, "n_step", 1)), float(getattr(value_cfg, "gamma", 0.99))
-    collisions = run.train_data.collisions
+    batches = IQLBatches(run)
     params = [*encoder.finetune_parameters(), *value.trainable_parameters(), *affordance.parameters()]
     # foreach: one fused update over all tensors; the per-tensor loop costs more than the maths here
     optimiser = torch.optim.AdamW(params, lr=train.lr, weight_decay=train.weight_decay, foreach=True)
     modules = {"encoder": encoder, "value": value, "affordance": affordance}
-    state = LoopState(modules, optimiser, gen, sampler=sampler)
+    state = LoopState(modules, optimiser, gen, sampler=batches.sampler)
     for m in modules.values():
         m.train()
 
     def update(step: int) -> dict[str, float]:
-        b = sampler.sample(train.batch_size)
-        target = n_step_targets(b, collisions, n_step, gamma, relabel) if n_step > 1 else \
-            {"reward": b["reward"], "terminal": b["terminal"], "t_next": b["t_next"], "discount": None}
+        b, target, extra = batches.sample()
         n, h = b["history"].shape
         # phi fine-tuned through Q only: z_t and z_g keep their graph, the rest is detached;
         # one head call per group rather than one per tensor
@@ -97,7 +111,6 @@ def train_stage2(run: TrainingRun) -> dict[str, float]:
         with torch.no_grad():
             rest = encoder.latent_from_codes(codes[torch.cat([target["t_next"], b["history"].flatten()])])
             z_next, history = rest[:n], rest[n:].view(n, h, -1)
-        extra = {"discount": target["discount"]} if n_step > 1 else {}  # n_step = 1: Eq. 1 as printed
         loss_iql, m_iql = value.loss(z_t, z_g, z_next, b["action"], target["reward"], target["terminal"],
                                      b["negative"], **extra)
         loss_aff, m_aff = affordance.loss(history, z_g, ~b["negative"], gen)

@@ -118,9 +118,12 @@ def test_interrupted_training_resumes_from_its_checkpoint_to_the_same_weights(tr
     with pytest.raises(ConfigError, match="--resume"):
         train(quick_config(), dataset, out, show_progress=False)
 
+    with pytest.raises(ConfigError, match="differs from this run's config"):  # a network setting changed
+        train(quick_config("value.expectile=0.8"), dataset, out, resume=True, show_progress=False)
     resumed: list[tuple[int, int]] = []
-    metrics = train(quick_config(), dataset, out, resume=True, show_progress=False,
-                    callback=lambda stage, step, m: resumed.append((stage, step)))
+    # deployment settings are no part of training: changing them does not stop a resumption
+    metrics = train(quick_config("navigation.v_loc=-8", "map.v_edge=-12"), dataset, out, resume=True,
+                    show_progress=False, callback=lambda stage, step, m: resumed.append((stage, step)))
     assert resumed[0] == (2, 251) and resumed[-1] == (2, 1500)  # stage 1 was not redone
     assert metrics["timings"]["stage2"]["steps"] == 1250
     for name in ("encoder", "value", "affordance", "novelty"):

@@ -48,9 +48,17 @@ def build_components(config: Config) -> dict[str, Any]:
     return components
 
 
-def _comparable(config: Config) -> dict[str, Any]:
-    out = config.to_dict()
-    out.pop("train", None)  # step counts may grow on resume; the networks may not change
+#: config sections a training run does not read: they may differ between a run and its resumption
+#: (``train``: step counts may grow; the rest only matter after training, or before it: the
+#: dataset's own fingerprint stands for how it was collected)
+NOT_TRAINING = ("train", "collect", "map", "navigation", "recovery", "eval", "world", "planner")
+
+
+def _comparable(config: Config | dict[str, Any]) -> dict[str, Any]:
+    """The part of a config that must stay the same for a run to be resumed or re-run stage by stage."""
+    out = dict(config.to_dict() if isinstance(config, Config) else config)
+    for section in NOT_TRAINING:
+        out.pop(section, None)
     return out
 
 
@@ -114,7 +122,7 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
         if state["fingerprint"] != fingerprint:
             raise ConfigError(f"{out} was trained on another dataset (fingerprint {state['fingerprint']}, "
                               f"this one {fingerprint}); use another --out or --force")
-        if state["config"] != _comparable(config):
+        if _comparable(state["config"]) != _comparable(config):
             raise ConfigError(f"{out / 'config.toml'} differs from this run's config outside [train]; use "
                               "the same settings to resume, or another --out, or --force")
     out.mkdir(parents=True, exist_ok=True)

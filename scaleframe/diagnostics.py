@@ -10,7 +10,8 @@
   the data's places under an unseen lighting, unseen obstacles in view, and places off the data;
 - place recognition (with a map and ground truth): the share of frames whose best node by V, among
   the nodes of the other trajectories, is truly within 3 m and 0.6 rad, beside the same share for
-  the nearest node in pixels and the ceiling (a frame with no such node cannot be recognised).
+  the nearest node in latent space and in pixels, and the ceiling (a frame with no such node
+  cannot be recognised).
   It tells whether a robot that localizes wrongly has V to blame or a world that looks alike.
 """
 
@@ -270,7 +271,7 @@ def place_recognition(bundle: Any, tmap: Any, dataset: Any, gt: np.ndarray, coun
     pixels = None
     if tmap.rgb is not None and tmap.rgb.shape[1:] == dataset.rgb.shape[1:]:
         pixels = torch.from_numpy(tmap.rgb.reshape(tmap.num_nodes, -1)).float() / 255.0
-    hits = {"v": 0, "pixels": 0, "ceiling": 0}
+    hits = {"v": 0, "latent": 0, "pixels": 0, "ceiling": 0}
     for row, f in enumerate(frames):
         other = tmap.trajectory != dataset.traj_id[f]
         if not other.any():
@@ -282,11 +283,13 @@ def place_recognition(bundle: Any, tmap: Any, dataset: Any, gt: np.ndarray, coun
         idx = np.flatnonzero(other)
         v = bundle.value(z[row:row + 1].expand(len(idx), -1), nodes_z[idx])
         hits["v"] += bool(good[idx[int(torch.argmax(v))]])
+        hits["latent"] += bool(good[idx[int(torch.argmin(((nodes_z[idx] - z[row]) ** 2).sum(1)))]])
         if pixels is not None:
             q = torch.from_numpy(np.ascontiguousarray(dataset.rgb[f])).reshape(-1).float() / 255.0
             hits["pixels"] += bool(good[idx[int(torch.argmin(((pixels[idx] - q) ** 2).sum(1)))]])
     n = len(frames)
-    out = {"place_recognition_v": hits["v"] / n, "place_recognition_ceiling": hits["ceiling"] / n}
+    out = {"place_recognition_v": hits["v"] / n, "place_recognition_latent": hits["latent"] / n,
+           "place_recognition_ceiling": hits["ceiling"] / n}
     if pixels is not None:
         out["place_recognition_pixels"] = hits["pixels"] / n
     return out

@@ -10,7 +10,7 @@ from navigation_stubs import StubModel, frame_at
 from scaleframe.data import OfflineDataset
 from scaleframe.diagnostics import place_recognition
 from scaleframe.navigation.config import MapConfig, NavigationConfig
-from scaleframe.navigation.localization import BeliefTracker, Localizer, best_of
+from scaleframe.navigation.localization import BeliefTracker, Localizer, best_of, node_step_distance
 from scaleframe.navigation.routing import route_field
 from scaleframe.navigation.topological_map import MapError, TopologicalMap, build_map, map_quality, select_nodes
 
@@ -176,3 +176,14 @@ def test_the_belief_keeps_to_the_driven_track_through_an_alias_and_follows_a_kid
     assert loc.node == 12 and not loc.lost and loc.searched == "belief"
     lost = tracker.localize(torch.tensor([3.0, 40.0]))  # nowhere on the map
     assert lost.lost
+
+
+def test_the_latent_likelihood_tracks_the_driven_track_and_scales_by_the_node_step():
+    tmap = aliased_line_map()
+    assert node_step_distance(tmap) == pytest.approx(1.0)  # consecutive nodes lie 1 latent unit apart
+    cfg = NavigationConfig(v_loc=-10.0, prefilter=20, belief_stay=0.2, belief_likelihood="latent")
+    tracker = BeliefTracker(Localizer(tmap, StubModel(), cfg))
+    modes = [tracker.localize(torch.tensor([float(i), 0.0])).node for i in range(10)]
+    assert modes[3:] == list(range(3, 10))  # through the alias of node 5, as with V
+    lost = tracker.localize(torch.tensor([3.0, 40.0]))  # "lost" is still V's word at the mode
+    assert lost.lost and lost.value < -10.0

@@ -51,6 +51,11 @@ class NavigationConfig(_Section):
     belief_eps: float = Field(1e-4, ge=0, lt=1)
     belief_temperature: float = Field(5.0, gt=0)
     belief_support: int = Field(256, ge=1)  # nodes of the belief's mass that V scores every frame
+    # the belief's likelihood: "value", exp(V(z_t, z_n) / temperature) (the paper localizes by V), or
+    # "latent", exp(-||z_t - z_n|| / (latent_scale * s)) with s the median latent distance between
+    # consecutive nodes of a trajectory; "lost" is V's word at the belief's mode either way
+    belief_likelihood: str = Field("value", pattern="^(value|latent)$")
+    belief_latent_scale: float = Field(1.0, gt=0)
     # the paper's "lost" is V alone, and V is overconfident away from the data: 6 m and more from
     # any garden node, facing anywhere, the best node's V is -4.3 (median), inside V_loc. When set,
     # the robot is also lost while the novelty of its frames (the mean over the last

@@ -101,6 +101,16 @@ class Localizer:
         return Localization(node, value, value < v_loc, "global")
 
 
+def node_step_distance(tmap: TopologicalMap) -> float:
+    """The median latent distance between consecutive nodes of one trajectory (1.0 if none)."""
+    same = tmap.trajectory[1:] == tmap.trajectory[:-1]
+    if not same.any():
+        return 1.0
+    lat = tmap.latents.float()
+    step = (lat[1:][torch.from_numpy(same)] - lat[:-1][torch.from_numpy(same)]).norm(dim=1)
+    return max(float(step.median()), 1e-6)
+
+
 class BeliefTracker:
     """A discrete Bayes filter over the map's nodes (the ``bayes`` localization).
 
@@ -133,6 +143,7 @@ class BeliefTracker:
         stay = np.where(out_degree > 0, cfg.belief_stay, 1.0)
         self.transition_t = (sp.diags(move) @ adj + sp.diags(stay)).T.tocsr()  # column-stochastic
         self.belief: np.ndarray | None = None
+        self.latent_step = node_step_distance(localizer.map) if cfg.belief_likelihood == "latent" else 1.0
 
     def reset(self) -> None:
         self.belief = None
@@ -148,8 +159,14 @@ class BeliefTracker:
         held = np.argpartition(-prior, support - 1)[:support] if self.belief is not None else np.zeros(0, np.int64)
         cand = np.union1d(held, self.localizer.nearest(z, cfg.prefilter))
         values = self.localizer.values(z, cand).numpy().astype(np.float64)
-        log_like = np.full(self.m, self.v_min / cfg.belief_temperature)
-        log_like[cand] = np.maximum(values, self.v_min) / cfg.belief_temperature
+        if cfg.belief_likelihood == "latent":
+            dist = (self.localizer.latents[torch.from_numpy(cand)] - z.reshape(1, -1)).norm(dim=1).numpy()
+            scaled = dist.astype(np.float64) / (cfg.belief_latent_scale * self.latent_step)
+            log_like = np.full(self.m, -float(scaled.max()))  # elsewhere: as far as the farthest candidate
+            log_like[cand] = -scaled
+        else:
+            log_like = np.full(self.m, self.v_min / cfg.belief_temperature)
+            log_like[cand] = np.maximum(values, self.v_min) / cfg.belief_temperature
         log_post = np.log(np.maximum(prior, 1e-300)) + log_like
         log_post -= log_post.max()
         post = np.exp(log_post)

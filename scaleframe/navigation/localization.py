@@ -89,14 +89,16 @@ class Localizer:
         idx = torch.from_numpy(np.asarray(nodes, dtype=np.int64))
         return self.model.value(z.reshape(1, -1).expand(len(idx), -1), self.latents[idx])
 
-    def localize(self, z: torch.Tensor, last: int | None) -> Localization:
+    def localize(self, z: torch.Tensor, last: int | None, candidates: int | None = None) -> Localization:
+        """The best node by V in the window around ``last``, else among the ``candidates``
+        (default ``prefilter``) latent nearest nodes of the whole map."""
         v_loc = self.config.v_loc
         if last is not None:
             cand = self.window(last)
             node, value = best_of(self.values(z, cand), cand)
             if value >= v_loc:
                 return Localization(node, value, False, "window")
-        cand = self.nearest(z, self.config.prefilter)
+        cand = self.nearest(z, candidates or self.config.prefilter)
         node, value = best_of(self.values(z, cand), cand)
         return Localization(node, value, value < v_loc, "global")
 

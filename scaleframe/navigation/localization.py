@@ -160,13 +160,14 @@ class BeliefTracker:
         support = min(cfg.belief_support, self.m)
         held = np.argpartition(-prior, support - 1)[:support] if self.belief is not None else np.zeros(0, np.int64)
         cand = np.union1d(held, self.localizer.nearest(z, cfg.prefilter))
-        values = self.localizer.values(z, cand).numpy().astype(np.float64)
-        if cfg.belief_likelihood == "latent":
+        values = None
+        if cfg.belief_likelihood == "latent":  # V is needed at the mode only
             dist = (self.localizer.latents[torch.from_numpy(cand)] - z.reshape(1, -1)).norm(dim=1).numpy()
             scaled = dist.astype(np.float64) / (cfg.belief_latent_scale * self.latent_step)
             log_like = np.full(self.m, -float(scaled.max()))  # elsewhere: as far as the farthest candidate
             log_like[cand] = -scaled
         else:
+            values = self.localizer.values(z, cand).numpy().astype(np.float64)
             log_like = np.full(self.m, self.v_min / cfg.belief_temperature)
             log_like[cand] = np.maximum(values, self.v_min) / cfg.belief_temperature
         log_post = np.log(np.maximum(prior, 1e-300)) + log_like
@@ -175,6 +176,6 @@ class BeliefTracker:
         self.belief = post / post.sum()
         node = int(np.argmax(self.belief))
         at = np.searchsorted(cand, node)
-        value = float(values[at]) if at < len(cand) and cand[at] == node else \
+        value = float(values[at]) if values is not None and at < len(cand) and cand[at] == node else \
             float(self.localizer.values(z, np.array([node]))[0])
         return Localization(node, value, value < cfg.v_loc, "belief")

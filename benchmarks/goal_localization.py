@@ -22,6 +22,7 @@ import torch
 
 from scaleframe.config import load_config
 from scaleframe.deployment import build_navigator
+from scaleframe.diagnostics import same_place
 from scaleframe.evaluation.trials import TrialSpec
 from scaleframe.plugins import load_plugins
 
@@ -57,10 +58,9 @@ def main() -> None:
         row = {"trial_id": spec.trial_id, "condition": spec.condition}
         for k in ks:
             node = navigator.localizer.localize(z, None, k).node
-            g = tmap.gt_pose[node]
-            err = math.dist(g[:2], spec.goal[:2])
-            turn = abs(math.remainder(float(g[2]) - spec.goal[2], 2 * math.pi))
-            row[f"k{k}"] = {"error_m": round(err, 2), "right": bool(err <= args.near and turn <= 0.6)}
+            err = math.dist(tmap.gt_pose[node, :2], spec.goal[:2])
+            right = bool(same_place(tmap.gt_pose[node], np.asarray(spec.goal), args.near))
+            row[f"k{k}"] = {"error_m": round(err, 2), "right": right}
         rows.append(row)
     world.close()
     summary = {f"k{k}": {"right_share": round(float(np.mean([r[f"k{k}"]["right"] for r in rows])), 3),

@@ -24,6 +24,7 @@ import torch
 from scaleframe.bundle import load_bundle
 from scaleframe.config import load_config
 from scaleframe.data.reader import OfflineDataset
+from scaleframe.diagnostics import same_place
 from scaleframe.navigation.localization import BeliefTracker, Localizer
 from scaleframe.navigation.topological_map import TopologicalMap
 from scaleframe.plugins import load_plugins
@@ -82,9 +83,7 @@ def main() -> None:
                 loc = tracker.localize(z_all[k]) if tracker is not None else localizer.localize(z_all[k], last)
                 last = loc.node
                 f = info.start + k
-                d = np.linalg.norm(sub.gt_pose[loc.node, :2] - gt[f, :2])
-                turn = abs(np.angle(np.exp(1j * (sub.gt_pose[loc.node, 2] - gt[f, 2]))))
-                near += bool(d <= args.near and turn <= 0.6)
+                near += bool(same_place(sub.gt_pose[loc.node], gt[f], args.near))
                 localized += not loc.lost
                 frames += 1
         results[name] = {"set": sets, "frames": frames, "near_share": round(near / frames, 3),

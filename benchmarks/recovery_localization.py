@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 
 from scaleframe.config import load_config
 from scaleframe.deployment import build_navigator
-from scaleframe.evaluation.trials import pose_beside
+from scaleframe.evaluation.trials import off_path_cells, pose_beside
 from scaleframe.navigation.topological_map import TopologicalMap
 from scaleframe.plugins import load_plugins
 
@@ -35,9 +35,7 @@ OUT = Path(__file__).parent / "results" / "recovery_localization.json"
 
 def off_map_cells(world, tmap: TopologicalMap, lo: float, hi: float) -> np.ndarray:
     """Free cells off the paths whose nearest map node (ground truth) is lo-hi m away."""
-    grid = world.grid
-    rows, cols = np.nonzero(grid.free & ~grid.paths)
-    xy = grid.to_world(rows, cols)
+    xy = off_path_cells(world)
     nearest, _ = cKDTree(tmap.gt_pose[:, :2]).query(xy)
     return xy[(nearest >= lo) & (nearest <= hi)]
 

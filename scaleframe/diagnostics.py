@@ -256,6 +256,15 @@ def diagnose(bundle: Any, dataset: Any, seed: int = 0, anchors: int = 300, v_loc
 
 
 @torch.no_grad()
+def same_place(poses: np.ndarray, pose: np.ndarray, near_m: float = 3.0, max_turn: float = 0.6) -> np.ndarray:
+    """Which of ``poses`` [..., 3] (x, y, yaw; ground truth) show the place of ``pose``: within
+    ``near_m`` and facing within ``max_turn`` rad of it."""
+    poses, pose = np.asarray(poses, dtype=np.float64), np.asarray(pose, dtype=np.float64)
+    dist = np.linalg.norm(poses[..., :2] - pose[:2], axis=-1)
+    turn = np.abs(np.angle(np.exp(1j * (poses[..., 2] - pose[2]))))
+    return (dist <= near_m) & (turn <= max_turn)
+
+
 def place_recognition(bundle: Any, tmap: Any, dataset: Any, gt: np.ndarray, count: int = 300, seed: int = 0,
                       near_m: float = 3.0, max_turn: float = 0.6) -> dict[str, float]:
     """Place recognition against the map's nodes of *other* trajectories (see the module doc).
@@ -276,9 +285,7 @@ def place_recognition(bundle: Any, tmap: Any, dataset: Any, gt: np.ndarray, coun
         other = tmap.trajectory != dataset.traj_id[f]
         if not other.any():
             continue
-        dist = np.linalg.norm(tmap.gt_pose[:, :2] - gt[f, :2], axis=1)
-        turn = np.abs(np.angle(np.exp(1j * (tmap.gt_pose[:, 2] - gt[f, 2]))))
-        good = (dist <= near_m) & (turn <= max_turn) & other
+        good = same_place(tmap.gt_pose, gt[f], near_m, max_turn) & other
         hits["ceiling"] += bool(good.any())
         idx = np.flatnonzero(other)
         v = bundle.value(z[row:row + 1].expand(len(idx), -1), nodes_z[idx])

@@ -62,12 +62,17 @@ def condition_schedule(n: int, cfg: EvalConfig, rng: np.random.Generator) -> lis
     return [schedule[i] for i in rng.permutation(n)]
 
 
+def off_path_cells(world: Any) -> np.ndarray:
+    """World xy [N, 2] of the grid's free cells that are not on a path."""
+    grid = world.grid
+    rows, cols = np.nonzero(grid.free & ~grid.paths)
+    return grid.to_world(rows, cols)
+
+
 def pose_beside(world: Any, start: tuple[float, float, float], lo: float, hi: float, rng: np.random.Generator
             ) -> tuple[float, float, float]:
     """A free pose off the paths, ``lo``-``hi`` m from ``start``, facing a random way."""
-    grid = world.grid
-    rows, cols = np.nonzero(grid.free & ~grid.paths)
-    xy = grid.to_world(rows, cols)
+    xy = off_path_cells(world)
     d = np.hypot(*(xy - np.asarray(start[:2])).T)
     ok = np.flatnonzero((d >= lo) & (d <= hi))
     if len(ok) == 0:  # a cramped scenario: the nearest off-path free cell

@@ -113,8 +113,8 @@ class Navigator:
         if self.novelty_threshold is not None:
             self.recent_novelty.append(float(self.model.novelty(z_t[None])[0]))
             novelty = sum(self.recent_novelty) / len(self.recent_novelty)
-            loc = dataclasses.replace(loc, novelty=novelty, novelty_threshold=self.novelty_threshold,
-                                      lost=loc.lost or novelty > self.novelty_threshold)
+            loc = dataclasses.replace(loc, novelty=novelty, novelty_threshold=self.novelty_threshold)
+            loc = dataclasses.replace(loc, lost=loc.lost or loc.novel)
         v_goal = float(self.model.value(z_t[None], self.z_goal[None])[0])
 
         if loc.lost and self.recovery is not None:

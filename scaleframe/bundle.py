@@ -25,15 +25,17 @@ from typing import Any
 import numpy as np
 import torch
 
-from scaleframe.errors import ConfigError, ScaleframeError
+from scaleframe.boundary import calling, check_tensor
+from scaleframe.errors import ConfigError
 
 WEIGHTS = {kind: f"{kind}.safetensors" for kind in ("encoder", "value", "affordance", "novelty")}
 MANIFEST = "manifest.json"
 REQUIRED = ["config.toml", "dataset.json", *WEIGHTS.values()]
 
 
-class BundleError(ScaleframeError):
-    """A bundle is missing a file, has been changed, or does not fit what was asked."""
+class BundleError(ConfigError):
+    """A bundle is missing a file, has been changed, or does not fit what was asked (exit code 2,
+    like every other bad input)."""
 
 
 def sha256(path: Path) -> str:
@@ -101,6 +103,8 @@ class Bundle:
         self.value_function = components["value"]
         self.affordance = components["affordance"]
         self.novelty_estimator = components["novelty"]
+        # who provides each component, so that a failing call names the plugin (scaleframe.boundary)
+        self.infos: dict[str, Any] = {k: config[k].info for k in components if k in config}
         self.dataset_info = dataset_info or {}
         self.metrics = metrics or {}
         self.path = path
@@ -124,6 +128,11 @@ class Bundle:
     def code_dim(self) -> int:
         return int(self.affordance.code_dim)
 
+    def replace_novelty(self, estimator: Any, info: Any) -> None:
+        """Use another (fitted) novelty estimator; ``info`` is its ComponentInfo, named in errors."""
+        self.novelty_estimator = estimator
+        self.infos["novelty"] = info
+
     @torch.no_grad()
     def encode(self, rgb: np.ndarray | torch.Tensor, batch_size: int = 256) -> torch.Tensor:
         """``uint8 [B, H, W, 3]`` RGB -> ``float32 [B, D]``."""
@@ -132,34 +141,61 @@ class Bundle:
                 rgb.dtype != torch.uint8:
             raise BundleError(f"encode expects uint8 [B, {self.image_size}, {self.image_size}, 3] RGB, got "
                               f"{rgb.dtype} {tuple(rgb.shape)}")
-        return torch.cat([self.encoder.encode(rgb[i:i + batch_size]) for i in range(0, len(rgb), batch_size)])
+        info, d = self.infos.get("encoder"), self.latent_dim
+        out = []
+        for i in range(0, len(rgb), batch_size):
+            batch = rgb[i:i + batch_size]
+            with calling(info, "encode()"):
+                z = self.encoder.encode(batch)
+            out.append(check_tensor(info, "encode()", "latents", z, {"B": len(batch), "D": d}))
+        return torch.cat(out) if out else torch.zeros(0, d)
 
     @torch.no_grad()
     def value(self, z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
         """V(z_t, z_g) ``[B]``: about minus the number of steps from z to z_goal."""
-        return self.value_function.value(z, z_goal)
+        info = self.infos.get("value")
+        with calling(info, "value()"):
+            v = self.value_function.value(z, z_goal)
+        return check_tensor(info, "value()", "values", v, {"B": len(z)})
 
     @torch.no_grad()
     def policy(self, z: torch.Tensor, z_goal: torch.Tensor, deterministic: bool = True) -> torch.Tensor:
         """pi(a | z_t, z_g): ``[B, 2]`` actions (v m/s, w rad/s)."""
-        return self.value_function.act(z, z_goal, deterministic=deterministic)
+        info = self.infos.get("value")
+        with calling(info, "act()"):
+            a = self.value_function.act(z, z_goal, deterministic=deterministic)
+        return check_tensor(info, "act()", "actions", a, {"B": len(z), "2": 2})
 
     @torch.no_grad()
     def novelty(self, z: torch.Tensor) -> torch.Tensor:
         """``[B]``, larger for less familiar latents."""
-        return self.novelty_estimator.novelty(z)
+        info = self.infos.get("novelty")
+        with calling(info, "novelty()"):
+            n = self.novelty_estimator.novelty(z)
+        return check_tensor(info, "novelty()", "novelty scores", n, {"B": len(z)})
 
     @torch.no_grad()
     def imagine(self, history: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        return self.affordance.imagine(history, u)
+        info = self.infos.get("affordance")
+        with calling(info, "imagine()"):
+            z = self.affordance.imagine(history, u)
+        return check_tensor(info, "imagine()", "subgoals", z, {"B": len(history), "D": self.latent_dim})
 
     @torch.no_grad()
     def rollout(self, history: torch.Tensor, codes: torch.Tensor) -> torch.Tensor:
         """``history [B, H, D]``, ``codes [B, K, U]`` -> imagined subgoals ``[B, K, D]``."""
-        return self.affordance.rollout(history, codes)
+        info = self.infos.get("affordance")
+        with calling(info, "rollout()"):
+            z = self.affordance.rollout(history, codes)
+        return check_tensor(info, "rollout()", "subgoals", z,
+                            {"B": codes.shape[0], "K": codes.shape[1], "D": self.latent_dim})
 
     def prior_log_prob(self, u: torch.Tensor) -> torch.Tensor:
-        return self.affordance.prior_log_prob(u)
+        info = self.infos.get("affordance")
+        with calling(info, "prior_log_prob()"):
+            lp = self.affordance.prior_log_prob(u)
+        dims = {f"d{i}": int(s) for i, s in enumerate(u.shape[:-1])}
+        return check_tensor(info, "prior_log_prob()", "log-probabilities", lp, dims)
 
 
 def load_bundle(path: str | Path, image_size: int | None = None, pm: Any = None) -> Bundle:

@@ -3,13 +3,14 @@
 Each sub-command lives in its own module under :mod:`scaleframe.commands` with
 ``register(subparsers)``, which adds its parser and sets ``handler`` to a function
 ``handler(args, pm) -> int``. A :class:`scaleframe.errors.ScaleframeError` anywhere becomes one
-line on stderr and its exit code; Ctrl-C exits 130.
+line on stderr and its exit code (``--debug`` adds the traceback); Ctrl-C exits 130.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import traceback
 import warnings
 from collections.abc import Sequence
 from typing import NoReturn
@@ -35,6 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--disable-plugin", action="append", default=[], metavar="NAME",
         help="do not load the plugin with this entry-point name (repeatable)")
+    parser.add_argument("--debug", action="store_true",
+                        help="with an error, print its traceback (and its cause's) as well as the one line")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for register in COMMANDS:
         register(sub)
@@ -68,7 +71,10 @@ def _join_signed_values(argv: list[str]) -> list[str]:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     parser = build_parser()
-    args = parser.parse_args(_join_signed_values(list(sys.argv[1:] if argv is None else argv)))
+    try:
+        args = parser.parse_args(_join_signed_values(list(sys.argv[1:] if argv is None else argv)))
+    except SystemExit as exc:  # a bad command line (one line printed, 2) or --help / --version (0)
+        return int(exc.code or 0)
     if args.command is None:
         parser.print_help()
         return 2
@@ -80,6 +86,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         set_plugin_manager(pm)
         return int(args.handler(args, pm) or 0)
     except ScaleframeError as exc:
+        if args.debug:
+            traceback.print_exception(exc, file=sys.stderr)
         print(f"scaleframe: {exc}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:

@@ -85,5 +85,9 @@ class ComponentInfo:
         return self.component.name
 
     def build(self, config: BaseModel | None = None) -> Any:
-        """Call the factory with ``config`` (the component's defaults when omitted)."""
-        return self.component.factory(config if config is not None else self.component.config())
+        """Call the factory with ``config`` (the component's defaults when omitted); an exception
+        from the factory is reported naming this component and its plugin."""
+        from scaleframe.boundary import calling
+
+        with calling(self, "its factory"):
+            return self.component.factory(config if config is not None else self.component.config())

@@ -7,6 +7,7 @@ from typing import Any
 
 import torch
 
+from scaleframe.boundary import calling
 from scaleframe.config import Config
 from scaleframe.errors import ConfigError
 from scaleframe.navigation.navigator import Navigator
@@ -40,8 +41,9 @@ def swap_novelty(bundle: Any, config: Config, tmap: TopologicalMap) -> None:
     if wanted.name == trained:
         return
     estimator = config.build("novelty")
-    estimator.fit(tmap.latents, torch.Generator().manual_seed(config.core.seed))
-    bundle.novelty_estimator = estimator
+    with calling(wanted.info, "fit()"):
+        estimator.fit(tmap.latents, torch.Generator().manual_seed(config.core.seed))
+    bundle.replace_novelty(estimator, wanted.info)
 
 
 def build_navigator(config: Config, bundle_path: Path, map_path: Path, pm: ScaleframePluginManager
@@ -60,5 +62,6 @@ def build_navigator(config: Config, bundle_path: Path, map_path: Path, pm: Scale
         planner = config.build("planner")
         keep = bool(pm.hook.scaleframe_plan_chosen.get_hookimpls())
         recovery = Recovery(bundle, planner, config.core.recovery, config.core.navigation.v_loc,
-                            use_novelty=method is None or method.novelty_cost, keep_candidates=keep)
+                            use_novelty=method is None or method.novelty_cost, keep_candidates=keep,
+                            planner_info=config["planner"].info)
     return Navigator(bundle, tmap, config.core.navigation, recovery), bundle, tmap

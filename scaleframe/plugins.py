@@ -90,7 +90,12 @@ class ScaleframePluginManager:
         for impl in self.pm.hook.scaleframe_components.get_hookimpls():
             plugin = impl.plugin
             module = getattr(plugin, "__name__", None) or type(plugin).__module__
-            provided = impl.function() or []
+            try:
+                provided = impl.function() or []
+            except Exception as exc:  # noqa: BLE001 - e.g. a Component with a config that is not pydantic
+                raise PluginError(f"plugin {impl.plugin_name!r} ({module}): scaleframe_components() raised "
+                                  f"{type(exc).__name__}: {exc}; pass --disable-plugin {impl.plugin_name} "
+                                  "to run without it") from exc
             for component in provided:
                 if not isinstance(component, Component):
                     raise PluginError(

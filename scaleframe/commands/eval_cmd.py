@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from scaleframe.commands.options import add_config_options
+from scaleframe.commands.options import add_config_options, check_output, count
 from scaleframe.errors import ConfigError
 from scaleframe.plugins import ScaleframePluginManager
 
@@ -23,9 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         parser = sub.add_parser(name, help=help_text)
         parser.add_argument("--methods", default=methods, help=f"comma-separated methods (default {methods})")
         parser.add_argument("--scenarios", default=SCENARIOS, help=f"comma-separated worlds (default {SCENARIOS})")
-        parser.add_argument("--trials", type=int, help="trials per scenario and difficulty (eval.trials, 10)")
+        parser.add_argument("--trials", type=count(1), help="trials per scenario and difficulty (eval.trials, 10)")
         parser.add_argument("--out", required=True, help="folder for trials.jsonl, summary.json, table.md, plots")
-        parser.add_argument("--workers", type=int, default=1, help="parallel worker processes or Ray actors")
+        parser.add_argument("--workers", type=count(1), default=1, help="parallel worker processes or Ray actors")
         parser.add_argument("--executor", choices=("local", "ray"), default="local")
         parser.add_argument("--ray-address", help="an existing Ray cluster (default: start one on this machine)")
         parser.add_argument("--resume", action="store_true", help="keep the trials already in --out")
@@ -61,6 +61,8 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     from scaleframe.evaluation.runner import Task, append_row, execute, read_rows, write_sorted
     from scaleframe.evaluation.trials import make_trials
 
+    check_output(args.out, folder=True)
+    check_output(args.cache, "--cache", folder=True)
     methods = [m for m in args.methods.split(",") if m]
     scenarios = [s for s in args.scenarios.split(",") if s]
     for kind, flag, names in (("method", "--methods", methods), ("world", "--scenarios", scenarios)):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from scaleframe.commands.options import add_config_options, config_from_args
+from scaleframe.commands.options import add_config_options, check_output, config_from_args
 from scaleframe.data import OfflineDataset
 from scaleframe.navigation.topological_map import build_map, map_quality
 from scaleframe.plugins import ScaleframePluginManager
@@ -23,6 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run_map(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     from scaleframe.bundle import load_bundle
 
+    check_output(args.out)
     config = config_from_args(args, pm)
     bundle = load_bundle(args.bundle, pm=pm)
     dataset = OfflineDataset.open(args.dataset, image_size=bundle.image_size)

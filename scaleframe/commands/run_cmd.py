@@ -11,7 +11,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from scaleframe.commands.options import add_config_options, config_from_args
+from scaleframe.commands.options import add_config_options, check_output, config_from_args, count
 from scaleframe.errors import ConfigError
 from scaleframe.plugins import ScaleframePluginManager
 
@@ -30,10 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     goal.add_argument("--difficulty", choices=("easy", "medium", "hard"),
                       help="sample a start and goal whose route length is in this band")
     parser.add_argument("--lighting", help="lighting preset of this trial")
-    parser.add_argument("--obstacles", type=int, default=0, help="novel obstacles placed on the route")
+    parser.add_argument("--obstacles", type=count(0), default=0, help="novel obstacles placed on the route")
     parser.add_argument("--slip", type=float, help="wheel slip strength of this trial")
     parser.add_argument("--no-recovery", action="store_true", help="when lost, take the best node anyway")
-    parser.add_argument("--max-steps", type=int, help="time limit in control steps")
+    parser.add_argument("--max-steps", type=count(1), help="time limit in control steps")
     parser.add_argument("--seed", type=int, help="seed of the trial (start, goal, conditions)")
     parser.add_argument("--out", help="write the trajectory, decisions and outcome as JSON")
     parser.add_argument("--quiet", action="store_true", help="print only the outcome")
@@ -71,6 +71,8 @@ def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int
     from scaleframe.navigation.console import ConsoleReporter
     from scaleframe.navigation.navigator import run_trial
 
+    check_output(args.out)
+    check_output(args.static_html, "--static-html")
     if args.no_recovery:
         args.set.append("recovery.enabled=false")
     if args.max_steps is not None:

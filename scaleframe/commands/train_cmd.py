@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from scaleframe.commands.options import SHORTHAND_KINDS, add_config_options
+from scaleframe.commands.options import SHORTHAND_KINDS, add_config_options, check_output
 from scaleframe.config import Config, load_config
 from scaleframe.errors import ConfigError
 from scaleframe.plugins import ScaleframePluginManager
@@ -55,6 +55,7 @@ def run_train(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     from scaleframe.data import OfflineDataset
     from scaleframe.training.driver import STAGES, train
 
+    check_output(args.out, folder=True)
     config = config_with_preset(args, pm)
     size = getattr(config["encoder"].config, "image_size", None)
     dataset = OfflineDataset.open(args.dataset, image_size=size)

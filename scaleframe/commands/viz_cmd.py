@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
+from scaleframe.commands.options import check_output
 from scaleframe.errors import ConfigError
 from scaleframe.plugins import ScaleframePluginManager
 
@@ -31,6 +32,7 @@ def replay_run(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     from scaleframe.viz.replay import load_run, replay_recording
     from scaleframe.viz.server import VizServer
 
+    check_output(args.static_html, "--static-html")
     if not args.speed > 0:
         raise ConfigError(f"--speed {args.speed}: give a positive playback speed, e.g. --speed 2")
     run = load_run(args.run)

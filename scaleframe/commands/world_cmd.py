@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from scaleframe.commands.options import add_config_options, config_from_args
+from scaleframe.commands.options import add_config_options, check_output, config_from_args
 from scaleframe.errors import ConfigError
 from scaleframe.plugins import ScaleframePluginManager
 
@@ -23,6 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def show_world(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    check_output(args.out)
     if args.name is not None:
         args.select_world = args.name
     selection = config_from_args(args, pm)["world"]

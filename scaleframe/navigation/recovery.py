@@ -18,12 +18,14 @@ the robot executes the first step toward z_1 with the policy, and plans again on
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 import torch
 
+from scaleframe.boundary import ComponentError, calling, check_tensor, component_label
 from scaleframe.interfaces import Plan
 from scaleframe.navigation.config import RecoveryConfig
 
@@ -111,8 +113,9 @@ class Recovery:
     """Plans over u with a planner component and returns the first action of the best plan."""
 
     def __init__(self, model: RecoveryModel, planner: Any, cfg: RecoveryConfig, v_loc: float,
-                 use_novelty: bool = True, keep_candidates: bool = False) -> None:
+                 use_novelty: bool = True, keep_candidates: bool = False, planner_info: Any = None) -> None:
         self.model, self.planner, self.cfg = model, planner, cfg
+        self.planner_info = planner_info  # its ComponentInfo, named when plan() fails
         self.v_loc, self.use_novelty = v_loc, use_novelty
         self.keep_candidates = keep_candidates  # imagine every candidate's subgoals, for observers
         self.generator = torch.Generator().manual_seed(cfg.seed)
@@ -125,7 +128,9 @@ class Recovery:
     @torch.no_grad()
     def step(self, z_t: torch.Tensor, history: torch.Tensor, z_goal: torch.Tensor | None) -> RecoveryStep:
         cost = make_cost(self.model, z_t, history, z_goal, self.cfg, self.v_loc, self.use_novelty)
-        plan = self.planner.plan(cost, self.cfg.horizon, self.model.code_dim, self.generator, self.warm)
+        with calling(self.planner_info, "plan()"):
+            plan = self.planner.plan(cost, self.cfg.horizon, self.model.code_dim, self.generator, self.warm)
+        check_plan(self.planner_info, plan, self.cfg.horizon, self.model.code_dim)
         terms = cost_terms(self.model, z_t, history, plan.codes[None], z_goal, self.cfg, self.v_loc,
                            self.use_novelty)
         subgoals = terms.subgoals[0]
@@ -137,3 +142,18 @@ class Recovery:
             n = len(plan.candidate_codes)
             candidates = self.model.rollout(history[None].expand(n, -1, -1), plan.candidate_codes)
         return RecoveryStep(action, plan, subgoals, terms.weighted(self.cfg, 0), candidates)
+
+
+def check_plan(info: Any, plan: Any, horizon: int, code_dim: int) -> Plan:
+    """What a planner returned must be a :class:`Plan` of this horizon and code size, finite."""
+    if not isinstance(plan, Plan):
+        raise ComponentError(f"{component_label(info)}: plan() returned {type(plan).__name__}, expected "
+                             "scaleframe.interfaces.Plan(codes, cost, candidate_codes, candidate_costs)")
+    check_tensor(info, "plan()", "codes", plan.codes, {"K": horizon, "U": code_dim})
+    n = plan.candidate_codes.shape[0] if isinstance(plan.candidate_codes, torch.Tensor) else None
+    check_tensor(info, "plan()", "candidate_codes", plan.candidate_codes, {"N": n, "K": horizon, "U": code_dim})
+    check_tensor(info, "plan()", "candidate_costs", plan.candidate_costs, {"N": n}, finite=False)
+    if not math.isfinite(float(plan.cost)):
+        raise ComponentError(f"{component_label(info)}: plan() returned a cost of {float(plan.cost)}, "
+                             "expected a finite number")
+    return plan

@@ -6,6 +6,7 @@ import time
 
 import torch
 
+from scaleframe.boundary import calling
 from scaleframe.training.run import TrainingRun
 from scaleframe.training.stage2 import cache_codes
 
@@ -25,7 +26,9 @@ def train_stage3(run: TrainingRun) -> dict[str, float]:
     began = time.perf_counter()
     if isinstance(novelty, torch.nn.Module):
         novelty.train()
-    fit = novelty.fit(latents, generator=run.generator(3))
+    info = run.config["novelty"].info if "novelty" in run.config else None
+    with calling(info, "fit()"):
+        fit = novelty.fit(latents, generator=run.generator(3))
     if isinstance(novelty, torch.nn.Module):
         novelty.eval()
     seconds = time.perf_counter() - began

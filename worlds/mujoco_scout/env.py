@@ -155,9 +155,9 @@ class ScoutMiniEnv(gymnasium.Env):
         if start is None:
             start = self.route.start if self.route else sample_pose(
                 rng, self.grid, on_path=not opts.get("start_off_path", False))
-        start = _as_pose(start, "start")
+        start = self._inside(_as_pose(start, "start"), "start")
         goal = opts.get("goal", self.route.goal if self.route else None)
-        goal = None if goal is None else _as_pose(goal, "goal")
+        goal = None if goal is None else self._inside(_as_pose(goal, "goal"), "goal")
         if goal is not None and self.route is None and "obstacles" in opts:
             self.route = self.planner.route(start, goal)
         self._place_obstacles(opts.get("obstacles", 0), rng)
@@ -342,11 +342,22 @@ class ScoutMiniEnv(gymnasium.Env):
             d.mocap_pos[mocap] = (*xy, 0.0)
             d.mocap_quat[mocap] = _yaw_quat(yaw)
 
+    def _inside(self, pose: Pose, name: str) -> Pose:
+        """The pose, or a ConfigError when it lies outside the scenario's ground."""
+        w, h = self.layout.size
+        if abs(pose[0]) > w / 2 or abs(pose[1]) > h / 2:
+            raise ConfigError(f"{name} ({pose[0]:g}, {pose[1]:g}) lies outside the {self.layout.scenario} "
+                              f"(x in [{-w / 2:g}, {w / 2:g}] m, y in [{-h / 2:g}, {h / 2:g}] m); give a pose "
+                              "inside it (see `scaleframe world show`)")
+        return pose
+
     def _place_obstacles(self, spec: Any, rng: np.random.Generator) -> None:
         for mocap, _, _ in self._pool:
             self.data.mocap_pos[mocap] = (0.0, 0.0, HIDDEN_Z)
         self.obstacles = []
         if isinstance(spec, (int, np.integer)) and not isinstance(spec, bool):
+            if spec < 0:
+                raise ConfigError(f"obstacles = {spec}: give a count of 0 or more")
             places = self._sample_obstacle_places(int(spec), rng)
         elif isinstance(spec, Sequence):
             places = [_as_pose(p[:3], "obstacles") + tuple(p[3:4]) for p in spec]

@@ -1,6 +1,6 @@
 """Training speed: seconds per stage and updates per second for the default config on a dataset.
 
-    python benchmarks/bench_train.py data/garden.h5 [--stage1-steps 200] [--stage2-steps 2000]
+    python benchmarks/bench_train.py data/garden [--stage1-steps 200] [--stage2-steps 2000]
         [--set KEY=VALUE ...]
 
 The networks are the default config's; only the step counts are cut so the run stays short (the

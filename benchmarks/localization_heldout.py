@@ -6,7 +6,7 @@ frames whose localized node is truly within ``--near`` m and 0.6 rad (ground tru
 beside the share of frames the robot itself counts as localized (V >= V_loc). Settings are
 compared with ``--set`` (repeatable; one variant per ``--variant NAME=KEY=VALUE,KEY=VALUE``).
 
-    python benchmarks/localization_heldout.py --bundle bundles/garden-scale --dataset data/garden.h5 \\
+    python benchmarks/localization_heldout.py --bundle bundles/garden-scale --dataset data/garden \\
         --map maps/garden-scale.h5 --variant value= --variant latent=navigation.belief_likelihood=latent
 """
 

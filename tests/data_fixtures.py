@@ -22,3 +22,34 @@ def make_trajectory(index: int, length: int, size: int = 8, lighting: str = "mor
         index=index, rgb=rgb.astype(np.uint8), odom=np.c_[t * 0.2, np.zeros(length), np.zeros(length)],
         action=rng.uniform(-1, 1, (length, 2)), collision=collision, time=t / 5.0,
         gt_pose=np.c_[t * 0.2, np.zeros(length), np.zeros(length)], lighting=lighting, seed=index)
+
+
+def make_noisy_trajectory(index: int, size: int = 16) -> Trajectory:
+    """Frames of noise (gzip cannot shrink them) and a length of 12 to 27, both fixed by the index."""
+    rng = np.random.default_rng([7, index])
+    length = 12 + (index * 7) % 16
+    t = np.arange(length)
+    return Trajectory(
+        index=index, rgb=rng.integers(0, 256, (length, size, size, 3), dtype=np.uint8),
+        odom=rng.normal(size=(length, 3)), action=rng.uniform(-1, 1, (length, 2)),
+        collision=(t == length - 1) if index % 3 == 0 else np.zeros(length, bool), time=t / 5.0,
+        gt_pose=rng.normal(size=(length, 3)), lighting=("morning", "afternoon")[index % 2], seed=index)
+
+
+def write_single_file(path, trajectories: list[Trajectory], partial: Trajectory | None = None,
+                      attrs: dict | None = None) -> None:
+    """A dataset in the old single-file layout (format 1): root attributes and one group per trajectory,
+    as scaleframe wrote it before datasets were folders; ``partial`` is left as an interrupted group."""
+    import h5py
+
+    root = {**ATTRS, **(attrs or {}), "format_version": 1}
+    with h5py.File(path, "w") as f:
+        f.attrs.update(root)
+        for traj, prefix in [(t, "traj_") for t in trajectories] + ([(partial, "partial_")] if partial else []):
+            group = f.create_group(f"{prefix}{traj.index:05d}")
+            for name in ("rgb", "odom", "action", "collision", "time", "gt_pose"):
+                group.create_dataset(name, data=getattr(traj, name))
+            group.attrs.update({**root, **traj.attrs, "lighting": traj.lighting, "seed": traj.seed,
+                                "index": traj.index, "length": traj.length})
+            if prefix == "traj_":
+                group.attrs["complete"] = True

@@ -9,9 +9,9 @@ import subprocess
 import sys
 import time
 
-import h5py
 import numpy as np
 import pytest
+from data_fixtures import make_trajectory, write_single_file
 
 from scaleframe.data import OfflineDataset
 from scaleframe.data.collect import CollectConfig, drive_trajectory, plan_collection
@@ -55,7 +55,7 @@ def test_behaviour_policy_collides_only_when_planned():
 
 @pytest.mark.slow
 def test_collect_killed_halfway_resumes_with_every_trajectory_once(tmp_path):
-    killed, reference = tmp_path / "killed.h5", tmp_path / "reference.h5"
+    killed, reference = tmp_path / "killed", tmp_path / "reference"
     proc = scaleframe("collect", *SMALL, "--out", str(killed))
     assert proc.stderr is not None
     seen, deadline = b"", time.time() + 120
@@ -69,6 +69,9 @@ def test_collect_killed_halfway_resumes_with_every_trajectory_once(tmp_path):
     partial = OfflineDataset.open(killed)
     assert 3 <= len(partial.trajectories) < len(plan_collection(CollectConfig(minutes=2, trajectory_seconds=(
         8.0, 16.0)), 0))
+    info = subprocess.run([sys.executable, "-m", "scaleframe.cli", "data", "info", str(killed), "--json"],
+                          capture_output=True, text=True, check=True)  # what the kill left: all readable
+    assert f'"trajectories": {len(partial.trajectories)}' in info.stdout
 
     out, err = scaleframe("collect", *SMALL, "--out", str(killed), "--quiet").communicate(timeout=300)
     assert "were already there" in out, err
@@ -83,19 +86,28 @@ def test_collect_killed_halfway_resumes_with_every_trajectory_once(tmp_path):
     np.testing.assert_array_equal(a.actions, b.actions)
     np.testing.assert_array_equal(a.collisions, b.collisions)
     assert a.collisions.any()
-    with h5py.File(killed) as f:
-        assert not [n for n in f if not n.startswith("traj_")]
+    assert sorted(os.listdir(killed)) == ["attrs.json", *[f"{n}.h5" for n in names]]  # no leftover
 
     info = subprocess.run([sys.executable, "-m", "scaleframe.cli", "data", "info", str(killed), "--json"],
                           capture_output=True, text=True, check=True)
     assert f'"trajectories": {len(names)}' in info.stdout
 
 
-def test_bad_collect_inputs_are_one_line_errors(tmp_path):
+def test_bad_collect_inputs_are_one_line_errors(tmp_path, capsys):
     from scaleframe.cli import main
 
     not_h5 = tmp_path / "notes.h5"
     not_h5.write_text("keep me")
-    assert main(["collect", "--world", "garden", "--set", "world.scale=0.2", "--out", str(not_h5)]) == 2
+    small = ["collect", "--world", "garden", "--set", "world.scale=0.2", "--quiet"]
+    assert main([*small, "--out", str(not_h5)]) == 2
     assert not_h5.read_text() == "keep me"  # nothing written before is lost
-    assert main(["collect", "--world", "garden", "--minutes", "-1", "--out", str(tmp_path / "x.h5")]) == 2
+    assert main([*small, "--out", str(not_h5 / "garden")]) == 2
+    old = tmp_path / "old.h5"
+    write_single_file(old, [make_trajectory(0, 4)])
+    before = old.read_bytes()
+    assert main([*small, "--out", str(old)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "notes.h5 exists and is a file" in err[0] and "notes.h5 is a file, not a folder" in err[1]
+    assert len(err) == 3 and f"scaleframe data convert {old} {tmp_path / 'old'}" in err[2]
+    assert old.read_bytes() == before and sorted(os.listdir(tmp_path)) == ["notes.h5", "old.h5"]
+    assert main(["collect", "--world", "garden", "--minutes", "-1", "--out", str(tmp_path / "x")]) == 2

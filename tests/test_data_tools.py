@@ -1,4 +1,4 @@
-"""`scaleframe data info | sheet | export-vint` on a small file, and their one-line errors."""
+"""`scaleframe data info | sheet | export-vint` on a small dataset, and their one-line errors."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ def small_dataset(path):
 
 
 def test_info_json_counts_trajectories_minutes_lighting_and_collisions(tmp_path, capsys):
-    path = small_dataset(tmp_path / "d.h5")
+    path = small_dataset(tmp_path / "d")
     assert main(["data", "info", str(path), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["trajectories"] == 4 and info["frames"] == 100
@@ -30,10 +30,11 @@ def test_info_json_counts_trajectories_minutes_lighting_and_collisions(tmp_path,
                                 "afternoon": {"trajectories": 2, "frames": 50}}
     assert info["trajectories_ending_in_collision"] == 1
     assert info["path_length_m"] == round(4 * 24 * 0.2, 1)  # odometry steps of 0.2 m
+    assert info["interrupted"] == []  # no trajectory was cut short mid-write
 
 
 def test_sheet_writes_a_png_with_the_frames(tmp_path):
-    path = small_dataset(tmp_path / "d.h5")
+    path = small_dataset(tmp_path / "d")
     out = tmp_path / "sheet.png"
     assert main(["data", "sheet", str(path), "--out", str(out), "--columns", "5", "--rows", "2"]) == 0
     img = cv2.imread(str(out))
@@ -41,7 +42,7 @@ def test_sheet_writes_a_png_with_the_frames(tmp_path):
 
 
 def test_export_vint_writes_frames_and_odometry_per_trajectory(tmp_path):
-    path = small_dataset(tmp_path / "d.h5")
+    path = small_dataset(tmp_path / "d")
     assert main(["data", "export-vint", str(path), str(tmp_path / "vint")]) == 0
     folders = sorted((tmp_path / "vint").iterdir())
     assert [f.name for f in folders] == [f"garden_traj_{i:05d}" for i in range(4)]

@@ -25,7 +25,7 @@ def test_novelty_diagnostics_reports_each_unseen_set_and_the_pool():
 @pytest.mark.slow
 def test_the_world_renders_the_three_unseen_sets_at_the_data_size(tmp_path):
     size, n = 32, 6
-    path = tmp_path / "garden.h5"
+    path = tmp_path / "garden"
     attrs = {"scenario": "garden", "world_seed": 0, "scale": 0.2, "rate_hz": 5.0, "image_size": [size, size],
              "camera_fov_deg": 69.0, "v_max": 3.0, "w_max": 2.52}
     with DatasetWriter(path, attrs) as writer:

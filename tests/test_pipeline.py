@@ -26,7 +26,7 @@ def cli(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def assets(tmp_path_factory):
     root = tmp_path_factory.mktemp("pipeline")
-    data, bundle, tmap = root / "data.h5", root / "bundle", root / "map.h5"
+    data, bundle, tmap = root / "data", root / "bundle", root / "map.h5"
     cli("collect", *WORLD, "--minutes", "2", "--out", str(data), "--quiet")
     # the pipeline, not the model's quality, is under test here: a few hundred updates do
     cli("train", "--dataset", str(data), "--out", str(bundle), "--preset", "quick", "--quiet",
@@ -138,7 +138,7 @@ def test_eval_collects_trains_and_maps_what_is_missing(tmp_path):
             "--set", "train.stage1_steps=20", "--set", "train.stage2_steps=50", "--set", "novelty.steps=20",
             "--out", str(out), "--cache", str(cache), "--quiet"]
     cli(*args)
-    assert len(list((cache / "data").glob("*.h5"))) == 1
+    assert len(list((cache / "data").glob("*/attrs.json"))) == 1  # one dataset folder
     assert len(list((cache / "bundles").glob("*/manifest.json"))) == 1 and len(list((cache / "maps").glob("*.h5"))) == 1
     rows = [json.loads(line) for line in (out / "trials.jsonl").read_text().splitlines()]
     assert [(r["method"], r["trial_id"]) for r in rows] == [("scale-norecovery", "garden/easy/00")]

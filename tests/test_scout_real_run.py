@@ -22,7 +22,7 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def bundle_and_map(tmp_path_factory):
     root = tmp_path_factory.mktemp("real")
-    data, bundle, tmap = root / "d.h5", root / "bundle", root / "map.h5"
+    data, bundle, tmap = root / "d", root / "bundle", root / "map.h5"
     with DatasetWriter(data, {**ATTRS, "scenario": "scout-real", "image_size": [64, 64]}) as w:
         for i in range(3):
             w.write(make_trajectory(i, 30, 64))

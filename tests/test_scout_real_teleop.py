@@ -4,7 +4,6 @@ on the simulated base (virtual CAN) with a video file as the camera, driven by s
 import io
 from datetime import datetime
 
-import h5py
 import numpy as np
 import pytest
 from scaleframe_worlds.scout_real.config import ScoutRealConfig
@@ -146,9 +145,9 @@ def test_the_recorder_makes_a_whole_trajectory_with_nan_ground_truth(tmp_path):
 
     attrs = {"scenario": "scout-real", "world_seed": 0, "rate_hz": 5.0, "image_size": [64, 64],
              "camera_fov_deg": 69.0, "v_max": 1.0, "w_max": 1.0, "ground_truth": False}
-    with DatasetWriter(tmp_path / "real.h5", attrs) as writer:
+    with DatasetWriter(tmp_path / "real", attrs) as writer:
         writer.write(traj)
-    data = OfflineDataset.open(tmp_path / "real.h5", image_size=64)
+    data = OfflineDataset.open(tmp_path / "real", image_size=64)
     assert data.num_frames == 4 and data.collisions.tolist() == [False, False, False, True]
     assert data.trajectories[0].lighting == "afternoon" and data.attrs["ground_truth"] == 0
     assert np.isnan(data.load_gt_pose()).all()
@@ -177,7 +176,7 @@ def real_world(base, tmp_path):
 
 
 def test_a_scripted_session_records_whole_trajectories_and_leaves_the_robot_stopped(base, tmp_path):
-    out = tmp_path / "real.h5"
+    out = tmp_path / "real"
     script = [["r"], ["w", "w", "w"], [], [], ["a"], [], ["r"],  # trajectory 0: 6 steps, stop
               ["l", "r"], [], [], ["c"],  # trajectory 1: 3 steps, ends in a collision
               ["r", "w"], [], ["q"]]  # trajectory 2: 2 steps, open when q is pressed
@@ -204,9 +203,8 @@ def test_a_scripted_session_records_whole_trajectories_and_leaves_the_robot_stop
     assert data.collisions.tolist() == [False] * 8 + [True] + [False] * 4
     assert np.all(np.diff(data.times[:6]) > 0.1)  # about one 5 Hz period apart
     assert np.isnan(data.load_gt_pose()).all()
-    with h5py.File(out) as f:
-        assert (f.attrs["scenario"], f.attrs["ground_truth"], f.attrs["camera_fov_deg"]) == \
-            ("scout-real", False, 69.0)
+    assert (data.attrs["scenario"], data.attrs["ground_truth"], data.attrs["camera_fov_deg"]) == \
+        ("scout-real", False, 69.0)
     assert "trajectory 1 written: 3 frames, afternoon, ends in a collision" in screen.getvalue()
     assert "REC #0 morning" in screen.getvalue() and "battery 26.1 V" in screen.getvalue()
 
@@ -223,7 +221,7 @@ def test_ctrl_c_stops_the_robot_and_keeps_the_open_trajectory(base, tmp_path):
                 raise KeyboardInterrupt
             return super().read(timeout_s)
 
-    out = tmp_path / "real.h5"
+    out = tmp_path / "real"
     with real_world(base, tmp_path) as world:
         with pytest.raises(KeyboardInterrupt):
             world.teleop(out, world.dataset_attrs(), keys=Interrupting(), stream=io.StringIO())
@@ -239,7 +237,7 @@ def test_ctrl_c_stops_the_robot_and_keeps_the_open_trajectory(base, tmp_path):
 
 def test_collect_teleop_without_a_terminal_fails_in_one_line(base, tmp_path, capsys, monkeypatch):
     monkeypatch.setattr("sys.stdin", io.StringIO(""))
-    out = tmp_path / "real.h5"
+    out = tmp_path / "real"
     code = main(["collect", "--world", "scout-real", "--teleop", "--out", str(out),
                  "--set", "world.can_interface=virtual", "--set", f"world.can_channel={base.channel}",
                  "--set", f"world.camera={write_video(tmp_path / 'v.avi', 5)}",
@@ -252,6 +250,6 @@ def test_collect_teleop_without_a_terminal_fails_in_one_line(base, tmp_path, cap
 def test_collect_teleop_in_a_world_without_teleoperation_names_scout_real(tmp_path):
     pm = load_plugins(autoload=False, extra=[("toy", ToyPlugin())])
     args = build_parser().parse_args(["collect", "--world", "toy-world", "--teleop",
-                                      "--out", str(tmp_path / "x.h5")])
+                                      "--out", str(tmp_path / "x")])
     with pytest.raises(ConfigError, match="^world 'toy-world' has no teleoperation; use scout-real$"):
         run_collect(args, pm)

@@ -1,4 +1,4 @@
-"""`scaleframe train` and `scaleframe diagnose` on a dataset file, end to end through the command line."""
+"""`scaleframe train` and `scaleframe diagnose` on a dataset folder, end to end through the command line."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ FAST = ["--set", "train.stage1_steps=20", "--set", "train.stage2_steps=60", "--s
 @pytest.fixture
 def dataset_file(tmp_path):
     ds = moving_pattern_dataset(n_traj=3)
-    path = tmp_path / "garden.h5"
+    path = tmp_path / "garden"
     with DatasetWriter(path, ATTRS) as writer:
         for i, info in enumerate(ds.trajectories):
             s = slice(info.start, info.start + info.length)

@@ -1,4 +1,4 @@
-"""``scaleframe collect``: drive a world with its behaviour policy into an HDF5 dataset."""
+"""``scaleframe collect``: drive a world with its behaviour policy into a dataset folder."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from scaleframe.plugins import ScaleframePluginManager
 
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser("collect", help="collect an offline dataset in a world")
-    parser.add_argument("--out", required=True, help="HDF5 file to write (resumed if it exists)")
+    parser.add_argument("--out", required=True, help="dataset folder to write (resumed if it exists)")
     parser.add_argument("--minutes", type=float, help="simulated minutes (collect.minutes, default 35)")
     parser.add_argument("--workers", type=int, help="parallel worker processes (collect.workers)")
     parser.add_argument("--seed", type=int, help="seed of the collection (the config's seed)")

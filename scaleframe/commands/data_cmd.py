@@ -1,4 +1,5 @@
-"""``scaleframe data info | sheet | export-vint``: look at a dataset, and hand it to other tools."""
+"""``scaleframe data info | sheet | export-vint | convert``: look at a dataset, hand it to other
+tools, and turn a single-file dataset (format 1) into a dataset folder."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import argparse
 import json
 
 from scaleframe.data import OfflineDataset, tools
+from scaleframe.data.convert import convert_single_file
 from scaleframe.plugins import ScaleframePluginManager
 
 
@@ -27,6 +29,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     export.add_argument("path")
     export.add_argument("out_dir")
     export.set_defaults(handler=_export)
+    convert = actions.add_parser("convert", help="copy a single-file dataset (format 1, .h5) into a "
+                                                 "dataset folder")
+    convert.add_argument("path", help="the old .h5 file (only read)")
+    convert.add_argument("new_dir", help="the dataset folder to write (resumed if a conversion stopped)")
+    convert.set_defaults(handler=_convert)
 
 
 def _info(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
@@ -46,3 +53,15 @@ def _export(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     folders = tools.export_vint(OfflineDataset.open(args.path), args.out_dir)
     print(f"wrote {len(folders)} trajectories to {args.out_dir}")
     return 0
+
+
+def _convert(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    counts = convert_single_file(args.path, args.new_dir)
+    line = (f"{args.new_dir}: {counts['copied']} trajectories copied ({counts['frames']} frames) from "
+            f"{args.path}, {counts['already_there']} were already there; {args.path} is unchanged")
+    if counts["interrupted"]:
+        line += f"; left out, cut short mid-write: {', '.join(counts['interrupted'])}"
+    if counts["unreadable"]:
+        line += f"; left out, unreadable: {', '.join(counts['unreadable'])}"
+    print(line)
+    return 1 if counts["unreadable"] else 0

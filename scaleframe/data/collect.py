@@ -2,9 +2,9 @@
 
 The collection is planned up front from the seed: trajectory i has its own seed, lighting
 (alternating ``morning`` / ``afternoon``), duration, and whether it ends in a collision. Planned
-trajectories missing from the output file are driven (by ``workers`` processes) and written one
+trajectories missing from the output dataset are driven (by ``workers`` processes) and written one
 whole trajectory at a time by this process alone, so a re-run resumes with what is missing and the
-same seed always gives the same file contents, whatever the number of workers.
+same seed always gives the same dataset contents, whatever the number of workers.
 """
 
 from __future__ import annotations
@@ -75,7 +75,7 @@ def plan_collection(config: CollectConfig, seed: int, start: int = 0,
     (default: the config's minutes), from the config and seed alone.
 
     Trajectory i depends only on (seed, i), never on how many there are, so collecting more
-    minutes into an existing file extends it without changing what is already there.
+    minutes into an existing dataset extends it without changing what is already there.
     """
     lo, hi = config.trajectory_seconds
     if not 0 < lo <= hi:
@@ -174,7 +174,7 @@ def _work(plan: TrajectoryPlan) -> Trajectory:
 
 def _driven(make_world: Callable[[], Any], todo: list[TrajectoryPlan], config: CollectConfig
             ) -> Iterator[Trajectory]:
-    if not todo:  # a complete file: no world to build
+    if not todo:  # a complete dataset: no world to build
         return
     if config.workers == 1 or len(todo) <= 1:
         world = make_world()
@@ -196,12 +196,12 @@ def collect(make_world: Callable[[], Any], out: str | Path, config: CollectConfi
     """Collect every planned trajectory missing from ``out``; returns counts.
 
     make_world: builds the world (called once per worker process; must be picklable for workers).
-    attrs:      the file's root attributes (scenario, world seed, rate, image size, field of view,
-                robot limits); a resumed file must have been collected with the same ones.
+    attrs:      the dataset's root attributes (scenario, world seed, rate, image size, field of view,
+                robot limits); a resumed dataset must have been collected with the same ones.
     """
     target_s = config.minutes * 60.0
     with DatasetWriter(out, attrs) as writer:
-        previous = writer.file.attrs.get("collect_seed")
+        previous = writer.attrs.get("collect_seed")
         if previous is not None and int(previous) != seed:
             raise DatasetError(f"{out} was collected with --seed {int(previous)}, not {seed}; use the same "
                                "seed to resume, or another --out")

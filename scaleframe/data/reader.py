@@ -1,6 +1,11 @@
 """Reading a dataset for training and tools: every complete trajectory, validated, in memory.
 
-Frames are addressed by a **global frame index** over all trajectories in file order, so that
+Both layouts of :mod:`scaleframe.data.format` are read: a dataset folder (format 2) and a
+single-file dataset (format 1). In a folder the ``traj_NNNNN.h5`` files are the dataset, in index
+order; hidden ``.partial`` files, trajectories a kill cut short, are ignored and listed as
+``interrupted``.
+
+Frames are addressed by a **global frame index** over all trajectories in index order, so that
 frozen features can be computed once per frame and looked up by index. Ground truth
 (``gt_pose``) is never loaded here: ``load_gt_pose`` exists for diagnostics and plots only.
 """
@@ -9,6 +14,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -16,7 +24,22 @@ from typing import Any
 import h5py
 import numpy as np
 
-from scaleframe.data.format import FIELDS, FILE_ATTRS, FORMAT_VERSION, GROUP_PREFIX, DatasetError
+from scaleframe.data.format import (
+    ATTRS_FILE,
+    FIELDS,
+    FILE_ATTRS,
+    FORMAT_VERSION,
+    GROUP_PREFIX,
+    PARTIAL_PREFIX,
+    SINGLE_FILE_VERSION,
+    TEMP_TRAJ_FILE,
+    TRAJ_FILE,
+    TRAJ_SUFFIX,
+    DatasetError,
+    group_name,
+    is_temporary,
+    plain,
+)
 
 
 @dataclass(frozen=True)
@@ -34,16 +57,6 @@ class TrajectoryInfo:
         return self.start + self.length
 
 
-def _plain(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, bytes):
-        return value.decode()
-    return value
-
-
 class OfflineDataset:
     """All complete trajectories of a dataset, concatenated along the global frame index.
 
@@ -54,7 +67,7 @@ class OfflineDataset:
 
     def __init__(self, rgb: np.ndarray, actions: np.ndarray, collisions: np.ndarray, odom: np.ndarray,
                  trajectories: list[TrajectoryInfo], attrs: dict[str, Any], path: Path | None = None,
-                 times: np.ndarray | None = None) -> None:
+                 times: np.ndarray | None = None, interrupted: list[str] | None = None) -> None:
         self.rgb = rgb
         self.actions = actions.astype(np.float32, copy=False)
         self.collisions = collisions.astype(bool, copy=False)
@@ -63,6 +76,8 @@ class OfflineDataset:
         self.trajectories = trajectories
         self.attrs = attrs
         self.path = path
+        #: trajectories a kill cut short mid-write: ignored, removed by the next writer
+        self.interrupted = list(interrupted or [])
         lengths = [t.length for t in trajectories]
         self.traj_id = np.repeat(np.arange(len(trajectories), dtype=np.int64), lengths)
         self.step = np.concatenate([np.arange(n, dtype=np.int64) for n in lengths]) if lengths else \
@@ -87,23 +102,16 @@ class OfflineDataset:
 
     @classmethod
     def open(cls, path: str | Path, image_size: int | tuple[int, int] | None = None) -> OfflineDataset:
-        """Load every complete trajectory of ``path``; DatasetError (one line) on any problem.
+        """Load every complete trajectory of ``path`` (a dataset folder, or a single-file dataset of
+        format 1); DatasetError (one line) on any problem.
 
         image_size: the size the config expects (an int for square images); a dataset of another
         size is refused rather than silently resized.
         """
         path = Path(path)
-        with _open_h5(path) as f:
-            attrs = {k: _plain(v) for k, v in f.attrs.items()}
-            missing = [a for a in FILE_ATTRS if a not in attrs]
-            if missing:
-                raise DatasetError(f"{path} is not a scaleframe dataset: attribute(s) {', '.join(missing)} "
-                                   "missing; collect it with `scaleframe collect`")
-            if attrs["format_version"] != FORMAT_VERSION:
-                raise DatasetError(f"{path} has format version {attrs['format_version']}, this scaleframe "
-                                   f"reads version {FORMAT_VERSION}")
-            size = tuple(int(s) for s in np.atleast_1d(attrs["image_size"]))
-            size = size * 2 if len(size) == 1 else size
+        with open_stored(path) as stored:
+            attrs = stored.attrs
+            size = dataset_image_size(path, attrs)
             if image_size is not None:
                 want = (image_size, image_size) if isinstance(image_size, int) else tuple(image_size)
                 if tuple(want) != size:
@@ -115,23 +123,21 @@ class OfflineDataset:
             arrays: dict[str, list[np.ndarray]] = {k: [] for k in keys}
             infos: list[TrajectoryInfo] = []
             start = 0
-            names = sorted(n for n in f if n.startswith(GROUP_PREFIX))
-            for name in names:
-                group = f[name]
-                if not group.attrs.get("complete", False):
-                    continue
-                length = _check_group(path, name, group, size)
-                for key in arrays:
-                    arrays[key].append(_read(path, name, group, key))
-                group_attrs = {k: _plain(v) for k, v in group.attrs.items()}
+            for name in stored.names:
+                with stored.trajectory(name) as (where, group):
+                    length = check_trajectory(where, name, group, size)
+                    for key in arrays:
+                        arrays[key].append(read_array(where, name, group, key))
+                    group_attrs = {k: plain(v) for k, v in group.attrs.items()}
                 infos.append(TrajectoryInfo(name, start, length, str(group_attrs.get("lighting", "")),
                                             group_attrs))
                 start += length
         if not infos:
-            raise DatasetError(f"{path} holds no complete trajectory; collect some with `scaleframe collect`")
+            cut = f" ({', '.join(stored.interrupted)} cut short mid-write)" if stored.interrupted else ""
+            raise DatasetError(f"{path} holds no complete trajectory{cut}; collect some with `scaleframe collect`")
         return cls(np.concatenate(arrays["rgb"]), np.concatenate(arrays["action"]),
                    np.concatenate(arrays["collision"]), np.concatenate(arrays["odom"]), infos, attrs, path,
-                   np.concatenate(arrays["time"]))
+                   np.concatenate(arrays["time"]), stored.interrupted)
 
     # -- queries -----------------------------------------------------------------------------
 
@@ -150,8 +156,11 @@ class OfflineDataset:
     def fingerprint(self) -> str:
         """A short hash of what the dataset holds: attributes, trajectory names, lengths, actions."""
         h = hashlib.sha256()
-        h.update(json.dumps({k: self.attrs[k] for k in sorted(self.attrs) if k in FILE_ATTRS},
-                            sort_keys=True, default=str).encode())
+        described = {k: self.attrs[k] for k in sorted(self.attrs) if k in FILE_ATTRS}
+        if "format_version" in described:
+            # the layout is not the content: a converted dataset keeps its fingerprint, and its bundles
+            described["format_version"] = SINGLE_FILE_VERSION
+        h.update(json.dumps(described, sort_keys=True, default=str).encode())
         for t in self.trajectories:
             h.update(f"{t.name}:{t.length}:{t.lighting};".encode())
         h.update(np.ascontiguousarray(self.actions).tobytes())
@@ -174,44 +183,176 @@ class OfflineDataset:
         """Ground-truth poses float32 [N, 3], for diagnostics and plots only (never for training)."""
         if self.path is None:
             raise DatasetError("this dataset was built in memory and has no ground truth")
-        with _open_h5(self.path) as f:
-            poses = [_read(self.path, t.name, f[t.name], "gt_pose") for t in self.trajectories]
+        poses = []
+        with open_stored(self.path) as stored:
+            for t in self.trajectories:
+                with stored.trajectory(t.name) as (where, group):
+                    poses.append(read_array(where, t.name, group, "gt_pose"))
         return np.concatenate(poses)
+
+
+# -- the two layouts -----------------------------------------------------------------------------
+
+
+@dataclass
+class StoredDataset:
+    """A dataset on disk, in either layout: its root attributes and trajectory names, unread."""
+
+    path: Path
+    attrs: dict[str, Any]
+    names: list[str]  # the complete trajectories, in index order
+    interrupted: list[str]  # trajectories cut short mid-write, ignored
+    file: h5py.File | None = None  # format 1: the one open file; format 2: None
+
+    @contextmanager
+    def trajectory(self, name: str) -> Iterator[tuple[Path, h5py.Group]]:
+        """(the file it is in, the group holding its arrays and attributes)."""
+        if self.file is not None:
+            try:
+                group = self.file[name]
+            except (KeyError, OSError) as exc:
+                raise DatasetError(f"{self.path}: {name} cannot be read, the file may be truncated "
+                                   f"({one_line(exc)}); `scaleframe data convert` copies the readable "
+                                   "trajectories into a dataset folder") from None
+            yield self.path, group
+            return
+        with open_trajectory_file(self.path / (name + TRAJ_SUFFIX), self.path) as f:
+            yield Path(f.filename), f
+
+
+@contextmanager
+def open_stored(path: Path) -> Iterator[StoredDataset]:
+    """The dataset at ``path``, its format version checked; DatasetError (one line) if it is none."""
+    if path.is_dir():
+        yield _stored_folder(path)
+        return
+    with _open_h5(path) as f:
+        attrs = {k: plain(v) for k, v in f.attrs.items()}
+        _check_attrs(path, attrs, SINGLE_FILE_VERSION)
+        names, interrupted = [], []
+        for name in sorted(f):
+            try:
+                complete = name.startswith(GROUP_PREFIX) and bool(f[name].attrs.get("complete", False))
+            except (KeyError, OSError):
+                complete = name.startswith(GROUP_PREFIX)  # damaged: reading it says so, converting skips it
+            if complete:
+                names.append(name)
+            elif name.startswith((GROUP_PREFIX, PARTIAL_PREFIX)):
+                interrupted.append(GROUP_PREFIX + name.split("_", 1)[1])
+        yield StoredDataset(path, attrs, names, interrupted, f)
+
+
+def _stored_folder(path: Path) -> StoredDataset:
+    entries = os.listdir(path)
+    complete = sorted(int(m.group(1)) for m in map(TRAJ_FILE.match, entries) if m)
+    cut = sorted(int(m.group(1)) for m in map(TEMP_TRAJ_FILE.match, entries) if m)
+    interrupted = [group_name(i) for i in sorted(set(cut) - set(complete))]
+    if not (path / ATTRS_FILE).exists() and not complete and all(is_temporary(n) for n in entries):
+        # a writer was stopped before it had written anything
+        cut_note = f" ({', '.join(interrupted)} cut short mid-write)" if interrupted else ""
+        raise DatasetError(f"{path} holds no complete trajectory{cut_note}; collect some with "
+                           "`scaleframe collect`")
+    attrs = read_attrs(path)
+    _check_attrs(path, attrs, FORMAT_VERSION)
+    return StoredDataset(path, attrs, [group_name(i) for i in complete], interrupted)
+
+
+def read_attrs(folder: Path) -> dict[str, Any]:
+    """The root attributes of a dataset folder (``attrs.json``)."""
+    where = folder / ATTRS_FILE
+    if not where.exists():
+        raise DatasetError(f"{folder} is a folder but not a scaleframe dataset (it has no {ATTRS_FILE}); "
+                           "datasets are written by `scaleframe collect`")
+    try:
+        attrs = json.loads(where.read_text())
+    except (OSError, ValueError) as exc:
+        raise DatasetError(f"{where} cannot be read ({one_line(exc)}); restore it from a trajectory file's "
+                           "attributes or collect again") from None
+    if not isinstance(attrs, dict):
+        raise DatasetError(f"{where} holds {type(attrs).__name__}, not the dataset's attributes; "
+                           "restore it or collect again")
+    return attrs
+
+
+def _check_attrs(path: Path, attrs: dict[str, Any], version: int) -> None:
+    missing = [a for a in FILE_ATTRS if a not in attrs]
+    if missing:
+        raise DatasetError(f"{path} is not a scaleframe dataset: attribute(s) {', '.join(missing)} "
+                           "missing; collect it with `scaleframe collect`")
+    if attrs["format_version"] != version:
+        layout = "folder" if version == FORMAT_VERSION else "single file"
+        raise DatasetError(f"{path} is a {layout} of format version {attrs['format_version']}; this "
+                           f"scaleframe reads folders of version {FORMAT_VERSION} and single files of "
+                           f"version {SINGLE_FILE_VERSION}")
+
+
+def dataset_image_size(path: Path, attrs: dict[str, Any]) -> tuple[int, int]:
+    """(H, W) from the root attributes (an int stands for a square image)."""
+    size = tuple(int(s) for s in np.atleast_1d(attrs["image_size"]))
+    if len(size) not in (1, 2):
+        raise DatasetError(f"{path}: image_size = {attrs['image_size']} is not [H, W]; collect again")
+    return (size * 2) if len(size) == 1 else (size[0], size[1])
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception's message on one line (HDF5's may span several)."""
+    return " ".join(str(exc).split())
 
 
 def _open_h5(path: Path) -> h5py.File:
     if not path.exists():
         raise DatasetError(f"dataset {path} does not exist; check the path or run `scaleframe collect`")
     if not h5py.is_hdf5(path):
-        raise DatasetError(f"{path} is not an HDF5 file; datasets are written by `scaleframe collect`")
+        raise DatasetError(f"{path} is not an HDF5 file or a dataset folder; datasets are written by "
+                           "`scaleframe collect`")
     try:
         return h5py.File(path, "r")
     except OSError as exc:
-        raise DatasetError(f"{path} cannot be read, it may be truncated ({exc}); collect it again") from None
+        raise DatasetError(f"{path} cannot be read, it may be truncated ({one_line(exc)}); collect it again"
+                           ) from None
 
 
-def _check_group(path: Path, name: str, group: h5py.Group, size: tuple[int, int]) -> int:
+def open_trajectory_file(where: Path, folder: Path) -> h5py.File:
+    """One trajectory's file of a dataset folder, open for reading."""
+    try:
+        return h5py.File(where, "r")
+    except OSError as exc:
+        if not where.exists():
+            raise DatasetError(f"{where} is gone from {folder} since it was listed; open the dataset again"
+                               ) from None
+        raise DatasetError(f"{where} cannot be read, it may be truncated ({one_line(exc)}); move it out of "
+                           f"{folder} to use the other trajectories (`scaleframe collect` with the same "
+                           "--out drives it again)") from None
+
+
+def check_trajectory(where: Path, name: str, group: h5py.Group, size: tuple[int, int]) -> int:
+    """The trajectory's length, once its arrays are there with the format's shapes and dtypes."""
     lengths = {}
     for key, (dtype, trailing) in FIELDS.items():
-        if key not in group:
-            raise DatasetError(f"{path}: trajectory {name} has no '{key}' array; the file is not a complete "
-                               "scaleframe dataset")
-        ds = group[key]
+        try:
+            ds = group[key] if key in group else None
+        except (KeyError, OSError) as exc:
+            raise DatasetError(f"{where}: {name}/{key} cannot be read, the file may be truncated "
+                               f"({one_line(exc)})") from None
+        if ds is None:
+            raise DatasetError(f"{where}: trajectory {name} has no '{key}' array; the file is not a "
+                               "complete scaleframe dataset")
         want = (*size, 3) if key == "rgb" else trailing
         if tuple(ds.shape[1:]) != tuple(want):
-            raise DatasetError(f"{path}: {name}/{key} has shape {ds.shape}, expected [T, "
+            raise DatasetError(f"{where}: {name}/{key} has shape {ds.shape}, expected [T, "
                                f"{', '.join(map(str, want))}]".replace("[T, ]", "[T]"))
         if ds.dtype != np.dtype(dtype):
-            raise DatasetError(f"{path}: {name}/{key} has dtype {ds.dtype}, expected {dtype}")
+            raise DatasetError(f"{where}: {name}/{key} has dtype {ds.dtype}, expected {dtype}")
         lengths[key] = ds.shape[0]
     if len(set(lengths.values())) != 1:
-        raise DatasetError(f"{path}: trajectory {name} has arrays of different lengths {lengths}")
+        raise DatasetError(f"{where}: trajectory {name} has arrays of different lengths {lengths}")
     return int(lengths["rgb"])
 
 
-def _read(path: Path, name: str, group: h5py.Group, key: str) -> np.ndarray:
+def read_array(where: Path, name: str, group: h5py.Group, key: str) -> np.ndarray:
+    """One array of one trajectory, whole."""
     try:
         return group[key][()]
     except (OSError, KeyError) as exc:
-        raise DatasetError(f"{path}: {name}/{key} cannot be read, the file may be truncated ({exc})"
-                           ) from None
+        raise DatasetError(f"{where}: {name}/{key} cannot be read, the file may be truncated "
+                           f"({one_line(exc)})") from None

@@ -40,6 +40,7 @@ def summary(ds: OfflineDataset) -> dict[str, Any]:
         "trajectories_ending_in_collision": ended_in_collision,
         "path_length_m": round(path_m, 1),  # from odometry, as the robot itself measured it
         "mean_speed_mps": round(path_m / max(ds.num_frames / rate, 1e-9), 3),
+        "interrupted": list(ds.interrupted),  # cut short mid-write, not counted above
     }
 
 
@@ -54,6 +55,9 @@ def format_summary(info: dict[str, Any]) -> str:
     ]
     for name, entry in sorted(info["lighting"].items()):
         lines.append(f"  lighting {name}: {entry['trajectories']} trajectories, {entry['frames']} frames")
+    if info.get("interrupted"):
+        lines.append(f"  interrupted: {', '.join(info['interrupted'])} cut short mid-write, not counted; "
+                     "the next `scaleframe collect` with this --out removes it and collects what is missing")
     return "\n".join(lines)
 
 

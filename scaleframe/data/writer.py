@@ -1,14 +1,17 @@
-"""Writing trajectories to the dataset: each trajectory whole or not at all.
+"""Writing trajectories to a dataset folder: each trajectory whole or not at all.
 
-A trajectory is first written as a group ``partial_NNNNN``; when all its arrays are in, it gets
-``complete = True``, is renamed to ``traj_NNNNN`` and the file is flushed. Raw data goes to new
-space at the end of the file and the metadata only changes at that flush, so a process killed
-mid-trajectory leaves the file as it was after the previous trajectory (plus unreferenced bytes);
-the next writer removes any leftover partial group.
+A trajectory is written to ``.traj_NNNNN.h5.partial`` in the dataset folder, closed and fsynced,
+then renamed to ``traj_NNNNN.h5`` and the folder fsynced; the root attributes (``attrs.json``) are
+replaced the same way (see :mod:`scaleframe.data.format`). A rename is atomic, so a process killed
+at any instant leaves every trajectory it finished readable and at most one ``.partial`` file,
+which readers ignore and the next writer removes. One writer at a time: the folder is locked while
+a writer has it open, and a second writer is refused.
 """
 
 from __future__ import annotations
 
+import fcntl
+import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,15 +21,20 @@ import h5py
 import numpy as np
 
 from scaleframe.data.format import (
+    ATTRS_FILE,
     FIELDS,
     FILE_ATTRS,
     FORMAT_VERSION,
     FRAME_CHUNK,
-    GROUP_PREFIX,
-    PARTIAL_PREFIX,
+    TRAJ_FILE,
     DatasetError,
     group_name,
+    is_temporary,
+    plain,
+    temp_name,
+    traj_file_name,
 )
+from scaleframe.data.reader import one_line, open_trajectory_file, read_attrs
 
 
 @dataclass
@@ -60,11 +68,13 @@ class Trajectory:
 
 
 class DatasetWriter:
-    """Appends complete trajectories to a dataset file, creating it with ``attrs`` if new.
+    """Adds complete trajectories to a dataset folder, creating it with ``attrs`` if new.
 
     ``attrs`` must hold the root attributes of :data:`scaleframe.data.format.FILE_ATTRS` (the
-    format version is added). Reopening an existing file checks that its attributes match, so that
-    a resumed collection cannot mix two scenarios or image sizes in one file.
+    format version is added). Reopening an existing dataset checks that its attributes match, so
+    that a resumed collection cannot mix two scenarios or image sizes in one dataset. A path that
+    is a file (a single-file dataset of format 1 included), lies under a file, or is a folder of
+    something else is refused before anything is written.
     """
 
     def __init__(self, path: str | Path, attrs: dict[str, Any]) -> None:
@@ -73,83 +83,156 @@ class DatasetWriter:
         missing = [a for a in FILE_ATTRS if a not in attrs]
         if missing:
             raise ValueError(f"dataset attributes missing: {', '.join(missing)}")
-        if self.path.exists() and not h5py.is_hdf5(self.path):
-            raise DatasetError(f"{self.path} exists and is not an HDF5 file; choose another --out")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        _check_out_path(self.path)
+        created = [p for p in (self.path, *self.path.parents) if not p.exists()]
         try:
-            self.file = h5py.File(self.path, "a")
+            self.path.mkdir(parents=True, exist_ok=True)
+            # held open for the folder's fsyncs, and locked for as long as this writer lives
+            self._folder: int | None = os.open(self.path, os.O_RDONLY | os.O_DIRECTORY)
         except OSError as exc:
-            raise DatasetError(f"{self.path} cannot be opened for writing ({exc}); if it is "
-                               "truncated, move it away and collect again") from None
-        if FILE_ATTRS[0] in self.file.attrs:
+            raise DatasetError(f"{self.path} cannot be created ({one_line(exc)}); choose another --out"
+                               ) from None
+        try:
+            try:
+                fcntl.flock(self._folder, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise DatasetError(f"{self.path} is open in another writer (a `scaleframe collect` "
+                                   "still running?); wait until it ends, or choose another --out") from None
+            except OSError:
+                pass  # a file system without locks: one writer at a time is then the user's to keep
+            for folder in created:
+                _fsync(folder.parent)
+            self._start(attrs)
+        except BaseException:
+            self.close()
+            raise
+
+    def _start(self, attrs: dict[str, Any]) -> None:
+        if (self.path / ATTRS_FILE).exists():
+            self.attrs = read_attrs(self.path)
             self._check_same(attrs)
+            new = False
         else:
-            for key, value in attrs.items():
-                self.file.attrs[key] = value
-        for name in [n for n in self.file if n.startswith(PARTIAL_PREFIX)]:
-            del self.file[name]  # an interrupted trajectory from an earlier run
-        self.file.flush()
+            others = sorted(n for n in os.listdir(self.path) if not is_temporary(n))
+            if others:
+                raise DatasetError(f"{self.path} is a folder but not a scaleframe dataset (no {ATTRS_FILE}, "
+                                   f"and it holds {others[0]}); choose another --out")
+            self.attrs = {key: plain(value) for key, value in attrs.items()}
+            new = True
+        for name in os.listdir(self.path):
+            if is_temporary(name):  # cut short by an earlier writer's end
+                (self.path / name).unlink()
+        if new:
+            self._write_attrs()
+        else:
+            _fsync(self.path)
 
     def _check_same(self, attrs: dict[str, Any]) -> None:
         for key in FILE_ATTRS:
-            old = self.file.attrs.get(key)
+            old = self.attrs.get(key)
             new = attrs[key]
             if old is None or not np.array_equal(np.asarray(old), np.asarray(new)):
                 raise DatasetError(f"{self.path} was collected with {key} = {_show(old)}, not "
                                    f"{_show(new)}; use another --out or the same settings")
 
     def indices(self) -> set[int]:
-        """Indices of the complete trajectories already in the file."""
-        out = set()
-        for name, group in self.file.items():
-            if name.startswith(GROUP_PREFIX) and group.attrs.get("complete", False):
-                out.add(int(name[len(GROUP_PREFIX):]))
-        return out
+        """Indices of the complete trajectories already in the dataset."""
+        return {int(m.group(1)) for m in map(TRAJ_FILE.match, os.listdir(self.path)) if m}
 
     def lengths(self) -> dict[int, int]:
-        """Frames of each complete trajectory already in the file, by index."""
-        return {i: int(self.file[group_name(i)].attrs["length"]) for i in sorted(self.indices())}
+        """Frames of each complete trajectory already in the dataset, by index."""
+        out = {}
+        for i in sorted(self.indices()):
+            where = self.path / traj_file_name(i)
+            with open_trajectory_file(where, self.path) as f:
+                out[i] = int(f.attrs["length"])
+        return out
 
     def write(self, traj: Trajectory) -> None:
         """Write one trajectory whole; a trajectory index already present is an error."""
-        final = group_name(traj.index)
-        if final in self.file:
-            raise DatasetError(f"{self.path} already holds {final}")
-        partial = PARTIAL_PREFIX + final[len(GROUP_PREFIX):]
-        if partial in self.file:
-            del self.file[partial]
-        group = self.file.create_group(partial)
-        for name in FIELDS:
-            value = getattr(traj, name)
-            if name == "rgb":
-                chunks = (min(FRAME_CHUNK, max(1, len(value))), *value.shape[1:])
-                group.create_dataset(name, data=value, chunks=chunks, compression="gzip",
+        if self._folder is None:
+            raise ValueError(f"the writer of {self.path} is closed")
+        final = self.path / traj_file_name(traj.index)
+        if final.exists():
+            raise DatasetError(f"{self.path} already holds {group_name(traj.index)}")
+        partial = self.path / temp_name(final.name)
+        with h5py.File(partial, "w") as f:
+            for name in FIELDS:
+                value = getattr(traj, name)
+                if name == "rgb":
+                    chunks = (min(FRAME_CHUNK, max(1, len(value))), *value.shape[1:])
+                    f.create_dataset(name, data=value, chunks=chunks, compression="gzip",
                                      compression_opts=4, shuffle=True)
-            else:
-                group.create_dataset(name, data=value)
-        # the file's attributes are repeated on the group, so a group copied elsewhere describes itself
-        described = {key: self.file.attrs[key] for key in FILE_ATTRS}
-        for key, value in {**described, **traj.attrs, "lighting": traj.lighting, "seed": traj.seed,
-                           "index": traj.index, "length": traj.length}.items():
-            group.attrs[key] = value
-        group.attrs["complete"] = True
-        self.file.move(partial, final)
-        self.file.flush()
-        os.fsync(self.file.id.get_vfd_handle())
+                else:
+                    f.create_dataset(name, data=value)
+            # the root attributes are repeated in each file, so a file copied elsewhere describes itself
+            described = {key: self.attrs[key] for key in FILE_ATTRS}
+            for key, value in {**described, **traj.attrs, "lighting": traj.lighting, "seed": traj.seed,
+                               "index": traj.index, "length": traj.length, "complete": True}.items():
+                f.attrs[key] = value
+        _fsync(partial)
+        os.rename(partial, final)
+        _fsync(self.path)
 
     def set_attr(self, key: str, value: Any) -> None:
-        self.file.attrs[key] = value
-        self.file.flush()
+        """Set one root attribute; ``attrs.json`` is replaced whole."""
+        self.attrs[key] = plain(value)
+        self._write_attrs()
+
+    def _write_attrs(self) -> None:
+        write_atomic(self.path / ATTRS_FILE, (json.dumps(self.attrs, indent=2) + "\n").encode())
 
     def close(self) -> None:
-        if self.file.id.valid:
-            self.file.close()
+        """Release the folder (and its lock); writing after this is an error."""
+        fd, self._folder = getattr(self, "_folder", None), None
+        if fd is not None:
+            os.close(fd)
+
+    def __del__(self) -> None:  # a writer dropped unclosed releases its folder
+        self.close()
 
     def __enter__(self) -> DatasetWriter:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Replace ``path`` with ``data`` so that a kill at any instant leaves the old or the new file."""
+    partial = path.with_name(temp_name(path.name))
+    with open(partial, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(partial, path)
+    _fsync(path.parent)
+
+
+def _fsync(path: Path) -> None:
+    """Flush a file, or a folder (a rename or a new name reaches the disk with the folder's fsync)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _check_out_path(path: Path) -> None:
+    """Refuse, before writing anything, a dataset path that cannot become a dataset folder."""
+    if path.exists() and not path.is_dir():
+        if h5py.is_hdf5(path):
+            stem = path.name[:-3] if path.name.endswith(".h5") else path.name + "-folder"
+            target = path.with_name(stem)
+            raise DatasetError(f"{path} is a single-file dataset (format 1), which is read but no longer "
+                               f"written; run `scaleframe data convert {path} {target}` and use {target}")
+        raise DatasetError(f"{path} exists and is a file, not a dataset folder; choose another --out")
+    for parent in path.parents:
+        if parent.exists() or parent.is_symlink():
+            if not parent.is_dir():
+                raise DatasetError(f"{path} cannot be created: {parent} is a file, not a folder; "
+                                   "choose another --out")
+            return
 
 
 def _show(value: Any) -> str:

@@ -39,8 +39,14 @@ def ensure_assets(pm: ScaleframePluginManager, method: str, scenario: str, overr
     config = load_config(pm, overrides=[*overrides, *train_overrides], selections={"method": method,
                                                                                     "world": scenario})
     tag = world_tag(config)
-    data = cache / "data" / f"{tag}.h5"
-    # collect() resumes: a complete file costs only a look at the world, an interrupted one is finished
+    data = cache / "data" / tag
+    # collect() resumes: a complete dataset costs only a look at the world, an interrupted one is finished
+    legacy = cache / "data" / f"{tag}.h5"
+    if legacy.is_file() and not data.exists():  # a cache from before datasets were folders
+        from scaleframe.data.convert import convert_single_file
+
+        log(f"converting {legacy} to the dataset folder {data}")
+        convert_single_file(legacy, data)
     log(f"dataset {data}")
     make_world, attrs = collection_world(scenario, config["world"].config.model_dump(), config.to_toml())
     collect(make_world, data, config.core.collect, config.core.seed, attrs)

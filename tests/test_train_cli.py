@@ -52,6 +52,6 @@ def test_train_then_diagnose_from_the_command_line(dataset_file, tmp_path, capsy
 
 
 def test_diagnose_refuses_a_missing_bundle_in_one_line(dataset_file, tmp_path, capsys):
-    assert main(["diagnose", "--bundle", str(tmp_path / "none"), "--dataset", str(dataset_file)]) == 1
+    assert main(["diagnose", "--bundle", str(tmp_path / "none"), "--dataset", str(dataset_file)]) == 2
     err = capsys.readouterr().err.strip()
     assert "does not exist" in err and "\n" not in err

@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
-from scaleframe.commands.options import add_config_options, config_from_args
+from scaleframe.commands.options import add_config_options, check_output, config_from_args
 from scaleframe.data.collect import collect, collection_world
 from scaleframe.data.writer import Trajectory
 from scaleframe.errors import ConfigError
@@ -28,6 +29,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_collect(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    if not Path(args.out).is_file():  # a single-file dataset of the old format: the writer says what to do
+        check_output(args.out, folder=True)
     for flag, key in (("minutes", "collect.minutes"), ("workers", "collect.workers"), ("seed", "seed")):
         value = getattr(args, flag)
         if value is not None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from scaleframe.commands.options import check_output
 from scaleframe.data import OfflineDataset, tools
 from scaleframe.data.convert import convert_single_file
 from scaleframe.plugins import ScaleframePluginManager
@@ -43,6 +44,7 @@ def _info(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
 
 def _sheet(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    check_output(args.out)
     ds = OfflineDataset.open(args.path)
     tools.write_png(args.out, tools.contact_sheet(ds, args.columns, args.rows))
     print(f"wrote {args.out}")
@@ -50,6 +52,7 @@ def _sheet(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
 
 def _export(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    check_output(args.out_dir, "OUT_DIR", folder=True)
     folders = tools.export_vint(OfflineDataset.open(args.path), args.out_dir)
     print(f"wrote {len(folders)} trajectories to {args.out_dir}")
     return 0

@@ -70,7 +70,8 @@ def test_run_drives_a_trial_prints_what_happens_and_writes_the_trajectory(assets
 
 def test_run_off_the_paths_without_recovery_and_with_another_planner(assets):
     _, bundle, tmap = assets
-    for extra in (["--no-recovery"], ["--planner", "cem", "--novelty", "ensemble"]):
+    # the swapped-in ensemble is fitted on the map's latents at start-up: a short fit keeps this fast
+    for extra in (["--no-recovery"], ["--planner", "cem", "--novelty", "ensemble", "--set", "novelty.steps=200"]):
         proc = cli("run", *WORLD, "--bundle", str(bundle), "--map", str(tmap), "--start-off-path", "--seed", "4",
                    "--max-steps", "15", "--quiet", *extra, check=False)
         assert proc.returncode in (0, 1), proc.stderr

@@ -6,6 +6,20 @@ from scaleframe.hookspecs import hookimpl
 
 __version__ = "0.1.0"
 
+
+def _register_gymnasium_ids() -> None:
+    """``import scaleframe`` is enough for ``gymnasium.make("scaleframe/ScoutMini-Garden-v0")``
+    (and ``gymnasium.register_envs(scaleframe)`` works as gymnasium's docs show): importing the
+    simulated world's package registers its ids; MuJoCo itself is imported only when an
+    environment is made."""
+    try:
+        import scaleframe_worlds.mujoco_scout  # noqa: F401 - registers the gymnasium ids
+    except ImportError:  # installed without the simulated world
+        pass
+
+
+_register_gymnasium_ids()
+
 __all__ = ["KINDS", "Component", "ComponentInfo", "Kind", "ScaleframeError", "hookimpl", "load_bundle"]
 
 

@@ -17,9 +17,15 @@ from scaleframe.plugins import ScaleframePluginManager
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("run", help="navigate to a goal image in a world (Algorithm 2)")
-    parser.add_argument("--bundle", help="trained bundle folder")
-    parser.add_argument("--map", dest="map_path", help="topological map file (scaleframe map)")
+    parser = sub.add_parser(
+        "run", help="navigate to a goal image in a world (Algorithm 2)",
+        description="Navigate to a goal image in a world (Algorithm 2). Without options: the shipped garden "
+                    "bundle and map, in the garden, from a sampled start to a sampled goal whose route is "
+                    "'easy' (--difficulty easy), with recovery by MPPI over the affordance model.")
+    parser.add_argument("--bundle", help="trained bundle folder (default: the shipped garden bundle, "
+                                         "scaleframe/assets/garden-bundle)")
+    parser.add_argument("--map", dest="map_path", help="topological map file from `scaleframe map` (default: "
+                                                       "the shipped garden map, scaleframe/assets/garden-map.h5)")
     start = parser.add_mutually_exclusive_group()
     start.add_argument("--start", help="start pose x,y,yaw (simulation)")
     start.add_argument("--start-random", action="store_true", help="a random start on the paths")
@@ -28,13 +34,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     goal.add_argument("--goal", help="goal pose x,y,yaw: its image is rendered there (simulation)")
     goal.add_argument("--goal-image", help="goal image (PNG), at the world's image size")
     goal.add_argument("--difficulty", choices=("easy", "medium", "hard"),
-                      help="sample a start and goal whose route length is in this band")
-    parser.add_argument("--lighting", help="lighting preset of this trial")
-    parser.add_argument("--obstacles", type=count(0), default=0, help="novel obstacles placed on the route")
-    parser.add_argument("--slip", type=float, help="wheel slip strength of this trial")
+                      help="sample a start and goal whose route length is in this band (the default, with "
+                           "easy, when neither --goal nor --goal-image is given)")
+    parser.add_argument("--lighting", metavar="PRESET",
+                        help="lighting of this trial; the simulated worlds have morning and afternoon (the "
+                             "data's) and noon, dusk, overcast (unseen); default: world.lighting, afternoon")
+    parser.add_argument("--obstacles", type=count(0), default=0,
+                        help="novel obstacles placed on the route (default 0)")
+    parser.add_argument("--slip", type=float, help="wheel slip strength of this trial, 0-1 (default: world.slip, 0)")
     parser.add_argument("--no-recovery", action="store_true", help="when lost, take the best node anyway")
-    parser.add_argument("--max-steps", type=count(1), help="time limit in control steps")
-    parser.add_argument("--seed", type=int, help="seed of the trial (start, goal, conditions)")
+    parser.add_argument("--max-steps", type=count(1),
+                        help="time limit in control steps (default: navigation.max_steps)")
+    parser.add_argument("--seed", type=int, help="seed of the trial: start, goal, conditions (default: the "
+                                                 "config's seed, 0)")
     parser.add_argument("--out", help="write the trajectory, decisions and outcome as JSON")
     parser.add_argument("--quiet", action="store_true", help="print only the outcome")
     parser.add_argument("--viz", action="store_true", help="draw the run live in a browser (prints the URL)")
@@ -67,7 +79,7 @@ def read_goal_image(path: str, size: int) -> np.ndarray:
 
 
 def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
-    from scaleframe.deployment import build_navigator, default_assets
+    from scaleframe.deployment import build_navigator, check_assets_agree, default_assets
     from scaleframe.navigation.console import ConsoleReporter
     from scaleframe.navigation.navigator import run_trial
 
@@ -88,9 +100,13 @@ def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int
         pm.register(viz, name="visualizer")
     bundle_path, map_path = default_assets(args.bundle, args.map_path)
     world_sel = config["world"]
+    check_assets_agree(world_sel.name, world_sel.config, bundle_path, map_path)
+    if not args.quiet:
+        print(_announce(args, config, bundle_path, map_path), flush=True)
     world = config.build("world")
     try:
-        navigator, bundle, tmap = build_navigator(config, bundle_path, map_path, pm)
+        navigator, bundle, tmap = build_navigator(config, bundle_path, map_path, pm,
+                                                  say=None if args.quiet else print)
         size = int(world.observation_space["rgb"].shape[0])
         if size != bundle.image_size:
             raise ConfigError(f"world {world_sel.name!r} renders {size}x{size} but the bundle was trained on "
@@ -128,11 +144,12 @@ def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int
                                                np.random.default_rng([config.core.seed, 1]))
         if args.obstacles:
             options["obstacles"] = args.obstacles
+        rate = float(getattr(world, "control_rate_hz", 5.0))
         if not args.quiet:
-            pm.register(ConsoleReporter(), name="console-reporter")
-        method = config["method"].name if "method" in config else "scale"
+            pm.register(ConsoleReporter(rate_hz=rate, recovery=navigator.recovery is not None),
+                        name="console-reporter")
         result = run_trial(world, navigator, pm.hook, options, config.core.seed, trial_id="run",
-                           method=method + ("" if navigator.recovery else " (no recovery)"),
+                           method=method_label(config, bundle, navigator.recovery is not None),
                            world_name=world_sel.name, goal_rgb=goal_rgb)
     finally:
         world.close()
@@ -145,12 +162,46 @@ def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int
             "goal_pose": _jsonable(getattr(world, "goal", None)), "outcome": result.summary(),
             "steps": result.records}, indent=1))
     summary = result.summary()
-    print(f"outcome: {'success' if result.success else 'failure'} ({result.reason}), {summary['steps']} steps, "
-          f"{result.distance_m:.1f} m, lost {result.time_lost_s:.1f} s, recoveries "
-          f"{result.recoveries_succeeded}/{result.recoveries}")
+    recoveries = (f"recoveries {result.recoveries_succeeded}/{result.recoveries}" if navigator.recovery is not None
+                  else "no recovery")
+    print(f"outcome: {'success' if result.success else 'failure'} ({result.reason}), {summary['steps']} steps "
+          f"({summary['steps'] / rate:.1f} s), {result.distance_m:.1f} m driven, lost for "
+          f"{result.time_lost_s:.1f} s, {recoveries}")
     if viz is not None:
         viz.close(hold=True)
     return 0 if result.success else 1
+
+
+def _announce(args: argparse.Namespace, config: Any, bundle_path: Path, map_path: Path) -> str:
+    """The first line of a run: which bundle, map, world and goal, and for how long."""
+    from scaleframe.deployment import PACKAGED
+
+    shipped = bundle_path.parent == PACKAGED and map_path.parent == PACKAGED
+    assets = (f"the shipped bundle and map ({PACKAGED})" if shipped else f"bundle {bundle_path}, map {map_path}")
+    if args.goal_image:
+        goal = f"the goal image {args.goal_image}"
+    elif args.goal:
+        goal = f"the goal pose {args.goal}"
+    else:
+        goal = f"a sampled {args.difficulty or 'easy'} route's goal (seed {config.core.seed})"
+    limit = config.core.navigation.max_steps
+    return (f"run: {assets} in {config['world'].name}, to {goal}, at most {limit} steps; progress every 10 "
+            "steps, then the outcome (exit 0 when the goal is reached, 1 otherwise)")
+
+
+def method_label(config: Any, bundle: Any, recovery: bool) -> str:
+    """``scale (planner cem instead of mppi, novelty ensemble instead of rnd; no recovery)``: the
+    method and each run-time component that differs from the method's (novelty: the bundle's)."""
+    method = config["method"] if "method" in config else None
+    chosen = dict(method.config.components) if method is not None else {}
+    if "novelty" in bundle.config:
+        chosen["novelty"] = bundle.config["novelty"].name  # what the bundle was trained with
+    swapped = [f"{kind} {config[kind].name} instead of {chosen[kind]}" for kind in ("planner", "novelty")
+               if kind in config and kind in chosen and config[kind].name != chosen[kind]]
+    parts = [", ".join(swapped)] if swapped else []
+    parts += [] if recovery else ["no recovery"]
+    name = method.name if method is not None else "scale"
+    return name + (f" ({'; '.join(parts)})" if parts else "")
 
 
 def _jsonable(value: Any) -> Any:

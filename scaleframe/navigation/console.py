@@ -10,15 +10,27 @@ from scaleframe.hookspecs import hookimpl
 
 
 class ConsoleReporter:
-    """Prints the start, every ``every`` steps, each loss and recovery, and the outcome."""
+    """Prints the start, every ``every`` steps, each loss and recovery, and the outcome.
 
-    def __init__(self, every: int = 10, stream: TextIO | None = None) -> None:
+    Times are control steps with their seconds beside them (``step  40 (8.0 s)``, at ``rate_hz``);
+    ``recovery=False`` (``--no-recovery``) reports a return to the map as "localized again", since
+    nothing recovered the robot."""
+
+    def __init__(self, every: int = 10, stream: TextIO | None = None, rate_hz: float = 5.0,
+                 recovery: bool = True) -> None:
         self.every, self.stream = every, stream or sys.stdout
+        self.rate_hz, self.recovery = rate_hz, recovery
         self.lost_since: int | None = None
         self.route_len = 0
 
     def _say(self, text: str) -> None:
         print(text, file=self.stream, flush=True)
+
+    def _when(self, t: int) -> str:
+        return f"step {t:4d} ({t / self.rate_hz:5.1f} s)"
+
+    def _span(self, steps: int) -> str:
+        return f"{steps} steps ({steps / self.rate_hz:.1f} s)"
 
     @hookimpl
     def scaleframe_trial_start(self, event: TrialStart) -> None:
@@ -33,24 +45,25 @@ class ConsoleReporter:
         if self.lost_since is None:
             self.lost_since = event.t
             if event.best_value < event.threshold or event.novelty is None:
-                self._say(f"  t={event.t:4d}  LOST: best node {event.best_node} has V = {event.best_value:.1f} "
+                self._say(f"  {self._when(event.t)}  LOST: best node {event.best_node} has V = {event.best_value:.1f} "
                           f"< V_loc = {event.threshold:.0f}")
             else:
-                self._say(f"  t={event.t:4d}  LOST: the frames look novel ({event.novelty:.1f} > "
+                self._say(f"  {self._when(event.t)}  LOST: the frames look novel ({event.novelty:.1f} > "
                           f"{event.novelty_threshold:.1f}); best node {event.best_node}, V = {event.best_value:.1f}")
 
     @hookimpl
     def scaleframe_plan_chosen(self, event: PlanChosenEvent) -> None:
         if (event.t - (self.lost_since or 0)) % self.every == 0:
             terms = ", ".join(f"{k} {v:.2f}" for k, v in event.cost_terms.items() if v)
-            self._say(f"  t={event.t:4d}  recovering: plan cost {event.cost:.2f} ({terms})")
+            self._say(f"  {self._when(event.t)}  recovering: plan cost {event.cost:.2f} ({terms})")
 
     @hookimpl
     def scaleframe_localized(self, event: LocalizedEvent) -> None:
         if event.recovered or self.lost_since is not None:
             since = self.lost_since if self.lost_since is not None else event.t
-            self._say(f"  t={event.t:4d}  RECOVERED: localized at node {event.node} (V = {event.value:.1f}) "
-                      f"after {event.t - since} steps")
+            what = "RECOVERED: localized" if self.recovery else "localized again"
+            self._say(f"  {self._when(event.t)}  {what} at node {event.node} (V = {event.value:.1f}) "
+                      f"after {self._span(event.t - since)} lost")
             self.lost_since = None
 
     @hookimpl
@@ -59,10 +72,10 @@ class ConsoleReporter:
             geo = event.info.get("geodesic_to_goal")
             to_go = f"{geo:6.1f} m to go" if geo is not None else f"{len(event.route):3d} nodes to go"
             where = f"node {event.node}" if event.node is not None else "lost"
-            self._say(f"  t={event.t:4d}  {to_go}  {where:>10}  {event.mode}  "
+            self._say(f"  {self._when(event.t)}  {to_go}  {where:>10}  {event.mode}  "
                       f"v={event.action[0]:+.2f} w={event.action[1]:+.2f}")
 
     @hookimpl
     def scaleframe_trial_end(self, event: TrialEnd) -> None:
         outcome = "REACHED THE GOAL" if event.success else f"ended: {event.reason}"
-        self._say(f"[{event.trial_id}] {outcome} after {event.steps} steps, {event.distance_m:.1f} m driven")
+        self._say(f"[{event.trial_id}] {outcome} after {self._span(event.steps)}, {event.distance_m:.1f} m driven")

@@ -143,6 +143,8 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
     dataset_info = {
         "fingerprint": fingerprint, "path": str(getattr(dataset, "path", "") or ""),
         "image_size": list(dataset.image_size), "num_frames": int(dataset.num_frames),
+        # the world the data came from, so that run and eval can refuse a bundle from another one
+        **{k: dataset.attrs[k] for k in ("scenario", "world_seed", "scale") if k in dataset.attrs},
         "train_trajectories": [dataset.trajectories[i].name for i in train_ids],
         "heldout_trajectories": [dataset.trajectories[i].name for i in held_ids],
     }

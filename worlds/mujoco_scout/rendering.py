@@ -10,14 +10,19 @@ import numpy as np
 from scaleframe.errors import ConfigError
 
 
+#: how to get a headless GL stack, said whenever one cannot be opened
+GL_HINT = ("headless rendering needs Mesa's EGL: `apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri` "
+           "(Debian/Ubuntu) and MUJOCO_GL=egl, or OSMesa (`apt-get install libosmesa6`) and MUJOCO_GL=osmesa")
+
+
 def make_renderer(model: mujoco.MjModel, size: int) -> mujoco.Renderer:
     """A square offscreen renderer without shadows, reflections, fog or haze."""
     try:
         renderer = mujoco.Renderer(model, size, size)
     except Exception as exc:  # the GL stack reports failures with many exception types
         raise ConfigError(f"cannot open a headless GL context with MUJOCO_GL="
-                          f"{os.environ.get('MUJOCO_GL')!r} ({exc}); set MUJOCO_GL=egl or "
-                          "MUJOCO_GL=osmesa before mujoco is first imported") from None
+                          f"{os.environ.get('MUJOCO_GL')!r} ({str(exc).strip() or type(exc).__name__}): "
+                          f"{GL_HINT}") from None
     flags = renderer.scene.flags
     for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
                  mujoco.mjtRndFlag.mjRND_FOG, mujoco.mjtRndFlag.mjRND_HAZE):

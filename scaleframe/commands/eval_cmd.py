@@ -15,6 +15,8 @@ from scaleframe.plugins import ScaleframePluginManager
 TABLE1_METHODS = "scale,scale-norecovery,revind,ving"
 TABLE2_METHODS = "scale,scale-no-rnn,scale-no-rnd,scale-no-rnn-rnd,scale-no-affordance"
 SCENARIOS = "garden,office_park,plaza"
+#: an evaluation that must first collect, train or map for longer than this asks for --yes
+CONFIRM_ABOVE_S = 300
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -35,6 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                             help="a map file ({scenario} is replaced), instead of building one")
         parser.add_argument("--cache", help="where missing datasets, bundles and maps go (default <out>/assets)")
         parser.add_argument("--train-preset", choices=("quick",), help="training preset for missing bundles")
+        parser.add_argument("--yes", action="store_true",
+                            help="go ahead when the datasets, bundles and maps to make first would take more "
+                                 f"than {CONFIRM_ABOVE_S // 60} minutes (the plan is printed first)")
         parser.add_argument("--quiet", action="store_true")
         add_config_options(parser, kinds=())
         parser.set_defaults(handler=run_eval, table=name)
@@ -51,6 +56,42 @@ def _per_method(items: list[str], methods: list[str], flag: str) -> dict[str, st
         else:
             out[method] = path
     return out
+
+
+def _confirm_plan(pm: ScaleframePluginManager, methods: list[str], scenarios: list[str], bundles: dict[str, str],
+                  maps: dict[str, str], overrides: list[str], cache: Path, train_overrides: list[str],
+                  args: argparse.Namespace) -> None:
+    """Print what will be made before the trials (datasets, bundles, maps) with a time estimate;
+    more than CONFIRM_ABOVE_S needs --yes (or --resume, which continues an evaluation agreed to)."""
+    from scaleframe.evaluation.pipeline import plan_assets
+
+    planned = {}
+    for m in methods:
+        if m in bundles and m in maps:
+            continue
+        for sc in scenarios:
+            for step in plan_assets(pm, m, sc, overrides, cache, train_overrides):
+                skip = (step.what in ("train", "collect") and m in bundles) or (step.what == "map" and m in maps)
+                if not skip:
+                    planned.setdefault(step.path, step)
+    if not planned:
+        return
+    total = sum(s.seconds for s in planned.values())
+    print(f"eval: first makes {len(planned)} asset(s) in {cache}, about {_duration(total)} on this machine:",
+          file=sys.stderr)
+    for step in planned.values():
+        print(f"  {step.what:<7} {step.path}  ({step.detail}; about {_duration(step.seconds)})", file=sys.stderr)
+    if total > CONFIRM_ABOVE_S and not (args.yes or args.resume):
+        raise ConfigError(f"making these first takes about {_duration(total)}; pass --yes to go ahead, or give "
+                          "trained ones with --bundle and --map")
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
 
 
 def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
@@ -73,7 +114,6 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     base = load_config(pm, files=args.config, overrides=overrides, selections={"world": scenarios[0]})
     ecfg = base.core.eval
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     results = out / "trials.jsonl"
     if results.exists() and not args.resume:
         raise ConfigError(f"{results} exists; pass --resume to continue it or choose another --out")
@@ -86,6 +126,8 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
         train_overrides = preset_items(args.train_preset, base)
     say = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    _confirm_plan(pm, methods, scenarios, bundles, maps, overrides, cache, train_overrides, args)
+    out.mkdir(parents=True, exist_ok=True)
 
     # the trials, fixed by eval.seed, and written down so a resumed run checks it meets the same ones
     world_configs, specs = {}, []

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +28,65 @@ def training_key(config: Config) -> str:
 def world_tag(config: Config) -> str:
     w = config["world"]
     return f"{w.name}-seed{getattr(w.config, 'world_seed', 0)}-scale{getattr(w.config, 'scale', 1.0):g}"
+
+
+#: wall-clock of collection per simulated minute and worker, measured here (results/README.md: the
+#: garden's 105 minutes in 81 s with 2 workers, the plaza's in 170 s with 1)
+COLLECT_S_PER_SIM_MINUTE = 1.6
+#: mapping: about 35 s for the garden's 31,571 frames (results/README.md)
+MAP_S_PER_FRAME = 35.0 / 31571
+#: training rates where the shipped bundle records none (updates/s at batch 64, one thread)
+DEFAULT_RATES = {"stage1": 4.6, "stage2": 40.0, "stage3": 147.0}
+
+
+@dataclass(frozen=True)
+class PlannedStep:
+    """One asset an evaluation will make before its trials, with a wall-clock estimate."""
+
+    what: str  # "collect", "train" or "map"
+    path: Path
+    seconds: float
+    detail: str
+
+
+def _training_rates() -> dict[str, float]:
+    """Updates per second of each stage, as measured when the shipped garden bundle was trained."""
+    from scaleframe.deployment import PACKAGED
+
+    metrics = PACKAGED / "garden-bundle" / "metrics.json"
+    try:
+        timings = json.loads(metrics.read_text())["timings"]
+        return {k: float(timings[k]["steps_per_s"]) for k in DEFAULT_RATES}
+    except (OSError, KeyError, TypeError, ValueError):
+        return dict(DEFAULT_RATES)
+
+
+def plan_assets(pm: ScaleframePluginManager, method: str, scenario: str, overrides: list[str], cache: Path,
+                train_overrides: list[str]) -> list[PlannedStep]:
+    """What :func:`ensure_assets` would make for ``method`` in ``scenario``, and about how long each
+    takes on this machine (from the measured rates above; SCALE's rates, so a method that trains a
+    conv encoder end to end, ReViND, takes longer than said)."""
+    config = load_config(pm, overrides=[*overrides, *train_overrides], selections={"method": method,
+                                                                                    "world": scenario})
+    tag, key = world_tag(config), training_key(config)
+    data, bundle = cache / "data" / tag, cache / "bundles" / f"{tag}-{key}"
+    tmap = cache / "maps" / f"{tag}-{key}.h5"
+    cc, tc = config.core.collect, config.core.train
+    steps = []
+    if not (data / "attrs.json").is_file():
+        steps.append(PlannedStep("collect", data, cc.minutes * COLLECT_S_PER_SIM_MINUTE / cc.workers,
+                                 f"{cc.minutes:g} simulated minutes, {cc.workers} worker(s)"))
+    if not (bundle / "manifest.json").is_file():
+        rates, per_batch = _training_rates(), tc.batch_size / 64
+        novelty_steps = float(getattr(config["novelty"].config, "steps", 0)) if "novelty" in config else 0.0
+        seconds = (tc.stage1_steps / rates["stage1"] + tc.stage2_steps / rates["stage2"]) * per_batch + \
+            novelty_steps / rates["stage3"]
+        steps.append(PlannedStep("train", bundle, seconds, f"{method}: {tc.stage1_steps} + {tc.stage2_steps} "
+                                                          "updates"))
+    if not tmap.is_file():
+        rate = float(getattr(config["world"].config, "control_rate_hz", 5.0))
+        steps.append(PlannedStep("map", tmap, cc.minutes * 60 * rate * MAP_S_PER_FRAME, f"for {method}"))
+    return steps
 
 
 def ensure_assets(pm: ScaleframePluginManager, method: str, scenario: str, overrides: list[str], cache: Path,

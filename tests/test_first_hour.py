@@ -1,0 +1,85 @@
+"""What a new user meets first: gymnasium ids on import, assets that must agree, eval's plan."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from scaleframe.cli import main
+from scaleframe.deployment import PACKAGED, build_navigator, check_assets_agree
+from scaleframe.errors import ConfigError
+
+
+def test_import_scaleframe_registers_the_gymnasium_ids_without_importing_torch_or_mujoco():
+    code = (
+        "import sys, scaleframe, gymnasium\n"
+        "assert 'torch' not in sys.modules and 'mujoco' not in sys.modules, 'import scaleframe is heavy'\n"
+        "gymnasium.register_envs(scaleframe)\n"
+        "env = gymnasium.make('scaleframe/ScoutMini-Garden-v0', scale=0.2)\n"
+        "obs, info = env.reset(seed=0)\n"
+        "print(obs['rgb'].shape, obs['rgb'].dtype)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "(64, 64, 3) uint8"
+
+
+def _map_file(path, **attrs) -> None:
+    with h5py.File(path, "w") as f:
+        for key, value in {"format_version": 1, **attrs}.items():
+            f.attrs[key] = value
+        f["rgb"] = np.zeros((1, 64, 64, 3), np.uint8)
+
+
+@pytest.mark.parametrize("attrs, says", [
+    ({"scenario": "garden", "world_seed": 0, "scale": 0.2}, "made with world.scale = 0.2, but this world has 1; "
+                                                            "pass --set world.scale=0.2"),
+    ({"scenario": "plaza", "world_seed": 0, "scale": 1.0}, "made with the scenario = plaza, but this world has garden"),
+    ({"scenario": "garden", "world_seed": 3, "scale": 1.0}, "made with world.world_seed = 3, but this world has 0"),
+])
+def test_run_refuses_a_map_made_in_another_world_in_one_line(tmp_path, capsys, attrs, says):
+    _map_file(tmp_path / "map.h5", **attrs)
+    assert main(["run", "--map", str(tmp_path / "map.h5"), "--max-steps", "1", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0], err
+
+
+def test_bundle_map_and_world_frame_sizes_must_agree(tmp_path):
+    from scaleframe.config import load_config
+    from scaleframe.plugins import load_plugins
+
+    world = load_config(load_plugins(), overrides=["world.image_size=32"])["world"]
+    with pytest.raises(ConfigError, match=r"frame sizes differ \(bundle 64x64, map 64x64, world 32x32\)"):
+        check_assets_agree("garden", world.config, PACKAGED / "garden-bundle", PACKAGED / "garden-map.h5")
+    check_assets_agree("garden", load_config(load_plugins())["world"].config, PACKAGED / "garden-bundle",
+                       PACKAGED / "garden-map.h5")  # the shipped ones agree with the default world
+
+
+def test_a_swapped_novelty_estimator_is_announced_with_what_it_was_fitted_on():
+    from scaleframe.config import load_config
+    from scaleframe.plugins import load_plugins
+
+    pm = load_plugins()
+    config = load_config(pm, overrides=["novelty.steps=5"], selections={"novelty": "ensemble"})
+    said: list[str] = []
+    build_navigator(config, PACKAGED / "garden-bundle", PACKAGED / "garden-map.h5", pm, say=said.append)
+    assert len(said) == 1 and said[0].startswith("novelty: the bundle was trained with 'rnd'; 'ensemble' was "
+                                                 "fitted now on the map's 5316 node latents"), said
+    said.clear()
+    build_navigator(load_config(pm), PACKAGED / "garden-bundle", PACKAGED / "garden-map.h5", pm, say=said.append)
+    assert said == []
+
+
+def test_eval_prints_what_it_will_make_and_asks_for_yes_before_hours_of_work(tmp_path, capsys):
+    out = tmp_path / "table"
+    code = main(["eval", "--methods", "scale,ving", "--scenarios", "garden", "--trials", "1", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert err[0].startswith(f"eval: first makes 5 asset(s) in {out / 'assets'}, about ")
+    assert [line.split()[0] for line in err[1:-1]] == ["collect", "train", "map", "train", "map"]
+    assert err[-1].startswith("scaleframe: making these first takes about ") and "--yes" in err[-1]
+    assert not out.exists()  # nothing made, nothing written

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +52,11 @@ def write_weights(path: Path, module: Any) -> None:
 
     state = {k: v.detach().clone().contiguous() for k, v in module.state_dict().items()}
     save_file(state, str(path))
+    # safetensors writes through a private temporary file (mode 0600): give the weights the same
+    # permissions as the bundle's other files, under the user's umask
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)
 
 
 def read_weights(path: Path) -> dict[str, torch.Tensor]:

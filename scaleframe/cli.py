@@ -13,6 +13,7 @@ import sys
 import traceback
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 from typing import NoReturn
 
 from scaleframe import __version__
@@ -44,8 +45,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_default_format = warnings.formatwarning
+
+
+def _ours(filename: str) -> bool:
+    """Whether a warning was raised in scaleframe's own code (core, plugins or worlds)."""
+    import importlib.util
+
+    for package in ("scaleframe", "scaleframe_plugins", "scaleframe_worlds"):
+        spec = importlib.util.find_spec(package)
+        for root in (spec.submodule_search_locations or []) if spec else []:
+            if str(filename).startswith(str(Path(root).resolve())) or str(filename).startswith(str(root)):
+                return True
+    return False
+
+
 def _format_warning(message, category, filename, lineno, line=None) -> str:  # noqa: ANN001
-    return f"scaleframe: warning: {message}\n"
+    """scaleframe's own warnings as one line; everyone else's as Python prints them."""
+    if issubclass(category, PluginLoadWarning) or _ours(filename):
+        return f"scaleframe: warning: {message}\n"
+    return _default_format(message, category, filename, lineno, line)
 
 
 #: options whose value may start with a minus sign (a pose such as -99.3,16.4,0.2)
@@ -78,7 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
-    warnings.formatwarning = _format_warning
+    previous_format, warnings.formatwarning = warnings.formatwarning, _format_warning
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("always", PluginLoadWarning)
@@ -95,6 +114,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     finally:
         set_plugin_manager(None)
+        warnings.formatwarning = previous_format
 
 
 if __name__ == "__main__":

@@ -185,6 +185,10 @@ def load_plugins(
     for name, plugin in extra:
         if name not in disabled:
             _register_checked(pm, plugin, name)
+    known = {ep.name for ep in _entry_points()} | {name for name, _ in extra}
+    for name in sorted(disabled - known):
+        warnings.warn(f"--disable-plugin {name}: no plugin has that name, nothing was disabled; plugin names: "
+                      f"{', '.join(sorted(known))}", PluginLoadWarning, stacklevel=2)
     try:
         pm.check_pending()
     except pluggy.PluginValidationError as exc:

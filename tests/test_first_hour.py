@@ -83,3 +83,31 @@ def test_eval_prints_what_it_will_make_and_asks_for_yes_before_hours_of_work(tmp
     assert [line.split()[0] for line in err[1:-1]] == ["collect", "train", "map", "train", "map"]
     assert err[-1].startswith("scaleframe: making these first takes about ") and "--yes" in err[-1]
     assert not out.exists()  # nothing made, nothing written
+
+
+def test_only_scaleframe_warnings_are_reworded_and_the_global_formatter_is_restored():
+    import warnings
+
+    from scaleframe import cli
+
+    ours = cli._format_warning("x", UserWarning, cli.__file__, 1)
+    theirs = cli._format_warning("y", UserWarning, "/somewhere/else/thirdparty.py", 7)
+    assert ours == "scaleframe: warning: x\n" and "thirdparty.py:7: UserWarning: y" in theirs
+    before = warnings.formatwarning
+    main(["plugins", "--json"])
+    assert warnings.formatwarning is before
+
+
+def test_bundle_weights_get_the_permissions_of_the_other_files(tmp_path):
+    import os
+
+    import torch
+
+    from scaleframe.bundle import write_weights
+
+    old = os.umask(0o022)
+    try:
+        write_weights(tmp_path / "w.safetensors", torch.nn.Linear(2, 2))
+    finally:
+        os.umask(old)
+    assert (tmp_path / "w.safetensors").stat().st_mode & 0o777 == 0o644

@@ -33,7 +33,8 @@ def list_plugins(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
         print("no components registered")
     width = {key: max([len(key)] + [len(str(r[key])) for r in rows]) for key in ("kind", "name",
                                                                                    "plugin")}
-    for row in rows:
+    header = {"kind": "KIND", "name": "NAME", "plugin": "PLUGIN", "description": "DESCRIPTION"}
+    for row in [header, *rows]:
         print(f"{row['kind']:<{width['kind']}}  {row['name']:<{width['name']}}  "
               f"{row['plugin']:<{width['plugin']}}  {row['description']}")
     for name, error in sorted(pm.failed.items()):

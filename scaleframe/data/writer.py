@@ -238,6 +238,8 @@ def _check_out_path(path: Path) -> None:
 def _show(value: Any) -> str:
     if isinstance(value, np.ndarray):
         return str(value.tolist())
+    if isinstance(value, np.generic):  # 0, not np.int64(0)
+        value = value.item()
     if isinstance(value, bytes):
         return value.decode()
     return repr(value)

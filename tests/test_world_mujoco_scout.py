@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import cv2
@@ -20,9 +21,11 @@ from scaleframe_worlds.mujoco_scout.routes import (
     sample_pose,
     sample_route,
 )
+from scaleframe_worlds.mujoco_scout.topdown import GOAL, START, TopDownFigure, TopDownMap
 
 from scaleframe.cli import main
 from scaleframe.errors import ConfigError
+from scaleframe.evaluation.trials import TrialSpec
 
 # flat, empty ground for driving figures: the plaza's paved square, nothing moving
 FLAT = {"scale": 0.2, "pedestrians": 0, "shuttle": False, "odom_noise": 0.0}
@@ -196,6 +199,70 @@ def test_world_show_writes_a_png(tmp_path) -> None:
     assert main(["world", "show", "garden", "--out", str(out), "--set", "world.scale=0.2"]) == 0
     image = cv2.imread(str(out))
     assert image is not None and image.shape[1] > image.shape[0] > 0  # the park is long
+
+
+def _spec(path, *trials: tuple[str, tuple, tuple]) -> str:
+    """A trial spec file as `scaleframe eval` writes it, of (trial id, start, goal)."""
+    specs = []
+    for trial_id, start, goal in trials:
+        scenario, difficulty, index = trial_id.split("/")
+        specs.append(TrialSpec(trial_id, scenario, difficulty, int(index), 0, "nominal", start, goal, 10.0,
+                               None, 0.1, 0, 100).to_dict())
+    path.write_text(json.dumps(specs))
+    return str(path)
+
+
+def test_world_show_draws_metre_ticks_and_each_trials_start_and_goal_at_its_coordinates(tmp_path) -> None:
+    # garden at scale 0.2 is 54 x 10 m; at 20 px/m world (x, y) is 20 px per metre from the map's
+    # top-left corner (-27, 5), which the figure puts at `origin`
+    spec = _spec(tmp_path / "trials_spec.json",
+                 ("garden/easy/00", (-20.0, 2.0, 0.0), (15.0, -3.0, 0.0)),
+                 ("garden/medium/01", (5.0, 4.0, math.pi / 2), (-10.0, -4.0, 0.0)),
+                 ("plaza/easy/00", (0.0, 0.0, 0.0), (10.0, 1.0, 0.0)))  # another scenario: not drawn
+    out = tmp_path / "garden.png"
+    assert main(["world", "show", "garden", "--out", str(out), "--set", "world.scale=0.2", "--px-per-m", "20",
+                 "--trials", spec]) == 0
+    image = cv2.imread(str(out)).astype(int)
+    ox, oy = TopDownFigure(TopDownMap(make_layout("garden", 0.2, 0), 20.0)).origin
+
+    def at(x: float, y: float) -> np.ndarray:
+        return image[round(oy + (5 - y) * 20), round(ox + (x + 27) * 20)]
+
+    for x, y in ((-20, 2), (5, 4)):
+        assert np.abs(at(x, y) - START).max() < 30, f"no start marker at ({x}, {y})"
+    for x, y in ((15, -3), (-10, -4)):
+        assert np.abs(at(x, y) - GOAL).max() < 30, f"no goal marker at ({x}, {y})"
+    for x, y in ((0, 0), (10, 1)):  # the plaza trial's places
+        assert np.abs(at(x, y) - START).max() > 60 and np.abs(at(x, y) - GOAL).max() > 60
+    # ticks every 5 m below the map's bottom edge (y = -5), none between them
+    below = oy + 10 * 20 + 3
+    for x in (-25, -5, 0, 5, 25):
+        assert image[below, round(ox + (x + 27) * 20)].max() < 80, f"no tick at x = {x} m"
+    for x in (-22.5, 2.5, 12.5):
+        assert image[below, round(ox + (x + 27) * 20)].min() > 200, f"a tick at x = {x} m"
+
+
+@pytest.mark.parametrize("content, says", [
+    ("{not json", "not a trial spec"),
+    ('[{"trial_id": "garden/easy/00"}]', "entry 0 is not a trial"),
+    (None, "no such file"),
+    ("plaza", "no trial of 'garden' (the spec holds trials of: plaza)"),
+    ("garden at scale 1", "lies outside garden at world.scale 0.2"),
+])
+def test_world_show_refuses_a_bad_trial_spec_in_one_line(tmp_path, capsys, content, says) -> None:
+    path = tmp_path / "spec.json"
+    if content == "plaza":
+        _spec(path, ("plaza/easy/00", (0.0, 0.0, 0.0), (10.0, 1.0, 0.0)))
+    elif content == "garden at scale 1":
+        _spec(path, ("garden/easy/00", (84.9, 10.9, 0.0), (104.1, -0.9, 0.0)))
+    elif content is not None:
+        path.write_text(content)
+    out = tmp_path / "garden.png"
+    assert main(["world", "show", "garden", "--out", str(out), "--set", "world.scale=0.2",
+                 "--trials", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert says in err and "\n" not in err
+    assert not out.exists()
 
 
 @pytest.mark.parametrize("settings, field", [

@@ -1,13 +1,24 @@
-"""``scaleframe world show NAME --out FILE.png``: a top-down picture of a world's layout."""
+"""``scaleframe world show NAME --out FILE.png [--trials SPEC]``: a top-down picture of a world's layout.
+
+The picture has axes in metres (the world frame: origin at the centre of the layout, x to the right,
+y up), so a ``--start x,y`` or ``--goal x,y`` can be read off it; with ``--trials`` it also shows the
+starts and goals of an evaluation's trials (``<out>/trials_spec.json`` of ``scaleframe eval``).
+"""
 
 from __future__ import annotations
 
 import argparse
+import inspect
+import json
 from pathlib import Path
+from typing import Any
 
 from scaleframe.commands.options import add_config_options, check_output, config_from_args
 from scaleframe.errors import ConfigError
 from scaleframe.plugins import ScaleframePluginManager
+
+#: a trial spec entry needs these to be drawn (the rest of ``TrialSpec`` is not read here)
+SPEC_FIELDS = ("trial_id", "scenario", "difficulty", "index", "start", "goal")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -18,12 +29,54 @@ def register(sub: argparse._SubParsersAction) -> None:
     show.add_argument("name", nargs="?", help="the world (default: the configured one)")
     show.add_argument("--out", required=True, metavar="FILE.png", help="where to write it")
     show.add_argument("--px-per-m", type=float, default=None, help="resolution (pixels per m)")
+    show.add_argument("--trials", metavar="SPEC", default=None,
+                      help="draw the starts and goals of this trial spec (trials_spec.json of `scaleframe eval`)")
     add_config_options(show)
     show.set_defaults(handler=show_world)
 
 
+def read_trial_marks(path: str | Path, scenario: str) -> list[tuple[str, list[float], list[float]]]:
+    """The (label, start, goal) of each trial of ``scenario`` in a trial spec file; label ``e3`` is easy/03.
+
+    A file that is not a spec, or holds no trial of ``scenario``, is a one-line ConfigError."""
+    path = Path(path)
+    hint = "give the trials_spec.json that `scaleframe eval --out DIR` writes into DIR"
+    try:
+        spec = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"--trials {path}: no such file; {hint}") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ConfigError(f"--trials {path}: not a trial spec ({reason}); {hint}") from None
+    if not isinstance(spec, list):
+        raise ConfigError(f"--trials {path}: not a trial spec (a JSON list of trials is expected); {hint}")
+    marks, scenarios = [], set()
+    for i, trial in enumerate(spec):
+        missing = [k for k in SPEC_FIELDS if not isinstance(trial, dict) or k not in trial]
+        if missing:
+            raise ConfigError(f"--trials {path}: entry {i} is not a trial (no {missing[0]!r}); {hint}")
+        scenarios.add(str(trial["scenario"]))
+        if trial["scenario"] != scenario:
+            continue
+        try:
+            start, goal = [float(v) for v in trial["start"]], [float(v) for v in trial["goal"]]
+        except (TypeError, ValueError):
+            raise ConfigError(f"--trials {path}: trial {trial['trial_id']}: start and goal must be lists of "
+                              "numbers (x, y, yaw)") from None
+        if len(start) < 2 or len(goal) < 2:
+            raise ConfigError(f"--trials {path}: trial {trial['trial_id']}: start and goal need x and y")
+        marks.append((f"{str(trial['difficulty'])[:1]}{trial['index']}", start, goal))
+    if not marks:
+        held = ", ".join(sorted(scenarios)) or "none"
+        raise ConfigError(f"--trials {path}: no trial of {scenario!r} (the spec holds trials of: {held}); "
+                          "draw one of those worlds or give the spec of this one")
+    return marks
+
+
 def show_world(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     check_output(args.out)
+    if args.px_per_m is not None and not args.px_per_m > 0:
+        raise ConfigError(f"--px-per-m {args.px_per_m:g}: give a resolution above 0 (pixels per metre)")
     if args.name is not None:
         args.select_world = args.name
     selection = config_from_args(args, pm)["world"]
@@ -32,12 +85,18 @@ def show_world(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     if top_down is None:
         raise ConfigError(f"world {selection.name!r} has no top-down view; pick a simulated "
                           "world (see `scaleframe plugins`)")
+    extra: dict[str, Any] = {}
+    if args.trials is not None:
+        if "trials" not in inspect.signature(top_down).parameters:
+            raise ConfigError(f"world {selection.name!r} cannot draw trials on its top-down view; leave out --trials")
+        extra["trials"] = read_trial_marks(args.trials, selection.name)
     import cv2  # only this command needs OpenCV
 
     out = Path(args.out)
-    image = top_down(selection.config, args.px_per_m)
+    image = top_down(selection.config, args.px_per_m, **extra)
     out.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out), image):
         raise ConfigError(f"cannot write {out}; use a path ending in .png in a writable folder")
-    print(f"wrote {out} ({image.shape[1]} x {image.shape[0]} px)")
+    drawn = f", {len(extra['trials'])} trials" if extra else ""
+    print(f"wrote {out} ({image.shape[1]} x {image.shape[0]} px{drawn})")
     return 0

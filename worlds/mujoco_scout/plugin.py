@@ -12,6 +12,7 @@ from typing import Any
 from scaleframe_worlds.mujoco_scout.config import ScoutWorldConfig
 
 from scaleframe.components import Component
+from scaleframe.errors import ConfigError
 from scaleframe.hookspecs import hookimpl
 
 DESCRIPTIONS = {
@@ -32,13 +33,25 @@ class ScoutWorldFactory:
 
         return ScoutMiniEnv(self.scenario, config)
 
-    def top_down(self, config: ScoutWorldConfig, px_per_m: float | None = None) -> Any:
-        """``uint8 [H, W, 3]`` BGR picture of the layout (no model is compiled)."""
+    def top_down(self, config: ScoutWorldConfig, px_per_m: float | None = None,
+                 trials: Sequence[tuple[str, Sequence[float], Sequence[float]]] = ()) -> Any:
+        """``uint8 [H, W, 3]`` BGR picture of the layout, framed with axes in metres, a scale bar and a
+        legend; ``trials`` (label, start, goal) are drawn as start and goal markers. No model is compiled."""
         from scaleframe_worlds.mujoco_scout.layout import make_layout
-        from scaleframe_worlds.mujoco_scout.topdown import TopDownMap
+        from scaleframe_worlds.mujoco_scout.topdown import TopDownFigure, TopDownMap
 
         layout = make_layout(self.scenario, config.scale, config.world_seed)
-        return TopDownMap(layout, px_per_m).image()
+        w, h = layout.size
+        for _, start, goal in trials:
+            for what, pose in (("start", start), ("goal", goal)):
+                if abs(float(pose[0])) > w / 2 or abs(float(pose[1])) > h / 2:
+                    raise ConfigError(
+                        f"a trial's {what} ({float(pose[0]):.1f}, {float(pose[1]):.1f}) lies outside {self.scenario} "
+                        f"at world.scale {config.scale:g} (|x| <= {w / 2:g} m, |y| <= {h / 2:g} m); draw the trials "
+                        "with the world settings they were made with (--set world.scale=...)")
+        title = (f"{self.scenario}, world.scale {config.scale:g}, world.world_seed {config.world_seed}: "
+                 "x, y in metres, origin at the centre")
+        return TopDownFigure(TopDownMap(layout, px_per_m), title).image(trials)
 
     def top_down_trajectories(self, config: ScoutWorldConfig, trajectories: Sequence[Sequence[Sequence[float]]],
                               colors: Sequence[tuple[int, int, int]], px_per_m: float | None = None) -> Any:

@@ -1,23 +1,29 @@
-"""The CAN driver against a simulated Scout mini base on python-can's virtual bus."""
+"""The CAN driver against a simulated Scout mini base on python-can's virtual bus.
+
+The driver runs in process mode, as on the robot: its bus and 50 Hz sender live in a sender
+process, and the simulated base is started beside them there (``BaseInSenderProcess``).
+"""
 
 import json
 import math
 import time
 
+import can
 import pytest
 from scaleframe_worlds.scout_real import protocol as p
 from scaleframe_worlds.scout_real.can_driver import DriveRefused, ScoutCanDriver, ScoutError
-from scout_base_sim import ScoutBaseSim, unique_channel
+from scout_base_sim import BaseInSenderProcess, ScoutBaseSim, unique_channel
 
 
 @pytest.fixture
-def channel(request):
-    return unique_channel(request.node.name)
+def base():
+    with BaseInSenderProcess() as sim:
+        yield sim
 
 
-def make_driver(channel, **kwargs):
+def make_driver(base, **kwargs):
     kwargs.setdefault("connect_timeout_s", 0.5)
-    return ScoutCanDriver(channel, "virtual", **kwargs)
+    return ScoutCanDriver(base.channel, "virtual", bus_factory=base.bus_factory, **kwargs)
 
 
 def drive(driver, linear, angular, seconds):
@@ -28,17 +34,19 @@ def drive(driver, linear, angular, seconds):
         time.sleep(0.1)
 
 
-def test_enable_requests_can_command_mode_and_the_robot_enters_it(channel):
-    with ScoutBaseSim(channel) as base, make_driver(channel) as driver:
+def test_enable_requests_can_command_mode_and_the_robot_enters_it(base):
+    with make_driver(base) as driver:
+        assert driver.mode == "process"
         driver.enable()
         assert base.control_mode == p.MODE_CAN
         assert base.frames(p.CONTROL_MODE_COMMAND)[0].data == bytes.fromhex("0100000000000000")
         status = driver.status()
         assert status.protocol == 2 and status.enabled and status.system.voltage == 26.1
+        assert max(status.status_age_s, status.motion_age_s, status.odometry_age_s) < 0.2
 
 
-def test_commands_go_on_the_wire_as_in_the_manual(channel):
-    with ScoutBaseSim(channel) as base, make_driver(channel) as driver:
+def test_commands_go_on_the_wire_as_in_the_manual(base):
+    with make_driver(base) as driver:
         driver.enable()
         driver.command(0.15, 0.0)
         time.sleep(0.06)
@@ -49,8 +57,8 @@ def test_commands_go_on_the_wire_as_in_the_manual(channel):
         assert bytes.fromhex("0000003200000000") in sent
 
 
-def test_motion_commands_are_sent_at_50_hz(channel):
-    with ScoutBaseSim(channel) as base, make_driver(channel) as driver:
+def test_motion_commands_are_sent_at_50_hz(base):
+    with make_driver(base) as driver:
         driver.enable()
         drive(driver, 0.2, 0.0, 1.2)
         stamps = [t for t, _, _ in base.motion_commands()]
@@ -59,33 +67,35 @@ def test_motion_commands_are_sent_at_50_hz(channel):
     assert 45.0 <= rate <= 55.0, f"sent at {rate:.1f} Hz"
 
 
-def test_dead_man_sends_zero_within_250_ms_of_the_last_command(channel):
-    with ScoutBaseSim(channel) as base, make_driver(channel) as driver:
+@pytest.mark.parametrize("sender", ["process", "thread"])
+def test_dead_man_sends_zero_200_ms_after_the_last_command(base, sender):
+    with make_driver(base, sender=sender) as driver:
+        assert driver.mode == sender
         driver.enable()
+        t_command = time.monotonic()
         driver.command(0.5, 0.2)
-        t_command = time.time()
-        time.sleep(0.6)  # the caller hangs
+        time.sleep(0.5)  # the caller hangs
         after = [(t, v, w) for t, v, w in base.motion_commands() if t >= t_command]
     moving = [t for t, v, w in after if (v, w) == (0.5, 0.2)]
-    first_zero = next(t for t, v, w in after if (v, w) == (0.0, 0.0))
-    assert moving and max(moving) < first_zero
+    first_zero = next(t for t, v, w in after if (v, w) == (0.0, 0.0) and t > moving[0])
+    assert max(moving) < first_zero
     delay = first_zero - t_command
-    # the zero comes on the last 20 ms tick before 250 ms; 30 ms margin for scheduling noise
-    assert 0.25 - 0.02 <= delay <= 0.25 + 0.03, f"zero after {1000 * delay:.0f} ms"
+    # the dead-man fires at 200 ms, not on a 20 ms tick; the sender process has it on the wire by
+    # 250 ms (thread mode only while this process gets its share of the CPU and the GIL)
+    assert 0.2 <= delay <= (0.25 if sender == "process" else 0.3), f"zero after {1000 * delay:.0f} ms"
     assert all((v, w) == (0.0, 0.0) for t, v, w in after if t >= first_zero)
 
 
-def test_commands_are_clamped_to_the_robot_limits(channel):
-    with ScoutBaseSim(channel) as base, make_driver(channel) as driver:
+def test_commands_are_clamped_to_the_robot_limits(base):
+    with make_driver(base) as driver:
         driver.enable()
         assert driver.command(9.0, -9.0) == (3.0, -2.523)
         time.sleep(0.06)
         assert base.frames(p.MOTION_COMMAND)[-1].data == bytes.fromhex("0bb8 f625 0000 0000")
 
 
-def test_commands_are_clamped_to_a_configured_lower_maximum(channel):
-    with ScoutBaseSim(channel) as base, \
-            make_driver(channel, max_linear=0.5, max_angular=0.4) as driver:
+def test_commands_are_clamped_to_a_configured_lower_maximum(base):
+    with make_driver(base, max_linear=0.5, max_angular=0.4) as driver:
         driver.enable()
         assert driver.command(-2.0, 2.0) == (-0.5, 0.4)
         time.sleep(0.06)
@@ -106,8 +116,8 @@ def test_commands_are_clamped_to_a_configured_lower_maximum(channel):
     ],
     ids=["e-stop", "error-bits", "exception", "v1", "remote-mode", "no-answer-to-0x421"],
 )
-def test_enable_refuses_a_robot_that_must_not_drive(channel, base_kwargs, error, message):
-    with ScoutBaseSim(channel, **base_kwargs) as base, make_driver(channel) as driver:
+def test_enable_refuses_a_robot_that_must_not_drive(base_kwargs, error, message):
+    with BaseInSenderProcess(**base_kwargs) as base, make_driver(base) as driver:
         with pytest.raises(error, match=message):
             driver.enable()
         with pytest.raises(ScoutError):
@@ -115,8 +125,8 @@ def test_enable_refuses_a_robot_that_must_not_drive(channel, base_kwargs, error,
         assert not base.frames(p.MOTION_COMMAND)  # it never sent a single motion frame
 
 
-def test_a_silent_bus_is_a_clear_error(channel):
-    with make_driver(channel, connect_timeout_s=0.2) as driver:
+def test_a_silent_bus_is_a_clear_error():
+    with ScoutCanDriver(unique_channel("silent"), "virtual", sender="process", connect_timeout_s=0.2) as driver:
         with pytest.raises(ScoutError, match="no frames from the robot.*ip link set"):
             driver.enable()
 
@@ -130,14 +140,14 @@ def test_a_silent_bus_is_a_clear_error(channel):
     ],
     ids=["e-stop", "remote-takes-over", "error-bits"],
 )
-def test_a_fault_while_driving_stops_the_robot_and_refuses_commands(channel, change, message):
-    with ScoutBaseSim(channel) as base, make_driver(channel) as driver:
+def test_a_fault_while_driving_stops_the_robot_and_refuses_commands(base, change, message):
+    with make_driver(base) as driver:
         driver.enable()
         driver.command(0.4, 0.0)
         time.sleep(0.05)
         base.set_state(**change)
         time.sleep(0.15)  # the next 0x211 (100 ms) carries the fault
-        t_fault = time.time()
+        t_fault = time.monotonic()
         with pytest.raises(DriveRefused, match=message):
             driver.command(0.4, 0.0)
         time.sleep(0.05)
@@ -146,12 +156,11 @@ def test_a_fault_while_driving_stops_the_robot_and_refuses_commands(channel, cha
         assert driver.status().fault is not None
 
 
-def test_can_silence_while_driving_is_a_fault(channel):
-    base = ScoutBaseSim(channel)
-    with make_driver(channel, status_timeout_s=0.3) as driver:
+def test_can_silence_while_driving_is_a_fault(base):
+    with make_driver(base, status_timeout_s=0.3) as driver:
         driver.enable()
         driver.command(0.4, 0.0)
-        base.close()  # the robot goes quiet
+        base.silence()  # the robot goes quiet
         time.sleep(0.4)
         with pytest.raises(DriveRefused, match="no system state"):
             driver.command(0.4, 0.0)
@@ -161,8 +170,8 @@ def angle_diff(a, b):
     return math.atan2(math.sin(a - b), math.cos(a - b))
 
 
-def test_odometry_follows_the_base_driving_straight_and_turning(channel):
-    with ScoutBaseSim(channel) as base, make_driver(channel) as driver:
+def test_odometry_follows_the_base_driving_straight_and_turning(base):
+    with make_driver(base) as driver:
         driver.enable()
         drive(driver, 0.5, 0.0, 0.8)
         drive(driver, 0.3, 1.2, 1.0)
@@ -174,24 +183,24 @@ def test_odometry_follows_the_base_driving_straight_and_turning(channel):
     assert abs(angle_diff(truth[2], odom[2])) < 0.01
 
 
-def test_close_sends_zero_then_stops_sending(channel):
-    with ScoutBaseSim(channel) as base:
-        driver = make_driver(channel)
-        driver.enable()
-        driver.command(0.5, 0.0)
-        time.sleep(0.05)
-        driver.close()
-        t_closed = time.time()
-        time.sleep(0.1)
-        commands = base.motion_commands()
+def test_close_sends_zero_then_stops_sending_and_the_sender_process_exits(base):
+    driver = make_driver(base)
+    driver.enable()
+    driver.command(0.5, 0.0)
+    time.sleep(0.05)
+    driver.close()
+    t_closed = time.monotonic()
+    assert base.wait_until_gone(timeout_s=2.0)  # the sender process (and the base in it) exited
+    commands = base.motion_commands()
     assert commands[-1][1:] == (0.0, 0.0)
     assert not [t for t, _, _ in commands if t > t_closed]
-    assert not driver._receiver.is_alive()  # the threads are joined
+    with pytest.raises(ScoutError, match="closed"):
+        driver.command(0.5, 0.0)
 
 
-def test_every_frame_is_logged_as_json_lines(channel, tmp_path):
+def test_every_frame_is_logged_as_json_lines(base, tmp_path):
     log_path = tmp_path / "can.jsonl"
-    with ScoutBaseSim(channel), make_driver(channel, log_path=log_path) as driver:
+    with make_driver(base, log_path=log_path) as driver:
         driver.enable()
         driver.command(0.15, 0.0)
         time.sleep(0.15)
@@ -203,3 +212,24 @@ def test_every_frame_is_logged_as_json_lines(channel, tmp_path):
             "angular": 0.0}.items() <= next(r for r in records if r.get("data") ==
                                             "0096000000000000").items()
     assert any(r.get("event") == "halted" for r in records)
+
+
+def test_an_opened_bus_is_driven_in_this_process_and_decodes_the_same(request):
+    channel = unique_channel(request.node.name)
+    with ScoutBaseSim(channel) as base, \
+            ScoutCanDriver(channel, "virtual", bus=can.Bus(channel=channel, interface="virtual"),
+                           connect_timeout_s=0.5) as driver:
+        assert driver.mode == "thread"
+        driver.enable()
+        drive(driver, 0.5, 0.0, 0.5)
+        driver.stop()
+        time.sleep(0.1)
+        assert math.dist(base.pose[:2], driver.pose[:2]) < 0.01
+        assert driver.status().motion.linear == 0.0
+
+
+def test_a_real_interface_gets_a_sender_process_and_a_bus_cannot_go_to_one():
+    with pytest.raises(ScoutError, match="cannot open CAN channel 'nocan0' .*ip link set nocan0 up"):
+        ScoutCanDriver("nocan0", "socketcan")  # opened in the sender process, which says why not
+    with pytest.raises(ValueError, match="thread mode only"):
+        ScoutCanDriver("x", "virtual", bus=object(), sender="process")

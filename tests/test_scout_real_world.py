@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from scaleframe_worlds.scout_real import protocol as p
 from scaleframe_worlds.scout_real.camera import Camera, CameraError
-from scaleframe_worlds.scout_real.can_driver import DriveRefused
+from scaleframe_worlds.scout_real.can_driver import DriveRefused, ScoutCanDriver, ScoutError
 from scaleframe_worlds.scout_real.config import ScoutRealConfig
 from scaleframe_worlds.scout_real.plugin import build_world
 from scaleframe_worlds.scout_real.world import ScoutRealWorld
-from scout_base_sim import ScoutBaseSim, unique_channel
+from scout_base_sim import BaseInSenderProcess, ScoutBaseSim, unique_channel
 
 from scaleframe.config import load_config
 from scaleframe.errors import ConfigError
@@ -70,7 +70,7 @@ def test_observation_and_action_match_the_simulated_world(base, tmp_path):
         assert info["battery_voltage"] == pytest.approx(26.1)
     finally:
         world.close()
-    assert zero_then_silent(base, time.time())
+    assert zero_then_silent(base, time.monotonic())
 
 
 def test_actions_are_clipped_to_the_configured_maxima(base, tmp_path):
@@ -105,7 +105,7 @@ def test_ctrl_c_in_step_stops_the_robot_before_it_propagates(base, tmp_path):
         world.step(np.array([0.5, 0.0], np.float32))
         with pytest.raises(KeyboardInterrupt):
             world.step(np.array([0.5, 0.0], np.float32))
-        stopped_at = time.time()
+        stopped_at = time.monotonic()
         assert not world.driver.enabled
         assert zero_then_silent(base, stopped_at)
     finally:
@@ -119,7 +119,7 @@ def test_a_camera_that_stops_stops_the_robot_and_says_so(base, tmp_path):
         world.step(np.array([0.5, 0.0], np.float32))  # frame 3
         with pytest.raises(CameraError, match="end of the video.*; the robot was stopped"):
             world.step(np.array([0.5, 0.0], np.float32))
-        assert zero_then_silent(base, time.time())
+        assert zero_then_silent(base, time.monotonic())
 
 
 def test_an_e_stop_during_a_run_stops_the_robot_and_says_so(base, tmp_path):
@@ -130,7 +130,7 @@ def test_an_e_stop_during_a_run_stops_the_robot_and_says_so(base, tmp_path):
         with pytest.raises(DriveRefused, match="emergency stop.*; the robot was stopped"):
             for _ in range(3):
                 world.step(np.array([0.5, 0.0], np.float32))
-        assert zero_then_silent(base, time.time())
+        assert zero_then_silent(base, time.monotonic())
 
 
 def test_reset_after_a_fault_drives_again(base, tmp_path):
@@ -163,7 +163,7 @@ def test_scout_real_is_a_registered_world_configured_from_the_command_line():
     ("override", "message"),
     [("world.max_linear=4.0", "world.max_linear.*less than or equal to 3"),
      ("world.max_angular=3.0", "world.max_angular.*less than or equal to 2.5235"),
-     ("world.control_rate_hz=2", "not shorter than command_timeout_s"),
+     ("world.command_timeout_s=0.5", "world.command_timeout_s.*less than 0.5"),
      ("world.can_chanel=can0", "did you mean world.can_channel")],
 )
 def test_bad_settings_are_one_line_config_errors(override, message):
@@ -194,4 +194,44 @@ def test_a_nan_action_stops_the_robot(base, tmp_path):
         world.step(np.array([0.5, 0.0], np.float32))
         with pytest.raises(ValueError, match="not finite"):
             world.step(np.array([np.nan, 0.0], np.float32))
-        assert zero_then_silent(base, time.time())
+        assert zero_then_silent(base, time.monotonic())
+
+
+def test_reset_while_the_robot_is_silent_refuses_in_one_line(base, tmp_path):
+    with build_world(config_for(base, tmp_path)) as world:
+        world.reset()
+        world.step(np.array([0.3, 0.0], np.float32))
+        base.silence()  # the robot goes quiet; its last 0x211 said "CAN command mode"
+        time.sleep(0.1)
+        with pytest.raises(ScoutError) as refused:
+            world.reset()
+    message = str(refused.value)
+    assert "\n" not in message and "did not enter" not in message and "reports control mode" not in message
+    assert message.startswith(f"no frames from the robot on {base.channel} for 0.")
+    assert "(it has gone silent)" in message and message.endswith("; the robot was stopped")
+
+
+def test_a_step_renews_its_command_while_it_waits_so_a_slow_rate_does_not_trip_the_dead_man(base, tmp_path):
+    with build_world(config_for(base, tmp_path, control_rate_hz=2.0)) as world:  # 500 ms a step
+        world.reset()
+        start = time.monotonic()
+        for _ in range(3):
+            world.step(np.array([0.4, 0.0], np.float32))
+        commands = [(v, w) for t, v, w in base.motion_commands() if t > start + 0.05]
+    assert commands.count((0.4, 0.0)) > 50 and (0.0, 0.0) not in commands
+
+
+def test_the_world_drives_a_driver_in_process_mode(tmp_path):
+    with BaseInSenderProcess() as base:
+        config = ScoutRealConfig(can_channel=base.channel, can_interface="virtual",
+                                 camera=write_video(tmp_path / "run.avi", 10), connect_timeout_s=2.0)
+        driver = ScoutCanDriver(base.channel, "virtual", bus_factory=base.bus_factory,
+                                connect_timeout_s=config.connect_timeout_s)
+        with ScoutRealWorld(config, driver=driver) as world:
+            assert world.driver.mode == "process"
+            world.reset()
+            for _ in range(3):
+                obs, *_, info = world.step(np.array([0.4, 0.0], np.float32))
+            assert obs["odom"][0] > 0.1 and info["battery_voltage"] == pytest.approx(26.1)
+        assert base.wait_until_gone()
+        assert base.motion_commands()[-1][1:] == (0.0, 0.0)

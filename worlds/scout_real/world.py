@@ -6,9 +6,11 @@ configured maxima). ``info`` has ``collision`` False (the robot has no collision
 ``pose`` None (there is no ground truth), plus the command actually sent and the battery voltage.
 
 Timing: ``step`` hands the command to the CAN driver (which repeats it at 50 Hz), waits for the
-next tick of a fixed clock at ``control_rate_hz``, then reads a frame and the odometry. The
-command holds until the next ``step``; a caller slower than ``command_timeout_s`` between steps
-gets zero velocity from the driver's dead-man until it commands again.
+next tick of a fixed clock at ``control_rate_hz``, then reads a frame and the odometry. While it
+waits it renews the command every ``command_timeout_s / 2``, so the driver's dead-man (200 ms)
+measures only the caller's own time between two steps: a caller that takes longer than
+``command_timeout_s`` from the end of one ``step`` to the next gets zero velocity until it
+commands again.
 
 Safety: any exception inside ``reset`` or ``step`` (Ctrl-C, a camera that stops, a robot fault)
 first stops the robot — zero velocity, then no more motion frames — and then propagates; errors
@@ -154,10 +156,13 @@ class ScoutRealWorld(gym.Env):
             raise ValueError(f"action must be float32 [2] (v m/s, w rad/s), got shape "
                              f"{np.shape(action)}")
         a = np.clip(a, self.action_space.low, self.action_space.high)
-        sent = self._driver.command(float(a[0]), float(a[1]))
-        delay = self._next_tick - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
+        linear, angular = float(a[0]), float(a[1])
+        sent = self._driver.command(linear, angular)
+        # the command is renewed while step itself waits: the dead-man is for a caller that hangs
+        renew_s = 0.5 * self._driver.command_timeout_s
+        while (delay := self._next_tick - time.monotonic()) > 0:
+            time.sleep(min(delay, renew_s))
+            self._driver.command(linear, angular)
         # a fixed clock, re-anchored after an overrun so a slow step is not followed by a burst
         self._next_tick = max(self._next_tick + self.period, time.monotonic())
         rgb = self._camera.read()
@@ -185,7 +190,12 @@ class ScoutRealWorld(gym.Env):
             raise
 
     def _stop_robot(self, exc: BaseException) -> None:
-        what = "interrupted (Ctrl-C)" if isinstance(exc, KeyboardInterrupt) else str(exc)
+        if isinstance(exc, KeyboardInterrupt):
+            what = "interrupted (Ctrl-C)"
+        elif isinstance(exc, SystemExit):
+            what = f"exiting (status {exc.code})"  # e.g. SIGTERM, through the driver's handler
+        else:
+            what = str(exc)
         try:
             self._driver.halt()
         except Exception as halt_exc:  # noqa: BLE001 - the original error must still propagate

@@ -49,6 +49,11 @@ def test_train_then_diagnose_from_the_command_line(dataset_file, tmp_path, capsy
     assert report["data"] == "1 held-out trajectories" and "value_spearman" in report["metrics"]
     assert {"novelty_auroc", "novelty_auroc_obstacles", "novelty_auroc_unvisited"} <= set(report["metrics"])
     assert set(report["novelty_plugins"]) == {"rnd", "ensemble", "cvae"}
+    # diagnose reads the configuration like every other command: V_loc judges the negatives
+    assert main(["diagnose", "--bundle", str(out), "--dataset", str(dataset_file), "--render-unseen", "0",
+                 "--set", "navigation.v_loc=-1000"]) == 0
+    strict = json.loads(capsys.readouterr().out)
+    assert strict["v_loc"] == -1000 and strict["metrics"]["negatives_below_v_loc"] == 0.0
 
 
 def test_diagnose_refuses_a_missing_bundle_in_one_line(dataset_file, tmp_path, capsys):

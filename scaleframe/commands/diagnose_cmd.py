@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 
+from scaleframe.commands.options import add_config_options, config_from_args
 from scaleframe.plugins import ScaleframePluginManager
 
 
@@ -30,6 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="a map built from --dataset (with ground truth): adds place recognition")
     parser.add_argument("--anchors", type=int, default=300, help="anchor frames sampled (default 300)")
     parser.add_argument("--seed", type=int, default=0)
+    add_config_options(parser, kinds=())  # navigation.v_loc judges the negatives, as in run
     parser.set_defaults(handler=run_diagnose)
 
 
@@ -46,6 +48,7 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     )
     from scaleframe.errors import ScaleframeError
 
+    config = config_from_args(args, pm)
     bundle = load_bundle(args.bundle, pm=pm)
     dataset = OfflineDataset.open(args.dataset, image_size=bundle.image_size)
     held = set(bundle.dataset_info.get("heldout_trajectories", []))
@@ -55,8 +58,9 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
         data, what = dataset.subset(ids), f"{len(ids)} held-out trajectories"
     else:
         data, what = dataset, f"all {len(dataset.trajectories)} trajectories"
-    out = diagnose(bundle, data, seed=args.seed, anchors=args.anchors)
-    report: dict = {"data": what}
+    v_loc = config.core.navigation.v_loc
+    out = diagnose(bundle, data, seed=args.seed, anchors=args.anchors, v_loc=v_loc)
+    report: dict = {"data": what, "v_loc": v_loc}
     if args.unseen:
         unseen = OfflineDataset.open(args.unseen, image_size=bundle.image_size)
         out["novelty_auroc_dataset"] = out["novelty_auroc"] = novelty_auroc(bundle, data.rgb, unseen.rgb)

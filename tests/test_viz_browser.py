@@ -4,7 +4,8 @@ A short synthetic trial (the real garden world at scale 0.2, a map along one of 
 ground-truth stand-in model of ``scaleframe.viz.demo``) is driven by ``run_trial`` with the
 visualizer registered. Chromium screenshots the live page and the exported file; the markers are
 unlit and of hues the world does not use, so counting pixels of each colour says what is drawn.
-The camera follows the robot, so the robot is in the middle of the picture.
+With ``view=follow`` the camera is close behind the robot, so the robot is in the middle of the
+picture; the page's own first view frames the robot, its route and the goal beside the overlay.
 """
 
 from __future__ import annotations
@@ -26,10 +27,10 @@ W, H = 1024, 768
 HUD = (0, 0, 340, 500)  # the overlay at the top left (its legend repeats the marker colours)
 
 
-def screenshot(url: str, out: Path, profile: Path) -> np.ndarray:
+def screenshot(url: str, out: Path, profile: Path, size: tuple[int, int] = (W, H)) -> np.ndarray:
     cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
            "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run",
-           f"--user-data-dir={profile}", f"--screenshot={out}", f"--window-size={W},{H}",
+           f"--user-data-dir={profile}", f"--screenshot={out}", f"--window-size={size[0]},{size[1]}",
            "--virtual-time-budget=8000", url]
     subprocess.run(cmd, capture_output=True, timeout=120, check=False)
     image = cv2.imread(str(out))
@@ -42,12 +43,13 @@ def colour_mask(image: np.ndarray, colour: int, tol: int = 40) -> np.ndarray:
     mask = (np.abs(image.astype(np.int32) - rgb).max(-1) <= tol)
     x0, y0, x1, y1 = HUD
     mask[y0:y1, x0:x1] = False
-    mask[H - 45:, :] = False  # the control bar
+    mask[image.shape[0] - 45:, :] = False  # the control bar
     return mask
 
 
 def centre_count(mask: np.ndarray, half: int = 90) -> int:
-    return int(mask[H // 2 - half:H // 2 + half, W // 2 - half:W // 2 + half].sum())
+    h, w = mask.shape
+    return int(mask[h // 2 - half:h // 2 + half, w // 2 - half:w // 2 + half].sum())
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +78,7 @@ def test_live_page_draws_robot_map_and_route(runs):
     out, made = runs
     viz, result = made["navigate"]
     assert result.steps >= 10 and result.time_lost_s == 0
-    shot = screenshot(viz.url + "#frame=last", out / "live.png", out / "profile-live")
+    shot = screenshot(viz.url + "#frame=last&view=follow", out / "live.png", out / "profile-live")
     robot, nodes, route = (colour_mask(shot, c) for c in (Palette.ROBOT, Palette.MAP_NODE, Palette.ROUTE))
     assert centre_count(robot) > 150, "the robot is not drawn where the camera follows it"
     assert nodes.sum() > 300, "no map nodes drawn"
@@ -102,8 +104,40 @@ def test_recovery_is_drawn_in_its_own_colours(runs):
     viz, result = made["recover"]
     assert result.recoveries >= 1
     lost_steps = [f["t"] for f in viz.recording.frames if f["hud"]["variant"] == "recover"]
-    shot = screenshot((out / "recover.html").resolve().as_uri() + f"#frame={lost_steps[len(lost_steps) // 2]}",
+    shot = screenshot((out / "recover.html").resolve().as_uri()
+                      + f"#frame={lost_steps[len(lost_steps) // 2]}&view=follow",
                       out / "recover.png", out / "profile-c")
     assert centre_count(colour_mask(shot, Palette.ROBOT_RECOVER)) > 150, "the recovering robot is not orange"
     assert centre_count(colour_mask(shot, Palette.ROBOT)) < 20
     assert colour_mask(shot, Palette.PLAN).sum() > 100, "the chosen plan's subgoals are not drawn"
+
+
+@pytest.fixture(scope="module")
+def full_scale_run(tmp_path_factory):
+    """A few steps in the garden at its full size, where trees stand close to the paths, live and as a file."""
+    from scaleframe.plugins import load_plugins
+    from scaleframe.viz.demo import build_demo, run_demo
+    from scaleframe.viz.visualizer import Visualizer
+
+    out = tmp_path_factory.mktemp("viz-full")
+    pm = load_plugins()
+    viz = Visualizer.start(serve=True, static_html=out / "garden.html", announce=False)
+    pm.register(viz, name="visualizer")
+    demo = build_demo(pm, scale=1.0, max_steps=4)
+    run_demo(demo, pm.hook)
+    demo.world.close()
+    yield out, viz
+    viz.close()
+
+
+@pytest.mark.parametrize("page", ["live", "file"])
+def test_first_view_shows_the_robot_its_route_and_the_goal_from_above_the_trees(full_scale_run, page):
+    # the first frame as a page opens on it, in a small window: the camera must not start among the
+    # trees (a view of leaves and trunks) nor put the robot behind the overlay
+    out, viz = full_scale_run
+    url = viz.url if page == "live" else (out / "garden.html").resolve().as_uri()
+    shot = screenshot(url + "#play=0", out / f"first-{page}.png", out / f"profile-first-{page}", (800, 600))
+    robot, goal, nodes = (colour_mask(shot, c) for c in (Palette.ROBOT, Palette.GOAL, Palette.MAP_NODE))
+    assert robot.sum() > 60, f"the robot is not visible in the first view ({robot.sum()} pixels)"
+    assert goal.sum() > 20, f"the goal is not visible in the first view ({goal.sum()} pixels)"
+    assert nodes.sum() > 20, f"the route's map nodes are not visible in the first view ({nodes.sum()} pixels)"

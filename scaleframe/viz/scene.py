@@ -53,6 +53,7 @@ BACKGROUND_TOP, BACKGROUND_BOTTOM = [214, 229, 242], [246, 246, 242]
 NODE_Z, ROUTE_Z, TRAIL_Z, PLAN_Z = 0.45, 0.16, 0.1, 0.8
 TRAIL_CHUNK = 10  # steps per trail object: one small object re-sent a step, not one object per step
 SCOUT_SIZE = (0.61, 0.58, 0.24)  # the robot's box (m), from the world's README
+GOAL_KNOB_M = 0.6  # diameter of the ball on top of the goal's pole
 #: an imagined subgoal farther than this many times the map's typical nearest-neighbour latent
 #: distance from every node is not localized on the map but drawn as novel, ahead of the robot
 NOVEL_FACTOR = 3.0
@@ -335,6 +336,9 @@ class RunScene:
             cmds.append(set_mesh("/markers/goal/area", disc_mesh(1.0, 0.03), Palette.GOAL, opacity=0.6))
             cmds.append(set_mesh("/markers/goal/pole", box_mesh(np.array([0.08, 0.08, 1.5])), Palette.GOAL))
             cmds.append(set_matrix("/markers/goal/pole", pose_matrix(0, 0, 0, 1.5)))
+            # a solid knob on the pole: what the goal looks like from above (the area is translucent)
+            cmds.append(set_mesh("/markers/goal/knob", spheres(np.array([[0.0, 0.0, 3.0]]), GOAL_KNOB_M / 2),
+                                 Palette.GOAL))
             cmds.append(set_matrix("/markers/goal", pose_matrix(gx, gy)))
         if self.start_pose is not None:
             cmds.append(set_mesh("/markers/start", disc_mesh(0.6, 0.03), 0xFFFFFF, opacity=0.7))
@@ -396,7 +400,10 @@ class RunScene:
             cmds.append(delete(f"/run/route/{a}-{b}"))
         for a, b in sorted(hops - self._hops):
             pts = np.stack([self.node_xy(a), self.node_xy(b)])
-            cmds.append(set_mesh(f"/run/route/{a}-{b}", strip(pts, 0.35, ROUTE_Z), Palette.ROUTE))
+            cmds.append(set_mesh(f"/run/route/{a}-{b}/band", strip(pts, 0.35, ROUTE_Z), Palette.ROUTE))
+            # and a line, one pixel wide however far the camera: from afar the band is thinner than that
+            seg = np.c_[pts, np.full(2, ROUTE_Z + 0.01)][None]
+            cmds.append(set_lines(f"/run/route/{a}-{b}/line", seg, Palette.ROUTE))
         self._hops, self._route = hops, route
 
     def _add_trail(self, cmds: list[bytes], view: StepView) -> None:

@@ -3,7 +3,12 @@ the arithmetic is the same): a navigation step (encode, localize on a 2,000-node
 recovery step (planner over the affordance, value and novelty), and localization on maps of 1k,
 10k and 100k nodes (synthetic latents). Also the official code's recovery sizes for comparison.
 
-    python benchmarks/bench_deploy.py [--repeats 30]
+Each pair of variants (belief / window navigation, global / belief localization, default / official
+recovery sizes) is timed in short interleaved blocks (``paired.py``): its ms figures are medians over
+blocks, and ``comparisons`` holds the median ratio per pair of blocks with its interquartile range,
+so a shared machine's changing load does not decide which variant looks faster.
+
+    python benchmarks/bench_deploy.py [--pairs 20] [--block 5]
 
 Goals: navigation <= 5 ms, localization <= 10 ms at 100k nodes, recovery <= 50 ms.
 """
@@ -13,11 +18,13 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import time
+import statistics
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import torch
+from paired import block_seconds, describe, interleaved
 
 from scaleframe.bundle import Bundle
 from scaleframe.config import load_config
@@ -31,14 +38,13 @@ from scaleframe.plugins import load_plugins
 OUT = Path(__file__).parent / "results" / "bench_deploy.json"
 
 
-def timed(fn, repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return 1000.0 * float(np.median(times))
+def compare(results: dict[str, object], comparisons: dict[str, object], a: tuple[str, Callable[[], object]],
+            b: tuple[str, Callable[[], object]], pairs: int, block: int) -> None:
+    """Time ``a`` and ``b`` (name, function) in interleaved blocks: their median ms per call into
+    ``results``, the median ratio b / a per pair of blocks into ``comparisons``."""
+    timing = interleaved(a[1], b[1], pairs, block, warmup=1)
+    results[a[0]], results[b[0]] = timing.median_ms("a"), timing.median_ms("b")
+    comparisons[f"{b[0]} / {a[0]}"] = timing.ratio_summary()
 
 
 def synthetic_map(n: int, d: int, rng: np.random.Generator) -> TopologicalMap:
@@ -50,7 +56,8 @@ def synthetic_map(n: int, d: int, rng: np.random.Generator) -> TopologicalMap:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--repeats", type=int, default=30)
+    parser.add_argument("--pairs", type=int, default=20, help="pairs of blocks per comparison")
+    parser.add_argument("--block", type=int, default=5, help="calls per block (recovery: 1)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -60,47 +67,57 @@ def main() -> None:
     bundle = Bundle(config, {k: config.build(k) for k in ("encoder", "value", "affordance", "novelty")})
     d = bundle.latent_dim
     frame = rng.integers(0, 256, (1, 64, 64, 3), dtype=np.uint8)
-    results: dict[str, object] = {"threads": 1, "image_size": 64, "latent_dim": d}
+    results: dict[str, object] = {"threads": 1, "image_size": 64, "latent_dim": d, "pairs": args.pairs,
+                                  "calls_per_block": args.block}
+    comparisons: dict[str, object] = {}
 
     # navigation step: encode + localize on 2,000 nodes + policy, with the belief (default) and with
     # the window (then global search when the window fails)
     from scaleframe.navigation.routing import route_field
 
     tmap = synthetic_map(2000, d, rng)
+    steps = {}
     for mode in ("bayes", "window"):
         nav = Navigator(bundle, tmap, config.core.navigation.model_copy(update={"localization": mode}), None)
         nav.z_goal = tmap.latents[1999]
         nav.field, nav.goal_node = route_field(tmap, 1999), 1999
         nav.last_node = 1000
         nav.decide(frame[0])  # the belief's first frame is a global one
-        key = "navigation_step_ms" if mode == "bayes" else "navigation_step_window_ms"
-        results[key] = timed(lambda nav=nav: nav.decide(frame[0]), args.repeats)
+        steps[mode] = lambda nav=nav: nav.decide(frame[0])
+    compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),
+            ("navigation_step_window_ms", steps["window"]), args.pairs, args.block)
     z = bundle.encode(frame)[0]
-    results["encode_ms"] = timed(lambda: bundle.encode(frame), args.repeats)
+    results["encode_ms"] = round(1e3 * statistics.median(block_seconds(lambda: bundle.encode(frame), args.block)
+                                                         for _ in range(args.pairs)), 3)
 
-    # localization alone, global search (the window fails), on growing maps
+    # localization alone, global search (the window fails), on growing maps, against the belief
     for n in (1_000, 10_000, 100_000):
         loc = Localizer(synthetic_map(n, d, rng), bundle, NavigationConfig())
-        results[f"localize_global_{n}_ms"] = timed(lambda loc=loc: loc.localize(z, None), args.repeats)
         tracker = BeliefTracker(loc)
         tracker.localize(z)
-        results[f"localize_belief_{n}_ms"] = timed(lambda t=tracker: t.localize(z), args.repeats)
+        compare(results, comparisons, (f"localize_global_{n}_ms", lambda loc=loc: loc.localize(z, None)),
+                (f"localize_belief_{n}_ms", lambda t=tracker: t.localize(z)), args.pairs, args.block)
 
     # recovery step with the default planner, and with the official code's sizes
     history = torch.randn(bundle.history_len, d)
+    recoveries = {}
     for label, planner_set in (("default", []), ("official_sizes", [
             "planner.samples=1024", "planner.iterations=5", "planner.noise=[1.0, 0.5, 0.2, 0.1, 0.1]"])):
         cfg = load_config(pm, overrides=planner_set, selections={"method": "scale", "planner": "mppi"})
         recovery = Recovery(bundle, cfg.build("planner"), cfg.core.recovery, cfg.core.navigation.v_loc)
-        results[f"recovery_step_{label}_ms"] = timed(lambda r=recovery: r.step(z, history, None),
-                                                     max(3, args.repeats // 5))
+        recoveries[label] = lambda r=recovery: r.step(z, history, None)
         results[f"recovery_{label}_planner"] = cfg["planner"].config.model_dump()
+    compare(results, comparisons, ("recovery_step_default_ms", recoveries["default"]),
+            ("recovery_step_official_sizes_ms", recoveries["official_sizes"]), max(4, args.pairs // 2), 1)
+    results["comparisons"] = comparisons
     results["goals_ms"] = {"navigation_step": 5, "localize_global_100000": 10, "localize_belief_100000": 10,
                            "recovery_step_default": 50}
     results["machine"] = platform.machine()
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(results, indent=2))
     print(json.dumps(results, indent=2))
+    for name, summary in comparisons.items():
+        print(describe(name, summary))
 
 
 if __name__ == "__main__":

@@ -6,7 +6,11 @@ handing it to the server thread), with the live server running and one websocket
 connected, as with a browser open. Also the start-of-trial cost (the world's geometry and the
 map) and writing the self-contained page.
 
-    python benchmarks/bench_viz.py [--steps 60] [--scenario garden] [--scale 0.2]
+The loop with the visualizer off and on runs as alternating trials (off, on, on, off, ... see
+``paired.py``), one pair of trials giving one ratio of their times per step; the median ratio is
+reported with its interquartile range and the number of pairs.
+
+    python benchmarks/bench_viz.py [--steps 60] [--pairs 5] [--scenario garden] [--scale 0.2]
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ import threading
 import time
 from pathlib import Path
 from typing import Any
+
+from paired import Paired, describe
 
 from scaleframe.hookspecs import hookimpl
 from scaleframe.plugins import load_plugins
@@ -84,38 +90,58 @@ def ms(values: list[float]) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=60)
+    parser.add_argument("--pairs", type=int, default=5, help="pairs of trials, visualizer off and on")
     parser.add_argument("--scenario", default="garden")
     parser.add_argument("--scale", type=float, default=0.2)
     args = parser.parse_args()
-    results: dict[str, Any] = {"scenario": args.scenario, "scale": args.scale, "steps": args.steps}
+    results: dict[str, Any] = {"scenario": args.scenario, "scale": args.scale, "steps": args.steps,
+                               "pairs": args.pairs}
+    page = OUT.parent / "viz.html"
 
     for lost in (False, True):
         label = "recovering_start" if lost else "localized_start"
         # off: nothing registered
-        pm = load_plugins()
-        demo = build_demo(pm, args.scenario, args.scale, lost_start=lost, max_steps=args.steps)
-        off = run_demo(demo, pm.hook)
-        demo.world.close()
-        # on: live server, a client connected, and the page written at the end
-        pm = load_plugins()
-        viz = TimedVisualizer(VizServer(), static_html=OUT.parent / "viz.html")
+        pm_off = load_plugins()
+        off = build_demo(pm_off, args.scenario, args.scale, lost_start=lost, max_steps=args.steps)
+        # on: live server, a client connected, and the page written at the end of each trial
+        pm_on = load_plugins()
+        viz = TimedVisualizer(VizServer(), static_html=page)
         stop, received = threading.Event(), []
         browser_stand_in(viz.url, stop, received)
         time.sleep(0.5)
-        pm.register(viz, name="visualizer")
-        demo = build_demo(pm, args.scenario, args.scale, lost_start=lost, max_steps=args.steps)
-        on = run_demo(demo, pm.hook)
+        pm_on.register(viz, name="visualizer")
+        on = build_demo(pm_on, args.scenario, args.scale, lost_start=lost, max_steps=args.steps)
+        trial_ms: dict[str, list[float]] = {"off": [], "on": []}
+        runs = {"off": (off, pm_off), "on": (on, pm_on)}
+        for demo, pm in runs.values():  # a warm-up trial each, not counted
+            run_demo(demo, pm.hook)
+        time.sleep(0.2)
+        viz.times.clear()
+        received.clear()
+        for i in range(args.pairs):
+            for which in (("off", "on") if i % 2 == 0 else ("on", "off")):
+                demo, pm = runs[which]
+                result = run_demo(demo, pm.hook)
+                trial_ms[which].append(1e3 * result.wall_s / result.steps)
+                if which == "on":
+                    last = result
         time.sleep(0.5)
         stop.set()
-        size = (OUT.parent / "viz.html").stat().st_size
-        (OUT.parent / "viz.html").unlink()
-        demo.world.close()
+        size = page.stat().st_size
+        page.unlink()
+        off.world.close()
+        on.world.close()
         viz.close()
+        timing = Paired(trial_ms["off"], trial_ms["on"])
         results[label] = {
-            "loop_step_off_ms": 1e3 * off.wall_s / off.steps, "loop_step_on_ms": 1e3 * on.wall_s / on.steps,
-            "steps": on.steps, "recovering_steps": round(on.time_lost_s * 5),
+            "loop_step_off_ms": round(statistics.median(trial_ms["off"]), 3),
+            "loop_step_on_ms": round(statistics.median(trial_ms["on"]), 3),
+            # on / off time per step, per pair of trials
+            "loop_on_over_off": timing.ratio_summary(),
+            "steps": last.steps, "recovering_steps": round(last.time_lost_s * 5),
             "hook_ms": {name: ms(v) for name, v in viz.times.items()},
-            "websocket_messages": len(received), "websocket_bytes": sum(received),
+            "websocket_messages_per_trial": len(received) / args.pairs,
+            "websocket_bytes_per_trial": sum(received) / args.pairs,
             "static_page_bytes": size,
         }
     results["machine"] = platform.machine()
@@ -125,6 +151,8 @@ def main() -> None:
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(results, indent=2))
     print(json.dumps(results, indent=2))
+    for label in ("localized_start", "recovering_start"):
+        print(describe(f"{label}: loop time per step, visualizer on / off", results[label]["loop_on_over_off"]))
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import cv2
 import gymnasium
@@ -201,7 +202,7 @@ def test_world_show_writes_a_png(tmp_path) -> None:
     assert image is not None and image.shape[1] > image.shape[0] > 0  # the park is long
 
 
-def _spec(path, *trials: tuple[str, tuple, tuple]) -> str:
+def _spec(path: Path, *trials: tuple[str, tuple, tuple]) -> str:
     """A trial spec file as `scaleframe eval` writes it, of (trial id, start, goal)."""
     specs = []
     for trial_id, start, goal in trials:

@@ -26,7 +26,3 @@ def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     mask = mask.to(x.dtype)
     return (x * mask).sum() / mask.sum().clamp(min=1.0)
 
-
-def tensor_state(module: nn.Module) -> dict[str, torch.Tensor]:
-    """A module's state as contiguous, unshared tensors (what safetensors can write)."""
-    return {k: v.detach().clone().contiguous() for k, v in module.state_dict().items()}

@@ -8,8 +8,15 @@ A resolved configuration has
   fields of that component's own config model.
 
 Resolution order for each kind: the component's defaults, then the method's overrides (a
-method names one component per kind), then the TOML file, then ``--set``. The result is written
-back as TOML by :meth:`Config.to_toml`; reading that back gives the same configuration.
+method names one component per kind), then the preset's section for that component, then the
+TOML file, then ``--set``. The result is written back as TOML by :meth:`Config.to_toml`; reading
+that back gives the same configuration.
+
+A **preset** is named by the top-level key ``preset`` (``--set preset=quick``, ``scaleframe train
+--preset quick``) and read from ``scaleframe/training/presets/NAME.toml``: its core sections
+(``[train]``) apply as written, its ``[KIND.NAME]`` sections only to the component NAME when it is
+the one selected for KIND, so one preset serves every method. Every key of a section that applies
+must exist, as everywhere. The resolved config holds the preset's values, not its name.
 
 Every mistake is a :class:`scaleframe.errors.ConfigError` with one line naming the key, the value
 and what is expected; unknown keys come with the nearest valid name.
@@ -34,7 +41,7 @@ from scaleframe.errors import ConfigError, PluginError
 from scaleframe.evaluation.config import EvalConfig
 from scaleframe.navigation.config import MapConfig, NavigationConfig, RecoveryConfig
 from scaleframe.plugins import ScaleframePluginManager
-from scaleframe.training.config import TrainConfig
+from scaleframe.training.config import TrainConfig, preset_path, read_preset
 
 #: Component picked for a kind when neither the user nor the method names one (if installed).
 DEFAULT_COMPONENTS: dict[str, str] = {
@@ -50,6 +57,8 @@ DEFAULT_COMPONENTS: dict[str, str] = {
 KIND_ORDER: tuple[str, ...] = ("method", "world", "encoder", "value", "affordance", "novelty",
                                "planner")
 assert set(KIND_ORDER) == set(KINDS)
+#: the top-level key that names a preset (``scaleframe/training/presets/NAME.toml``)
+PRESET_KEY = "preset"
 
 
 class CoreConfig(BaseModel):
@@ -211,10 +220,11 @@ def _is_free_table(path: tuple[str, ...]) -> bool:
 def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
     """Validate a merged raw config into a :class:`Config`; ConfigError on any mistake."""
     raw = dict(raw)
+    preset = _Preset(raw.pop(PRESET_KEY, None), pm, raw)
     core_raw = {k: v for k, v in raw.items() if k not in KINDS}
     _check_unknown(core_raw, CoreConfig, (), pm, raw)
     try:
-        core = CoreConfig(**core_raw)
+        core = CoreConfig(**_layered(preset.core, core_raw))
     except ValidationError as exc:
         raise _validation_error(exc, CoreConfig, ()) from None
 
@@ -247,6 +257,7 @@ def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
         values: dict[str, Any] = {}
         if method_cfg is not None and (explicit is None or explicit == from_method):
             values.update(method_cfg.overrides.get(kind, {}))
+        values.update(preset.fields(kind, name, model))
         values.update(fields)
         _check_unknown(values, model, (kind,), pm, raw)
         try:
@@ -263,6 +274,43 @@ def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
     return Config(core, components)
 
 
+class _Preset:
+    """The preset named by the config's ``preset`` key (none: an empty one), checked as it applies."""
+
+    def __init__(self, name: Any, pm: ScaleframePluginManager, raw: Mapping[str, Any]) -> None:
+        self.name, self.pm, self.raw = name, pm, raw
+        tables = read_preset(name) if name is not None else {}
+        self.core = {k: v for k, v in tables.items() if k not in KINDS}
+        self.kinds: dict[str, dict[str, Any]] = {k: v for k, v in tables.items() if k in KINDS}
+        self._checked(lambda: _check_unknown(self.core, CoreConfig, (), pm, raw))
+        for kind, sections in self.kinds.items():
+            for key, section in sections.items():
+                if not isinstance(section, dict):
+                    raise ConfigError(f"preset {name} ({preset_path(name)}): {kind}.{key} is a value; a preset "
+                                      f"sets a component's fields in a section [{kind}.COMPONENT]")
+
+    def _checked(self, check: Any) -> None:
+        try:
+            check()
+        except ConfigError as exc:
+            raise ConfigError(f"preset {self.name} ({preset_path(self.name)}): {exc}") from None
+
+    def fields(self, kind: str, name: str, model: type[BaseModel]) -> dict[str, Any]:
+        """The preset's section ``[kind.name]`` (empty when it has none), every key a field of ``model``."""
+        section = self.kinds.get(kind, {}).get(name, {})
+        self._checked(lambda: _check_unknown(section, model, (kind,), self.pm, self.raw))
+        return dict(section)
+
+
+def _layered(base: Mapping[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
+    """``top`` over ``base``, table by table (a preset's ``[train]`` under the user's ``[train]``)."""
+    out = dict(base)
+    for key, value in top.items():
+        below = out.get(key)
+        out[key] = _layered(below, value) if isinstance(below, Mapping) and isinstance(value, Mapping) else value
+    return out
+
+
 def load_config(
     pm: ScaleframePluginManager,
     files: Iterable[str | Path] = (),
@@ -275,7 +323,7 @@ def load_config(
 
 def valid_keys(pm: ScaleframePluginManager, raw: Mapping[str, Any] | None = None) -> list[str]:
     """Every dotted key a config may set, for suggestions (component fields of every component)."""
-    keys = _model_keys(CoreConfig, ())
+    keys = [PRESET_KEY, *_model_keys(CoreConfig, ())]
     for kind in KINDS:
         keys.append(f"{kind}.name")
         for info in pm.components(kind):
@@ -341,7 +389,7 @@ def _unknown_message(
         close = [tails[near[0]]] if near else []
     hint = f"; did you mean {close[0]}?" if close else (
         f"; valid keys here: {', '.join(sorted(here))}" if prefix else
-        f"; valid sections and keys: {', '.join(sorted(set(KINDS) | set(model.model_fields)))}")
+        f"; valid sections and keys: {', '.join(sorted(set(KINDS) | set(model.model_fields) | {PRESET_KEY}))}")
     return f"unknown config key {dotted}{hint}"
 
 

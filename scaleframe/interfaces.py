@@ -11,16 +11,24 @@ Conventions, everywhere in scaleframe:
 
 These are structural (``typing.Protocol``): a class implements one by having the methods, no
 inheritance needed. ``runtime_checkable`` lets tests check a built component with ``isinstance``.
+
+The second half of this page is the **training contract** (Algorithm 1): :class:`TrainsItself`
+for a component that brings its own training for a stage, and what the default stages ask of a
+component that does not (:class:`CodeCachingEncoder`, :class:`IQLValue`,
+:class:`TrainableAffordance`; :class:`GoalHorizon`, :class:`LatentSized`, :class:`FitsInSteps`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
+
+if TYPE_CHECKING:
+    from scaleframe.training.run import TrainingRun
 
 
 @runtime_checkable
@@ -28,6 +36,7 @@ class Encoder(Protocol):
     """Maps camera frames to latents z (SCALE: VQ-VAE trunk + head, Sec. III-A)."""
 
     latent_dim: int  # D
+    image_size: int  # the square frames it reads, H = W (a bundle refuses frames of another size)
 
     def encode(self, rgb: torch.Tensor) -> torch.Tensor:
         """``uint8 [B, H, W, 3]`` RGB -> ``float32 [B, D]`` latents z_t."""
@@ -207,3 +216,155 @@ class CollectingWorld(SimulatedWorld, Protocol):
         """The dataset's root attributes: ``scenario``, ``world_seed``, ``rate_hz``, ``image_size``
         ([H, W]), ``camera_fov_deg`` (horizontal), ``v_max``, ``w_max``."""
         ...
+
+
+# --------------------------------------------------------------------------------------------
+# Training (Algorithm 1): what the driver, ``scaleframe.training.driver.train``, asks of a component
+# --------------------------------------------------------------------------------------------
+
+
+@runtime_checkable
+class TrainsItself(Protocol):
+    """A component that brings its own training for one or more stages of Algorithm 1.
+
+    For each stage the driver asks, in this order, the components that may own it
+    (``scaleframe.training.driver.STAGE_OWNERS``):
+
+    =====  ==========================  ===================================================
+    stage  asked, in order             default when none trains it
+    =====  ==========================  ===================================================
+    1      encoder                     nothing: the encoder has no pretraining
+    2      value, then encoder         IQL (Eq. 1-3) + affordance (Eq. 4) on cached codes:
+                                       :class:`CodeCachingEncoder`, :class:`IQLValue`,
+                                       :class:`TrainableAffordance`
+    3      novelty                     ``NoveltyEstimator.fit`` on the encoder's latents
+    =====  ==========================  ===================================================
+
+    Built-in examples: the VQ-VAE's stage 1 (``plugins/encoders/vqvae.py``), the conv encoder's
+    end-to-end stage 2 (``plugins/encoders/conv.py``), ViNG's regression stage 2
+    (``plugins/values/ving.py``).
+    """
+
+    def train_stage(self, stage: int, run: TrainingRun) -> dict[str, float] | None:
+        """Train ``stage`` (1, 2 or 3) of ``run``, or return ``None`` to leave it to the next in line.
+
+        ``run`` (:class:`scaleframe.training.run.TrainingRun`) carries everything a stage reads:
+
+        - ``run.config``: the resolved config; ``run.config[kind].config`` is a component's own
+          settings, ``run.train`` the ``[train]`` section (steps, batch size, lr, checkpoints);
+        - ``run.components``: the built ``encoder``, ``value``, ``affordance`` and ``novelty``,
+          trained in place (earlier stages' weights are already loaded);
+        - ``run.train_data`` / ``run.heldout_data``: the data split (an ``OfflineDataset``:
+          ``rgb`` uint8 ``[N, H, W, 3]``, ``actions``, ``collisions``, ``odom``, ``trajectories``;
+          held-out may be ``None``). Nothing learned may read ground truth (``load_gt_pose``);
+        - ``run.generator(stage)``: the stage's random stream, from the config seed;
+        - ``run.out``: the bundle folder (for extra files such as ``reconstructions.png``);
+        - checkpointing: ``run.checkpoint_path(stage)``, ``run.resume``, ``run.interrupt``,
+          ``run.callback``, ``run.show_progress`` and ``run.timings`` — all handled for you by
+          :func:`scaleframe.training.loop.stage_loop` (AdamW, checkpoint every
+          ``train.checkpoint_every``, resume, progress bar, Ctrl-C, timing);
+        - ``run.require(kind, Protocol, by)``: another component, checked against a protocol here.
+
+        Return the stage's metrics (a dict of floats, keys prefixed ``stage{N}_``; possibly empty)
+        when this component trained the stage: they go into the bundle's ``metrics.json``. After
+        the stage the driver writes the weights of the kinds the stage produces (stage 1: encoder;
+        2: encoder, value, affordance; 3: novelty) from their ``state_dict``; leave the modules in
+        eval mode. The same config, seed and data must give the same weights.
+        """
+        ...
+
+
+@runtime_checkable
+class CodeCachingEncoder(Encoder, Protocol):
+    """What the default stage 2 (and ViNG's) asks of the encoder, besides being a ``torch.nn.Module``.
+
+    The encoder splits into a frozen part, computed once per dataset frame and cached, and a part
+    that Q's gradient fine-tunes: ``encode(rgb) == latent_from_codes(codes(rgb))``. An encoder with
+    no frozen part returns its checked pixels from ``codes`` (the conv encoder does).
+    """
+
+    def codes(self, rgb: torch.Tensor) -> torch.Tensor:
+        """The frozen part, without gradient: ``uint8 [B, H, W, 3]`` -> any tensor ``[B, ...]``."""
+        ...
+
+    def latent_from_codes(self, codes: torch.Tensor) -> torch.Tensor:
+        """The fine-tuned part, with its graph: ``codes [B, ...]`` -> ``float32 [B, D]``."""
+        ...
+
+    def finetune_parameters(self) -> list[torch.nn.Parameter]:
+        """What the gradient of Q trains in stage 2 (Algorithm 1, line 6)."""
+        ...
+
+
+@runtime_checkable
+class GoalHorizon(Protocol):
+    """A value function trained on relabelled goals: goals up to ``d_max`` steps ahead on the same
+    trajectory are positives, goals beyond (or on another trajectory) negatives (``scaleframe.data``)."""
+
+    d_max: int  # steps
+
+
+@runtime_checkable
+class IQLValue(ValueFunction, GoalHorizon, Protocol):
+    """What the default stage 2 asks of the value function, besides being a ``torch.nn.Module``."""
+
+    n_step: int  # real rewards in Q's target before bootstrapping from V (1: Eq. 1 as printed)
+    gamma: float  # the discount
+
+    def loss(self, z_t: torch.Tensor, z_g: torch.Tensor, z_next: torch.Tensor, action: torch.Tensor,
+             reward: torch.Tensor, terminal: torch.Tensor, negative: torch.Tensor,
+             discount: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+        """The scalar loss of one batch and its metrics (Eq. 1-3). ``z_t``, ``z_g`` ``[B, D]`` carry
+        the encoder's graph (only Q may use them undetached); ``z_next`` is ``n_step`` steps ahead
+        (or fewer, ``discount`` = gamma^steps per sample, when ``n_step > 1``); ``action [B, 2]``,
+        ``reward``, ``terminal`` (float 0/1) and ``negative`` (bool) are ``[B]``."""
+        ...
+
+    def trainable_parameters(self) -> list[torch.nn.Parameter]:
+        """What the optimiser trains (not the target networks)."""
+        ...
+
+    def soft_update_targets(self) -> None:
+        """Called after every optimiser step (Algorithm 1, line 7)."""
+        ...
+
+
+@runtime_checkable
+class TrainableAffordance(AffordanceModel, Protocol):
+    """What the default stage 2 asks of the affordance model, besides being a ``torch.nn.Module``
+    (all its ``parameters()`` are trained). A batch carries the last ``history_len`` latents."""
+
+    def loss(self, history: torch.Tensor, z_target: torch.Tensor, mask: torch.Tensor,
+             generator: torch.Generator | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+        """Eq. 4 on detached latents: ``history [B, H, D]``, the goal latent ``z_target [B, D]``
+        (reachable within d_max), ``mask [B]`` bool (the positives); returns (loss, metrics)."""
+        ...
+
+
+@runtime_checkable
+class LatentSized(Protocol):
+    """A value function, affordance model or novelty estimator built for one latent size says so;
+    the driver refuses a mismatch with ``Encoder.latent_dim`` before training (one that reads any
+    size, such as ``examples/knn-novelty``, leaves it out)."""
+
+    latent_dim: int  # D
+
+
+@runtime_checkable
+class FitsInSteps(Protocol):
+    """A novelty estimator whose ``fit`` runs a number of updates; stage 3 reports their rate
+    (``metrics.json`` timings, and ``scaleframe eval``'s time estimates). Optional."""
+
+    fit_steps: int
+
+
+def missing_members(obj: object, protocol: type) -> list[str]:
+    """The attributes and methods of ``protocol`` (and the protocols it extends) that ``obj`` lacks."""
+    names: list[str] = []
+    for base in protocol.__mro__:
+        if base is Protocol or not getattr(base, "_is_protocol", False):
+            continue
+        for name in (*base.__dict__.get("__annotations__", {}), *base.__dict__):
+            if not name.startswith("_") and name not in names:
+                names.append(name)
+    return [name for name in names if not hasattr(obj, name)]

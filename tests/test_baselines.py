@@ -154,11 +154,11 @@ def test_revind_stage2_trains_the_conv_encoder_end_to_end_through_q(dataset, tmp
     run = _run(method_config("revind", "encoder.steps=15"), dataset, tmp_path)
     encoder = run.components["encoder"]
     before = {k: v.clone() for k, v in encoder.state_dict().items()}
-    metrics = encoder.train_stage2(run)
+    metrics = encoder.train_stage(2, run)
     assert {"stage2_q", "stage2_v", "stage2_pi"} <= set(metrics)
     assert not torch.equal(before["convs.0.weight"], encoder.convs[0].weight)  # pixels to Q: all trained
     assert not torch.equal(before["head.0.weight"], encoder.head[0].weight)
-    assert encoder.train_stage1(run) == {}  # no pretraining
+    assert encoder.train_stage(1, run) is None  # no pretraining: stage 1 is left to the default
 
 
 def test_scale_stage2_leaves_the_frozen_vqvae_trunk_untouched(dataset, tmp_path):

@@ -15,7 +15,6 @@ from scaleframe.config import load_config
 from scaleframe.data import OfflineDataset
 from scaleframe.errors import ConfigError
 from scaleframe.plugins import load_plugins
-from scaleframe.training.config import PRESETS
 from scaleframe.training.driver import holdout_split, train
 
 SIZE, LENGTH, TRAJECTORIES = 32, 40, 4
@@ -40,7 +39,7 @@ def moving_pattern_dataset(n_traj: int = TRAJECTORIES, length: int = LENGTH, see
 
 def quick_config(*extra: str):
     pm = load_plugins()
-    return load_config(pm, overrides=[*PRESETS["quick"], f"encoder.image_size={SIZE}",
+    return load_config(pm, overrides=["preset=quick", f"encoder.image_size={SIZE}",
                                       "train.tensorboard=false", *extra])
 
 

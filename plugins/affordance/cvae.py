@@ -85,6 +85,7 @@ class CVAEAffordance(nn.Module):
         self.config = config
         self.recurrent = recurrent
         self.code_dim = config.code_dim
+        self.latent_dim = config.latent_dim
         self.history_len = config.history if recurrent else 1
         d, c = config.latent_dim, config.gru_hidden
         if recurrent:

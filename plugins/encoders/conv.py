@@ -5,11 +5,13 @@ pretraining, whose only training signal is the Q loss of Eq. 1. Here each conv h
 64x64 frame ends as a 4x4 grid of 256 channels), then a linear layer and LayerNorm give the latent
 of the size the value function expects (128 by default; ReViND's own was 50).
 
-- stage 1 (:meth:`ConvEncoder.train_stage1`): nothing, there is no pretraining;
-- stage 2 (:meth:`ConvEncoder.train_stage2`): IQL updates end to end from pixels, through the value
-  component's own ``loss`` (Eq. 1-3 plus the negatives' V_min regression), ``trainable_parameters``
-  and ``soft_update_targets``; Q's gradient reaches every conv weight, V and the policy see
-  detached latents (the value component detaches them). The affordance model is not trained.
+- stage 1: the default, nothing: there is no pretraining;
+- stage 2 (:meth:`ConvEncoder.train_stage`, :class:`scaleframe.interfaces.TrainsItself`): IQL
+  updates end to end from pixels, through the value component's own ``loss`` (Eq. 1-3 plus the
+  negatives' V_min regression), ``trainable_parameters`` and ``soft_update_targets``
+  (:class:`scaleframe.interfaces.IQLValue`); Q's gradient reaches every conv weight, V and the
+  policy see detached latents (the value component detaches them). The affordance model is not
+  trained.
 
 For the code paths written for a cached frozen trunk (stage 3, SCALE's stage 2), the "codes" of a
 frame are its pixels: :meth:`codes` returns the uint8 frames and :meth:`latent_from_codes` runs
@@ -26,6 +28,8 @@ from pydantic import Field
 from torch import nn
 
 from scaleframe.components import ComponentConfig
+from scaleframe.interfaces import IQLValue
+from scaleframe.training.loop import stage_loop
 
 if TYPE_CHECKING:
     from scaleframe.training.run import TrainingRun
@@ -94,47 +98,31 @@ class ConvEncoder(nn.Module):
 
     # -- training ----------------------------------------------------------------------------
 
-    def train_stage1(self, run: TrainingRun) -> dict[str, float]:
-        """No pretraining: the conv stack is trained from scratch by Q in stage 2."""
-        if run.show_progress:
-            print("stage 1: the conv encoder has no pretraining (Q trains it from scratch in stage 2)")
-        run.timings["stage1"] = {"steps": 0.0, "seconds": 0.0, "steps_per_s": 0.0}
-        return {}
-
-    def train_stage2(self, run: TrainingRun) -> dict[str, float]:
-        """IQL end to end from pixels through this encoder (Algorithm 1, lines 5-7, without psi)."""
-        from scaleframe.training.run import LoopState, run_updates
+    def train_stage(self, stage: int, run: TrainingRun) -> dict[str, float] | None:
+        """Stage 2: IQL end to end from pixels through this encoder (Algorithm 1, lines 5-7, without
+        psi). Stage 1 is left to the default (no pretraining), stage 3 too."""
+        if stage != 2:
+            return None
         from scaleframe.training.stage2 import IQLBatches
 
-        value = run.components["value"]
-        train = run.train
+        by = "the conv encoder's stage 2"
+        value = run.require("value", IQLValue, by)
         gen = run.generator(2)
         rgb = torch.from_numpy(run.train_data.rgb)  # shares the array: frames are decoded per batch
-        batches = IQLBatches(run)
-        params = [*self.parameters(), *value.trainable_parameters()]
-        optimiser = torch.optim.AdamW(params, lr=train.lr, weight_decay=train.weight_decay, foreach=True)
-        modules = {"encoder": self, "value": value}
-        state = LoopState(modules, optimiser, gen, sampler=batches.sampler)
-        for m in modules.values():
-            m.train()
+        batches = IQLBatches(run, by)
 
-        def update(step: int) -> dict[str, float]:
+        def loss(step: int) -> tuple[torch.Tensor, dict[str, float]]:
             b, target, extra = batches.sample()
             n = len(b["t"])
             # z_t and z_g keep their graph: Q's loss trains the convs; V and pi detach them
             z_t, z_g = self.latent_from_codes(rgb[torch.cat([b["t"], b["goal"]])]).split(n)
             with torch.no_grad():
                 z_next = self.latent_from_codes(rgb[target["t_next"]])
-            loss, metrics = value.loss(z_t, z_g, z_next, b["action"], target["reward"], target["terminal"],
-                                       b["negative"], **extra)
-            optimiser.zero_grad(set_to_none=True)
-            loss.backward()
-            optimiser.step()
-            value.soft_update_targets()  # Algorithm 1, line 7
-            return metrics
+            return value.loss(z_t, z_g, z_next, b["action"], target["reward"], target["terminal"],
+                              b["negative"], **extra)
 
-        steps = train.stage2_steps if self.config.steps is None else self.config.steps
-        metrics = run_updates(run, 2, steps, state, update)
-        for m in modules.values():
-            m.eval()
-        return {f"stage2_{k}": v for k, v in metrics.items()}
+        steps = run.train.stage2_steps if self.config.steps is None else self.config.steps
+        return stage_loop(run, 2, steps, {"encoder": self, "value": value},
+                          [*self.parameters(), *value.trainable_parameters()], loss, gen,
+                          after_step=lambda step: value.soft_update_targets(),  # Algorithm 1, line 7
+                          sampler=batches.sampler)

@@ -11,11 +11,19 @@ The encoder has two parts with different lives:
 
 Because the assignment uses the frozen stage-1 codebook, a cached index is exactly what
 ``encode`` computes at deployment, while the embeddings the head reads can still move with Q.
+
+Training (:class:`scaleframe.interfaces.TrainsItself`): stage 1 is this encoder's own
+(:meth:`VQVAEEncoder.train_stage`: L_vqvae with illumination augmentation and dead-code restarts);
+stage 2 is the default one, which reads :meth:`~VQVAEEncoder.codes`,
+:meth:`~VQVAEEncoder.latent_from_codes` and :meth:`~VQVAEEncoder.finetune_parameters`
+(:class:`scaleframe.interfaces.CodeCachingEncoder`).
 """
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -24,6 +32,10 @@ from pydantic import Field
 from torch import nn
 
 from scaleframe.components import ComponentConfig
+from scaleframe.training.loop import stage_loop
+
+if TYPE_CHECKING:
+    from scaleframe.training.run import TrainingRun
 
 
 class VQVAEConfig(ComponentConfig):
@@ -256,3 +268,56 @@ class VQVAEEncoder(nn.Module):
         shifted = random_shift(x, self.config.max_shift, generator)
         jittered = colour_jitter(shifted, self.config, generator)
         return jittered, (shifted if self.config.reconstruct_clean else jittered)
+
+    # -- training (stage 1 of Algorithm 1) -------------------------------------------------------
+
+    def train_stage(self, stage: int, run: TrainingRun) -> dict[str, float] | None:
+        """Stage 1: pretrain trunk, codebook and decoder by L_vqvae; stages 2 and 3 are the defaults."""
+        if stage != 1:
+            return None
+        cfg, train = self.config, run.train
+        gen = run.generator(1)
+        rgb = torch.from_numpy(run.train_data.rgb)
+        usage = torch.zeros(cfg.codebook_size)  # code use since the last dead-code restart
+        last: dict[str, torch.Tensor] = {}  # this update's trunk outputs and codes, for the restart
+
+        def loss(step: int) -> tuple[torch.Tensor, dict[str, float]]:
+            idx = torch.randint(0, rgb.shape[0], (train.batch_size,), generator=gen)
+            x_in, x_target = self.augment(self.preprocess(rgb[idx]), gen)
+            x_hat, z_e, e, codes = self.reconstruct(x_in)
+            total, parts = vqvae_loss(x_target, x_hat, z_e, e, cfg.commitment)
+            last["z_e"], last["codes"] = z_e, codes
+            probs = torch.bincount(codes.flatten(), minlength=cfg.codebook_size).float() / codes.numel()
+            parts["perplexity"] = torch.exp(-(probs * (probs + 1e-10).log()).sum())
+            return total, {"loss": total.item(), **{k: v.item() for k, v in parts.items()}}
+
+        def restart(step: int) -> None:
+            usage.add_(torch.bincount(last["codes"].flatten(), minlength=cfg.codebook_size).float())
+            if cfg.dead_code_restart_every and (step + 1) % cfg.dead_code_restart_every == 0:
+                self.restart_dead_codes(last["z_e"], usage, gen)
+                usage.zero_()
+
+        # foreach left to torch (a per-tensor loop on CPU), as this stage has always run
+        metrics = stage_loop(run, 1, train.stage1_steps, {"encoder": self}, self.stage1_parameters(), loss, gen,
+                             after_step=restart, extra={"usage": usage}, foreach=None)
+        self.sync_code_embedding()  # the head starts stage 2 from the trained codebook
+        frames = run.heldout_data.rgb if run.heldout_data is not None else run.train_data.rgb
+        if train.reconstructions:
+            save_reconstructions(self, frames, run.out / "reconstructions.png", train.reconstructions)
+        return metrics
+
+
+@torch.no_grad()
+def save_reconstructions(encoder: VQVAEEncoder, frames: np.ndarray, path: Path, count: int) -> None:
+    """A PNG for a person: originals on top, reconstructions below, evenly spaced frames, 2x enlarged."""
+    import cv2
+
+    pick = np.linspace(0, len(frames) - 1, min(count, len(frames))).astype(int)
+    x = encoder.preprocess(torch.from_numpy(frames[pick]))
+    x_hat = encoder.reconstruct(x)[0].clamp(-1.0, 1.0)
+    to_img = lambda t: ((t.permute(0, 2, 3, 1).numpy() + 1.0) * 127.5).round().astype(np.uint8)  # noqa: E731
+    rows = [np.concatenate(list(to_img(x)), axis=1), np.concatenate(list(to_img(x_hat)), axis=1)]
+    grid = np.concatenate(rows)
+    grid = cv2.resize(grid, (grid.shape[1] * 2, grid.shape[0] * 2), interpolation=cv2.INTER_NEAREST)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), cv2.cvtColor(grid, cv2.COLOR_RGB2BGR))

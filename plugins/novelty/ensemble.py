@@ -39,6 +39,8 @@ class EnsembleNovelty(nn.Module):
     def __init__(self, config: EnsembleConfig) -> None:
         super().__init__()
         self.config = config
+        self.latent_dim = config.latent_dim
+        self.fit_steps = config.steps  # stage 3 reports their rate (FitsInSteps)
         d = config.latent_dim
         self.norm = RunningNorm(d, config.clip)
         self.target = mlp(d, config.hidden, config.output_dim, 1, nn.Tanh).requires_grad_(False)

@@ -36,6 +36,8 @@ class LatentVAENovelty(nn.Module):
     def __init__(self, config: LatentVAEConfig) -> None:
         super().__init__()
         self.config = config
+        self.latent_dim = config.latent_dim
+        self.fit_steps = config.steps  # stage 3 reports their rate (FitsInSteps)
         d = config.latent_dim
         self.norm = RunningNorm(d, config.clip)
         self.encoder = mlp(d, config.hidden, 2 * config.code_dim, config.layers)

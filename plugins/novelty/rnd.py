@@ -44,6 +44,8 @@ class RNDNovelty(nn.Module):
     def __init__(self, config: RNDConfig) -> None:
         super().__init__()
         self.config = config
+        self.latent_dim = config.latent_dim
+        self.fit_steps = config.steps  # stage 3 reports their rate (FitsInSteps)
         d, h = config.latent_dim, config.hidden
         self.norm = RunningNorm(d, config.clip)
         self.target = mlp(d, h, h, config.target_layers - 1, nn.LeakyReLU).requires_grad_(False)

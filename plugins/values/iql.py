@@ -126,6 +126,9 @@ class IQL(nn.Module):
     def __init__(self, config: IQLConfig) -> None:
         super().__init__()
         self.config = config
+        # what the default stage 2 reads (scaleframe.interfaces.IQLValue, LatentSized)
+        self.latent_dim, self.d_max = config.latent_dim, config.d_max
+        self.n_step, self.gamma = config.n_step, config.gamma
         d = config.latent_dim
         ln = config.layer_norm
         self.q1 = mlp(2 * d + 2, config.hidden, 1, config.layers, layer_norm=ln)

@@ -16,9 +16,11 @@ Here the network reads SCALE's latents: [z_t, z_g - z_t] -> (k_hat, dx, dy, dyaw
 map's edges and pruning, localization with V_loc and routing all work unchanged. ``act`` is the
 waypoint controller: v = k_v dx (forward only, clipped), w = k_w atan2(dy, dx) (clipped).
 
-Stage 2 (:meth:`ViNG.train_stage2`) trains on the cached code grids of the frozen stage-1 VQ-VAE
-trunk, like SCALE's stage 2; the distance and pose losses fine-tune the encoder's head (ViNG
-learns its own image features from the distance objective) unless ``finetune_encoder`` is off.
+Stage 2 (:meth:`ViNG.train_stage`, :class:`scaleframe.interfaces.TrainsItself`) trains on the
+cached code grids of the frozen stage-1 VQ-VAE trunk (the encoder is a
+:class:`scaleframe.interfaces.CodeCachingEncoder`), like SCALE's stage 2; the distance and pose
+losses fine-tune the encoder's head (ViNG learns its own image features from the distance
+objective) unless ``finetune_encoder`` is off.
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ from scaleframe_plugins.nets import masked_mean, mlp
 from torch import nn
 
 from scaleframe.components import ComponentConfig
+from scaleframe.interfaces import CodeCachingEncoder
+from scaleframe.training.loop import stage_loop
 
 if TYPE_CHECKING:
     from scaleframe.training.run import TrainingRun
@@ -120,6 +124,8 @@ class ViNG(nn.Module):
     def __init__(self, config: ViNGConfig) -> None:
         super().__init__()
         self.config = config
+        self.latent_dim = config.latent_dim
+        self.d_max = config.d_max  # goals up to d_max steps ahead are positives (GoalHorizon)
         d = config.latent_dim
         self.net = mlp(2 * d, config.hidden, 4, config.layers, layer_norm=config.layer_norm)
 
@@ -156,40 +162,31 @@ class ViNG(nn.Module):
                    "k_hat_neg": masked_mean(k_hat_, negative).item()}
         return total, metrics
 
-    def train_stage2(self, run: TrainingRun) -> dict[str, float]:
-        """Supervised regression on relabelled pairs through the frozen trunk's cached codes."""
+    def train_stage(self, stage: int, run: TrainingRun) -> dict[str, float] | None:
+        """Stage 2: supervised regression on relabelled pairs through the frozen trunk's cached codes
+        (stages 1 and 3 are the defaults, or the encoder's own)."""
+        if stage != 2:
+            return None
         from scaleframe.data import RelabelledSampler
-        from scaleframe.training.run import LoopState, run_updates
         from scaleframe.training.stage2 import cache_codes, relabel_config
 
-        encoder = run.components["encoder"]
-        train = run.train
+        by = "ViNG's stage 2"
+        encoder = run.require("encoder", CodeCachingEncoder, by)
         gen = run.generator(2)
         codes = cache_codes(encoder, run.train_data.rgb)
-        sampler = RelabelledSampler(run.train_data, relabel_config(run), seed=run.config.core.seed * 1009 + 2)
+        sampler = RelabelledSampler(run.train_data, relabel_config(run, by), seed=run.config.core.seed * 1009 + 2)
         odom = torch.from_numpy(run.train_data.odom)
         tune = self.config.finetune_encoder
-        params = [*self.parameters(), *(encoder.finetune_parameters() if tune else [])]
-        optimiser = torch.optim.AdamW(params, lr=train.lr, weight_decay=train.weight_decay, foreach=True)
-        modules = {"encoder": encoder, "value": self}
-        state = LoopState(modules, optimiser, gen, sampler=sampler)
-        encoder.train(tune)
-        self.train()
 
-        def update(step: int) -> dict[str, float]:
-            b = sampler.sample(train.batch_size)
+        def loss(step: int) -> tuple[torch.Tensor, dict[str, float]]:
+            b = sampler.sample(run.train.batch_size)
             n = len(b["t"])
             with torch.set_grad_enabled(tune):
                 z_t, z_g = encoder.latent_from_codes(codes[torch.cat([b["t"], b["goal"]])]).split(n)
             pose = relative_pose(odom[b["t"]], odom[b["goal"]])
-            loss, metrics = self.loss(z_t, z_g, b["offset"], b["negative"], pose)
-            optimiser.zero_grad(set_to_none=True)
-            loss.backward()
-            optimiser.step()
-            return metrics
+            return self.loss(z_t, z_g, b["offset"], b["negative"], pose)
 
-        steps = train.stage2_steps if self.config.steps is None else self.config.steps
-        metrics = run_updates(run, 2, steps, state, update)
-        encoder.eval()
-        self.eval()
-        return {f"stage2_{k}": v for k, v in metrics.items()}
+        steps = run.train.stage2_steps if self.config.steps is None else self.config.steps
+        params = [*self.parameters(), *(encoder.finetune_parameters() if tune else [])]
+        return stage_loop(run, 2, steps, {"encoder": encoder, "value": self}, params, loss, gen, sampler=sampler,
+                          frozen=() if tune else ("encoder",))

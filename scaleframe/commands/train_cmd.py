@@ -6,10 +6,10 @@ import argparse
 import json
 
 from scaleframe.commands.options import SHORTHAND_KINDS, add_config_options, check_output
-from scaleframe.config import Config, load_config
+from scaleframe.config import PRESET_KEY, Config, load_config
 from scaleframe.errors import ConfigError
 from scaleframe.plugins import ScaleframePluginManager
-from scaleframe.training.config import PRESETS, TrainConfig
+from scaleframe.training.config import preset_names
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,32 +22,25 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="run one stage (its predecessors must be done in --out) or all")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--force", action="store_true", help="start over in an --out that holds a run")
-    parser.add_argument("--preset", choices=sorted(PRESETS), help="named settings applied before --set")
+    parser.add_argument("--preset", choices=preset_names(),
+                        help="named settings (scaleframe/training/presets/NAME.toml) under --config and --set")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     add_config_options(parser)
     parser.set_defaults(handler=run_train)
 
 
-def preset_items(name: str | None, base: Config) -> list[str]:
-    """The preset's --set items that apply to the selected components (others are skipped)."""
-    if name is None:
-        return []
-    items = []
-    for item in PRESETS[name]:
-        section, field = item.split("=", 1)[0].split(".", 1)
-        if section == "train":
-            known = field in TrainConfig.model_fields
-        else:
-            known = section in base and field in type(base[section].config).model_fields
-        if known:
-            items.append(item)
-    return items
+def preset_items(name: str | None, base: Config | None = None) -> list[str]:
+    """The ``--set`` item that selects preset ``name`` (none for None), for any method.
+
+    The preset applies per component when a config resolves (:func:`scaleframe.config.resolve`),
+    so the same item serves every method; ``base`` is not needed (kept for callers that pass it).
+    """
+    return [] if name is None else [f"{PRESET_KEY}={name}"]
 
 
 def config_with_preset(args: argparse.Namespace, pm: ScaleframePluginManager) -> Config:
     selections = {k: getattr(args, f"select_{k}", None) for k in SHORTHAND_KINDS}
-    base = load_config(pm, files=args.config, overrides=args.set, selections=selections)
-    overrides = preset_items(args.preset, base) + list(args.set)
+    overrides = preset_items(args.preset) + list(args.set)
     return load_config(pm, files=args.config, overrides=overrides, selections=selections)
 
 
@@ -57,8 +50,7 @@ def run_train(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
     check_output(args.out, folder=True)
     config = config_with_preset(args, pm)
-    size = getattr(config["encoder"].config, "image_size", None)
-    dataset = OfflineDataset.open(args.dataset, image_size=size)
+    dataset = OfflineDataset.open(args.dataset)  # train() refuses another size than the encoder's
     stages = STAGES if args.stage == "all" else (int(args.stage),)
     if args.resume and args.force:
         raise ConfigError("--resume and --force contradict each other; pass one")

@@ -1,8 +1,17 @@
-"""Training settings (the ``[train]`` section of a config) and named presets."""
+"""Training settings (the ``[train]`` section of a config) and the named presets in ``presets/``."""
 
 from __future__ import annotations
 
+import tomllib
+from pathlib import Path
+from typing import Any
+
 from pydantic import BaseModel, ConfigDict, Field
+
+from scaleframe.errors import ConfigError
+
+#: ``presets/NAME.toml``: the preset NAME (``--preset NAME``, or ``preset = "NAME"`` in a config)
+PRESET_DIR = Path(__file__).with_name("presets")
 
 
 class TrainConfig(BaseModel):
@@ -34,16 +43,25 @@ class TrainConfig(BaseModel):
                                 "for the novelty AUROC (0: skip; needs a dataset of a simulated world)")
 
 
-#: ``--preset NAME``: ``--set`` items applied before the user's own. A key the selected
-#: component does not have is skipped, so a preset works with any component choice.
-PRESETS: dict[str, list[str]] = {
-    "quick": [
-        "train.stage1_steps=150", "train.stage2_steps=1500", "train.batch_size=32",
-        "train.checkpoint_every=100", "train.log_every=10", "train.diagnostic_anchors=60",
-        "train.novelty_frames=30",
-        "encoder.channels=[16, 32]", "encoder.residual_blocks=1", "encoder.codebook_size=64",
-        "encoder.dead_code_restart_every=50",
-        "value.hidden=64", "affordance.hidden=64", "affordance.gru_hidden=64",
-        "novelty.hidden=64", "novelty.steps=200", "novelty.batch_size=64",
-    ],
-}
+def preset_names() -> list[str]:
+    """The presets scaleframe ships, by name."""
+    return sorted(path.stem for path in PRESET_DIR.glob("*.toml"))
+
+
+def preset_path(name: str) -> Path:
+    return PRESET_DIR / f"{name}.toml"
+
+
+def read_preset(name: str) -> dict[str, Any]:
+    """The preset's tables as written: core sections (``[train]``) and ``[KIND.NAME]`` sections.
+
+    How they apply is :func:`scaleframe.config.resolve`'s: a ``[KIND.NAME]`` section only to the
+    component NAME when it is the one selected for KIND, under the user's own settings.
+    """
+    if name not in preset_names():
+        raise ConfigError(f"config field preset = {name!r}: no such preset; presets: {', '.join(preset_names())}")
+    path = preset_path(name)
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"preset file {path} is not valid TOML: {exc}") from None

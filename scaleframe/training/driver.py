@@ -3,6 +3,10 @@
 ``out/state.json`` records the finished stages; ``out/checkpoints/stageN.pt`` the unfinished
 one. A stage's results are written into the bundle's weight files as soon as it ends, so a later
 stage (or a later ``--stage N`` call) starts from them.
+
+Who trains a stage is declared, not looked up: a component that implements
+:class:`scaleframe.interfaces.TrainsItself` is asked first (in the order of :data:`STAGE_OWNERS`),
+and the stage's default (:data:`DEFAULT_STAGES`) runs when none of them trains it.
 """
 
 from __future__ import annotations
@@ -15,15 +19,24 @@ from typing import Any
 import numpy as np
 import torch
 
+from scaleframe.boundary import calling
 from scaleframe.bundle import WEIGHTS, Bundle, read_weights, write_manifest, write_weights
 from scaleframe.config import Config
 from scaleframe.errors import ConfigError
+from scaleframe.interfaces import LatentSized, TrainsItself
 from scaleframe.training.loop import StepCallback
 from scaleframe.training.run import TrainingRun
+from scaleframe.training.stage1 import train_stage1
+from scaleframe.training.stage2 import train_stage2
+from scaleframe.training.stage3 import train_stage3
 
 STAGES = (1, 2, 3)
 #: the weight files each stage (re)writes
 STAGE_OUTPUTS = {1: ("encoder",), 2: ("encoder", "value", "affordance"), 3: ("novelty",)}
+#: the kinds whose component may train a stage itself (``TrainsItself``), asked in this order
+STAGE_OWNERS = {1: ("encoder",), 2: ("value", "encoder"), 3: ("novelty",)}
+#: what runs when no owner trains the stage
+DEFAULT_STAGES = {1: train_stage1, 2: train_stage2, 3: train_stage3}
 STATE = "state.json"
 
 
@@ -41,11 +54,24 @@ def build_components(config: Config) -> dict[str, Any]:
     components = {kind: config.build(kind) for kind in WEIGHTS}
     encoder = components["encoder"]
     for kind in ("value", "affordance", "novelty"):
-        dim = getattr(config[kind].config, "latent_dim", encoder.latent_dim)
-        if dim != encoder.latent_dim:
-            raise ConfigError(f"config field {kind}.latent_dim = {dim} but encoder.latent_dim = "
+        component = components[kind]
+        if isinstance(component, LatentSized) and component.latent_dim != encoder.latent_dim:
+            raise ConfigError(f"config field {kind}.latent_dim = {component.latent_dim} but encoder.latent_dim = "
                               f"{encoder.latent_dim}; set them to the same size")
     return components
+
+
+def run_stage(stage: int, run: TrainingRun) -> dict[str, float]:
+    """Train ``stage``: the first owner (:data:`STAGE_OWNERS`) whose ``train_stage`` returns metrics
+    trained it; when none does, the stage's default runs."""
+    for kind in STAGE_OWNERS[stage]:
+        component = run.components[kind]
+        if isinstance(component, TrainsItself):
+            with calling(run.config[kind].info, f"train_stage({stage})"):
+                metrics = component.train_stage(stage, run)
+            if metrics is not None:
+                return metrics
+    return DEFAULT_STAGES[stage](run)
 
 
 #: config sections a training run does not read: they may differ between a run and its resumption
@@ -101,9 +127,9 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
     out = Path(out)
     train_cfg = config.core.train
     torch.set_num_threads(train_cfg.threads)
-    encoder_cfg = config["encoder"].config
-    size = getattr(encoder_cfg, "image_size", None)
-    if size is not None and tuple(dataset.image_size) != (size, size):
+    components = build_components(config)
+    size = int(components["encoder"].image_size)
+    if tuple(dataset.image_size) != (size, size):
         h, w = dataset.image_size
         raise ConfigError(f"the dataset holds {h}x{w} images but encoder.image_size = {size}; "
                           f"pass --set encoder.image_size={h}")
@@ -132,7 +158,6 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
                                         config.core.seed)
     train_data = dataset.subset(train_ids)
     held_data = dataset.subset(held_ids) if held_ids else None
-    components = build_components(config)
     # earlier stages' results, from the bundle's weight files
     for kind in WEIGHTS:
         path = out / WEIGHTS[kind]
@@ -155,17 +180,6 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
     metrics_path = out / "metrics.json"
     keep = metrics_path.is_file() and state["completed"]
     metrics: dict[str, Any] = json.loads(metrics_path.read_text()) if keep else {}
-    from scaleframe.training.stage1 import train_stage1
-    from scaleframe.training.stage2 import train_stage2
-    from scaleframe.training.stage3 import train_stage3
-
-    runners = {1: train_stage1, 2: train_stage2, 3: train_stage3}
-    # a component may bring its own training for a stage (the baselines do): ``train_stageN(run)``
-    for stage, kinds in ((1, ("encoder",)), (2, ("value", "encoder")), (3, ("novelty",))):
-        own = next((getattr(components[k], f"train_stage{stage}") for k in kinds
-                    if callable(getattr(components[k], f"train_stage{stage}", None))), None)
-        if own is not None:
-            runners[stage] = own
     for stage in sorted(stages):
         if resume and stage in state["completed"]:
             continue
@@ -173,7 +187,7 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
         if missing:
             raise ConfigError(f"stage {stage} needs stage {missing[0]} first: run `scaleframe train --stage "
                               f"{missing[0]}` (or --stage all) into {out}")
-        metrics.update(runners[stage](run))
+        metrics.update(run_stage(stage, run))
         metrics.setdefault("timings", {}).update(run.timings)
         for kind in STAGE_OUTPUTS[stage]:
             write_weights(out / WEIGHTS[kind], components[kind])

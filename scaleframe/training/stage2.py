@@ -1,14 +1,15 @@
-"""Stage 2 of Algorithm 1: Q, target Q, V, policy (Eq. 1-3) and the affordance model (Eq. 4-5) together.
+"""Stage 2 of Algorithm 1 by default: Q, target Q, V, policy (Eq. 1-3) and the affordance model (Eq. 4-5).
 
-The encoder's conv trunk is frozen after stage 1, so each dataset frame's code grid is computed
-once (:func:`cache_codes`) and every update reads latents from the cache through the fine-tuned
-code embeddings and head. Only Q's loss sends gradient into them (Algorithm 1, line 6): the value
-component detaches the latents for V and the policy, the affordance model detaches its own.
+The encoder's frozen part (SCALE: the VQ-VAE trunk after stage 1) is computed once per dataset
+frame (:func:`cache_codes`) and every update reads latents from the cache through the fine-tuned
+part (SCALE: code embeddings and head). Only Q's loss sends gradient into it (Algorithm 1, line 6):
+the value component detaches the latents for V and the policy, the affordance model its own.
 
-What the components provide for this loop: the encoder ``codes``, ``latent_from_codes`` and
-``finetune_parameters``; the value ``loss(z_t, z_g, z_next, action, reward, terminal, negative)``,
-``trainable_parameters`` and ``soft_update_targets``; the affordance ``loss(history, z_target,
-mask, generator)``.
+What the components provide for this loop is declared in :mod:`scaleframe.interfaces`: the
+encoder is a :class:`~scaleframe.interfaces.CodeCachingEncoder`, the value an
+:class:`~scaleframe.interfaces.IQLValue`, the affordance a
+:class:`~scaleframe.interfaces.TrainableAffordance`. The batches (:class:`IQLBatches`,
+:func:`relabel_config`) and :func:`cache_codes` serve the components' own stage-2 loops as well.
 """
 
 from __future__ import annotations
@@ -17,7 +18,17 @@ import numpy as np
 import torch
 
 from scaleframe.data import RelabelConfig, RelabelledSampler
-from scaleframe.training.run import LoopState, TrainingRun, run_updates
+from scaleframe.interfaces import (
+    AffordanceModel,
+    CodeCachingEncoder,
+    GoalHorizon,
+    IQLValue,
+    TrainableAffordance,
+)
+from scaleframe.training.loop import stage_loop
+from scaleframe.training.run import TrainingRun
+
+DEFAULT = "the default stage 2"
 
 
 @torch.no_grad()
@@ -28,9 +39,11 @@ def cache_codes(encoder: torch.nn.Module, rgb: np.ndarray, batch_size: int = 256
                       for i in range(0, len(rgb), batch_size)])
 
 
-def relabel_config(run: TrainingRun) -> RelabelConfig:
-    value_cfg, aff_cfg = run.config["value"].config, run.config["affordance"].config
-    return RelabelConfig(d_max=getattr(value_cfg, "d_max", 29), history=getattr(aff_cfg, "history", 4),
+def relabel_config(run: TrainingRun, by: str = DEFAULT) -> RelabelConfig:
+    """Goals up to the value's ``d_max`` ahead, histories of the affordance model's ``history_len``."""
+    value = run.require("value", GoalHorizon, by, module=False)
+    affordance = run.require("affordance", AffordanceModel, by, module=False)
+    return RelabelConfig(d_max=int(value.d_max), history=int(affordance.history_len),
                          negative_fraction=run.train.negative_fraction,
                          other_same_condition=run.train.negatives_same_condition)
 
@@ -72,10 +85,10 @@ class IQLBatches:
     """Relabelled batches with their Q targets, as every IQL loop draws them (this stage and the
     conv encoder's pixel loop): one-step (Eq. 1 as printed) or n-step (``value.n_step``)."""
 
-    def __init__(self, run: TrainingRun) -> None:
-        self.sampler = RelabelledSampler(run.train_data, relabel_config(run), seed=run.config.core.seed * 1009 + 2)
-        value_cfg = run.config["value"].config
-        self.n_step, self.gamma = int(getattr(value_cfg, "n_step", 1)), float(getattr(value_cfg, "gamma", 0.99))
+    def __init__(self, run: TrainingRun, by: str = DEFAULT) -> None:
+        self.sampler = RelabelledSampler(run.train_data, relabel_config(run, by), seed=run.config.core.seed * 1009 + 2)
+        value = run.require("value", IQLValue, by)
+        self.n_step, self.gamma = int(value.n_step), float(value.gamma)
         self.collisions = run.train_data.collisions
         self.batch_size = run.train.batch_size
 
@@ -89,20 +102,14 @@ class IQLBatches:
 
 
 def train_stage2(run: TrainingRun) -> dict[str, float]:
-    encoder, value, affordance = (run.components[k] for k in ("encoder", "value", "affordance"))
-    train = run.train
+    encoder = run.require("encoder", CodeCachingEncoder, DEFAULT)
+    value = run.require("value", IQLValue, DEFAULT)
+    affordance = run.require("affordance", TrainableAffordance, DEFAULT)
     gen = run.generator(2)
     codes = cache_codes(encoder, run.train_data.rgb)
     batches = IQLBatches(run)
-    params = [*encoder.finetune_parameters(), *value.trainable_parameters(), *affordance.parameters()]
-    # foreach: one fused update over all tensors; the per-tensor loop costs more than the maths here
-    optimiser = torch.optim.AdamW(params, lr=train.lr, weight_decay=train.weight_decay, foreach=True)
-    modules = {"encoder": encoder, "value": value, "affordance": affordance}
-    state = LoopState(modules, optimiser, gen, sampler=batches.sampler)
-    for m in modules.values():
-        m.train()
 
-    def update(step: int) -> dict[str, float]:
+    def loss(step: int) -> tuple[torch.Tensor, dict[str, float]]:
         b, target, extra = batches.sample()
         n, h = b["history"].shape
         # phi fine-tuned through Q only: z_t and z_g keep their graph, the rest is detached;
@@ -114,13 +121,10 @@ def train_stage2(run: TrainingRun) -> dict[str, float]:
         loss_iql, m_iql = value.loss(z_t, z_g, z_next, b["action"], target["reward"], target["terminal"],
                                      b["negative"], **extra)
         loss_aff, m_aff = affordance.loss(history, z_g, ~b["negative"], gen)
-        optimiser.zero_grad(set_to_none=True)
-        (loss_iql + loss_aff).backward()
-        optimiser.step()
-        value.soft_update_targets()  # Algorithm 1, line 7
-        return {**m_iql, **m_aff}
+        return loss_iql + loss_aff, {**m_iql, **m_aff}
 
-    metrics = run_updates(run, 2, train.stage2_steps, state, update)
-    for m in modules.values():
-        m.eval()
-    return {f"stage2_{k}": v for k, v in metrics.items()}
+    params = [*encoder.finetune_parameters(), *value.trainable_parameters(), *affordance.parameters()]
+    modules = {"encoder": encoder, "value": value, "affordance": affordance}
+    return stage_loop(run, 2, run.train.stage2_steps, modules, params, loss, gen,
+                      after_step=lambda step: value.soft_update_targets(),  # Algorithm 1, line 7
+                      sampler=batches.sampler)

@@ -1,22 +1,27 @@
-"""Stage 3 of Algorithm 1: fit the novelty estimator f_omega on the frozen latents of the training data."""
+"""Stage 3 of Algorithm 1 by default: fit the novelty estimator f_omega on the frozen latents of the training data.
+
+It needs only the kinds' own protocols: ``Encoder.encode`` and ``NoveltyEstimator.fit`` /
+``novelty`` (:mod:`scaleframe.interfaces`); an estimator that is also
+:class:`~scaleframe.interfaces.FitsInSteps` has its update rate reported.
+"""
 
 from __future__ import annotations
 
 import time
 
+import numpy as np
 import torch
 
 from scaleframe.boundary import calling
+from scaleframe.interfaces import FitsInSteps
 from scaleframe.training.run import TrainingRun
-from scaleframe.training.stage2 import cache_codes
 
 
 @torch.no_grad()
-def latents_of(encoder: torch.nn.Module, rgb, batch_size: int = 256) -> torch.Tensor:  # noqa: ANN001
-    """z for every frame, through the fine-tuned head."""
-    codes = cache_codes(encoder, rgb, batch_size)
-    return torch.cat([encoder.latent_from_codes(codes[i:i + batch_size])
-                      for i in range(0, len(codes), batch_size)])
+def latents_of(encoder: torch.nn.Module, rgb: np.ndarray, batch_size: int = 256) -> torch.Tensor:
+    """z for every frame (``uint8 [N, H, W, 3]`` -> ``[N, D]``), in batches, the encoder in eval mode."""
+    encoder.eval()
+    return torch.cat([encoder.encode(torch.from_numpy(rgb[i:i + batch_size])) for i in range(0, len(rgb), batch_size)])
 
 
 def train_stage3(run: TrainingRun) -> dict[str, float]:
@@ -32,7 +37,7 @@ def train_stage3(run: TrainingRun) -> dict[str, float]:
     if isinstance(novelty, torch.nn.Module):
         novelty.eval()
     seconds = time.perf_counter() - began
-    steps = float(getattr(novelty.config, "steps", 0)) if hasattr(novelty, "config") else 0.0
+    steps = float(novelty.fit_steps) if isinstance(novelty, FitsInSteps) else 0.0
     rate = steps / seconds if seconds else 0.0
     run.timings["stage3"] = {"steps": steps, "seconds": seconds, "steps_per_s": rate}
     out = {f"stage3_{k}": float(v) for k, v in fit.items()}

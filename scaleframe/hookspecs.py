@@ -19,6 +19,19 @@ and the protocols in :mod:`scaleframe.interfaces`). A user picks one component p
 (``--novelty rnd``, or ``[novelty] name = "rnd"`` in TOML); the component's pydantic config model
 gives the fields under that kind (``--set novelty.hidden=256``).
 
+**Training** needs no hook: the component is the plugin's object that knows how it learns. The
+driver (``scaleframe.training.driver``) runs the three stages of Algorithm 1; for each stage it asks
+the components that may own it (stage 1: the encoder; stage 2: the value function, then the
+encoder; stage 3: the novelty estimator) through one declared method,
+``train_stage(stage, run) -> metrics | None`` (:class:`scaleframe.interfaces.TrainsItself`), and
+runs the stage's default when none of them trains it. What the defaults ask of a component that
+does not train itself is declared there too (:class:`~scaleframe.interfaces.CodeCachingEncoder`,
+:class:`~scaleframe.interfaces.IQLValue`, :class:`~scaleframe.interfaces.TrainableAffordance`); a
+component missing one of those members is refused in one line naming it and what it lacks. A
+stage receives a :class:`scaleframe.training.run.TrainingRun` (config, components, data split,
+random stream, output folder, checkpointing) and runs its updates through
+:func:`scaleframe.training.loop.stage_loop` (checkpoints, resume, progress, Ctrl-C, timing).
+
 **Event hooks** are called by the deployment loop and the evaluation, in this order for one trial:
 ``scaleframe_trial_start``, then per control step any of ``scaleframe_localized``,
 ``scaleframe_lost``, ``scaleframe_plan_chosen`` and always ``scaleframe_step``, then
@@ -86,7 +99,7 @@ def scaleframe_components() -> Sequence[Component]:
     ============  =====================================  ========================================
     kind          protocol                                called by
     ============  =====================================  ========================================
-    encoder       ``Encoder``                             training stage 1, bundles, deployment
+    encoder       ``Encoder``                             training stages 1-3, bundles, deployment
     value         ``ValueFunction`` (and ``Policy``)      training stage 2, map, localization
     affordance    ``AffordanceModel``                     training stage 2, recovery
     novelty       ``NoveltyEstimator``                    training stage 3, recovery cost
@@ -95,6 +108,10 @@ def scaleframe_components() -> Sequence[Component]:
     method        none: its ``MethodConfig`` defaults     config resolution
                   name one component per kind
     ============  =====================================  ========================================
+
+    A component of the first four kinds is trained into a bundle: it either implements
+    ``TrainsItself`` for its stage or what that stage's default needs (the training protocols in
+    :mod:`scaleframe.interfaces`), and its weights are saved from ``state_dict()`` (tensors only).
 
     Two plugins providing the same kind and name is an error that names both; disable one with
     ``--disable-plugin NAME``. Return an empty list to provide nothing.

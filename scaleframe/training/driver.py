@@ -19,11 +19,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from scaleframe.boundary import calling
+from scaleframe.boundary import ComponentError, calling, component_label
 from scaleframe.bundle import WEIGHTS, Bundle, read_weights, write_manifest, write_weights
 from scaleframe.config import Config
 from scaleframe.errors import ConfigError
-from scaleframe.interfaces import LatentSized, TrainsItself
+from scaleframe.interfaces import Encoder, LatentSized, TrainsItself, missing_members
 from scaleframe.training.loop import StepCallback
 from scaleframe.training.run import TrainingRun
 from scaleframe.training.stage1 import train_stage1
@@ -53,6 +53,10 @@ def build_components(config: Config) -> dict[str, Any]:
     torch.manual_seed(config.core.seed)  # initial weights come from the seed alone
     components = {kind: config.build(kind) for kind in WEIGHTS}
     encoder = components["encoder"]
+    missing = missing_members(encoder, Encoder)
+    if missing:
+        raise ComponentError(f"{component_label(config['encoder'].info)} lacks {', '.join(missing)} "
+                             "(scaleframe.interfaces.Encoder)")
     for kind in ("value", "affordance", "novelty"):
         component = components[kind]
         if isinstance(component, LatentSized) and component.latent_dim != encoder.latent_dim:
@@ -67,10 +71,15 @@ def run_stage(stage: int, run: TrainingRun) -> dict[str, float]:
     for kind in STAGE_OWNERS[stage]:
         component = run.components[kind]
         if isinstance(component, TrainsItself):
-            with calling(run.config[kind].info, f"train_stage({stage})"):
+            info = run.config[kind].info
+            with calling(info, f"train_stage({stage})"):
                 metrics = component.train_stage(stage, run)
-            if metrics is not None:
+            if isinstance(metrics, dict):
                 return metrics
+            if metrics is not None:
+                raise ComponentError(f"{component_label(info)}: train_stage({stage}) returned "
+                                     f"{type(metrics).__name__}; return a dict of metrics, or None to leave "
+                                     "the stage to the next in line")
     return DEFAULT_STAGES[stage](run)
 
 

@@ -217,7 +217,9 @@ def stage_loop(run: TrainingRun, stage: int, steps: int, modules: dict[str, nn.M
     ``generator`` (the stage's stream, which ``loss`` draws from), ``sampler``'s numpy stream and
     the ``extra`` tensors (which ``loss``/``after_step`` update in place); with ``run.resume`` the
     loop continues from it. ``modules`` are in train mode during the loop (those named in
-    ``frozen`` in eval mode) and in eval mode after it. ``foreach``: AdamW's (None: torch's choice).
+    ``frozen`` in eval mode) and in eval mode after it. ``foreach``: AdamW's (True, the default: one
+fused update over all tensors, since the per-tensor loop costs more than the maths of these small
+networks; None: torch's choice).
 
     Returns the metrics averaged over the last ``train.log_every`` updates, keyed ``stage{N}_<name>``.
     """

@@ -32,8 +32,9 @@ DEFAULT = "the default stage 2"
 
 
 @torch.no_grad()
-def cache_codes(encoder: torch.nn.Module, rgb: np.ndarray, batch_size: int = 256) -> torch.Tensor:
-    """The frozen trunk's code grid for every frame: ``uint8 [N, H, W, 3]`` -> int64 ``[N, h * w]``."""
+def cache_codes(encoder: CodeCachingEncoder, rgb: np.ndarray, batch_size: int = 256) -> torch.Tensor:
+    """The encoder's frozen part for every frame, in eval mode: ``uint8 [N, H, W, 3]`` -> ``[N, ...]``
+    (the VQ-VAE's code grid, int64 ``[N, h * w]``)."""
     encoder.eval()
     return torch.cat([encoder.codes(torch.from_numpy(rgb[i:i + batch_size]))
                       for i in range(0, len(rgb), batch_size)])

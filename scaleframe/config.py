@@ -284,10 +284,11 @@ class _Preset:
         self.kinds: dict[str, dict[str, Any]] = {k: v for k, v in tables.items() if k in KINDS}
         self._checked(lambda: _check_unknown(self.core, CoreConfig, (), pm, raw))
         for kind, sections in self.kinds.items():
-            for key, section in sections.items():
+            tables = sections.items() if isinstance(sections, dict) else [("", None)]
+            for key, section in tables:
                 if not isinstance(section, dict):
-                    raise ConfigError(f"preset {name} ({preset_path(name)}): {kind}.{key} is a value; a preset "
-                                      f"sets a component's fields in a section [{kind}.COMPONENT]")
+                    raise ConfigError(f"preset {name} ({preset_path(name)}): {'.'.join((kind, key)).strip('.')} is "
+                                      f"a value; a preset sets a component's fields in a section [{kind}.COMPONENT]")
 
     def _checked(self, check: Any) -> None:
         try:

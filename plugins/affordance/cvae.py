@@ -24,7 +24,7 @@ from scaleframe.components import ComponentConfig
 
 
 class CVAEConfig(ComponentConfig):
-    """Affordance model settings (FACTS.md: U 64, hidden 128 x 3, GRU 128, H 4, 1e4 SmoothL1 + KL)."""
+    """Affordance model settings (the official SCALE code: U 64, hidden 128 x 3, GRU 128, H 4, 1e4 SmoothL1 + KL)."""
 
     latent_dim: int = Field(128, ge=1, description="D, must equal encoder.latent_dim")
     code_dim: int = Field(64, ge=1, description="U, size of the affordance code u")

@@ -1,6 +1,6 @@
 """A plain conv encoder trained from scratch by Q's gradient: the ReViND baseline's vision.
 
-ReViND learns IQL directly on pixels: a conv stack (32-64-128-256 channels, FACTS.md) with no
+ReViND learns IQL directly on pixels: a conv stack (32-64-128-256 channels, as ReViND describes it) with no
 pretraining, whose only training signal is the Q loss of Eq. 1. Here each conv has stride 2 (a
 64x64 frame ends as a 4x4 grid of 256 channels), then a linear layer and LayerNorm give the latent
 of the size the value function expects (128 by default; ReViND's own was 50).

@@ -39,7 +39,7 @@ if TYPE_CHECKING:
 
 
 class VQVAEConfig(ComponentConfig):
-    """Settings of the ``vqvae`` encoder (FACTS.md numbers scaled from 256x256 to 64x64 images)."""
+    """Settings of the ``vqvae`` encoder (the official SCALE code's numbers scaled from 256x256 to 64x64 images)."""
 
     image_size: int = Field(64, ge=16, description="square input size; the latent grid is image_size / 4")
     # the two stride-2 convs (official: 64, 128 at 256x256). 16, 32 and one residual block: on one

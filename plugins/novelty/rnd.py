@@ -14,7 +14,8 @@ from scaleframe.components import ComponentConfig
 
 
 class RNDConfig(ComponentConfig):
-    """FACTS.md: target 128 -> 256 x 4 (LeakyReLU), predictor that plus two layers, inputs clipped to +-5."""
+    """As in the official SCALE code: target 128 -> 256 x 4 (LeakyReLU), predictor that plus two
+    layers, inputs clipped to +-5."""
 
     latent_dim: int = Field(128, ge=1)
     hidden: int = Field(256, ge=1)

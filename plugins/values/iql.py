@@ -24,7 +24,7 @@ from scaleframe.components import ComponentConfig
 
 
 class IQLConfig(ComponentConfig):
-    """Settings of the ``iql`` value function and policy (DESIGN.md / FACTS.md defaults)."""
+    """Settings of the ``iql`` value function and policy (the paper's and the official SCALE code's defaults)."""
 
     latent_dim: int = Field(128, ge=1, description="D, must equal encoder.latent_dim")
     hidden: int = Field(256, ge=1)

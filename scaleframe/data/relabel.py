@@ -26,7 +26,7 @@ from scaleframe.data.reader import OfflineDataset
 
 
 class RelabelConfig(BaseModel):
-    """Goal relabelling settings (DESIGN.md defaults)."""
+    """Goal relabelling settings (the paper's defaults, as the official SCALE code sets them)."""
 
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 

@@ -28,6 +28,7 @@ import torch
 
 from scaleframe.boundary import calling, check_tensor
 from scaleframe.errors import ConfigError
+from scaleframe.interfaces import ValueSettings
 
 WEIGHTS = {kind: f"{kind}.safetensors" for kind in ("encoder", "value", "affordance", "novelty")}
 MANIFEST = "manifest.json"
@@ -100,7 +101,8 @@ def verify_manifest(folder: Path) -> None:
 
 
 class Bundle:
-    """The trained components behind one small API (all calls run without gradients, in eval mode)."""
+    """The trained components behind one small API, :class:`scaleframe.interfaces.DeployedModel`
+    (all calls run without gradients, in eval mode)."""
 
     def __init__(self, config: Any, components: dict[str, Any], dataset_info: dict[str, Any] | None = None,
                  metrics: dict[str, Any] | None = None, path: Path | None = None) -> None:
@@ -133,6 +135,21 @@ class Bundle:
     @property
     def code_dim(self) -> int:
         return int(self.affordance.code_dim)
+
+    @property
+    def d_max(self) -> int:
+        """The largest goal offset (steps) the value function was trained on, from its settings."""
+        selection = self.config["value"]
+        if not isinstance(selection.config, ValueSettings):
+            where = f" of {self.path / 'config.toml'}" if self.path is not None else ""
+            raise BundleError(f"the value component {selection.name!r}{where} has no d_max setting (the largest "
+                              "goal offset it was trained on, in steps); deployment needs it to know V_min")
+        return int(selection.config.d_max)
+
+    @property
+    def v_min(self) -> float:
+        """V of a goal nowhere near: -(d_max + 1)."""
+        return -(float(self.d_max) + 1.0)
 
     def replace_novelty(self, estimator: Any, info: Any) -> None:
         """Use another (fitted) novelty estimator; ``info`` is its ComponentInfo, named in errors."""

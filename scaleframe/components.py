@@ -34,8 +34,9 @@ class MethodConfig(ComponentConfig):
 
     components: dict[str, str] = {}
     overrides: dict[str, dict[str, Any]] = {}
-    recovery: bool = True  # recover when lost (Algorithm 2); without, take the best node anyway
-    novelty_cost: bool = True  # the recovery cost includes the novelty term (off: the w/o RND ablations)
+    # what the method takes away; each maps onto the one setting deployment reads (config.resolve):
+    recovery: bool = True  # recover when lost (Algorithm 2); false sets recovery.enabled = false
+    novelty_cost: bool = True  # the novelty term of the recovery cost; false sets recovery.weight_novelty = 0
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,11 @@ Resolution order for each kind: the component's defaults, then the method's over
 method names one component per kind), then the TOML file, then ``--set``. The result is written
 back as TOML by :meth:`Config.to_toml`; reading that back gives the same configuration.
 
+A key that moved (:data:`MOVED_KEYS`: ``navigation.success_radius_m`` is ``world.goal_radius``,
+``collect.behaviour`` is ``world.behaviour``) is read into its new place, so old files still load.
+A method that takes recovery or the novelty term away sets ``recovery.enabled`` or
+``recovery.weight_novelty``, the one setting deployment reads for each.
+
 Every mistake is a :class:`scaleframe.errors.ConfigError` with one line naming the key, the value
 and what is expected; unknown keys come with the nearest valid name.
 """
@@ -208,11 +213,60 @@ def _is_free_table(path: tuple[str, ...]) -> bool:
 # ------------------------------------------------------------------------------------------------
 
 
+#: settings that moved, old key -> new key. An old file (a bundle's config.toml, say) or ``--set``
+#: item is read into the new key when the selected component has it (and dropped when it does not:
+#: a real robot has no goal radius); both set, to different values, is an error
+MOVED_KEYS: dict[tuple[str, str], tuple[str, str]] = {
+    ("navigation", "success_radius_m"): ("world", "goal_radius"),  # the one goal radius is the world's
+    ("collect", "behaviour"): ("world", "behaviour"),  # the simulated teleoperator is the world's
+}
+
+
+def _take_moved(raw: dict[str, Any]) -> dict[tuple[str, str], tuple[tuple[str, str], Any]]:
+    """Pop the moved keys out of ``raw`` (copying the sections it changes): new key -> (old, value)."""
+    moved = {}
+    for old, new in MOVED_KEYS.items():
+        section = raw.get(old[0])
+        if isinstance(section, Mapping) and old[1] in section:
+            section = dict(section)
+            moved[new] = (old, section.pop(old[1]))
+            raw[old[0]] = section
+    return moved
+
+
+def _put_moved(kind: str, values: dict[str, Any], model: type[BaseModel],
+               moved: Mapping[tuple[str, str], tuple[tuple[str, str], Any]]) -> None:
+    for (new_kind, field), ((old_kind, old_field), value) in moved.items():
+        if new_kind != kind or field not in model.model_fields:
+            continue
+        if field in values and values[field] != value:
+            raise ConfigError(f"config key {old_kind}.{old_field} is now {kind}.{field}, and both are set "
+                              f"({value!r} and {values[field]!r}); keep {kind}.{field} only")
+        values.setdefault(field, value)
+
+
+def _methods_take_away(core: CoreConfig, method: MethodConfig | None) -> CoreConfig:
+    """A method without recovery (``method.recovery = false``) or without the novelty term
+    (``method.novelty_cost = false``) sets the one setting deployment reads for it,
+    ``recovery.enabled`` or ``recovery.weight_novelty``: what a method takes away stays away."""
+    if method is None:
+        return core
+    update: dict[str, Any] = {}
+    if not method.recovery:
+        update["enabled"] = False
+    if not method.novelty_cost:
+        update["weight_novelty"] = 0.0
+    if not update:
+        return core
+    return core.model_copy(update={"recovery": core.recovery.model_copy(update=update)})
+
+
 def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
     """Validate a merged raw config into a :class:`Config`; ConfigError on any mistake."""
     raw = dict(raw)
+    moved = _take_moved(raw)
     core_raw = {k: v for k, v in raw.items() if k not in KINDS}
-    _check_unknown(core_raw, CoreConfig, (), pm, raw)
+    _check_unknown(core_raw, CoreConfig, (), pm)
     try:
         core = CoreConfig(**core_raw)
     except ValidationError as exc:
@@ -248,7 +302,8 @@ def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
         if method_cfg is not None and (explicit is None or explicit == from_method):
             values.update(method_cfg.overrides.get(kind, {}))
         values.update(fields)
-        _check_unknown(values, model, (kind,), pm, raw)
+        _put_moved(kind, values, model, moved)
+        _check_unknown(values, model, (kind,), pm)
         try:
             config = model(**values)
         except ValidationError as exc:
@@ -260,7 +315,7 @@ def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
                 if other not in KINDS or other == "method":
                     raise ConfigError(f"method {name!r} names a component of unknown kind {other!r}")
             method_cfg = config
-    return Config(core, components)
+    return Config(_methods_take_away(core, method_cfg), components)
 
 
 def load_config(
@@ -273,7 +328,7 @@ def load_config(
     return resolve(raw_config(files, overrides, selections), pm)
 
 
-def valid_keys(pm: ScaleframePluginManager, raw: Mapping[str, Any] | None = None) -> list[str]:
+def valid_keys(pm: ScaleframePluginManager) -> list[str]:
     """Every dotted key a config may set, for suggestions (component fields of every component)."""
     keys = _model_keys(CoreConfig, ())
     for kind in KINDS:
@@ -308,7 +363,6 @@ def _check_unknown(
     model: type[BaseModel],
     prefix: tuple[str, ...],
     pm: ScaleframePluginManager,
-    raw: Mapping[str, Any],
 ) -> None:
     for key, value in values.items():
         path = prefix + (key,)
@@ -317,10 +371,10 @@ def _check_unknown(
             dotted = ".".join(path)
             if isinstance(value, Mapping) and value:
                 dotted = ".".join(_flatten(value, path)[0][0])  # name the whole key as given
-            raise ConfigError(_unknown_message(dotted, model, prefix, pm, raw))
+            raise ConfigError(_unknown_message(dotted, model, prefix, pm))
         sub = _submodel(field.annotation)
         if sub is not None and isinstance(value, Mapping):
-            _check_unknown(value, sub, path, pm, raw)
+            _check_unknown(value, sub, path, pm)
 
 
 def _unknown_message(
@@ -328,12 +382,11 @@ def _unknown_message(
     model: type[BaseModel],
     prefix: tuple[str, ...],
     pm: ScaleframePluginManager,
-    raw: Mapping[str, Any],
 ) -> str:
     here = [".".join(prefix + (f,)) for f in model.model_fields]
     if prefix and prefix[0] in KINDS:
         here.append(f"{prefix[0]}.name")
-    candidates = here + valid_keys(pm, raw)
+    candidates = here + valid_keys(pm)
     close = difflib.get_close_matches(dotted, candidates, n=1, cutoff=0.6)
     if not close:  # try the last part alone: `world.scal` -> `world.scale`
         tails = {c.rsplit(".", 1)[-1]: c for c in here}

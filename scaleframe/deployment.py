@@ -1,21 +1,41 @@
-"""Putting a trained bundle and a map together into a navigator, as ``run`` and ``eval`` do."""
+"""Deployment: a trained bundle and a map put together into a navigator, in a world, for a goal.
+
+``run`` and ``eval`` both build their navigator here (:func:`build_navigator`); ``run``'s trial
+(where it starts, what it drives to, under which conditions) is set up by :func:`reset_options`
+and written down by :func:`run_document`. The navigator reads the bundle only through
+:class:`scaleframe.interfaces.DeployedModel`; the world is any
+:class:`scaleframe.interfaces.World`, and a simulated one can also render the goal.
+"""
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from scaleframe.boundary import calling
-from scaleframe.config import Config
+from scaleframe.config import Config, Selection
 from scaleframe.errors import ConfigError
+from scaleframe.interfaces import (
+    DeployedModel,
+    EvaluationWorld,
+    FrameSettings,
+    SimulatedWorld,
+    SimulatedWorldSettings,
+    World,
+)
 from scaleframe.navigation.navigator import Navigator
 from scaleframe.navigation.recovery import Recovery
 from scaleframe.navigation.topological_map import TopologicalMap
+from scaleframe.navigation.trial import TrialResult
 from scaleframe.plugins import ScaleframePluginManager
+
+Pose = tuple[float, float, float]
 
 #: the default garden bundle and map shipped with scaleframe (if installed)
 PACKAGED = Path(__file__).parent / "assets"
@@ -67,15 +87,114 @@ def build_navigator(config: Config, bundle_path: Path, map_path: Path, pm: Scale
     note = swap_novelty(bundle, config, tmap)
     if note and say is not None:
         say(note)
-    method = config["method"].config if "method" in config else None
     recovery = None
-    if config.core.recovery.enabled and (method is None or method.recovery):
+    if config.core.recovery.enabled:  # the one switch: a method without recovery has set it off
         planner = config.build("planner")
         keep = bool(pm.hook.scaleframe_plan_chosen.get_hookimpls())
         recovery = Recovery(bundle, planner, config.core.recovery, config.core.navigation.v_loc,
-                            use_novelty=method is None or method.novelty_cost, keep_candidates=keep,
-                            planner_info=config["planner"].info)
+                            keep_candidates=keep, planner_info=config["planner"].info)
     return Navigator(bundle, tmap, config.core.navigation, recovery), bundle, tmap
+
+
+def check_frame_size(world: World, world_name: str, model: DeployedModel) -> None:
+    """The world must render the frames the model was trained on."""
+    size = int(world.observation_space["rgb"].shape[0])
+    if size != model.image_size:
+        raise ConfigError(f"world {world_name!r} renders {size}x{size} but the bundle was trained on "
+                          f"{model.image_size}x{model.image_size}; set world.image_size={model.image_size}")
+
+
+@dataclass(frozen=True)
+class TrialRequest:
+    """What one ``run`` asks for. The goal: a pose (rendered by a simulated world), an image, or a
+    start and goal sampled on the paths in a difficulty band (easy by default); the start: a pose,
+    the world's own sample, or off the paths. The conditions apply to a simulated world."""
+
+    start: Pose | None = None
+    start_off_path: bool = False
+    goal: Pose | None = None
+    goal_rgb: np.ndarray | None = None  # uint8 [S, S, 3]
+    difficulty: str | None = None
+    lighting: str | None = None
+    slip: float | None = None
+    obstacles: int = 0
+
+
+def reset_options(world: World, world_name: str, request: TrialRequest, seed: int, config: Config
+                  ) -> dict[str, Any]:
+    """The world's reset options for ``request``. A start off the paths with a sampled goal is the
+    evaluation's "active initialization": the route's goal, a start beside the route's start."""
+    options: dict[str, Any] = {}
+    if request.lighting:
+        options["lighting"] = request.lighting
+    if request.slip is not None:
+        options["slip"] = request.slip
+    if request.start:
+        options["start"] = request.start
+    elif request.start_off_path:
+        options["start_off_path"] = True
+    if request.goal_rgb is None and not isinstance(world, SimulatedWorld):
+        raise ConfigError(f"world {world_name!r} cannot render a goal pose; give the goal as --goal-image PNG")
+    if request.goal:
+        options["goal"] = request.goal
+    elif request.goal_rgb is not None:
+        pass
+    elif "start" in options:
+        raise ConfigError("--start needs a goal: give --goal x,y,yaw or --goal-image")
+    else:
+        difficulty = request.difficulty or "easy"
+        if options.pop("start_off_path", False):
+            from scaleframe.evaluation.trials import pose_beside
+            from scaleframe.evaluation.world import evaluation_world
+
+            sim = evaluation_world(world, world_name)
+            sim.reset(seed=seed, options={"difficulty": difficulty})
+            assert sim.route is not None, "a reset with a difficulty samples a route"
+            options["goal"] = tuple(sim.route.goal)
+            lo, hi = config.core.eval.active_init_offset_m
+            options["start"] = pose_beside(sim, tuple(sim.route.start), lo, hi, np.random.default_rng([seed, 1]))
+        else:
+            options["difficulty"] = difficulty
+    if request.obstacles:
+        options["obstacles"] = request.obstacles
+    if isinstance(world, EvaluationWorld):  # the world's own time limit is the trial's
+        options["max_steps"] = config.core.navigation.max_steps
+    return options
+
+
+def run_document(world_sel: Selection, world: World, bundle_path: Path, map_path: Path, options: dict[str, Any],
+                 result: TrialResult) -> dict[str, Any]:
+    """What ``run --out`` writes: the world's settings, the assets, the trial and every step
+    (``scaleframe viz replay`` reads it back)."""
+    goal = world.goal if isinstance(world, EvaluationWorld) else None
+    return {"world": {"name": world_sel.name, **world_sel.config.model_dump(mode="json")},
+            "bundle": str(bundle_path), "map": str(map_path), "options": _jsonable(options),
+            "goal_pose": _jsonable(goal), "outcome": result.summary(), "steps": result.records}
+
+
+def method_label(config: Any, bundle: Any, recovery: bool) -> str:
+    """``scale (planner cem instead of mppi, novelty ensemble instead of rnd; no recovery)``: the
+    method and each run-time component that differs from the method's (novelty: the bundle's)."""
+    method = config["method"] if "method" in config else None
+    chosen = dict(method.config.components) if method is not None else {}
+    if "novelty" in bundle.config:
+        chosen["novelty"] = bundle.config["novelty"].name  # what the bundle was trained with
+    swapped = [f"{kind} {config[kind].name} instead of {chosen[kind]}" for kind in ("planner", "novelty")
+               if kind in config and kind in chosen and config[kind].name != chosen[kind]]
+    parts = [", ".join(swapped)] if swapped else []
+    parts += [] if recovery else ["no recovery"]
+    name = method.name if method is not None else "scale"
+    return name + (f" ({'; '.join(parts)})" if parts else "")
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
 
 
 def _plain(value: Any) -> Any:
@@ -104,8 +223,10 @@ def check_assets_agree(world_name: str, world_config: Any, bundle_path: Path, ma
         attrs = {k: _plain(v) for k, v in f.attrs.items()}
         attrs = {k: v.decode() if isinstance(v, bytes) else v for k, v in attrs.items()}
         map_size = int(f["rgb"].shape[1]) if "rgb" in f else None
-    world_size = getattr(world_config, "image_size", None)
-    simulated = hasattr(world_config, "world_seed")  # a real robot's world has no layout to compare
+    world_size = world_config.image_size if isinstance(world_config, FrameSettings) else None
+    # a real robot's world has no layout to compare
+    simulated = isinstance(world_config, SimulatedWorldSettings)
+    layout = {"world_seed": world_config.world_seed, "scale": world_config.scale} if simulated else {}
     for what, path, made in (("map", map_path, attrs), ("bundle", bundle_path, recorded)) if simulated else ():
         checks: list[tuple[str, Any, Any, str]] = []
         if made.get("scenario"):
@@ -113,7 +234,7 @@ def check_assets_agree(world_name: str, world_config: Any, bundle_path: Path, ma
         for key in ("world_seed", "scale"):
             if made.get(key) is not None:
                 theirs = float(made[key]) if key == "scale" else int(made[key])
-                checks.append((f"world.{key}", theirs, getattr(world_config, key), f"--set world.{key}={theirs}"))
+                checks.append((f"world.{key}", theirs, layout[key], f"--set world.{key}={theirs}"))
         for label, theirs, mine, fix in checks:
             if theirs != mine:
                 raise ConfigError(f"{what} {path} was made with {label} = {_show(theirs)}, but this world has "

@@ -66,49 +66,22 @@ def novelty_auroc(bundle: Any, seen_rgb: np.ndarray, unseen_rgb: np.ndarray) -> 
 
 
 def render_unseen_sets(dataset: Any, count: int = 100, seed: int = 0, lighting: str = "dusk",
-                       min_distance: float = 3.0) -> dict[str, np.ndarray]:
-    """Frames of conditions the data never showed, rendered by the dataset's own simulated world.
+                       min_distance: float = 3.0, pm: Any = None) -> dict[str, np.ndarray]:
+    """Frames of conditions the data never showed, rendered by the dataset's own simulated world
+    (:meth:`scaleframe.interfaces.EvaluationWorld.unseen_condition_frames`): ``lighting`` (the
+    data's places under that preset), ``obstacles`` (novel obstacles in view) and ``unvisited``
+    (places at least ``min_distance`` m off the data). Needs the dataset's ground-truth poses and
+    its world attributes; the world is built through the registry of ``pm``."""
+    from scaleframe.evaluation.world import dataset_world
 
-    ``dusk``: the poses of ``count`` dataset frames under ``lighting`` (seen places, unseen light);
-    ``obstacles``: a seen lighting, the camera 2.5-5 m before an obstacle placed on a path and
-    facing it; ``unvisited``: off-path poses at least ``min_distance`` m from every pose of the
-    data, under a seen lighting. Needs the dataset's ground-truth poses and its world attributes.
-    """
-    from scaleframe_worlds.mujoco_scout.env import ScoutMiniEnv
-    from scaleframe_worlds.mujoco_scout.routes import sample_pose
-
-    rng = np.random.default_rng([seed, 3])
     poses = dataset.load_gt_pose()
-    scenario = str(dataset.attrs.get("scenario", "garden"))
     seen_lighting = sorted({str(t.lighting) for t in dataset.trajectories})
     # the layout must be the data's: same world seed and scale
-    env = ScoutMiniEnv(scenario, world_seed=int(dataset.attrs.get("world_seed", 0)),
-                       scale=float(dataset.attrs.get("scale", 1.0)), image_size=int(dataset.image_size[0]))
-    out: dict[str, np.ndarray] = {}
-    env.reset(seed=seed, options={"lighting": lighting})
-    pick = rng.choice(len(poses), size=min(count, len(poses)), replace=False)
-    out[lighting] = np.stack([env.render_at(poses[i]) for i in pick])
-
-    frames = []
-    for i in range(count):
-        light = seen_lighting[int(rng.integers(len(seen_lighting)))]
-        env.reset(seed=seed * 10007 + i, options={"lighting": light, "obstacles": 1})
-        _, (x, y, _) = env.obstacles[0]
-        heading, back = rng.uniform(-np.pi, np.pi), rng.uniform(2.5, 5.0)
-        frames.append(env.render_at((x - back * np.cos(heading), y - back * np.sin(heading), heading)))
-    out["obstacles"] = np.stack(frames)
-
-    frames, tries = [], 0
-    env.reset(seed=seed, options={"lighting": seen_lighting[0]})
-    while len(frames) < count and tries < 50 * count:
-        tries += 1
-        pose = sample_pose(rng, env.grid, on_path=False)
-        if np.linalg.norm(poses[:, :2] - np.asarray(pose[:2]), axis=1).min() >= min_distance:
-            frames.append(env.render_at(pose))
-    if frames:
-        out["unvisited"] = np.stack(frames)
-    env.close()
-    return out
+    world = dataset_world(dataset.attrs, int(dataset.image_size[0]), pm)
+    try:
+        return world.unseen_condition_frames(poses, seen_lighting, count, seed, lighting, min_distance)
+    finally:
+        world.close()
 
 
 def novelty_diagnostics(score: Any, seen_rgb: np.ndarray, unseen: dict[str, np.ndarray],
@@ -248,7 +221,7 @@ def affordance_diagnostics(bundle: Any, dataset: Any, z: torch.Tensor, d_max: in
 def diagnose(bundle: Any, dataset: Any, seed: int = 0, anchors: int = 300, v_loc: float = -10.0
              ) -> dict[str, float]:
     """All diagnostics that need only a dataset (novelty AUROC needs two sets: see :func:`novelty_auroc`)."""
-    d_max = int(getattr(bundle.value_function.config, "d_max", 29))
+    d_max = bundle.d_max
     z = bundle.encode(dataset.rgb)
     out = value_diagnostics(bundle, dataset, z, d_max, v_loc, anchors, np.random.default_rng([seed, 1]))
     out.update(affordance_diagnostics(bundle, dataset, z, d_max, anchors, np.random.default_rng([seed, 2])))

@@ -95,11 +95,19 @@ class PlanChosenEvent:
 
 @dataclass(frozen=True)
 class TrialEnd:
-    """A trial has ended (goal reached, intervention, or the operator stopped it)."""
+    """A trial has ended (goal reached, intervention, or the operator stopped it).
+
+    ``reason`` (:mod:`scaleframe.navigation.judge`): ``goal`` (within the world's goal radius, a
+    success), ``arrived`` (the navigator's own word where there is no ground truth, a success),
+    ``arrived_elsewhere`` (the navigator stopped, but outside the goal radius), ``collision``,
+    ``no_progress``, ``left_world``, ``time_limit`` (``navigation.max_steps`` or the world's own
+    limit), ``terminated`` (the world ended the episode for a reason of its own), ``stopped`` (the
+    operator, Ctrl-C) and ``error`` (an exception ended it).
+    """
 
     trial_id: str
     success: bool
-    reason: str  # "goal", "collision", "no_progress", "left_world", "time_limit", "stopped"
+    reason: str
     steps: int
     distance_m: float  # path length driven
     metrics: dict[str, Any] = field(default_factory=dict)

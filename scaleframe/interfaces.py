@@ -145,6 +145,97 @@ class Planner(Protocol):
         ...
 
 
+# --------------------------------------------------------------------------------------------
+# Deployment: the trained model as the navigator, localizer, map builder and recovery see it
+# --------------------------------------------------------------------------------------------
+
+
+@runtime_checkable
+class DeployedModel(Protocol):
+    """A trained model behind one small API: what deployment uses, and all it uses.
+
+    :class:`scaleframe.bundle.Bundle` implements it from the four trained components (encoder,
+    value function and policy, affordance model, novelty estimator); a test or a demo may stand
+    in for it with anything that has these members. Calls run without gradients.
+
+    latent_dim:  D, the size of a latent z (the encoder's).
+    code_dim:    U, the size of an affordance code u (the affordance model's).
+    history_len: H, the latents the affordance model reads, oldest first (1 for no history).
+    image_size:  frames are ``uint8 [image_size, image_size, 3]`` RGB (the encoder's input).
+    d_max:       the largest goal offset, in steps, the value function was trained on.
+    v_min:       V of a goal nowhere near, ``-(d_max + 1)``: the floor of every value.
+    """
+
+    latent_dim: int
+    code_dim: int
+    history_len: int
+    image_size: int
+    d_max: int
+    v_min: float
+
+    def encode(self, rgb: np.ndarray | torch.Tensor) -> torch.Tensor:
+        """``uint8 [B, S, S, 3]`` RGB -> ``float32 [B, D]`` latents z_t."""
+        ...
+
+    def value(self, z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
+        """V(z_t, z_g): ``[B, D], [B, D]`` -> ``float32 [B]``, about minus the steps between them."""
+        ...
+
+    def policy(self, z: torch.Tensor, z_goal: torch.Tensor, deterministic: bool = True) -> torch.Tensor:
+        """pi(a | z_t, z_g): ``[B, D], [B, D]`` -> ``float32 [B, 2]`` (v m/s, w rad/s)."""
+        ...
+
+    def novelty(self, z: torch.Tensor) -> torch.Tensor:
+        """``[B, D]`` -> ``float32 [B]``, larger for less familiar latents."""
+        ...
+
+    def rollout(self, history: torch.Tensor, codes: torch.Tensor) -> torch.Tensor:
+        """psi rolled out: ``history [B, H, D]``, ``codes [B, K, U]`` -> subgoals ``[B, K, D]``."""
+        ...
+
+    def prior_log_prob(self, u: torch.Tensor) -> torch.Tensor:
+        """log N(u; 0, I) summed over the code: ``[..., U]`` -> ``[...]``."""
+        ...
+
+
+@runtime_checkable
+class ValueSettings(Protocol):
+    """What the deployed model reads of a value function's settings (``[value]``)."""
+
+    d_max: int  # the largest positive goal offset in steps; V_min = -(d_max + 1)
+
+
+@runtime_checkable
+class FitSettings(Protocol):
+    """Settings of a component fitted by a number of update steps (a novelty estimator trained by
+    gradient descent), for time estimates."""
+
+    steps: int
+
+
+@runtime_checkable
+class FrameSettings(Protocol):
+    """Settings of a component that sees square frames of one size (an encoder, a world)."""
+
+    image_size: int  # frames are image_size x image_size RGB
+
+
+@runtime_checkable
+class WorldSettings(FrameSettings, Protocol):
+    """What the core reads of any world's settings (``[world]``) before it builds the world."""
+
+    control_rate_hz: float  # control steps per second
+
+
+@runtime_checkable
+class SimulatedWorldSettings(WorldSettings, Protocol):
+    """Settings that fix a simulated world's layout: a dataset, bundle or map made in it records
+    them, and an evaluation's cached assets are named after them."""
+
+    world_seed: int  # a different layout of the same kind of place
+    scale: float  # 1.0 = the scenario's full size
+
+
 @runtime_checkable
 class World(Protocol):
     """A place to drive: a gymnasium.Env plus what navigation needs (sim or real robot).
@@ -180,6 +271,77 @@ class SimulatedWorld(World, Protocol):
         ...
 
 
+# --------------------------------------------------------------------------------------------
+# Evaluation: what an evaluation (and its diagnostics) may read from a simulated world
+# --------------------------------------------------------------------------------------------
+
+Pose = tuple[float, float, float]  # (x, y, yaw): metres and radians, world frame
+
+
+@runtime_checkable
+class Route(Protocol):
+    """A route on the world's path network, from a start pose to a goal pose."""
+
+    start: Pose
+    goal: Pose
+    length: float  # m along the route (geodesic on the paths)
+    waypoints: np.ndarray  # float64 [N, 2], x, y in m, start to goal
+
+
+@runtime_checkable
+class PathNetwork(Protocol):
+    """The world's occupancy grid: boolean cells, row = y and column = x, for sampling poses."""
+
+    free: np.ndarray  # bool [R, C]: the robot's centre fits here
+    paths: np.ndarray  # bool [R, C]: on the drivable path network (the data's roads)
+
+    def to_world(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Cell indices -> ``float64 [N, 2]`` x, y (m) of the cells' centres."""
+        ...
+
+    def is_free(self, xy: Any) -> bool: ...
+
+    def on_path(self, xy: Any) -> bool: ...
+
+
+@runtime_checkable
+class EvaluationWorld(SimulatedWorld, Protocol):
+    """A simulated world an evaluation can judge trials in: ground truth and the means to set
+    trials up. Nothing learned may read any of it; the evaluation, its judge and its diagnostic
+    rows may.
+
+    Reset options an evaluation passes (all optional): ``start`` and ``goal`` (poses),
+    ``difficulty`` ("easy", "medium", "hard": sample a start and goal on the paths whose route
+    length lies in the band, the paper's < 50, 50-150, 150-200 m scaled with the world, and leave
+    it in ``route``), ``start_off_path`` (sample a start off the paths), ``lighting`` (a preset
+    name), ``slip`` (0-1), ``obstacles`` (a count of novel obstacles placed on the route),
+    ``max_steps`` (this episode's time limit in control steps, after which a step truncates: a
+    trial sets its own).
+    ``info`` of ``step`` has ``pose`` (ground truth, ``float [3]``), ``collision`` (bool) and,
+    with a goal, ``geodesic_to_goal`` (m around the obstacles); ``left_world`` (bool) when the
+    robot left the ground.
+    """
+
+    scenario: str  # the layout's name, e.g. "garden"
+    goal: Pose | None  # the episode's goal, set by reset (``goal`` or the sampled route's)
+    goal_radius: float  # m: a trial succeeds within it of the goal (the reward's radius too)
+    route: Route | None  # the route reset sampled (``difficulty``), else None
+    grid: PathNetwork
+
+    def pose(self) -> Pose:
+        """The robot's ground-truth pose now."""
+        ...
+
+    def unseen_condition_frames(self, data_poses: np.ndarray, seen_lighting: list[str], count: int,
+                                seed: int, lighting: str, min_distance: float) -> dict[str, np.ndarray]:
+        """Frames of conditions a dataset never showed, each set ``uint8 [N, S, S, 3]``, by name:
+        ``lighting`` (the data's places, ``data_poses [M, 3]``, under that unseen preset),
+        ``"obstacles"`` (a seen lighting, a novel obstacle in view) and ``"unvisited"`` (off-path
+        places at least ``min_distance`` m from every pose of the data); ``seen_lighting``: the
+        data's presets. The episode is reset on the way."""
+        ...
+
+
 @runtime_checkable
 class BehaviourPolicy(Protocol):
     """A world's own driver for data collection (a simulated teleoperator)."""
@@ -197,10 +359,12 @@ class BehaviourPolicy(Protocol):
 class CollectingWorld(SimulatedWorld, Protocol):
     """A simulated world that can drive itself to collect offline data (``scaleframe collect``)."""
 
-    def behaviour_policy(self, rng: np.random.Generator, config: Any, collide: bool,
-                         duration_s: float) -> BehaviourPolicy:
-        """A fresh behaviour policy for one trajectory; ``config`` is a
-        :class:`scaleframe.data.collect.BehaviourConfig`; ``collide``: end in a collision."""
+    #: the lighting presets a collection alternates over, trajectory by trajectory
+    data_lighting: tuple[str, ...]
+
+    def behaviour_policy(self, rng: np.random.Generator, collide: bool, duration_s: float) -> BehaviourPolicy:
+        """A fresh behaviour policy for one trajectory of ``duration_s``, driven as the world's
+        own settings say; ``collide``: end in a collision."""
         ...
 
     def dataset_attrs(self) -> dict[str, Any]:

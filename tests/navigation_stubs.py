@@ -1,15 +1,24 @@
-"""A hand-checkable stand-in for a trained bundle: latents are 2-D positions read off the pixels.
+"""A hand-checkable stand-in for a trained bundle, and a world it can drive in.
 
-encode: z = (red, green) / 10 of the frame's mean colour; V(z, g) = -2 ||z - g|| (steps);
-pi(z, g) = g - z clipped; novelty = squared distance to the origin; psi: z_k = z_{k-1} + 0.5 u_k.
+StubModel (a :class:`scaleframe.interfaces.DeployedModel`): latents are 2-D positions read off
+the pixels. encode: z = (red, green) / 10 of the frame's mean colour; V(z, g) = -2 ||z - g||
+(steps), floored nowhere (d_max 29, V_min -30); pi(z, g) = g - z clipped; novelty = squared
+distance to the origin; psi: z_k = z_{k-1} + 0.5 u_k.
+
+StubWorld (a :class:`scaleframe.interfaces.EvaluationWorld`): a point robot on a plane whose
+frame encodes its position (``frame_at``), so StubModel's latent is its true (x, y); an action
+(v, w) moves it by (v, w) in one step, an obstacle is a disc, and a step may truncate.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
+from gymnasium import spaces
 
 
 class StubModel:
@@ -17,6 +26,8 @@ class StubModel:
     history_len = 2
     code_dim = 2
     image_size = 8
+    d_max = 29
+    v_min = -30.0
 
     def encode(self, rgb) -> torch.Tensor:
         rgb = torch.as_tensor(np.asarray(rgb)).float()
@@ -43,3 +54,91 @@ def frame_at(x: float, y: float, size: int = 8) -> np.ndarray:
     frame = np.zeros((size, size, 3), np.uint8)
     frame[..., 0], frame[..., 1] = round(x * 10), round(y * 10)
     return frame
+
+
+@dataclass
+class StubRoute:
+    start: tuple[float, float, float]
+    goal: tuple[float, float, float]
+    length: float
+    waypoints: np.ndarray
+
+
+class StubGrid:
+    """Every cell free, row y and column x from 0 to 25, the x axis (y = 0) the one path."""
+
+    def __init__(self) -> None:
+        self.free = np.ones((26, 26), bool)
+        self.paths = np.zeros((26, 26), bool)
+        self.paths[0] = True
+
+    def to_world(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        return np.stack([np.asarray(cols, float), np.asarray(rows, float)], -1)
+
+    def is_free(self, xy: Any) -> bool:
+        return True
+
+    def on_path(self, xy: Any) -> bool:
+        return abs(float(xy[1])) < 0.5
+
+
+class StubWorld:
+    """See the module doc. ``collide_at``: (x, y, r) discs that end a step in a collision;
+    ``max_steps``: the world's own episode limit (``truncated``); ``geodesic``: report the
+    straight-line distance to the goal as ``info["geodesic_to_goal"]``."""
+
+    control_rate_hz = 5.0
+    scenario = "stub"
+    goal_radius = 1.0
+
+    def __init__(self, max_steps: int = 1000, collide_at: tuple[tuple[float, float, float], ...] = (),
+                 geodesic: bool = True) -> None:
+        self.max_steps, self.collide_at, self.geodesic = max_steps, collide_at, geodesic
+        self.observation_space = spaces.Dict({"rgb": spaces.Box(0, 255, (8, 8, 3), np.uint8),
+                                              "odom": spaces.Box(-np.inf, np.inf, (3,), np.float32)})
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.grid = StubGrid()
+        self.goal: tuple[float, float, float] | None = None
+        self.route: StubRoute | None = None
+        self.xy = np.zeros(2)
+        self.steps = 0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        opts = dict(options or {})
+        self.xy = np.array(opts.get("start", (0.0, 0.0, 0.0))[:2], float)
+        self.goal = tuple(opts["goal"]) if "goal" in opts else None
+        self.route = None
+        if self.goal is not None:
+            self.route = StubRoute((*self.xy, 0.0), self.goal, math.dist(self.xy, self.goal[:2]),
+                                   np.array([self.xy, self.goal[:2]]))
+        self.steps = 0
+        return self._obs(), self._info(False)
+
+    def step(self, action: np.ndarray):
+        self.xy = np.clip(self.xy + np.asarray(action, float), 0.0, 25.0)
+        self.steps += 1
+        collision = any(math.dist(self.xy, (x, y)) <= r for x, y, r in self.collide_at)
+        reached = self.goal is not None and math.dist(self.xy, self.goal[:2]) <= self.goal_radius
+        return self._obs(), -1.0, bool(collision or reached), self.steps >= self.max_steps, self._info(collision)
+
+    def close(self) -> None:
+        pass
+
+    def pose(self) -> tuple[float, float, float]:
+        return float(self.xy[0]), float(self.xy[1]), 0.0
+
+    def render_at(self, pose: Any) -> np.ndarray:
+        return frame_at(float(pose[0]), float(pose[1]))
+
+    def unseen_condition_frames(self, data_poses: np.ndarray, seen_lighting: list[str], count: int, seed: int,
+                                lighting: str, min_distance: float) -> dict[str, np.ndarray]:
+        return {}
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        return {"rgb": frame_at(*self.xy), "odom": np.array([*self.xy, 0.0], np.float32)}
+
+    def _info(self, collision: bool) -> dict[str, Any]:
+        info: dict[str, Any] = {"pose": np.array(self.pose()), "collision": collision}
+        if self.goal is not None and self.geodesic:
+            info["geodesic_to_goal"] = math.dist(self.xy, self.goal[:2])
+        return info

@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 from data_fixtures import make_trajectory, write_single_file
+from scaleframe_worlds.mujoco_scout.config import DATA_LIGHTING
 
 from scaleframe.data import OfflineDataset
 from scaleframe.data.collect import CollectConfig, drive_trajectory, plan_collection
@@ -27,13 +28,14 @@ def scaleframe(*args: str, **kwargs) -> subprocess.Popen:
 
 
 def test_plan_is_fixed_by_the_seed_and_extends_without_changing():
-    a = plan_collection(CollectConfig(minutes=10), seed=3)
-    b = plan_collection(CollectConfig(minutes=20), seed=3)
+    a = plan_collection(CollectConfig(minutes=10), seed=3, lighting=DATA_LIGHTING)
+    b = plan_collection(CollectConfig(minutes=20), seed=3, lighting=DATA_LIGHTING)
     assert b[: len(a)] == a and len(b) > len(a)
     assert [p.lighting for p in a[:4]] == ["morning", "afternoon", "morning", "afternoon"]
-    long = plan_collection(CollectConfig(minutes=300, collision_share=0.1), seed=3)
+    long = plan_collection(CollectConfig(minutes=300, collision_share=0.1), seed=3,
+                           lighting=DATA_LIGHTING)
     assert abs(sum(p.collide for p in long) / len(long) - 0.1) < 0.02
-    assert plan_collection(CollectConfig(minutes=10), seed=4) != a
+    assert plan_collection(CollectConfig(minutes=10), seed=4, lighting=DATA_LIGHTING) != a
 
 
 @pytest.mark.slow
@@ -42,10 +44,10 @@ def test_behaviour_policy_collides_only_when_planned():
 
     env = ScoutMiniEnv("garden", scale=0.2)
     config = CollectConfig(minutes=1.5, trajectory_seconds=(20.0, 30.0), collision_share=0.5)
-    plans = plan_collection(config, seed=0)
+    plans = plan_collection(config, seed=0, lighting=env.data_lighting)
     assert any(p.collide for p in plans) and not all(p.collide for p in plans)
     for plan in plans:
-        traj = drive_trajectory(env, plan, config.behaviour)
+        traj = drive_trajectory(env, plan)
         assert bool(traj.collision.any()) == plan.collide, plan
         moved = np.linalg.norm(np.diff(traj.gt_pose[:, :2], axis=0), axis=1).sum()
         assert moved > 5.0  # it drives, it does not stand
@@ -68,7 +70,7 @@ def test_collect_killed_halfway_resumes_with_every_trajectory_once(tmp_path):
     proc.wait()
     partial = OfflineDataset.open(killed)
     assert 3 <= len(partial.trajectories) < len(plan_collection(CollectConfig(minutes=2, trajectory_seconds=(
-        8.0, 16.0)), 0))
+        8.0, 16.0)), 0, DATA_LIGHTING))
     info = subprocess.run([sys.executable, "-m", "scaleframe.cli", "data", "info", str(killed), "--json"],
                           capture_output=True, text=True, check=True)  # what the kill left: all readable
     assert f'"trajectories": {len(partial.trajectories)}' in info.stdout

@@ -7,7 +7,6 @@ import pytest
 import torch
 from navigation_stubs import StubModel, frame_at
 
-from scaleframe.errors import ConfigError
 from scaleframe.navigation.config import NavigationConfig, RecoveryConfig
 from scaleframe.navigation.navigator import Navigator
 from scaleframe.navigation.recovery import Recovery, cost_terms
@@ -141,16 +140,19 @@ def test_the_novelty_gate_finds_a_robot_lost_where_v_alone_is_fooled():
     assert not back.localization.lost and not back.localization.novel
 
 
-def test_the_novelty_gate_averages_the_recent_frames_and_a_model_without_novelty_is_refused():
+def test_the_novelty_gate_averages_the_recent_frames():
     nav = gated(frames=3)
     for _ in range(2):
         nav.decide(frame_at(2, 0))  # novelty 4
     one_odd = nav.decide(frame_at(7, 3))  # mean (4 + 4 + 58) / 3 = 22 is below the threshold
     assert not one_odd.localization.lost and one_odd.localization.novelty == pytest.approx(22.0, abs=1e-4)
 
-    class NoNovelty(StubModel):
-        novelty = None
 
-    cfg = NavigationConfig(lost_novelty_quantile=0.8)
-    with pytest.raises(ConfigError, match="lost_novelty_quantile"):
-        Navigator(NoNovelty(), line_map(), cfg, None)
+def test_the_stub_model_is_a_deployed_model_and_a_zero_weight_drops_the_novelty_term():
+    from scaleframe.interfaces import DeployedModel
+
+    assert isinstance(StubModel(), DeployedModel)
+    z_t = torch.tensor([1.0, 1.0])
+    codes = torch.full((1, 4, 2), 0.1)
+    off = cost_terms(StubModel(), z_t, torch.stack([z_t, z_t]), codes, None, RecoveryConfig(weight_novelty=0.0), -10.0)
+    assert float(off.novelty[0]) == 0.0 and off.weighted(RecoveryConfig(weight_novelty=0.0), 0)["novelty"] == 0.0

@@ -276,11 +276,11 @@ def test_bad_settings_are_one_line_config_errors(settings: dict, field: str) -> 
     assert field in str(err.value) and "\n" not in str(err.value)
 
 
-def test_bad_action_and_reset_option_are_one_line_config_errors(plaza: ScoutMiniEnv) -> None:
+def test_a_bad_action_is_a_value_error_and_a_bad_reset_option_a_config_error(plaza: ScoutMiniEnv) -> None:
     plaza.reset(seed=0)
-    with pytest.raises(ConfigError, match="finite") as err:
+    with pytest.raises(ValueError, match="finite") as err:  # a caller's bug, not a user's setting
         plaza.step(np.array([np.nan, 0.0], np.float32))
-    assert "\n" not in str(err.value)
+    assert "\n" not in str(err.value) and not isinstance(err.value, ConfigError)
     with pytest.raises(ConfigError, match="lighting"):
         plaza.reset(options={"lighting": "sunset"})
     with pytest.raises(ConfigError, match="unknown reset option"):
@@ -291,3 +291,12 @@ def test_cli_reports_a_bad_lighting_in_one_line(capsys) -> None:
     assert main(["config", "show", "--world", "garden", "--set", "world.lighting=sunset"]) == 2
     err = capsys.readouterr().err.strip()
     assert "world.lighting" in err and "\n" not in err
+
+
+def test_a_reset_sets_the_episode_time_limit_that_truncates(plaza: ScoutMiniEnv) -> None:
+    plaza.reset(seed=0, options={"max_steps": 2})
+    assert [plaza.step(np.zeros(2, np.float32))[3] for _ in range(2)] == [False, True]
+    plaza.reset(seed=0)  # back to world.max_steps
+    assert not plaza.step(np.zeros(2, np.float32))[3] and plaza.config.max_steps > 2
+    with pytest.raises(ConfigError, match="max_steps"):
+        plaza.reset(options={"max_steps": 0})

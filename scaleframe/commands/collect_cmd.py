@@ -39,8 +39,9 @@ def run_collect(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
         return run_teleop(args, pm)
     config = config_from_args(args, pm)
     world_sel = config["world"]
-    make_world, attrs = collection_world(world_sel.name, world_sel.config.model_dump(), config.to_toml(),
-                                         tuple(args.disable_plugin))
+    world = collection_world(world_sel.name, world_sel.config.model_dump(), config.to_toml(),
+                             tuple(args.disable_plugin))
+    rate_hz = float(world.attrs["rate_hz"])
 
     cfg = config.core.collect
     bar = None
@@ -53,12 +54,12 @@ def run_collect(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     def progress(traj: Trajectory, done: int, total: int) -> None:
         if bar is not None:
             # the last trajectory may run past the planned minutes; the bar stops at its total
-            bar.update(min(traj.length / float(attrs["rate_hz"]) / 60.0, max(0.0, bar.total - bar.n)))
+            bar.update(min(traj.length / rate_hz / 60.0, max(0.0, bar.total - bar.n)))
             bar.set_postfix_str(f"trajectory {done}/{total}")
 
     start = time.time()
     try:
-        counts = collect(make_world, args.out, cfg, config.core.seed, attrs, progress)
+        counts = collect(world, args.out, cfg, config.core.seed, progress)
     finally:
         if bar is not None:
             bar.close()
@@ -79,7 +80,7 @@ def run_teleop(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
         attrs = {**world.dataset_attrs(), "collect_config": config.to_toml()}
         counts = teleop(args.out, attrs, lighting=lighting)
     finally:
-        close = getattr(world, "close", None)
+        close = getattr(world, "close", None)  # a world without teleoperation may be no World at all
         if callable(close):
             close()
     print(f"{args.out}: {counts['written']} trajectories written ({counts['frames']} frames), "

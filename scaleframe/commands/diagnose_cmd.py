@@ -62,7 +62,7 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
         out["novelty_auroc_dataset"] = out["novelty_auroc"] = novelty_auroc(bundle, data.rgb, unseen.rgb)
     elif args.render_unseen:
         try:
-            sets = render_unseen_sets(dataset, args.render_unseen, args.seed)
+            sets = render_unseen_sets(dataset, args.render_unseen, args.seed, pm=pm)
         except (ScaleframeError, ImportError, KeyError, ValueError) as exc:
             report["novelty_skipped"] = f"{type(exc).__name__}: {exc}"
         else:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -63,23 +62,15 @@ def _confirm_plan(pm: ScaleframePluginManager, methods: list[str], scenarios: li
                   args: argparse.Namespace) -> None:
     """Print what will be made before the trials (datasets, bundles, maps) with a time estimate;
     more than CONFIRM_ABOVE_S needs --yes (or --resume, which continues an evaluation agreed to)."""
-    from scaleframe.evaluation.pipeline import plan_assets
+    from scaleframe.evaluation.pipeline import planned_assets
 
-    planned = {}
-    for m in methods:
-        if m in bundles and m in maps:
-            continue
-        for sc in scenarios:
-            for step in plan_assets(pm, m, sc, overrides, cache, train_overrides):
-                skip = (step.what in ("train", "collect") and m in bundles) or (step.what == "map" and m in maps)
-                if not skip:
-                    planned.setdefault(step.path, step)
+    planned = planned_assets(pm, methods, scenarios, bundles, maps, overrides, cache, train_overrides)
     if not planned:
         return
-    total = sum(s.seconds for s in planned.values())
+    total = sum(s.seconds for s in planned)
     print(f"eval: first makes {len(planned)} asset(s) in {cache}, about {_duration(total)} on this machine:",
           file=sys.stderr)
-    for step in planned.values():
+    for step in planned:
         print(f"  {step.what:<7} {step.path}  ({step.detail}; about {_duration(step.seconds)})", file=sys.stderr)
     if total > CONFIRM_ABOVE_S and not (args.yes or args.resume):
         raise ConfigError(f"making these first takes about {_duration(total)}; pass --yes to go ahead, or give "
@@ -96,11 +87,8 @@ def _duration(seconds: float) -> str:
 
 def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     from scaleframe.config import load_config
-    from scaleframe.evaluation.metrics import paired_all, summarize
-    from scaleframe.evaluation.pipeline import ensure_assets
-    from scaleframe.evaluation.report import success_plot, table_markdown, trajectory_plots
-    from scaleframe.evaluation.runner import Task, append_row, execute, read_rows, write_sorted
-    from scaleframe.evaluation.trials import make_trials
+    from scaleframe.evaluation.runner import append_row, execute
+    from scaleframe.evaluation.sweep import keep_trial_spec, make_tasks, pending, scenario_trials, write_reports
 
     check_output(args.out, folder=True)
     check_output(args.cache, "--cache", folder=True)
@@ -129,41 +117,12 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     _confirm_plan(pm, methods, scenarios, bundles, maps, overrides, cache, train_overrides, args)
     out.mkdir(parents=True, exist_ok=True)
 
-    # the trials, fixed by eval.seed, and written down so a resumed run checks it meets the same ones
-    world_configs, specs = {}, []
-    for sc in scenarios:
-        cfg = load_config(pm, files=args.config, overrides=overrides, selections={"world": sc})
-        world_configs[sc] = cfg["world"].config
-        world = cfg.build("world")
-        try:
-            for d in ecfg.difficulties:
-                specs += make_trials(world, sc, ecfg, d, float(getattr(world, "control_rate_hz", 5.0)))
-        finally:
-            world.close()
-    spec_file = out / "trials_spec.json"
-    spec_json = [s.to_dict() for s in specs]
-    if spec_file.is_file() and args.resume:
-        if json.loads(spec_file.read_text()) != json.loads(json.dumps(spec_json)):
-            raise ConfigError(f"{spec_file} holds other trials than these settings make; use the same settings "
-                              "(--trials, --set eval.*, world.*) to resume, or another --out")
-    spec_file.write_text(json.dumps(spec_json, indent=1))
-
-    tasks = []
-    for m in methods:
-        for sc in scenarios:
-            if m in bundles and m in maps:
-                bundle, tmap = Path(bundles[m].format(scenario=sc)), Path(maps[m].format(scenario=sc))
-            else:
-                bundle, tmap = ensure_assets(pm, m, sc, overrides, cache, train_overrides, say)
-                bundle = Path(bundles[m].format(scenario=sc)) if m in bundles else bundle
-                tmap = Path(maps[m].format(scenario=sc)) if m in maps else tmap
-            tasks += [Task(m, s, str(bundle), str(tmap), tuple(overrides), tuple(args.disable_plugin))
-                      for s in specs if s.scenario == sc]
-    rows = read_rows(results)
-    write_sorted(results, rows)  # drops a line cut by an earlier kill
-    done = {(r["method"], r["trial_id"]) for r in rows}
-    todo = [t for t in tasks if t.key not in done]
-    say(f"{len(tasks)} trials, {len(done)} already in {results}, {len(todo)} to run "
+    specs, world_configs = scenario_trials(pm, scenarios, args.config, overrides, ecfg)
+    keep_trial_spec(out, specs, args.resume)
+    tasks = make_tasks(pm, methods, scenarios, specs, bundles, maps, overrides, cache, train_overrides,
+                       args.disable_plugin, say)
+    rows, todo = pending(results, tasks)
+    say(f"{len(tasks)} trials, {len(tasks) - len(todo)} already in {results}, {len(todo)} to run "
         f"({args.executor}, {args.workers} worker(s))")
     timing: list[dict[str, object]] = []
     started = time.time()
@@ -176,21 +135,8 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
             f"{'success' if row['success'] else row['reason']} ({row['distance_m']:.0f} m, {seconds:.0f} s)")
 
     execute(todo, args.executor, args.workers, args.ray_address, on_row)
-    rows = [r for r in rows if (r["method"], r["trial_id"]) in {t.key for t in tasks}]
-    write_sorted(results, rows)
-    summary = {"methods": summarize(rows), "paired": paired_all(rows, ecfg.bootstrap, ecfg.seed),
-               "scenarios": scenarios, "difficulties": ecfg.difficulties, "trials_per_cell": ecfg.trials,
-               "eval": ecfg.model_dump(mode="json")}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    title = "Table I: navigation in simulation" if args.table == "eval" else "Table II: ablations in simulation"
-    (out / "table.md").write_text(table_markdown(summary["methods"], methods, scenarios, ecfg.difficulties, title))
-    success_plot(rows, methods, ecfg.difficulties, out / "success_by_difficulty.png")
-    trajectory_plots(rows, methods, scenarios, world_configs, pm, out)
-    with open(out / "timing.jsonl", "a") as f:
-        for t in timing:
-            f.write(json.dumps(t) + "\n")
+    rows = write_reports(out, rows, tasks, methods, scenarios, ecfg, world_configs, pm, args.table, timing)
     print(f"{out}: {len(rows)} trials of {len(methods)} methods in {time.time() - started:.0f} s; see "
           f"{out / 'table.md'}")
     print((out / "table.md").read_text())
     return 0
-

@@ -12,8 +12,11 @@ import cv2
 import numpy as np
 
 from scaleframe.commands.options import add_config_options, check_output, config_from_args, count
+from scaleframe.deployment import method_label
 from scaleframe.errors import ConfigError
 from scaleframe.plugins import ScaleframePluginManager
+
+__all__ = ["method_label", "register", "run_navigation"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -79,9 +82,17 @@ def read_goal_image(path: str, size: int) -> np.ndarray:
 
 
 def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
-    from scaleframe.deployment import build_navigator, check_assets_agree, default_assets
+    from scaleframe.deployment import (
+        TrialRequest,
+        build_navigator,
+        check_assets_agree,
+        check_frame_size,
+        default_assets,
+        reset_options,
+        run_document,
+    )
     from scaleframe.navigation.console import ConsoleReporter
-    from scaleframe.navigation.navigator import run_trial
+    from scaleframe.navigation.trial import run_trial
 
     check_output(args.out)
     check_output(args.static_html, "--static-html")
@@ -107,60 +118,27 @@ def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int
     try:
         navigator, bundle, tmap = build_navigator(config, bundle_path, map_path, pm,
                                                   say=None if args.quiet else print)
-        size = int(world.observation_space["rgb"].shape[0])
-        if size != bundle.image_size:
-            raise ConfigError(f"world {world_sel.name!r} renders {size}x{size} but the bundle was trained on "
-                              f"{bundle.image_size}x{bundle.image_size}; set world.image_size={bundle.image_size}")
-        options: dict[str, Any] = {}
-        if args.lighting:
-            options["lighting"] = args.lighting
-        if args.slip is not None:
-            options["slip"] = args.slip
-        if args.start:
-            options["start"] = parse_pose(args.start, "--start")
-        elif args.start_off_path:
-            options["start_off_path"] = True
-        goal_rgb = None
-        if not args.goal_image and not hasattr(world, "render_at"):
-            raise ConfigError(f"world {world_sel.name!r} cannot render a goal pose; give the goal as "
-                              "--goal-image PNG")
-        if args.goal:
-            options["goal"] = parse_pose(args.goal, "--goal")
-        elif args.goal_image:
-            goal_rgb = read_goal_image(args.goal_image, bundle.image_size)
-        elif "start" in options:
-            raise ConfigError("--start needs a goal: give --goal x,y,yaw or --goal-image")
-        else:
-            options["difficulty"] = args.difficulty or "easy"
-            if options.pop("start_off_path", False):
-                # a sampled route's goal, and a start off the paths beside the route's start
-                # ("active initialization", as in the evaluation)
-                from scaleframe.evaluation.trials import pose_beside
-
-                world.reset(seed=config.core.seed, options={"difficulty": options.pop("difficulty")})
-                options["goal"] = tuple(world.route.goal)
-                lo, hi = config.core.eval.active_init_offset_m
-                options["start"] = pose_beside(world, tuple(world.route.start), lo, hi,
-                                               np.random.default_rng([config.core.seed, 1]))
-        if args.obstacles:
-            options["obstacles"] = args.obstacles
-        rate = float(getattr(world, "control_rate_hz", 5.0))
+        check_frame_size(world, world_sel.name, bundle)
+        request = TrialRequest(
+            start=parse_pose(args.start, "--start") if args.start else None, start_off_path=args.start_off_path,
+            goal=parse_pose(args.goal, "--goal") if args.goal else None,
+            goal_rgb=read_goal_image(args.goal_image, bundle.image_size) if args.goal_image else None,
+            difficulty=args.difficulty, lighting=args.lighting, slip=args.slip, obstacles=args.obstacles)
+        options = reset_options(world, world_sel.name, request, config.core.seed, config)
+        rate = float(world.control_rate_hz)
         if not args.quiet:
             pm.register(ConsoleReporter(rate_hz=rate, recovery=navigator.recovery is not None),
                         name="console-reporter")
         result = run_trial(world, navigator, pm.hook, options, config.core.seed, trial_id="run",
                            method=method_label(config, bundle, navigator.recovery is not None),
-                           world_name=world_sel.name, goal_rgb=goal_rgb)
+                           world_name=world_sel.name, goal_rgb=request.goal_rgb)
+        if args.out:
+            out = Path(args.out)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text(json.dumps(run_document(world_sel, world, bundle_path, map_path, options, result),
+                                      indent=1))
     finally:
         world.close()
-    if args.out:
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps({
-            "world": {"name": world_sel.name, **world_sel.config.model_dump(mode="json")},
-            "bundle": str(bundle_path), "map": str(map_path), "options": _jsonable(options),
-            "goal_pose": _jsonable(getattr(world, "goal", None)), "outcome": result.summary(),
-            "steps": result.records}, indent=1))
     summary = result.summary()
     recoveries = (f"recoveries {result.recoveries_succeeded}/{result.recoveries}" if navigator.recovery is not None
                   else "no recovery")
@@ -187,28 +165,3 @@ def _announce(args: argparse.Namespace, config: Any, bundle_path: Path, map_path
     limit = config.core.navigation.max_steps
     return (f"run: {assets} in {config['world'].name}, to {goal}, at most {limit} steps; progress every 10 "
             "steps, then the outcome (exit 0 when the goal is reached, 1 otherwise)")
-
-
-def method_label(config: Any, bundle: Any, recovery: bool) -> str:
-    """``scale (planner cem instead of mppi, novelty ensemble instead of rnd; no recovery)``: the
-    method and each run-time component that differs from the method's (novelty: the bundle's)."""
-    method = config["method"] if "method" in config else None
-    chosen = dict(method.config.components) if method is not None else {}
-    if "novelty" in bundle.config:
-        chosen["novelty"] = bundle.config["novelty"].name  # what the bundle was trained with
-    swapped = [f"{kind} {config[kind].name} instead of {chosen[kind]}" for kind in ("planner", "novelty")
-               if kind in config and kind in chosen and config[kind].name != chosen[kind]]
-    parts = [", ".join(swapped)] if swapped else []
-    parts += [] if recovery else ["no recovery"]
-    name = method.name if method is not None else "scale"
-    return name + (f" ({'; '.join(parts)})" if parts else "")
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value

@@ -53,11 +53,13 @@ def config_with_preset(args: argparse.Namespace, pm: ScaleframePluginManager) ->
 
 def run_train(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     from scaleframe.data import OfflineDataset
+    from scaleframe.interfaces import FrameSettings
     from scaleframe.training.driver import STAGES, train
 
     check_output(args.out, folder=True)
     config = config_with_preset(args, pm)
-    size = getattr(config["encoder"].config, "image_size", None)
+    encoder = config["encoder"].config  # an encoder whose settings fix the frame size refuses other data
+    size = encoder.image_size if isinstance(encoder, FrameSettings) else None
     dataset = OfflineDataset.open(args.dataset, image_size=size)
     stages = STAGES if args.stage == "all" else (int(args.stage),)
     if args.resume and args.force:

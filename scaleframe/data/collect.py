@@ -1,7 +1,9 @@
 """``scaleframe collect``: drive a world with its behaviour policy and write the dataset.
 
 The collection is planned up front from the seed: trajectory i has its own seed, lighting
-(alternating ``morning`` / ``afternoon``), duration, and whether it ends in a collision. Planned
+(alternating the world's ``data_lighting``, e.g. ``morning`` / ``afternoon``), duration, and whether
+it ends in a collision. How the world drives itself is the world's own setting (the simulated
+Scout's ``world.behaviour``). Planned
 trajectories missing from the output dataset are driven (by ``workers`` processes) and written one
 whole trajectory at a time by this process alone, so a re-run resumes with what is missing and the
 same seed always gives the same dataset contents, whatever the number of workers.
@@ -13,10 +15,10 @@ import functools
 import math
 import multiprocessing as mp
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -25,24 +27,8 @@ from scaleframe.data.format import DatasetError
 from scaleframe.data.writer import DatasetWriter, Trajectory
 from scaleframe.errors import ConfigError
 
-DATA_LIGHTING = ("morning", "afternoon")
-
-
-class BehaviourConfig(BaseModel):
-    """How the simulated teleoperator drives (see the world's behaviour policy)."""
-
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
-
-    speed_range: tuple[float, float] = (0.6, 1.3)  # m/s, cruise speed drawn per trajectory
-    lookahead_m: float = Field(1.5, gt=0)
-    heading_gain: float = Field(1.8, gt=0)  # rad/s per rad of heading error
-    steer_noise: float = Field(0.25, ge=0)  # rad/s, std of the OU noise on the steering
-    noise_tau_s: float = Field(1.5, gt=0)
-    excursion_per_min: float = Field(1.5, ge=0)  # leaves the path and comes back
-    excursion_m: tuple[float, float] = (2.0, 5.0)
-    sharp_turn_per_min: float = Field(1.0, ge=0)
-    reverse_per_min: float = Field(0.5, ge=0)
-    min_leg_m: float = Field(20.0, gt=0)  # shortest route leg at scale 1
+if TYPE_CHECKING:  # the protocols import torch; a collection does not need it
+    from scaleframe.interfaces import CollectingWorld
 
 
 class CollectConfig(BaseModel):
@@ -55,9 +41,8 @@ class CollectConfig(BaseModel):
     collision_share: float = Field(0.1, ge=0, le=1,
                                    description="share of trajectories that end in a collision")
     workers: int = Field(1, ge=1)
-    # the label of teleoperated trajectories (a simulated collection alternates morning / afternoon)
+    # the label of teleoperated trajectories (a simulated collection alternates the world's presets)
     lighting: Literal["morning", "afternoon"] | None = None
-    behaviour: BehaviourConfig = BehaviourConfig()
 
 
 @dataclass(frozen=True)
@@ -69,10 +54,11 @@ class TrajectoryPlan:
     collide: bool
 
 
-def plan_collection(config: CollectConfig, seed: int, start: int = 0,
+def plan_collection(config: CollectConfig, seed: int, lighting: Sequence[str], start: int = 0,
                     seconds: float | None = None) -> list[TrajectoryPlan]:
     """Trajectories ``start, start+1, ...`` until their planned durations cover ``seconds``
-    (default: the config's minutes), from the config and seed alone.
+    (default: the config's minutes), from the config and seed alone; trajectory i has the
+    lighting ``lighting[i % len(lighting)]`` (the world's ``data_lighting``).
 
     Trajectory i depends only on (seed, i), never on how many there are, so collecting more
     minutes into an existing dataset extends it without changing what is already there.
@@ -91,16 +77,16 @@ def plan_collection(config: CollectConfig, seed: int, start: int = 0,
         rng = np.random.default_rng([seed, i])
         duration = float(rng.uniform(lo, hi))
         collide = math.floor((i + 1) * share + phase) > math.floor(i * share + phase)
-        plans.append(TrajectoryPlan(i, int(rng.integers(0, 2**31 - 1)), DATA_LIGHTING[i % 2], duration,
+        plans.append(TrajectoryPlan(i, int(rng.integers(0, 2**31 - 1)), lighting[i % len(lighting)], duration,
                                     collide))
         total += duration
     return plans
 
 
-def drive_trajectory(world: Any, plan: TrajectoryPlan, behaviour: BehaviourConfig) -> Trajectory:
+def drive_trajectory(world: CollectingWorld, plan: TrajectoryPlan) -> Trajectory:
     """Drive one planned trajectory with the world's behaviour policy and record it."""
     rng = np.random.default_rng(plan.seed)
-    policy = world.behaviour_policy(rng, behaviour, plan.collide, plan.duration_s)
+    policy = world.behaviour_policy(rng, plan.collide, plan.duration_s)
     obs, info = world.reset(seed=plan.seed, options={"lighting": plan.lighting,
                                                      "start": policy.start_pose()})
     steps = max(2, int(round(plan.duration_s * world.control_rate_hz)))
@@ -131,17 +117,30 @@ def build_world(name: str, fields: dict[str, Any], disabled: tuple[str, ...] = (
     return info.build(info.component.config(**fields))
 
 
+@dataclass(frozen=True)
+class CollectionWorld:
+    """What a collection needs of its world: a picklable builder (one world per worker), the
+    dataset's root attributes, and the lighting presets the trajectories alternate over."""
+
+    make: Callable[[], Any]
+    attrs: dict[str, Any]
+    lighting: tuple[str, ...]
+
+
 def collection_world(name: str, fields: dict[str, Any], config_toml: str, disabled: tuple[str, ...] = ()
-                     ) -> tuple[Callable[[], Any], dict[str, Any]]:
-    """A picklable builder of the world and the dataset's root attributes, once the world is known
-    to drive itself (it has a behaviour policy)."""
+                     ) -> CollectionWorld:
+    """The world ``name`` for a collection, once it is known to drive itself
+    (:class:`scaleframe.interfaces.CollectingWorld`)."""
+    from scaleframe.interfaces import CollectingWorld
+
     make_world = functools.partial(build_world, name, fields, tuple(disabled))
     probe = make_world()
     try:
-        if not hasattr(probe, "behaviour_policy") or not hasattr(probe, "dataset_attrs"):
+        if not isinstance(probe, CollectingWorld):
             raise ConfigError(f"world {name!r} cannot drive itself to collect data; "
                               "use a simulated world such as garden")
-        return make_world, {**probe.dataset_attrs(), "collect_config": config_toml}
+        return CollectionWorld(make_world, {**probe.dataset_attrs(), "collect_config": config_toml},
+                               tuple(probe.data_lighting))
     finally:
         probe.close()
 
@@ -149,12 +148,11 @@ def collection_world(name: str, fields: dict[str, Any], config_toml: str, disabl
 # -- workers ----------------------------------------------------------------------------------
 
 _worker_world: Any = None
-_worker_behaviour: BehaviourConfig | None = None
 _parent_pid = 0
 
 
-def _init_worker(make_world: Callable[[], Any], behaviour: BehaviourConfig, parent: int) -> None:
-    global _worker_world, _worker_behaviour, _parent_pid
+def _init_worker(make_world: Callable[[], Any], parent: int) -> None:
+    global _worker_world, _parent_pid
     os.environ.setdefault("LP_NUM_THREADS", "1")
     try:
         import torch
@@ -162,14 +160,13 @@ def _init_worker(make_world: Callable[[], Any], behaviour: BehaviourConfig, pare
         torch.set_num_threads(1)
     except ImportError:  # pragma: no cover - torch is a dependency
         pass
-    _worker_world, _worker_behaviour, _parent_pid = make_world(), behaviour, parent
+    _worker_world, _parent_pid = make_world(), parent
 
 
 def _work(plan: TrajectoryPlan) -> Trajectory:
     if os.getppid() != _parent_pid:  # the collector was killed: do not drive on alone
         os._exit(1)
-    assert _worker_behaviour is not None
-    return drive_trajectory(_worker_world, plan, _worker_behaviour)
+    return drive_trajectory(_worker_world, plan)
 
 
 def _driven(make_world: Callable[[], Any], todo: list[TrajectoryPlan], config: CollectConfig
@@ -180,25 +177,25 @@ def _driven(make_world: Callable[[], Any], todo: list[TrajectoryPlan], config: C
         world = make_world()
         try:
             for plan in todo:
-                yield drive_trajectory(world, plan, config.behaviour)
+                yield drive_trajectory(world, plan)
         finally:
             world.close()
         return
     ctx = mp.get_context("spawn")  # no inherited GL contexts or threads in the workers
     with ctx.Pool(min(config.workers, len(todo)), _init_worker,
-                  (make_world, config.behaviour, os.getpid())) as pool:
+                  (make_world, os.getpid())) as pool:
         yield from pool.imap_unordered(_work, todo)
 
 
-def collect(make_world: Callable[[], Any], out: str | Path, config: CollectConfig, seed: int,
-            attrs: dict[str, Any], progress: Callable[[Trajectory, int, int], None] | None = None
-            ) -> dict[str, int]:
+def collect(world: CollectionWorld, out: str | Path, config: CollectConfig, seed: int,
+            progress: Callable[[Trajectory, int, int], None] | None = None) -> dict[str, int]:
     """Collect every planned trajectory missing from ``out``; returns counts.
 
-    make_world: builds the world (called once per worker process; must be picklable for workers).
-    attrs:      the dataset's root attributes (scenario, world seed, rate, image size, field of view,
-                robot limits); a resumed dataset must have been collected with the same ones.
+    world: from :func:`collection_world`; its builder is called once per worker process, and its
+           attrs (scenario, world seed, rate, image size, field of view, robot limits) must be
+           those of a resumed dataset.
     """
+    make_world, attrs = world.make, world.attrs
     target_s = config.minutes * 60.0
     with DatasetWriter(out, attrs) as writer:
         previous = writer.attrs.get("collect_seed")
@@ -208,7 +205,7 @@ def collect(make_world: Callable[[], Any], out: str | Path, config: CollectConfi
         writer.set_attr("collect_seed", seed)
         lengths = writer.lengths()
         already = len(lengths)
-        plans = plan_collection(config, seed)
+        plans = plan_collection(config, seed, world.lighting)
         written = 0
         while True:
             todo = [p for p in plans if p.index not in lengths]
@@ -222,6 +219,6 @@ def collect(make_world: Callable[[], Any], out: str | Path, config: CollectConfi
             driven_s = sum(lengths[p.index] for p in plans) / float(attrs["rate_hz"])
             if driven_s >= target_s:
                 break
-            plans += plan_collection(config, seed, start=len(plans), seconds=target_s - driven_s)
+            plans += plan_collection(config, seed, world.lighting, start=len(plans), seconds=target_s - driven_s)
     return {"planned": len(plans), "already_there": already, "written": written}
 

@@ -14,6 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from scaleframe.config import Config, load_config
+from scaleframe.evaluation.world import check_simulated
+from scaleframe.interfaces import FitSettings
 from scaleframe.plugins import ScaleframePluginManager
 
 TRAINED_KINDS = ("encoder", "value", "affordance", "novelty")
@@ -26,8 +28,10 @@ def training_key(config: Config) -> str:
 
 
 def world_tag(config: Config) -> str:
+    """The name of a simulated world's layout in the cache (its scenario, world seed and scale)."""
     w = config["world"]
-    return f"{w.name}-seed{getattr(w.config, 'world_seed', 0)}-scale{getattr(w.config, 'scale', 1.0):g}"
+    check_simulated(w.name, w.config)
+    return f"{w.name}-seed{w.config.world_seed}-scale{w.config.scale:g}"
 
 
 #: wall-clock of collection per simulated minute and worker, measured here (results/README.md: the
@@ -78,15 +82,33 @@ def plan_assets(pm: ScaleframePluginManager, method: str, scenario: str, overrid
                                  f"{cc.minutes:g} simulated minutes, {cc.workers} worker(s)"))
     if not (bundle / "manifest.json").is_file():
         rates, per_batch = _training_rates(), tc.batch_size / 64
-        novelty_steps = float(getattr(config["novelty"].config, "steps", 0)) if "novelty" in config else 0.0
+        novelty = config["novelty"].config if "novelty" in config else None
+        novelty_steps = float(novelty.steps) if isinstance(novelty, FitSettings) else 0.0
         seconds = (tc.stage1_steps / rates["stage1"] + tc.stage2_steps / rates["stage2"]) * per_batch + \
             novelty_steps / rates["stage3"]
         steps.append(PlannedStep("train", bundle, seconds, f"{method}: {tc.stage1_steps} + {tc.stage2_steps} "
                                                           "updates"))
     if not tmap.is_file():
-        rate = float(getattr(config["world"].config, "control_rate_hz", 5.0))
+        rate = float(config["world"].config.control_rate_hz)  # a simulated world's (world_tag checked)
         steps.append(PlannedStep("map", tmap, cc.minutes * 60 * rate * MAP_S_PER_FRAME, f"for {method}"))
     return steps
+
+
+def planned_assets(pm: ScaleframePluginManager, methods: list[str], scenarios: list[str], bundles: dict[str, str],
+                   maps: dict[str, str], overrides: list[str], cache: Path, train_overrides: list[str]
+                   ) -> list[PlannedStep]:
+    """Every asset an evaluation of ``methods`` in ``scenarios`` makes first, once each (methods that
+    train the same networks share them), leaving out what ``bundles`` and ``maps`` give."""
+    planned: dict[Path, PlannedStep] = {}
+    for m in methods:
+        if m in bundles and m in maps:
+            continue
+        for sc in scenarios:
+            for step in plan_assets(pm, m, sc, overrides, cache, train_overrides):
+                skip = (step.what in ("train", "collect") and m in bundles) or (step.what == "map" and m in maps)
+                if not skip:
+                    planned.setdefault(step.path, step)
+    return list(planned.values())
 
 
 def ensure_assets(pm: ScaleframePluginManager, method: str, scenario: str, overrides: list[str], cache: Path,
@@ -108,8 +130,8 @@ def ensure_assets(pm: ScaleframePluginManager, method: str, scenario: str, overr
         log(f"converting {legacy} to the dataset folder {data}")
         convert_single_file(legacy, data)
     log(f"dataset {data}")
-    make_world, attrs = collection_world(scenario, config["world"].config.model_dump(), config.to_toml())
-    collect(make_world, data, config.core.collect, config.core.seed, attrs)
+    world = collection_world(scenario, config["world"].config.model_dump(), config.to_toml())
+    collect(world, data, config.core.collect, config.core.seed)
     key = training_key(config)
     bundle = cache / "bundles" / f"{tag}-{key}"
     if not (bundle / "manifest.json").is_file():

@@ -55,7 +55,7 @@ class TrialRunner:
 
     def run(self, task: Task) -> tuple[dict[str, Any], float]:
         from scaleframe.deployment import build_navigator
-        from scaleframe.navigation.navigator import run_trial
+        from scaleframe.navigation.trial import run_trial
 
         config = self._config(task)
         wkey = (task.spec.scenario, task.overrides)

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from scaleframe.evaluation.config import EvalConfig
+from scaleframe.interfaces import EvaluationWorld
 
 CONDITIONS = ("nominal", "unseen_lighting", "obstacles", "active_init")
 
@@ -37,11 +38,13 @@ class TrialSpec:
     max_steps: int
 
     def reset_options(self) -> dict[str, Any]:
+        """The world's reset options, the trial's time limit among them (the world truncates there)."""
         options: dict[str, Any] = {"start": self.start, "goal": self.goal, "slip": self.slip}
         if self.lighting is not None:
             options["lighting"] = self.lighting
         if self.obstacles:
             options["obstacles"] = self.obstacles
+        options["max_steps"] = self.max_steps
         return options
 
     def to_dict(self) -> dict[str, Any]:
@@ -62,15 +65,15 @@ def condition_schedule(n: int, cfg: EvalConfig, rng: np.random.Generator) -> lis
     return [schedule[i] for i in rng.permutation(n)]
 
 
-def off_path_cells(world: Any) -> np.ndarray:
+def off_path_cells(world: EvaluationWorld) -> np.ndarray:
     """World xy [N, 2] of the grid's free cells that are not on a path."""
     grid = world.grid
     rows, cols = np.nonzero(grid.free & ~grid.paths)
     return grid.to_world(rows, cols)
 
 
-def pose_beside(world: Any, start: tuple[float, float, float], lo: float, hi: float, rng: np.random.Generator
-            ) -> tuple[float, float, float]:
+def pose_beside(world: EvaluationWorld, start: tuple[float, float, float], lo: float, hi: float,
+                rng: np.random.Generator) -> tuple[float, float, float]:
     """A free pose off the paths, ``lo``-``hi`` m from ``start``, facing a random way."""
     xy = off_path_cells(world)
     d = np.hypot(*(xy - np.asarray(start[:2])).T)
@@ -81,13 +84,13 @@ def pose_beside(world: Any, start: tuple[float, float, float], lo: float, hi: fl
     return float(x), float(y), float(rng.uniform(-math.pi, math.pi))
 
 
-def make_trials(world: Any, scenario: str, cfg: EvalConfig, difficulty: str, rate_hz: float = 5.0
-                ) -> list[TrialSpec]:
+def make_trials(world: EvaluationWorld, scenario: str, cfg: EvalConfig, difficulty: str) -> list[TrialSpec]:
     """The fixed trials of one scenario and difficulty.
 
-    ``world`` samples the routes: ``reset(seed, options={"difficulty": d})`` must leave the sampled
-    route in ``world.route`` (start, goal, length), as the simulated Scout world does.
+    ``world`` samples the routes: ``reset(seed, options={"difficulty": d})`` leaves the sampled
+    route in ``world.route`` (start, goal, length); the time limit is in its control steps.
     """
+    rate_hz = float(world.control_rate_hz)
     base = [cfg.seed, CONDITIONS_SEED, _stable(scenario), _stable(difficulty)]
     schedule = condition_schedule(cfg.trials, cfg, np.random.default_rng(base))
     trials = []
@@ -95,7 +98,7 @@ def make_trials(world: Any, scenario: str, cfg: EvalConfig, difficulty: str, rat
         seed = int(np.random.default_rng([*base, i]).integers(0, 2**31 - 1))
         rng = np.random.default_rng([seed, 1])
         world.reset(seed=seed, options={"difficulty": difficulty})
-        route = getattr(world, "route", None)
+        route = world.route
         if route is None:
             raise ValueError(f"world {scenario!r} did not sample a route; it cannot run the evaluation")
         start, goal, length = tuple(route.start), tuple(route.goal), float(route.length)

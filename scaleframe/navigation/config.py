@@ -68,7 +68,7 @@ class NavigationConfig(_Section):
     v_arrive: float = -2.0  # arrived when at the goal node and V(z_t, z_g) >= v_arrive
     max_steps: int = Field(1500, ge=1)  # time limit in control steps (5 minutes at 5 Hz)
     no_progress_s: float = Field(30.0, gt=0)  # intervention: no progress toward the goal for this long
-    success_radius_m: float = Field(1.0, gt=0)
+    # success is judged within the world's own goal radius (world.goal_radius, 1 m), the one radius
 
 
 class RecoveryConfig(_Section):
@@ -78,8 +78,10 @@ class RecoveryConfig(_Section):
         - prior * log p(u_k)] + aggressive * max(0, dtheta_min - |dtheta_K|)
     """
 
+    # the one switch of recovery: --no-recovery and a method without it (method.recovery = false) set it
     enabled: bool = True
     horizon: int = Field(4, ge=1)  # K imagined subgoals
+    # 0: no novelty term, as a method without it (method.novelty_cost = false, the w/o RND ablations) sets
     weight_novelty: float = Field(1.0, ge=0)
     weight_goal: float = Field(0.0, ge=0)  # official code: 1, but latents far from the goal are the norm when lost
     weight_reach: float = Field(1.0, ge=0)

@@ -14,18 +14,14 @@ in topological navigation code).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 import scipy.sparse as sp
 import torch
 
+from scaleframe.interfaces import DeployedModel
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.topological_map import TopologicalMap
-
-
-class ValueModel(Protocol):
-    def value(self, z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor: ...
 
 
 @dataclass(frozen=True)
@@ -52,7 +48,7 @@ def best_of(values: torch.Tensor, candidates: np.ndarray) -> tuple[int, float]:
 
 
 class Localizer:
-    def __init__(self, tmap: TopologicalMap, model: ValueModel, config: NavigationConfig) -> None:
+    def __init__(self, tmap: TopologicalMap, model: DeployedModel, config: NavigationConfig) -> None:
         self.map, self.model, self.config = tmap, model, config
         self.latents = tmap.latents.float().contiguous()
         self.neighbours = tmap.neighbours()
@@ -131,10 +127,10 @@ class BeliefTracker:
     Candidates are global node ids throughout, as in :class:`Localizer`.
     """
 
-    def __init__(self, localizer: Localizer, v_min: float = -30.0) -> None:
+    def __init__(self, localizer: Localizer) -> None:
         self.localizer = localizer
         cfg = localizer.config
-        self.config, self.v_min = cfg, v_min
+        self.config, self.v_min = cfg, localizer.model.v_min  # V of a node that is nowhere near
         self.m = localizer.map.num_nodes
         adj = localizer.map.graph()  # a fresh matrix: its weights become ones in place
         adj.data[:] = 1.0

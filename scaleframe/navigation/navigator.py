@@ -1,25 +1,20 @@
-"""The deployment loop: localize, route, drive toward the next waypoint, recover when lost.
+"""The deployment's decisions: localize, route, drive toward the next waypoint, recover when lost.
 
-:class:`Navigator` decides one action per frame (Algorithm 2 around the topological map);
-:func:`run_trial` drives a world with it, judges the trial (success within the radius of the goal
-pose, or an intervention: collision, no progress, time limit) and tells observers through the
-event hooks.
+:class:`Navigator` decides one action per frame (Algorithm 2 around the topological map) from a
+:class:`scaleframe.interfaces.DeployedModel`; :func:`scaleframe.navigation.trial.run_trial`
+drives a world with it.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
-import time
 from collections import deque
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from scaleframe.errors import ConfigError
-from scaleframe.events import LocalizedEvent, LostEvent, PlanChosenEvent, StepEvent, TrialEnd, TrialStart
+from scaleframe.interfaces import DeployedModel
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import BeliefTracker, Localization, Localizer, best_of
 from scaleframe.navigation.recovery import Recovery, RecoveryStep
@@ -44,14 +39,12 @@ class Decision:
 class Navigator:
     """Topological navigation with SCALE's localization recovery (or without, like ReViND/ViNG)."""
 
-    def __init__(self, model: Any, tmap: TopologicalMap, config: NavigationConfig,
+    def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
                  recovery: Recovery | None) -> None:
         self.model, self.map, self.config, self.recovery = model, tmap, config, recovery
         self.localizer = Localizer(tmap, model, config)
-        value_config = getattr(getattr(model, "value_function", None), "config", None)
-        v_min = -(float(getattr(value_config, "d_max", 29)) + 1.0)  # V of a goal that is nowhere near
-        self.tracker = BeliefTracker(self.localizer, v_min) if config.localization == "bayes" else None
-        self.history: deque[torch.Tensor] = deque(maxlen=max(1, int(getattr(model, "history_len", 1))))
+        self.tracker = BeliefTracker(self.localizer) if config.localization == "bayes" else None
+        self.history: deque[torch.Tensor] = deque(maxlen=max(1, int(model.history_len)))
         self.last_node: int | None = None
         self.lost = False
         self.field: RouteField | None = None
@@ -146,150 +139,11 @@ class Navigator:
 
 
 @torch.no_grad()
-def novelty_threshold(model: Any, tmap: TopologicalMap, config: NavigationConfig) -> float | None:
+def novelty_threshold(model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig) -> float | None:
     """The novelty above which the robot counts as lost (``lost_novelty_quantile`` of the map
     nodes' own novelty), or None when the gate is off."""
     q = config.lost_novelty_quantile
     if q is None:
         return None
-    if not callable(getattr(model, "novelty", None)):
-        raise ConfigError("navigation.lost_novelty_quantile needs a bundle with a novelty estimator; "
-                          "unset it or train the bundle with one")
     novelty = torch.cat([model.novelty(chunk) for chunk in tmap.latents.split(8192)]).double()
     return float(torch.quantile(novelty, q))
-
-
-@dataclass
-class TrialResult:
-    trial_id: str
-    success: bool
-    reason: str
-    steps: int
-    distance_m: float
-    time_lost_s: float
-    recoveries: int
-    recoveries_succeeded: int
-    final_distance_m: float | None
-    records: list[dict[str, Any]] = field(default_factory=list)
-    wall_s: float = 0.0
-
-    def summary(self) -> dict[str, Any]:
-        return {k: v for k, v in self.__dict__.items() if k != "records"}
-
-
-def _pose(info: dict[str, Any]) -> tuple[float, float, float] | None:
-    pose = info.get("pose")
-    return None if pose is None else tuple(float(v) for v in pose)  # type: ignore[return-value]
-
-
-def run_trial(world: Any, navigator: Navigator, hook: Any, reset_options: dict[str, Any], seed: int,
-              trial_id: str = "run", method: str = "scale", world_name: str = "world",
-              goal_rgb: np.ndarray | None = None, record: bool = True) -> TrialResult:
-    """Drive one trial; observers hear every event through ``hook`` (a pluggy hook relay)."""
-    cfg = navigator.config
-    started = time.time()
-    obs, info = world.reset(seed=seed, options=reset_options)
-    goal_pose = getattr(world, "goal", None)
-    if goal_rgb is None:
-        if goal_pose is None:
-            raise ValueError("a trial needs a goal pose or a goal image")
-        goal_rgb = world.render_at(goal_pose)
-    navigator.reset()
-    navigator.set_goal(goal_rgb)
-    start_pose = _pose(info)
-    hook.scaleframe_trial_start(event=TrialStart(
-        trial_id, method, world_name, start_pose, None if goal_pose is None else tuple(goal_pose), goal_rgb,
-        {k: v for k, v in reset_options.items() if k not in ("start", "goal")}, world, navigator.map,
-        navigator.planned_route(obs["rgb"], limit=100_000)))
-
-    rate = float(getattr(world, "control_rate_hz", 5.0))
-    no_progress_steps = int(math.ceil(cfg.no_progress_s * rate))
-    best_geo, best_geo_step = math.inf, 0
-    distance, lost_steps, recoveries, recovered_count = 0.0, 0, 0, 0
-    was_lost = False
-    records: list[dict[str, Any]] = []
-    reason, success, t = "time_limit", False, 0
-    prev_pose = start_pose
-    try:
-        for t in range(cfg.max_steps):
-            decision = navigator.decide(obs["rgb"])
-            loc = decision.localization
-            if decision.mode == "recover":
-                if not was_lost:
-                    recoveries += 1
-                was_lost = True
-                lost_steps += 1
-                hook.scaleframe_lost(event=LostEvent(trial_id, t, loc.node, loc.value, cfg.v_loc, loc.novelty,
-                                                     loc.novelty_threshold))
-                step = decision.recovery
-                assert step is not None
-                hook.scaleframe_plan_chosen(event=PlanChosenEvent(
-                    trial_id, t, step.plan.codes.numpy(), step.subgoals.numpy(), step.plan.cost, step.cost_terms,
-                    step.plan.candidate_codes.numpy(), step.plan.candidate_costs.numpy(),
-                    None if step.candidate_subgoals is None else step.candidate_subgoals.numpy()))
-            else:
-                if loc.lost:  # no recovery: lost, but carrying on from the best node
-                    lost_steps += 1
-                    hook.scaleframe_lost(event=LostEvent(trial_id, t, loc.node, loc.value, cfg.v_loc, loc.novelty,
-                                                     loc.novelty_threshold))
-                if decision.recovered and was_lost:
-                    recovered_count += 1
-                if not loc.lost:
-                    was_lost = False
-                    hook.scaleframe_localized(event=LocalizedEvent(trial_id, t, loc.node, loc.value,
-                                                                   decision.recovered))
-            if decision.mode == "arrived":
-                # with ground truth the radius judges; a real robot has only its own word for it
-                reason, success = ("arrived_elsewhere", False) if goal_pose is not None else ("arrived", True)
-                break
-            rgb, odom = obs["rgb"], obs["odom"]
-            obs, _, terminated, truncated, info = world.step(decision.action)
-            pose = _pose(info)
-            if pose is not None and prev_pose is not None:
-                distance += math.dist(pose[:2], prev_pose[:2])
-            prev_pose = pose
-            if record:
-                records.append({
-                    "t": t, "pose": pose, "odom": [float(v) for v in odom], "action": decision.action.tolist(),
-                    "mode": decision.mode, "node": loc.node, "value": loc.value, "lost": loc.lost,
-                    "waypoint": decision.waypoint, "value_to_goal": decision.value_to_goal,
-                    "route": list(decision.route[:20]),
-                    "plan": None if decision.recovery is None else {
-                        "cost": decision.recovery.plan.cost, "terms": decision.recovery.cost_terms,
-                        "subgoal_nodes": [navigator.localizer.localize(z, None).node
-                                          for z in decision.recovery.subgoals]},
-                    "geodesic_to_goal": info.get("geodesic_to_goal")})
-            hook.scaleframe_step(event=StepEvent(
-                trial_id, t, t / rate, rgb, odom, decision.action, pose, None if loc.lost else loc.node,
-                decision.mode, decision.route, {"value": loc.value, "geodesic_to_goal": info.get("geodesic_to_goal")}))
-            if info.get("collision"):
-                reason = "collision"
-                break
-            if goal_pose is not None and pose is not None and \
-                    math.dist(pose[:2], goal_pose[:2]) <= cfg.success_radius_m:
-                reason, success = "goal", True
-                break
-            geo = info.get("geodesic_to_goal")
-            if geo is not None:
-                if geo < best_geo - 0.5:
-                    best_geo, best_geo_step = geo, t
-                elif t - best_geo_step >= no_progress_steps:
-                    reason = "no_progress"
-                    break
-            if info.get("left_world"):
-                reason = "left_world"
-                break
-            if truncated or terminated:
-                reason = "time_limit" if truncated else reason
-                if terminated:
-                    break
-    except KeyboardInterrupt:
-        reason = "stopped"
-        raise
-    finally:
-        final = None if prev_pose is None or goal_pose is None else math.dist(prev_pose[:2], goal_pose[:2])
-        result = TrialResult(trial_id, success, reason, t + 1, distance, lost_steps / rate, recoveries,
-                             recovered_count, final, records, time.time() - started)
-        hook.scaleframe_trial_end(event=TrialEnd(trial_id, success, reason, t + 1, distance,
-                                                 result.summary()))
-    return result

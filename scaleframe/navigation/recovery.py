@@ -21,23 +21,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import torch
 
 from scaleframe.boundary import ComponentError, calling, check_tensor, component_label
-from scaleframe.interfaces import Plan
+from scaleframe.interfaces import DeployedModel, Plan
 from scaleframe.navigation.config import RecoveryConfig
-
-
-class RecoveryModel(Protocol):
-    code_dim: int
-
-    def value(self, z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor: ...
-    def policy(self, z: torch.Tensor, z_goal: torch.Tensor, deterministic: bool = True) -> torch.Tensor: ...
-    def novelty(self, z: torch.Tensor) -> torch.Tensor: ...
-    def rollout(self, history: torch.Tensor, codes: torch.Tensor) -> torch.Tensor: ...
-    def prior_log_prob(self, u: torch.Tensor) -> torch.Tensor: ...
 
 
 @dataclass
@@ -64,15 +54,15 @@ class CostTerms:
 
 
 @torch.no_grad()
-def cost_terms(model: RecoveryModel, z_t: torch.Tensor, history: torch.Tensor, codes: torch.Tensor,
-               z_goal: torch.Tensor | None, cfg: RecoveryConfig, v_loc: float, use_novelty: bool = True
-               ) -> CostTerms:
-    """The cost terms of every candidate: ``codes [N, K, U]``, ``history [H, D]``, ``z_t [D]``."""
+def cost_terms(model: DeployedModel, z_t: torch.Tensor, history: torch.Tensor, codes: torch.Tensor,
+               z_goal: torch.Tensor | None, cfg: RecoveryConfig, v_loc: float) -> CostTerms:
+    """The cost terms of every candidate: ``codes [N, K, U]``, ``history [H, D]``, ``z_t [D]``.
+    A term whose weight is 0 is not computed (``weight_novelty = 0``: the w/o RND ablations)."""
     n, k, _ = codes.shape
     subgoals = model.rollout(history[None].expand(n, -1, -1), codes)  # psi rolled out: [N, K, D]
     d = subgoals.shape[-1]
     z_k = subgoals[:, -1]
-    novelty = model.novelty(z_k) if use_novelty and cfg.weight_novelty > 0 else torch.zeros(n)
+    novelty = model.novelty(z_k) if cfg.weight_novelty > 0 else torch.zeros(n)
     goal = ((z_k - z_goal) ** 2).sum(-1) if z_goal is not None and cfg.weight_goal > 0 else torch.zeros(n)
     # V_k = V(z_{k-1}, z_k), with z_0 = z_t: one batch of N * K hops
     previous = torch.cat([z_t.reshape(1, 1, d).expand(n, 1, d), subgoals[:, :-1]], 1)
@@ -89,13 +79,12 @@ def cost_terms(model: RecoveryModel, z_t: torch.Tensor, history: torch.Tensor, c
     return CostTerms(novelty, goal, reach, prior, aggressive, subgoals)
 
 
-def make_cost(model: RecoveryModel, z_t: torch.Tensor, history: torch.Tensor, z_goal: torch.Tensor | None,
-              cfg: RecoveryConfig, v_loc: float, use_novelty: bool = True
-              ) -> Callable[[torch.Tensor], torch.Tensor]:
+def make_cost(model: DeployedModel, z_t: torch.Tensor, history: torch.Tensor, z_goal: torch.Tensor | None,
+              cfg: RecoveryConfig, v_loc: float) -> Callable[[torch.Tensor], torch.Tensor]:
     """The batched cost the planner minimises: ``[N, K, U] -> [N]``."""
 
     def cost(codes: torch.Tensor) -> torch.Tensor:
-        return cost_terms(model, z_t, history, codes, z_goal, cfg, v_loc, use_novelty).total(cfg)
+        return cost_terms(model, z_t, history, codes, z_goal, cfg, v_loc).total(cfg)
 
     return cost
 
@@ -112,11 +101,11 @@ class RecoveryStep:
 class Recovery:
     """Plans over u with a planner component and returns the first action of the best plan."""
 
-    def __init__(self, model: RecoveryModel, planner: Any, cfg: RecoveryConfig, v_loc: float,
-                 use_novelty: bool = True, keep_candidates: bool = False, planner_info: Any = None) -> None:
+    def __init__(self, model: DeployedModel, planner: Any, cfg: RecoveryConfig, v_loc: float,
+                 keep_candidates: bool = False, planner_info: Any = None) -> None:
         self.model, self.planner, self.cfg = model, planner, cfg
         self.planner_info = planner_info  # its ComponentInfo, named when plan() fails
-        self.v_loc, self.use_novelty = v_loc, use_novelty
+        self.v_loc = v_loc
         self.keep_candidates = keep_candidates  # imagine every candidate's subgoals, for observers
         self.generator = torch.Generator().manual_seed(cfg.seed)
         self.warm: torch.Tensor | None = None
@@ -127,12 +116,11 @@ class Recovery:
 
     @torch.no_grad()
     def step(self, z_t: torch.Tensor, history: torch.Tensor, z_goal: torch.Tensor | None) -> RecoveryStep:
-        cost = make_cost(self.model, z_t, history, z_goal, self.cfg, self.v_loc, self.use_novelty)
+        cost = make_cost(self.model, z_t, history, z_goal, self.cfg, self.v_loc)
         with calling(self.planner_info, "plan()"):
             plan = self.planner.plan(cost, self.cfg.horizon, self.model.code_dim, self.generator, self.warm)
         check_plan(self.planner_info, plan, self.cfg.horizon, self.model.code_dim)
-        terms = cost_terms(self.model, z_t, history, plan.codes[None], z_goal, self.cfg, self.v_loc,
-                           self.use_novelty)
+        terms = cost_terms(self.model, z_t, history, plan.codes[None], z_goal, self.cfg, self.v_loc)
         subgoals = terms.subgoals[0]
         action = self.model.policy(z_t[None], subgoals[:1])[0]
         # warm start: the plan shifted by one step, the prior mean at the end

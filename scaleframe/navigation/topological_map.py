@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import h5py
 import numpy as np
@@ -30,6 +30,7 @@ import torch
 from scaleframe.data.format import DatasetError
 from scaleframe.data.reader import OfflineDataset
 from scaleframe.errors import ScaleframeError
+from scaleframe.interfaces import DeployedModel
 from scaleframe.navigation.config import MapConfig
 
 MAP_FORMAT_VERSION = 1
@@ -37,11 +38,6 @@ MAP_FORMAT_VERSION = 1
 
 class MapError(ScaleframeError):
     exit_code = 2
-
-
-class ValueModel(Protocol):
-    def encode(self, rgb: Any) -> torch.Tensor: ...
-    def value(self, z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor: ...
 
 
 def select_nodes(odom: np.ndarray, traj_start: np.ndarray, traj_length: np.ndarray, config: MapConfig
@@ -133,7 +129,7 @@ class TopologicalMap:
 
 
 @torch.no_grad()
-def pairwise_values(model: ValueModel, latents: torch.Tensor, pairs: np.ndarray, batch: int) -> np.ndarray:
+def pairwise_values(model: DeployedModel, latents: torch.Tensor, pairs: np.ndarray, batch: int) -> np.ndarray:
     """V(z_i, z_j) for each row (i, j) of ``pairs``, in batches."""
     out = np.empty(len(pairs), np.float32)
     for s in range(0, len(pairs), batch):
@@ -159,7 +155,7 @@ def map_quality(tmap: TopologicalMap, far_m: float = 5.0, goals: int = 64, seed:
     return out
 
 
-def sequence_support(model: ValueModel, latents: torch.Tensor, traj: np.ndarray, pairs: np.ndarray,
+def sequence_support(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray, pairs: np.ndarray,
                      config: MapConfig) -> np.ndarray:
     """Median of V(z_{i+k}, z_{j+k}) over k = -s..s, k != 0, for each pair (i, j): how well the
     sequences around i and j match. Offsets that leave either node's trajectory are skipped; a
@@ -196,7 +192,7 @@ def latent_neighbours(latents: torch.Tensor, k: int, chunk: int = 2048) -> np.nd
     return out
 
 
-def build_map(dataset: OfflineDataset, model: ValueModel, config: MapConfig, with_rgb: bool = True,
+def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, with_rgb: bool = True,
               gt_pose: np.ndarray | None = None, attrs: dict[str, Any] | None = None) -> TopologicalMap:
     """Select nodes, encode them, and connect them by V (see the module docstring)."""
     nodes = select_nodes(dataset.odom, dataset.traj_start, dataset.traj_length, config)

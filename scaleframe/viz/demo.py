@@ -18,21 +18,26 @@ from typing import Any
 import numpy as np
 import torch
 
+from scaleframe.interfaces import EvaluationWorld
 from scaleframe.navigation.config import NavigationConfig, RecoveryConfig
-from scaleframe.navigation.navigator import Navigator, TrialResult, run_trial
+from scaleframe.navigation.navigator import Navigator
 from scaleframe.navigation.recovery import Recovery
 from scaleframe.navigation.topological_map import TopologicalMap
+from scaleframe.navigation.trial import TrialResult, run_trial
 
 
 class GroundTruthStandIn:
-    """A stand-in for a bundle whose latent is the robot's ground-truth position (see the module doc)."""
+    """A :class:`scaleframe.interfaces.DeployedModel` whose latent is the robot's ground-truth
+    position (see the module doc)."""
 
     latent_dim = 2
     history_len = 2
     code_dim = 2
     image_size = 64
+    d_max = 29  # V about -2 a metre: goals beyond 15 m are "nowhere near", V_min = -30
+    v_min = -30.0
 
-    def __init__(self, world: Any, goal_rgb: np.ndarray, goal_xy: np.ndarray, nodes_xy: np.ndarray) -> None:
+    def __init__(self, world: EvaluationWorld, goal_rgb: np.ndarray, goal_xy: np.ndarray, nodes_xy: np.ndarray) -> None:
         self.world, self.goal_rgb = world, goal_rgb
         self.goal_xy = torch.as_tensor(goal_xy, dtype=torch.float32)
         self.nodes = torch.as_tensor(nodes_xy, dtype=torch.float32)
@@ -64,7 +69,7 @@ class GroundTruthStandIn:
 
 @dataclass
 class Demo:
-    world: Any
+    world: EvaluationWorld
     navigator: Navigator
     tmap: TopologicalMap
     goal_rgb: np.ndarray
@@ -88,10 +93,11 @@ def _along(points: np.ndarray, spacing: float) -> np.ndarray:
 
 def build_demo(pm: Any, scenario: str = "garden", scale: float = 0.2, lost_start: bool = False,
                seed: int = 0, max_steps: int = 60) -> Demo:
-    """The world, a map along a medium route, the stand-in model and a navigator with recovery."""
-    from scaleframe_worlds.mujoco_scout.env import ScoutMiniEnv
+    """The world (built through the registry of ``pm``), a map along a medium route, the stand-in
+    model and a navigator with recovery."""
+    from scaleframe.evaluation.world import build_world, evaluation_world
 
-    world = ScoutMiniEnv(scenario, scale=scale)
+    world = evaluation_world(build_world(pm, scenario, {"scale": scale}), scenario)
     world.reset(seed=seed, options={"difficulty": "medium"})
     route = world.route
     assert route is not None

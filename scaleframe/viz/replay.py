@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 
 from scaleframe.errors import ConfigError
+from scaleframe.interfaces import SimulatedWorld
 from scaleframe.navigation.topological_map import TopologicalMap
 from scaleframe.viz.recording import Recording, b64, image_data_url
 from scaleframe.viz.scene import PlanView, RunScene, StepView
@@ -82,10 +83,10 @@ def replay_recording(run: dict[str, Any], pm: Any, map_path: str | Path | None =
         scene = RunScene(geometry, nodes, None if tmap is None else tmap.edges, run.get("goal_pose"),
                          None if start is None else tuple(float(v) for v in start),
                          None if tmap is None else tmap.weights)
-        rate = float(getattr(world, "control_rate_hz", 5.0))
+        rate = float(world.control_rate_hz)
         header = trial_info(title or f"replay: {run['world']['name']}", world, geometry, nodes, None)
         goal = run.get("goal_pose")
-        if camera and goal is not None and hasattr(world, "render_at"):
+        if camera and goal is not None and isinstance(world, SimulatedWorld):
             header["goal_image"] = image_data_url(world.render_at(goal))
         header["live"] = False
         rec = Recording(header, b64(scene.static_commands()), b64(scene.reset_commands()))
@@ -111,7 +112,7 @@ def replay_recording(run: dict[str, Any], pm: Any, map_path: str | Path | None =
                 None if not plan else PlanView(float(plan.get("cost", float("nan"))), plan.get("terms") or {},
                                                list(plan.get("subgoal_nodes") or [])),
                 # the frame the action was computed from: taken at the pose before the step
-                world.render_at(prev) if camera and prev is not None and hasattr(world, "render_at") else None)
+                world.render_at(prev) if camera and prev is not None and isinstance(world, SimulatedWorld) else None)
             images = {}
             node = view.node
             if tmap is not None and tmap.rgb is not None and node is not None and node not in sent:
@@ -127,6 +128,4 @@ def replay_recording(run: dict[str, Any], pm: Any, map_path: str | Path | None =
                                "distance_m": outcome.get("distance_m", 0.0)}
         return rec
     finally:
-        close = getattr(world, "close", None)
-        if close is not None:
-            close()
+        world.close()

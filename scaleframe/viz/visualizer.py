@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,6 +29,11 @@ from scaleframe.viz.scene import PlanView, RunScene, StepView, SubgoalLocator
 from scaleframe.viz.server import VizServer, is_loopback
 from scaleframe.viz.world_geometry import WorldGeometry, body_matrix, world_geometry
 
+if TYPE_CHECKING:
+    from scaleframe.interfaces import World
+
+#: the page's playback rate of a trial told without its world (``TrialStart.world_object`` None)
+UNKNOWN_WORLD_RATE_HZ = 5.0
 #: how many of the lowest-cost candidate plans are drawn (their final subgoal, where it localizes)
 DRAWN_CANDIDATES = 12
 
@@ -49,7 +54,7 @@ def map_node_poses(tmap: Any) -> np.ndarray | None:
     return None if poses is None else np.asarray(poses, np.float64)
 
 
-def trial_info(title: str, world: Any, geometry: WorldGeometry | None, nodes: np.ndarray | None,
+def trial_info(title: str, world: World | None, geometry: WorldGeometry | None, nodes: np.ndarray | None,
                goal_rgb: np.ndarray | None) -> dict[str, Any]:
     """The recording's header: title, control rate, the extent to frame, the goal image."""
     if nodes is not None and len(nodes):
@@ -59,7 +64,8 @@ def trial_info(title: str, world: Any, geometry: WorldGeometry | None, nodes: np
         bounds = list(geometry.bounds)
     else:
         bounds = [-10.0, -10.0, 10.0, 10.0]
-    return {"title": title, "rate_hz": float(getattr(world, "control_rate_hz", 5.0)), "bounds": bounds,
+    rate = world.control_rate_hz if world is not None else UNKNOWN_WORLD_RATE_HZ
+    return {"title": title, "rate_hz": float(rate), "bounds": bounds,
             "goal_image": image_data_url(goal_rgb), "live": True}
 
 

@@ -18,8 +18,7 @@ import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-
-from scaleframe.data.collect import BehaviourConfig
+from scaleframe_worlds.mujoco_scout.config import BehaviourConfig
 
 if TYPE_CHECKING:
     from scaleframe_worlds.mujoco_scout.env import ScoutMiniEnv

@@ -4,15 +4,35 @@ from __future__ import annotations
 
 from typing import Any, Literal, get_args
 
-from pydantic import Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from scaleframe.components import ComponentConfig
 from scaleframe.errors import ConfigError
 
 Lighting = Literal["morning", "afternoon", "noon", "dusk", "overcast"]
 LIGHTINGS: tuple[str, ...] = get_args(Lighting)
+#: the presets of the offline data: a collection alternates them, trajectory by trajectory; the
+#: others are unseen, for evaluation
+DATA_LIGHTING: tuple[str, ...] = ("morning", "afternoon")
 Scenario = Literal["garden", "office_park", "plaza"]
 SCENARIOS: tuple[str, ...] = get_args(Scenario)
+
+
+class BehaviourConfig(BaseModel):
+    """How the simulated teleoperator drives when collecting data (``behaviour.py``)."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    speed_range: tuple[float, float] = (0.6, 1.3)  # m/s, cruise speed drawn per trajectory
+    lookahead_m: float = Field(1.5, gt=0)
+    heading_gain: float = Field(1.8, gt=0)  # rad/s per rad of heading error
+    steer_noise: float = Field(0.25, ge=0)  # rad/s, std of the OU noise on the steering
+    noise_tau_s: float = Field(1.5, gt=0)
+    excursion_per_min: float = Field(1.5, ge=0)  # leaves the path and comes back
+    excursion_m: tuple[float, float] = (2.0, 5.0)
+    sharp_turn_per_min: float = Field(1.0, ge=0)
+    reverse_per_min: float = Field(0.5, ge=0)
+    min_leg_m: float = Field(20.0, gt=0)  # shortest route leg at scale 1
 
 
 class ScoutWorldConfig(ComponentConfig):
@@ -36,6 +56,8 @@ class ScoutWorldConfig(ComponentConfig):
     pedestrians: int = Field(4, ge=0, le=16)  # walkers in office_park and plaza
     shuttle: bool = True  # the shuttle bus on its loop (office_park and plaza)
     obstacle_pool: int = Field(9, ge=0, le=30)  # hidden novel obstacles a reset can place
+    # the simulated teleoperator of `scaleframe collect` (an old config's [collect.behaviour])
+    behaviour: BehaviourConfig = BehaviourConfig()
 
 
 def config_from_kwargs(config: ScoutWorldConfig | None, kwargs: dict[str, Any]

@@ -8,7 +8,8 @@ only: ``pose``, ``collision`` and, once a goal is set, ``geodesic_to_goal``.
 Reset options (all optional): ``lighting`` (a preset), ``slip``, ``actuator_noise``,
 ``odom_noise`` (strengths in [0, 1]), ``start`` and ``goal`` (poses), ``difficulty`` (sample a
 start / goal pair: easy, medium, hard), ``start_off_path`` (bool), ``obstacles`` (a count to
-place on the route, or a list of (x, y, yaw) / (x, y, yaw, kind) tuples).
+place on the route, or a list of (x, y, yaw) / (x, y, yaw, kind) tuples), ``max_steps`` (this
+episode's time limit in control steps, default ``world.max_steps``: a trial sets its own).
 """
 
 from __future__ import annotations
@@ -35,7 +36,12 @@ from scaleframe_worlds.mujoco_scout.conditions import (
     apply_lighting,
     check_lighting,
 )
-from scaleframe_worlds.mujoco_scout.config import SCENARIOS, ScoutWorldConfig, config_from_kwargs
+from scaleframe_worlds.mujoco_scout.config import (
+    DATA_LIGHTING,
+    SCENARIOS,
+    ScoutWorldConfig,
+    config_from_kwargs,
+)
 from scaleframe_worlds.mujoco_scout.layout import Block, make_layout
 from scaleframe_worlds.mujoco_scout.rendering import make_renderer, render, upload_texture
 from scaleframe_worlds.mujoco_scout.robot.scout_mini import SCOUT_MINI
@@ -51,14 +57,16 @@ from scaleframe.errors import ConfigError
 
 Pose = tuple[float, float, float]
 RESET_OPTIONS = ("lighting", "slip", "actuator_noise", "odom_noise", "start", "goal",
-                 "difficulty", "start_off_path", "obstacles")
+                 "difficulty", "start_off_path", "obstacles", "max_steps")
 COLLISION_REWARD, STEP_REWARD, GOAL_REWARD = -10.0, -1.0, 0.0
 
 
 class ScoutMiniEnv(gymnasium.Env):
-    """A :class:`scaleframe.interfaces.SimulatedWorld` for one scenario of the Scout mini."""
+    """One scenario of the Scout mini: a :class:`scaleframe.interfaces.EvaluationWorld` (ground truth
+    for an evaluation) and a :class:`scaleframe.interfaces.CollectingWorld` (it drives itself)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
+    data_lighting: tuple[str, ...] = DATA_LIGHTING
 
     def __init__(self, scenario: str = "garden", config: ScoutWorldConfig | None = None,
                  render_mode: str | None = None, **settings: Any) -> None:
@@ -86,7 +94,7 @@ class ScoutMiniEnv(gymnasium.Env):
         self.planner = RoutePlanner(self.grid, paths_only=True)  # routes follow the paths
         self._free_planner = RoutePlanner(self.grid, paths_only=False)  # geodesics may cut across
 
-        s = SCOUT_MINI
+        s = SCOUT_MINI  # the robot's description holds its speed limits; everything else reads them here
         self.v_max, self.w_max = s.v_max, s.w_max
         self.action_space = spaces.Box(np.array([-s.v_max, -s.w_max], np.float32),
                                        np.array([s.v_max, s.w_max], np.float32), dtype=np.float32)
@@ -110,6 +118,7 @@ class ScoutMiniEnv(gymnasium.Env):
         self._odom = np.zeros(3)
         self._time = 0.0
         self._steps = 0
+        self._max_steps = self.config.max_steps
         self._phases = np.zeros(1 + len(self.arena.bodies.walkers))
         self._frame: np.ndarray | None = None
 
@@ -166,6 +175,7 @@ class ScoutMiniEnv(gymnasium.Env):
         self.data.qpos[self._qpos] = start
         self._odom[:] = 0.0
         self._time, self._steps = 0.0, 0
+        self._max_steps = _as_count(opts.get("max_steps", cfg.max_steps), "max_steps")
         self._phases = rng.uniform(0.0, 1.0, len(self._phases))
         self._move_mocaps(0.0)
         mujoco.mj_forward(self.model, self.data)
@@ -207,7 +217,7 @@ class ScoutMiniEnv(gymnasium.Env):
         else:
             reward = STEP_REWARD
         info["reached_goal"] = bool(reached)
-        truncated = self._steps >= self.config.max_steps
+        truncated = self._steps >= self._max_steps
         return obs, reward, bool(collision or reached), bool(truncated), info
 
     def render(self) -> np.ndarray | None:
@@ -233,6 +243,11 @@ class ScoutMiniEnv(gymnasium.Env):
         mujoco.mj_camlight(self.model, probe)
         return self._render(probe)
 
+    @property
+    def goal_radius(self) -> float:
+        """m: the episode reaches its goal (reward 0, terminated) within this of the goal."""
+        return self.config.goal_radius
+
     def set_goal(self, goal: Sequence[float] | None) -> None:
         """Set (or clear, with None) the goal whose geodesic distance ``info`` reports."""
         self.goal = None if goal is None else _as_pose(goal, "goal")
@@ -252,12 +267,12 @@ class ScoutMiniEnv(gymnasium.Env):
 
     # -- data collection (scaleframe.interfaces.CollectingWorld) ---------------------------------
 
-    def behaviour_policy(self, rng: np.random.Generator, config: Any, collide: bool,
-                         duration_s: float) -> Any:
-        """The simulated teleoperator for one trajectory (see ``behaviour.py``)."""
+    def behaviour_policy(self, rng: np.random.Generator, collide: bool, duration_s: float) -> Any:
+        """The simulated teleoperator for one trajectory, driving as ``world.behaviour`` says
+        (see ``behaviour.py``)."""
         from scaleframe_worlds.mujoco_scout.behaviour import RouteFollowingBehaviour
 
-        return RouteFollowingBehaviour(self, rng, config, collide, duration_s)
+        return RouteFollowingBehaviour(self, rng, self.config.behaviour, collide, duration_s)
 
     def dataset_attrs(self) -> dict[str, Any]:
         """Root attributes of a dataset collected in this world."""
@@ -266,13 +281,23 @@ class ScoutMiniEnv(gymnasium.Env):
                 "scale": self.config.scale, "rate_hz": self.control_rate_hz, "image_size": [n, n],
                 "camera_fov_deg": SCOUT_MINI.hfov_deg, "v_max": self.v_max, "w_max": self.w_max}
 
+    # -- diagnostics (scaleframe.interfaces.EvaluationWorld) --------------------------------------
+
+    def unseen_condition_frames(self, data_poses: np.ndarray, seen_lighting: list[str], count: int = 100,
+                                seed: int = 0, lighting: str = "dusk", min_distance: float = 3.0
+                                ) -> dict[str, np.ndarray]:
+        """Frames of conditions a dataset never showed (see ``unseen.py``)."""
+        from scaleframe_worlds.mujoco_scout.unseen import unseen_condition_frames
+
+        return unseen_condition_frames(self, data_poses, seen_lighting, count, seed, lighting, min_distance)
+
     # -- internals -------------------------------------------------------------------------------
 
     def _check_action(self, action: Any) -> tuple[float, float]:
         a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != (2,) or not np.all(np.isfinite(a)):
-            raise ConfigError(f"action {np.asarray(action).tolist()!r} is not two finite numbers; "
-                              "send [v m/s, w rad/s]")
+        if a.shape != (2,) or not np.all(np.isfinite(a)):  # a caller's bug, not a user's setting
+            raise ValueError(f"action {np.asarray(action).tolist()!r} is not two finite numbers; "
+                             "send [v m/s, w rad/s]")
         return (float(np.clip(a[0], -self.v_max, self.v_max)),
                 float(np.clip(a[1], -self.w_max, self.w_max)))
 
@@ -422,6 +447,12 @@ def _as_pose(value: Any, name: str) -> Pose:
     if len(p) != 3 or not all(math.isfinite(v) for v in p):
         raise ConfigError(f"{name} = {value!r} is not a pose; give (x, y, yaw) as finite numbers")
     return p[0], p[1], p[2]
+
+
+def _as_count(value: Any, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ConfigError(f"{name} = {value!r}: give a whole number of control steps, 1 or more")
+    return int(value)
 
 
 def _ratio(wheel: float, body: float) -> float:

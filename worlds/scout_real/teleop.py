@@ -32,12 +32,15 @@ from typing import TYPE_CHECKING, Any, Protocol, TextIO
 
 import numpy as np
 
-from scaleframe.data.collect import DATA_LIGHTING
 from scaleframe.data.writer import DatasetWriter, Trajectory
 from scaleframe.errors import ConfigError
 
 if TYPE_CHECKING:
     from scaleframe_worlds.scout_real.world import ScoutRealWorld
+
+#: the labels of a teleoperated trajectory's lighting (``collect.lighting``): the time of day, named
+#: as the simulated data's two presets are, so negatives of the same condition pair alike
+LIGHTING_LABELS: tuple[str, ...] = ("morning", "afternoon")
 
 #: key name -> what it does; arrows arrive as escape sequences and are named here
 KEY_ALIASES = {"up": "w", "down": "s", "left": "a", "right": "d"}
@@ -71,7 +74,7 @@ class TeleopCommand:
 def default_lighting(now: datetime | None = None) -> str:
     """The lighting label for the time of day: ``morning`` before noon, else ``afternoon``."""
     now = now if now is not None else datetime.now()
-    return DATA_LIGHTING[0] if now.hour < 12 else DATA_LIGHTING[1]
+    return LIGHTING_LABELS[0] if now.hour < 12 else LIGHTING_LABELS[1]
 
 
 class TeleopState:
@@ -82,10 +85,10 @@ class TeleopState:
     """
 
     def __init__(self, max_linear: float, max_angular: float, *, linear_steps: int = 10,
-                 angular_steps: int = 5, lighting: str = DATA_LIGHTING[0]) -> None:
-        if lighting not in DATA_LIGHTING:
+                 angular_steps: int = 5, lighting: str = LIGHTING_LABELS[0]) -> None:
+        if lighting not in LIGHTING_LABELS:
             raise ConfigError(f"collect.lighting = {lighting!r}: expected one of "
-                              f"{', '.join(DATA_LIGHTING)}")
+                              f"{', '.join(LIGHTING_LABELS)}")
         self.max_linear, self.max_angular = max_linear, max_angular
         self.linear_steps, self.angular_steps = linear_steps, angular_steps
         self.lighting = lighting  # label of the next trajectory to start
@@ -138,7 +141,7 @@ class TeleopState:
                 self.recording = False
                 event = Event.COLLISION
         elif key == "l":
-            self.lighting = DATA_LIGHTING[1 - DATA_LIGHTING.index(self.lighting)]
+            self.lighting = LIGHTING_LABELS[1 - LIGHTING_LABELS.index(self.lighting)]
             event = Event.LIGHTING
         elif key in ("q", "\x03", "\x04"):  # q, and Ctrl-C / Ctrl-D should the terminal pass them
             self.stop()

@@ -101,8 +101,8 @@ class TrialEnd:
     success), ``arrived`` (the navigator's own word where there is no ground truth, a success),
     ``arrived_elsewhere`` (the navigator stopped, but outside the goal radius), ``collision``,
     ``no_progress``, ``left_world``, ``time_limit`` (``navigation.max_steps`` or the world's own
-    limit), ``terminated`` (the world ended the episode for a reason of its own), ``stopped`` (the
-    operator, Ctrl-C) and ``error`` (an exception ended it).
+    limit), ``terminated`` (the world ended the episode for a reason of its own) and ``stopped``
+    (Ctrl-C or an error ended it).
     """
 
     trial_id: str

@@ -142,3 +142,24 @@ def test_without_ground_truth_a_trial_needs_a_goal_image_and_ends_on_arrival():
     # at x = 9 node 9 is the goal node and V = 0 >= v_arrive: the navigator's word is the verdict
     assert (result.success, result.reason) == (True, "arrived")
     assert result.final_distance_m is None
+
+
+def test_an_error_mid_trial_ends_it_stopped_for_the_observers():
+    from scaleframe.hookspecs import hookimpl
+
+    class Broken(StubWorld):
+        def step(self, action):
+            raise RuntimeError("a motor fault")
+
+    class Ear:
+        ends: list = []
+
+        @hookimpl
+        def scaleframe_trial_end(self, event):
+            self.ends.append(event)
+
+    pm, ear = load_plugins(autoload=False), Ear()
+    pm.register(ear)
+    with pytest.raises(RuntimeError, match="motor"):
+        run_trial(Broken(), navigator(), pm.hook, {"start": (2.0, 0.0, 0.0), "goal": GOAL}, 0)
+    assert [(e.reason, e.success, e.steps) for e in ear.ends] == [("stopped", False, 1)]

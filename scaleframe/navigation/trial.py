@@ -59,7 +59,7 @@ def run_trial(world: World, navigator: Navigator, hook: Any, reset_options: dict
     judge = TrialJudge(goal_pose, world.goal_radius if truth else None,
                        int(math.ceil(cfg.no_progress_s * rate)), cfg.max_steps)
     recorder = TrialRecorder(start_pose, lambda z: navigator.localizer.localize(z, None).node, record)
-    verdict, t = Verdict("error", False), 0
+    verdict, t = Verdict("stopped", False), 0  # until the judge says otherwise: Ctrl-C or an error
     try:
         for t in itertools.count():
             decision = navigator.decide(obs["rgb"])
@@ -80,9 +80,6 @@ def run_trial(world: World, navigator: Navigator, hook: Any, reset_options: dict
             if ended is not None:
                 verdict = ended
                 break
-    except KeyboardInterrupt:
-        verdict = Verdict("stopped", False)
-        raise
     finally:
         result = recorder.result(trial_id, verdict, t + 1, goal_pose, rate, time.time() - started)
         hook.scaleframe_trial_end(event=TrialEnd(trial_id, result.success, result.reason, result.steps,

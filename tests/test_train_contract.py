@@ -165,3 +165,18 @@ def test_the_training_core_imports_no_plugin_at_module_level():
             names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
                 [node.module or ""] if isinstance(node, ast.ImportFrom) else []
             assert not any(n.startswith("scaleframe_plugins") for n in names), f"{path.name}: {names}"
+
+
+def test_the_policy_takes_the_robot_limits_the_dataset_recorded():
+    from types import SimpleNamespace
+
+    from scaleframe.config import load_config
+    from scaleframe.plugins import load_plugins
+    from scaleframe.training.driver import use_robot_limits
+
+    pm = load_plugins()
+    for method in ("scale", "ving"):
+        config = load_config(pm, selections={"method": method})
+        use_robot_limits(config, SimpleNamespace(attrs={"v_max": 1.5, "w_max": 2.5235}))
+        assert config["value"].config.action_limits == (1.5, 2.5235)
+        assert "action_limits = [\n    1.5,\n    2.5235,\n]" in config.to_toml() or "2.5235" in config.to_toml()

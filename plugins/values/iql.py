@@ -42,7 +42,9 @@ class IQLConfig(ComponentConfig):
                         "from V (1: Eq. 1 as printed)")
     negative_weight: float = Field(1.0, ge=0.0, description="weight of the V_min regression on negatives")
     goal_embedding: Literal["relative", "absolute"] = "relative"
-    action_limits: tuple[float, float] = (3.0, 2.52)  # |v| m/s, |w| rad/s: the Scout mini's limits
+    # |v| m/s, |w| rad/s: training sets them from the dataset's robot limits (v_max, w_max, the world's
+    # action space); these defaults are the simulated Scout mini's
+    action_limits: tuple[float, float] = (3.0, 2.52)
     log_std_min: float = math.log(0.135)  # the policy's state-independent std lies in [0.135, 0.37]
     log_std_max: float = math.log(0.37)   # (in units of the action limits)
 

@@ -59,7 +59,9 @@ class ViNGConfig(ComponentConfig):
     gain_v: float = Field(0.8, ge=0.0, description="k_v: v = k_v * dx, in 1/s")
     gain_w: float = Field(1.5, ge=0.0, description="k_w: w = k_w * atan2(dy, dx), in 1/s")
     v_max: float = Field(1.0, gt=0.0, description="largest commanded speed, m/s (robot: 3.0)")
-    action_limits: tuple[float, float] = (3.0, 2.52)  # |v| m/s, |w| rad/s: the Scout mini's limits
+    # |v| m/s, |w| rad/s: training sets them from the dataset's robot limits (v_max, w_max, the world's
+    # action space); these defaults are the simulated Scout mini's
+    action_limits: tuple[float, float] = (3.0, 2.52)
 
     @property
     def max_distance(self) -> float:

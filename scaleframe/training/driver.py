@@ -121,6 +121,18 @@ def _world_novelty(bundle: Bundle, dataset: Any, held: Any, count: int, seed: in
         return {}
 
 
+def use_robot_limits(config: Config, dataset: Any) -> None:
+    """The policy's action limits are the robot's, as the dataset records them (``v_max``, ``w_max``:
+    the world's action space when it was collected), so the limits have one source. A value
+    component takes them by having an ``action_limits`` field; an in-memory dataset without the
+    attributes keeps the component's own."""
+    if "value" not in config or not {"v_max", "w_max"} <= set(dataset.attrs):
+        return
+    settings = config["value"].config
+    if "action_limits" in type(settings).model_fields:
+        settings.action_limits = (float(dataset.attrs["v_max"]), float(dataset.attrs["w_max"]))
+
+
 def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...] = STAGES,
           resume: bool = False, force: bool = False, callback: StepCallback | None = None,
           show_progress: bool = True) -> dict[str, Any]:
@@ -136,6 +148,7 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
     out = Path(out)
     train_cfg = config.core.train
     torch.set_num_threads(train_cfg.threads)
+    use_robot_limits(config, dataset)
     components = build_components(config)
     size = int(components["encoder"].image_size)
     if tuple(dataset.image_size) != (size, size):

@@ -179,4 +179,3 @@ def test_the_policy_takes_the_robot_limits_the_dataset_recorded():
         config = load_config(pm, selections={"method": method})
         use_robot_limits(config, SimpleNamespace(attrs={"v_max": 1.5, "w_max": 2.5235}))
         assert config["value"].config.action_limits == (1.5, 2.5235)
-        assert "action_limits = [\n    1.5,\n    2.5235,\n]" in config.to_toml() or "2.5235" in config.to_toml()

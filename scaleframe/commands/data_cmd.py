@@ -19,6 +19,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     info = actions.add_parser("info", help="trajectories, frames, minutes, lighting, collisions")
     info.add_argument("path")
     info.add_argument("--json", action="store_true", help="print the summary as JSON")
+    info.add_argument("--no-coverage", action="store_true",
+                      help="skip the coverage of the world's paths (each way, per lighting; simulated worlds)")
     info.set_defaults(handler=_info)
     sheet = actions.add_parser("sheet", help="a contact sheet of frames, as a PNG")
     sheet.add_argument("path")
@@ -38,7 +40,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _info(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
-    summary = tools.summary(OfflineDataset.open(args.path))
+    dataset = OfflineDataset.open(args.path)
+    summary = tools.summary(dataset)
+    if not args.no_coverage:
+        from scaleframe.data.coverage import dataset_coverage
+
+        coverage = dataset_coverage(dataset, pm)
+        if coverage is not None:
+            summary["coverage"] = coverage
     print(json.dumps(summary, indent=2) if args.json else tools.format_summary(summary))
     return 0
 

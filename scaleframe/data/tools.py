@@ -55,6 +55,13 @@ def format_summary(info: dict[str, Any]) -> str:
     ]
     for name, entry in sorted(info["lighting"].items()):
         lines.append(f"  lighting {name}: {entry['trajectories']} trajectories, {entry['frames']} frames")
+    coverage = info.get("coverage")
+    if coverage:
+        lines.append(f"  coverage of the world's {coverage['path_length_m']:.0f} m of paths (within 1.5 m, heading "
+                     "within 45 degrees), forward / backward / both ways:")
+        for name, share in sorted(coverage["per_lighting"].items()):
+            lines.append(f"    {name}: {100 * share['forward']:.0f} % / {100 * share['backward']:.0f} % / "
+                         f"{100 * share['both_ways']:.0f} %")
     if info.get("interrupted"):
         lines.append(f"  interrupted: {', '.join(info['interrupted'])} cut short mid-write, not counted; "
                      "the next `scaleframe collect` with this --out removes it and collects what is missing")

@@ -53,6 +53,26 @@ class ScoutWorldFactory:
                  "x, y in metres, origin at the centre")
         return TopDownFigure(TopDownMap(layout, px_per_m), title).image(trials)
 
+    def path_samples(self, config: ScoutWorldConfig, spacing_m: float = 1.0) -> Any:
+        """The path network as points every ``spacing_m`` along each footpath and road, with the
+        unit direction of travel there: ``float64 [N, 4]`` (x, y, dx, dy), in m. No model is compiled."""
+        import numpy as np
+        from scaleframe_worlds.mujoco_scout.layout import make_layout
+
+        out = []
+        for line in make_layout(self.scenario, config.scale, config.world_seed).paths:
+            pts = np.asarray(line.points, dtype=np.float64)
+            if line.closed:
+                pts = np.vstack([pts, pts[:1]])
+            for a, b in zip(pts[:-1], pts[1:], strict=True):
+                length = float(np.hypot(*(b - a)))
+                if length <= 0:
+                    continue
+                d = (b - a) / length
+                s = np.arange(spacing_m / 2, length, spacing_m)
+                out.append(np.column_stack([a + s[:, None] * d, np.broadcast_to(d, (len(s), 2))]))
+        return np.concatenate(out) if out else np.zeros((0, 4))
+
     def top_down_trajectories(self, config: ScoutWorldConfig, trajectories: Sequence[Sequence[Sequence[float]]],
                               colors: Sequence[tuple[int, int, int]], px_per_m: float | None = None) -> Any:
         """The top-down picture (BGR) with each trajectory (poses x, y[, yaw]) drawn in its BGR colour."""

@@ -111,3 +111,17 @@ def test_bundle_weights_get_the_permissions_of_the_other_files(tmp_path):
     finally:
         os.umask(old)
     assert (tmp_path / "w.safetensors").stat().st_mode & 0o777 == 0o644
+
+
+def test_a_missing_gl_library_is_one_line_naming_the_packages_to_install():
+    import ctypes.util
+    import os
+
+    if ctypes.util.find_library("OSMesa"):
+        pytest.skip("OSMesa is installed here: the missing-library case cannot be made")
+    env = {**os.environ, "MUJOCO_GL": "osmesa", "PYOPENGL_PLATFORM": "osmesa"}
+    proc = subprocess.run([sys.executable, "-m", "scaleframe.cli", "run", "--max-steps", "1", "--quiet"],
+                          capture_output=True, text=True, timeout=120, env=env)
+    err = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(err) == 1, proc.stderr
+    assert "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri" in err[0] and "MUJOCO_GL=egl" in err[0]

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -49,15 +48,11 @@ def sha256(path: Path) -> str:
 
 
 def write_weights(path: Path, module: Any) -> None:
-    from safetensors.torch import save_file
+    from safetensors.torch import save
 
     state = {k: v.detach().clone().contiguous() for k, v in module.state_dict().items()}
-    save_file(state, str(path))
-    # safetensors writes through a private temporary file (mode 0600): give the weights the same
-    # permissions as the bundle's other files, under the user's umask
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o666 & ~umask)
+    # written as any other file of the bundle (safetensors' save_file makes it 0600)
+    Path(path).write_bytes(save(state))
 
 
 def read_weights(path: Path) -> dict[str, torch.Tensor]:

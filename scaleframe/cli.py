@@ -9,6 +9,7 @@ line on stderr and its exit code (``--debug`` adds the traceback); Ctrl-C exits 
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import traceback
 import warnings
@@ -48,16 +49,22 @@ def build_parser() -> argparse.ArgumentParser:
 _default_format = warnings.formatwarning
 
 
-def _ours(filename: str) -> bool:
-    """Whether a warning was raised in scaleframe's own code (core, plugins or worlds)."""
+@functools.cache
+def _our_roots() -> tuple[str, ...]:
+    """The folders of scaleframe's own packages (core, plugins, worlds), as given and resolved."""
     import importlib.util
 
+    roots: list[str] = []
     for package in ("scaleframe", "scaleframe_plugins", "scaleframe_worlds"):
         spec = importlib.util.find_spec(package)
         for root in (spec.submodule_search_locations or []) if spec else []:
-            if str(filename).startswith(str(Path(root).resolve())) or str(filename).startswith(str(root)):
-                return True
-    return False
+            roots += [str(root), str(Path(root).resolve())]
+    return tuple(roots)
+
+
+def _ours(filename: str) -> bool:
+    """Whether a warning was raised in scaleframe's own code (core, plugins or worlds)."""
+    return str(filename).startswith(_our_roots())
 
 
 def _format_warning(message, category, filename, lineno, line=None) -> str:  # noqa: ANN001

@@ -197,10 +197,6 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
-def _plain(value: Any) -> Any:
-    return value.item() if hasattr(value, "item") else value
-
-
 def check_assets_agree(world_name: str, world_config: Any, bundle_path: Path, map_path: Path) -> None:
     """Refuse, in one line, a bundle, map and world that were not made for each other.
 
@@ -213,6 +209,8 @@ def check_assets_agree(world_name: str, world_config: Any, bundle_path: Path, ma
 
     import h5py
 
+    from scaleframe.data.format import plain
+
     bundle_info = Path(bundle_path) / "dataset.json"
     recorded = json.loads(bundle_info.read_text()) if bundle_info.is_file() else {}
     size = recorded.get("image_size")
@@ -220,8 +218,7 @@ def check_assets_agree(world_name: str, world_config: Any, bundle_path: Path, ma
     if not Path(map_path).is_file() or not h5py.is_hdf5(map_path):
         return  # TopologicalMap.load says what is wrong with the file
     with h5py.File(map_path, "r") as f:
-        attrs = {k: _plain(v) for k, v in f.attrs.items()}
-        attrs = {k: v.decode() if isinstance(v, bytes) else v for k, v in attrs.items()}
+        attrs = {k: plain(v) for k, v in f.attrs.items()}
         map_size = int(f["rgb"].shape[1]) if "rgb" in f else None
     world_size = world_config.image_size if isinstance(world_config, FrameSettings) else None
     # a real robot's world has no layout to compare

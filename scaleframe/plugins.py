@@ -163,7 +163,8 @@ def load_plugins(
     pm = pluggy.PluginManager(hookspecs.PROJECT)
     pm.add_hookspecs(hookspecs)
     manager = ScaleframePluginManager(pm)
-    for ep in _entry_points():
+    entry_points = _entry_points()
+    for ep in entry_points:
         if ep.name in disabled:
             continue
         if not (autoload or _is_builtin(ep) or ep.name in explicit):
@@ -185,7 +186,7 @@ def load_plugins(
     for name, plugin in extra:
         if name not in disabled:
             _register_checked(pm, plugin, name)
-    known = {ep.name for ep in _entry_points()} | {name for name, _ in extra}
+    known = {ep.name for ep in entry_points} | {name for name, _ in extra}
     for name in sorted(disabled - known):
         warnings.warn(f"--disable-plugin {name}: no plugin has that name, nothing was disabled; plugin names: "
                       f"{', '.join(sorted(known))}", PluginLoadWarning, stacklevel=2)

@@ -52,9 +52,8 @@ def test_the_users_own_settings_win_over_the_preset(pm, tmp_path):
 
 @pytest.mark.parametrize("method", TABLE1)
 def test_eval_train_preset_quick_plans_every_table1_method(pm, method, tmp_path):
-    # as `scaleframe eval --train-preset quick` does: one item list from the default config, for every method
-    base = load_config(pm, selections={"world": "garden"})
-    steps = plan_assets(pm, method, "garden", [], tmp_path, preset_items("quick", base))
+    # as `scaleframe eval --train-preset quick` does: one item list, for every method
+    steps = plan_assets(pm, method, "garden", [], tmp_path, preset_items("quick"))
     assert any(step.what == "train" and "150 + 1500 updates" in step.detail for step in steps)
 
 

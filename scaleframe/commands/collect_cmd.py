@@ -7,9 +7,9 @@ import sys
 import time
 from pathlib import Path
 
-from scaleframe.commands.options import add_config_options, check_output, config_from_args
+from scaleframe.commands.options import add_config_options, config_from_args
 from scaleframe.data.collect import collect, collection_world
-from scaleframe.data.writer import Trajectory
+from scaleframe.data.writer import Trajectory, check_dataset_path
 from scaleframe.errors import ConfigError
 from scaleframe.plugins import ScaleframePluginManager
 
@@ -29,8 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_collect(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
-    if not Path(args.out).is_file():  # a single-file dataset of the old format: the writer says what to do
-        check_output(args.out, folder=True)
+    check_dataset_path(Path(args.out))  # the writer's own check, before any work
     for flag, key in (("minutes", "collect.minutes"), ("workers", "collect.workers"), ("seed", "seed")):
         value = getattr(args, flag)
         if value is not None:

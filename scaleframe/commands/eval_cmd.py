@@ -112,7 +112,7 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     if args.train_preset:
         from scaleframe.commands.train_cmd import preset_items
 
-        train_overrides = preset_items(args.train_preset, base)
+        train_overrides = preset_items(args.train_preset)
     say = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     _confirm_plan(pm, methods, scenarios, bundles, maps, overrides, cache, train_overrides, args)
     out.mkdir(parents=True, exist_ok=True)

@@ -29,11 +29,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run_train)
 
 
-def preset_items(name: str | None, base: Config | None = None) -> list[str]:
+def preset_items(name: str | None) -> list[str]:
     """The ``--set`` item that selects preset ``name`` (none for None), for any method.
 
     The preset applies per component when a config resolves (:func:`scaleframe.config.resolve`),
-    so the same item serves every method; ``base`` is not needed (kept for callers that pass it).
+    so the same item serves every method.
     """
     return [] if name is None else [f"{PRESET_KEY}={name}"]
 

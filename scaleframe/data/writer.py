@@ -83,7 +83,7 @@ class DatasetWriter:
         missing = [a for a in FILE_ATTRS if a not in attrs]
         if missing:
             raise ValueError(f"dataset attributes missing: {', '.join(missing)}")
-        _check_out_path(self.path)
+        check_dataset_path(self.path)
         created = [p for p in (self.path, *self.path.parents) if not p.exists()]
         try:
             self.path.mkdir(parents=True, exist_ok=True)
@@ -218,7 +218,7 @@ def _fsync(path: Path) -> None:
         os.close(fd)
 
 
-def _check_out_path(path: Path) -> None:
+def check_dataset_path(path: Path) -> None:
     """Refuse, before writing anything, a dataset path that cannot become a dataset folder."""
     if path.exists() and not path.is_dir():
         if h5py.is_hdf5(path):

@@ -34,6 +34,13 @@ def world_tag(config: Config) -> str:
     return f"{w.name}-seed{w.config.world_seed}-scale{w.config.scale:g}"
 
 
+def asset_paths(config: Config, cache: Path) -> tuple[Path, Path, Path]:
+    """(dataset folder, bundle folder, map file) of ``config``'s method and world in ``cache``:
+    one dataset per world layout, one bundle and map per training key."""
+    tag, key = world_tag(config), training_key(config)
+    return cache / "data" / tag, cache / "bundles" / f"{tag}-{key}", cache / "maps" / f"{tag}-{key}.h5"
+
+
 #: wall-clock of collection per simulated minute and worker, measured here (results/README.md: the
 #: garden's 105 minutes in 81 s with 2 workers, the plaza's in 170 s with 1)
 COLLECT_S_PER_SIM_MINUTE = 1.6
@@ -72,9 +79,7 @@ def plan_assets(pm: ScaleframePluginManager, method: str, scenario: str, overrid
     conv encoder end to end, ReViND, takes longer than said)."""
     config = load_config(pm, overrides=[*overrides, *train_overrides], selections={"method": method,
                                                                                     "world": scenario})
-    tag, key = world_tag(config), training_key(config)
-    data, bundle = cache / "data" / tag, cache / "bundles" / f"{tag}-{key}"
-    tmap = cache / "maps" / f"{tag}-{key}.h5"
+    data, bundle, tmap = asset_paths(config, cache)
     cc, tc = config.core.collect, config.core.train
     steps = []
     if not (data / "attrs.json").is_file():
@@ -120,10 +125,9 @@ def ensure_assets(pm: ScaleframePluginManager, method: str, scenario: str, overr
 
     config = load_config(pm, overrides=[*overrides, *train_overrides], selections={"method": method,
                                                                                     "world": scenario})
-    tag = world_tag(config)
-    data = cache / "data" / tag
+    data, bundle, tmap = asset_paths(config, cache)
     # collect() resumes: a complete dataset costs only a look at the world, an interrupted one is finished
-    legacy = cache / "data" / f"{tag}.h5"
+    legacy = data.with_name(f"{data.name}.h5")
     if legacy.is_file() and not data.exists():  # a cache from before datasets were folders
         from scaleframe.data.convert import convert_single_file
 
@@ -132,13 +136,10 @@ def ensure_assets(pm: ScaleframePluginManager, method: str, scenario: str, overr
     log(f"dataset {data}")
     world = collection_world(scenario, config["world"].config.model_dump(), config.to_toml())
     collect(world, data, config.core.collect, config.core.seed)
-    key = training_key(config)
-    bundle = cache / "bundles" / f"{tag}-{key}"
     if not (bundle / "manifest.json").is_file():
         log(f"training {bundle} for {method}")
         dataset = OfflineDataset.open(data)
         train(config, dataset, bundle, resume=(bundle / "state.json").is_file(), show_progress=False)
-    tmap = cache / "maps" / f"{tag}-{key}.h5"
     if not tmap.is_file():
         from scaleframe.bundle import load_bundle
         from scaleframe.navigation.topological_map import build_map

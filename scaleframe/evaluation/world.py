@@ -34,18 +34,36 @@ def evaluation_world(world: Any, name: str) -> EvaluationWorld:
     return world
 
 
-def build_world(pm: Any, name: str, settings: Mapping[str, Any]) -> Any:
-    """The world component ``name`` with ``settings`` (its defaults for the rest)."""
+def world_config(pm: Any, name: str, settings: Mapping[str, Any]) -> tuple[Any, Any]:
+    """(ComponentInfo, validated settings) of the world component ``name`` with ``settings`` (its
+    defaults for the rest); a ConfigError naming the world otherwise."""
     try:
         info = pm.get("world", name)
     except PluginError as exc:
         raise ConfigError(f"world {name!r}: {exc}") from None
     try:
-        config = info.component.config(**settings)
+        return info, info.component.config(**settings)
     except ValidationError as exc:
         err = exc.errors()[0]
         raise ConfigError(f"world {name!r}: setting {'.'.join(map(str, err['loc']))}: {err['msg'].lower()}") from None
+
+
+def build_world(pm: Any, name: str, settings: Mapping[str, Any]) -> Any:
+    """The world component ``name`` with ``settings`` (its defaults for the rest)."""
+    info, config = world_config(pm, name, settings)
     return info.build(config)
+
+
+def dataset_world_config(attrs: Mapping[str, Any], pm: Any, **settings: Any) -> tuple[str, Any, Any]:
+    """(name, ComponentInfo, settings) of the simulated world a dataset was collected in: its
+    scenario, world seed and scale from the dataset's attributes, plus ``settings``; a
+    ConfigError when that world is unknown or not simulated."""
+    name = str(attrs.get("scenario", "garden"))
+    info, defaults = world_config(pm, name, {})
+    check_simulated(name, defaults)
+    layout = {"world_seed": int(attrs.get("world_seed", 0)), "scale": float(attrs.get("scale", 1.0))}
+    info, config = world_config(pm, name, {**layout, **settings})
+    return name, info, config
 
 
 def dataset_world(attrs: Mapping[str, Any], image_size: int, pm: Any = None) -> EvaluationWorld:
@@ -54,15 +72,8 @@ def dataset_world(attrs: Mapping[str, Any], image_size: int, pm: Any = None) -> 
     from scaleframe.plugins import get_plugin_manager
 
     pm = pm or get_plugin_manager()
-    name = str(attrs.get("scenario", "garden"))
-    try:
-        defaults = pm.get("world", name).component.config()
-    except PluginError as exc:
-        raise ConfigError(f"the dataset's world {name!r}: {exc}") from None
-    check_simulated(name, defaults)
-    settings = {"world_seed": int(attrs.get("world_seed", 0)), "scale": float(attrs.get("scale", 1.0)),
-                "image_size": int(image_size)}
-    world = build_world(pm, name, settings)
+    name, info, config = dataset_world_config(attrs, pm, image_size=int(image_size))
+    world = info.build(config)
     try:
         return evaluation_world(world, name)
     except ConfigError:

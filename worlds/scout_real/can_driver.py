@@ -189,8 +189,7 @@ class ScoutCanDriver:
 
     def clamp(self, linear: float, angular: float) -> tuple[float, float]:
         """The command that will be sent for (linear, angular), in m/s and rad/s."""
-        return p.decode_motion_command(
-            p.encode_motion_command(linear, angular, self.max_linear, self.max_angular))
+        return p.sent_command(linear, angular, self.max_linear, self.max_angular)
 
     def command(self, linear: float, angular: float) -> tuple[float, float]:
         """Set the velocity the sender sends; returns it as clamped and quantised.

@@ -169,3 +169,9 @@ def decode_motion_command(data: bytes) -> tuple[float, float]:
     """0x111 back to (m/s, rad/s) (used by test doubles of the base)."""
     linear, angular, _lateral, _steering = struct.unpack_from(">hhhh", data)
     return linear / 1000.0, angular / 1000.0
+
+
+def sent_command(linear: float, angular: float, max_linear: float = ROBOT_MAX_LINEAR,
+                 max_angular: float = ROBOT_MAX_ANGULAR) -> tuple[float, float]:
+    """The (m/s, rad/s) a 0x111 frame carries for this command: clamped and quantised."""
+    return decode_motion_command(encode_motion_command(linear, angular, max_linear, max_angular))

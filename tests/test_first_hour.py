@@ -48,6 +48,16 @@ def test_run_refuses_a_map_made_in_another_world_in_one_line(tmp_path, capsys, a
     assert len(err) == 1 and says in err[0], err
 
 
+def test_eval_refuses_a_given_map_made_in_another_world_before_writing(tmp_path, capsys):
+    _map_file(tmp_path / "map.h5", scenario="garden", world_seed=0, scale=0.2)
+    out = tmp_path / "table"
+    assert main(["eval", "--methods", "scale", "--scenarios", "garden", "--trials", "1", "--out", str(out),
+                 "--bundle", str(PACKAGED / "garden-bundle"), "--map", str(tmp_path / "map.h5")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "made with world.scale = 0.2, but this world has 1" in err[0], err
+    assert not out.exists()
+
+
 def test_bundle_map_and_world_frame_sizes_must_agree(tmp_path):
     from scaleframe.config import load_config
     from scaleframe.plugins import load_plugins

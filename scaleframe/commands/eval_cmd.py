@@ -88,7 +88,14 @@ def _duration(seconds: float) -> str:
 def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     from scaleframe.config import load_config
     from scaleframe.evaluation.runner import append_row, execute
-    from scaleframe.evaluation.sweep import keep_trial_spec, make_tasks, pending, scenario_trials, write_reports
+    from scaleframe.evaluation.sweep import (
+        check_given_assets,
+        keep_trial_spec,
+        make_tasks,
+        pending,
+        scenario_trials,
+        write_reports,
+    )
 
     check_output(args.out, folder=True)
     check_output(args.cache, "--cache", folder=True)
@@ -114,6 +121,7 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
         train_overrides = preset_items(args.train_preset)
     say = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    check_given_assets(pm, methods, scenarios, bundles, maps, args.config, overrides)
     _confirm_plan(pm, methods, scenarios, bundles, maps, overrides, cache, train_overrides, args)
     out.mkdir(parents=True, exist_ok=True)
 

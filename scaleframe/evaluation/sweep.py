@@ -45,6 +45,21 @@ def scenario_trials(pm: ScaleframePluginManager, scenarios: Sequence[str], files
     return specs, world_configs
 
 
+def check_given_assets(pm: ScaleframePluginManager, methods: Sequence[str], scenarios: Sequence[str],
+                       bundles: dict[str, str], maps: dict[str, str], files: Sequence[str],
+                       overrides: Sequence[str]) -> None:
+    """Refuse, before anything is made or written, a given bundle and map that were not made for a
+    scenario's world (:func:`scaleframe.deployment.check_assets_agree`, as ``run`` does)."""
+    from scaleframe.deployment import check_assets_agree
+
+    for sc in scenarios:
+        world = load_config(pm, files=files, overrides=overrides, selections={"world": sc})["world"]
+        for m in methods:
+            if m in bundles and m in maps:
+                check_assets_agree(sc, world.config, Path(bundles[m].format(scenario=sc)),
+                                   Path(maps[m].format(scenario=sc)))
+
+
 def keep_trial_spec(out: Path, specs: list[TrialSpec], resume: bool) -> None:
     """Write ``trials_spec.json``; a resumed sweep must meet the trials it was started with."""
     spec_file = out / "trials_spec.json"

@@ -63,13 +63,24 @@ class Navigator:
             self.recovery.reset()
 
     @torch.no_grad()
-    def set_goal(self, goal_rgb: np.ndarray) -> Localization:
-        """Localize the goal image on the map (globally) and route every node toward it."""
+    def set_goal(self, goal_rgb: np.ndarray, goal_node: int | None = None) -> Localization:
+        """Localize the goal image on the map (globally) and route every node toward it;
+        ``goal_node`` overrides the goal's localization (a diagnostic that knows the goal's node)."""
         self.z_goal = self.model.encode(goal_rgb[None])[0]
         loc = self.localizer.localize(self.z_goal, None)
+        if goal_node is not None:
+            value = float(self.localizer.values(self.z_goal, np.array([goal_node]))[0])
+            loc = Localization(int(goal_node), value, False, "given")
         self.goal_node = loc.node
         self.field = route_field(self.map, loc.node)
         return loc
+
+    def localize(self, z_t: torch.Tensor) -> Localization:
+        """Where frame latent ``z_t`` is on the map (the belief's mode, or the window's best);
+        a diagnostic that knows the robot's node overrides this."""
+        if self.tracker is not None:
+            return self.tracker.localize(z_t)
+        return self.localizer.localize(z_t, self.last_node)
 
     def route_from(self, node: int, limit: int = 50) -> tuple[int, ...]:
         """The next ``limit`` nodes of the route from ``node`` (the whole route is never needed)."""
@@ -102,7 +113,7 @@ class Navigator:
         assert self.field is not None and self.z_goal is not None, "call set_goal first"
         cfg = self.config
         z_t = self.model.encode(rgb[None])[0]
-        loc = self.tracker.localize(z_t) if self.tracker is not None else self.localizer.localize(z_t, self.last_node)
+        loc = self.localize(z_t)
         if self.novelty_threshold is not None:
             self.recent_novelty.append(float(self.model.novelty(z_t[None])[0]))
             novelty = sum(self.recent_novelty) / len(self.recent_novelty)

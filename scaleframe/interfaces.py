@@ -286,6 +286,9 @@ class SimulatedWorld(World, Protocol):
 
 Pose = tuple[float, float, float]  # (x, y, yaw): metres and radians, world frame
 
+#: the names a world may list in ``EvaluationWorld.ground_truth``
+GROUND_TRUTH = frozenset({"pose", "paths", "occupancy"})
+
 
 @runtime_checkable
 class Route(Protocol):
@@ -335,7 +338,17 @@ class EvaluationWorld(SimulatedWorld, Protocol):
     goal: Pose | None  # the episode's goal, set by reset (``goal`` or the sampled route's)
     goal_radius: float  # m: a trial succeeds within it of the goal (the reward's radius too)
     route: Route | None  # the route reset sampled (``difficulty``), else None
-    grid: PathNetwork
+    grid: PathNetwork  # the static layout's
+    #: what of the ground truth the world lets an evaluation's diagnostic rows read, by name
+    #: (:data:`GROUND_TRUTH`): ``"pose"`` (``pose()``, ``goal``), ``"paths"`` (``grid``) and
+    #: ``"occupancy"`` (``occupancy``); an oracle refuses a world that does not declare what it reads
+    ground_truth: frozenset[str]
+
+    @property
+    def occupancy(self) -> PathNetwork:
+        """The current episode's occupancy: ``grid`` with the episode's novel obstacles
+        (reset option ``obstacles``) blocked too, the robot's radius inflated as in ``grid``."""
+        ...
 
     def pose(self) -> Pose:
         """The robot's ground-truth pose now."""

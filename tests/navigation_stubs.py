@@ -90,6 +90,7 @@ class StubWorld:
     control_rate_hz = 5.0
     scenario = "stub"
     goal_radius = 1.0
+    ground_truth = frozenset({"pose", "paths", "occupancy"})
 
     def __init__(self, max_steps: int = 1000, collide_at: tuple[tuple[float, float, float], ...] = (),
                  geodesic: bool = True) -> None:
@@ -123,6 +124,10 @@ class StubWorld:
 
     def close(self) -> None:
         pass
+
+    @property
+    def occupancy(self) -> StubGrid:
+        return self.grid  # no novel obstacles: the discs of collide_at are not in the grid
 
     def pose(self) -> tuple[float, float, float]:
         return float(self.xy[0]), float(self.xy[1]), 0.0

@@ -67,6 +67,8 @@ class ScoutMiniEnv(gymnasium.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
     data_lighting: tuple[str, ...] = DATA_LIGHTING
+    #: the ground truth an evaluation's diagnostic rows may read (scaleframe.interfaces.GROUND_TRUTH)
+    ground_truth: frozenset[str] = frozenset({"pose", "paths", "occupancy"})
 
     def __init__(self, scenario: str = "garden", config: ScoutWorldConfig | None = None,
                  render_mode: str | None = None, **settings: Any) -> None:
@@ -91,6 +93,7 @@ class ScoutMiniEnv(gymnasium.Env):
         self._index_model()
 
         self.grid = OccupancyGrid.from_layout(self.layout)
+        self._occupancy = self.grid  # the episode's, with its novel obstacles (see _place_obstacles)
         self.planner = RoutePlanner(self.grid, paths_only=True)  # routes follow the paths
         self._free_planner = RoutePlanner(self.grid, paths_only=False)  # geodesics may cut across
 
@@ -255,6 +258,11 @@ class ScoutMiniEnv(gymnasium.Env):
         if self.goal is not None:
             self._goal_field = self._geo_planner.distance_field(self.goal)
 
+    @property
+    def occupancy(self) -> OccupancyGrid:
+        """This episode's occupancy: ``grid`` with the novel obstacles placed at reset blocked too."""
+        return self._occupancy
+
     def pose(self) -> Pose:
         """Ground-truth pose (x, y, yaw) of the robot."""
         x, y, yaw = self.data.qpos[self._qpos]
@@ -407,10 +415,10 @@ class ScoutMiniEnv(gymnasium.Env):
             self.obstacles.append((kind, (x, y, yaw)))
             footprints.append(Block(x, y, size[0], size[1], size[2], yaw).corners())
         # geodesics must go around what was placed
-        self._geo_planner = self._free_planner
+        self._geo_planner, self._occupancy = self._free_planner, self.grid
         if footprints:
             grid = OccupancyGrid.from_layout(self.layout, footprints)
-            self._geo_planner = RoutePlanner(grid, paths_only=False)
+            self._geo_planner, self._occupancy = RoutePlanner(grid, paths_only=False), grid
 
     def _sample_obstacle_places(self, n: int, rng: np.random.Generator) -> list[tuple]:
         """``n`` points on (or just beside) the route, away from its ends, across it."""

@@ -12,7 +12,15 @@ from scaleframe.diagnostics import place_recognition
 from scaleframe.navigation.config import MapConfig, NavigationConfig
 from scaleframe.navigation.localization import BeliefTracker, Localizer, best_of, node_step_distance
 from scaleframe.navigation.routing import route_field
-from scaleframe.navigation.topological_map import MapError, TopologicalMap, build_map, map_quality, select_nodes
+from scaleframe.navigation.topological_map import (
+    CROSS,
+    STEP,
+    MapError,
+    TopologicalMap,
+    build_map,
+    map_quality,
+    select_nodes,
+)
 
 
 def straight_and_turning_dataset() -> OfflineDataset:
@@ -35,55 +43,80 @@ def test_nodes_are_kept_every_metre_or_half_radian_of_odometry():
     assert nodes.tolist() == [0, 4, 8, 12, 13, 16, 19]
 
 
-def test_edges_follow_trajectories_and_value_and_routes_take_them(tmp_path):
+def test_edges_are_the_driven_steps_forward_costed_in_metres_and_routes_take_them(tmp_path):
     ds = straight_and_turning_dataset()
-    tmap = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, prune_below=-15.0, candidates=6, sequence=1))
+    tmap = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, candidates=6, sequence=1))
     edges = {tuple(e) for e in tmap.edges.tolist()}
-    assert {(0, 1), (1, 2), (2, 3), (4, 5), (5, 6)} <= edges  # along each trajectory
-    # V = -2 * latent distance: nodes 1.2 apart give V = -2.4 >= -3 both ways; 2.4 apart do not
-    assert (1, 0) in edges and (0, 2) not in edges
-    assert not any(a < 4 <= b or b < 4 <= a for a, b in edges)  # the trajectories never meet in latent space
+    # along each trajectory, forward in time only: nothing drove from node 1 back to node 0
+    assert edges == {(0, 1), (1, 2), (2, 3), (4, 5), (5, 6)}
+    assert set(tmap.kinds.tolist()) == {STEP}
     weights = dict(zip(map(tuple, tmap.edges.tolist()), tmap.weights.tolist(), strict=True))
-    assert weights[(0, 1)] == pytest.approx(2.4, abs=1e-5)
+    assert weights[(0, 1)] == pytest.approx(1.2, abs=1e-5)  # 4 frames of 0.3 m by odometry
+    assert weights[(4, 5)] == pytest.approx(0.5 * 0.6, abs=1e-5)  # turned 0.6 rad on the spot, 0.5 m/rad
 
     field = route_field(tmap, goal=3)
-    assert field.route(0) == [0, 1, 2, 3] and field.distance[0] == pytest.approx(3 * 2.4, abs=1e-4)
-    assert not field.reachable(5)
+    assert field.route(0) == [0, 1, 2, 3] and field.distance[0] == pytest.approx(3.6, abs=1e-4)
+    assert not field.reachable(5) and route_field(tmap, goal=0).route(3) == [3]  # no way back
+    assert route_field(tmap, goal=3, exclude={(1, 2)}).reachable(0) is False  # a failed edge is left out
 
     path = tmp_path / "map.h5"
     tmap.save(path)
     again = TopologicalMap.load(path)
     assert np.array_equal(again.edges, tmap.edges) and torch.equal(again.latents, tmap.latents)
+    assert np.array_equal(again.kinds, tmap.kinds) and again.attrs["cost_unit"] == "m"
     assert again.rgb is not None and again.rgb.shape == (7, 8, 8, 3)
 
 
-def aliased_dataset() -> OfflineDataset:
-    """Two 1.2 m-per-frame trajectories far apart in latent space, except one frame of the second
-    that looks exactly like a frame of the first (a perceptual alias), and a third trajectory that
-    retraces the first one for real."""
+def aliased_dataset(bending: bool = True) -> OfflineDataset:
+    """1.2 m-per-frame trajectories: the first along y = 0; the second 20 m beside it, except one
+    frame that looks exactly like frame 4 of the first (a perceptual alias); a third that retraces
+    the first for real; and a fourth whose every frame looks like the first's but which bends
+    (its odometry turns 0.3 rad per frame: the same look, another motion), unless ``bending=False``."""
     first = [frame_at(x, 0) for x in np.arange(8) * 1.2]
     second = [frame_at(x, 20) for x in np.arange(8) * 1.2]
     second[4] = frame_at(4 * 1.2, 0)  # looks like frame 4 of the first trajectory
     third = [frame_at(x, 0.05) for x in np.arange(8) * 1.2]
-    rgb = np.stack(first + second + third)
-    odom = np.tile(np.c_[np.arange(8) * 1.2, np.zeros(8), np.zeros(8)], (3, 1)).astype(np.float32)
+    fourth = [frame_at(x, 0.02) for x in np.arange(8) * 1.2]
+    rgb = np.stack(first + second + third + fourth)
+    straight = np.c_[np.arange(8) * 1.2, np.zeros(8), np.zeros(8)]
+    yaw = np.arange(8) * 0.3
+    bend = np.c_[np.cumsum(1.2 * np.cos(yaw)) - 1.2, np.cumsum(1.2 * np.sin(yaw)), yaw]
+    odom = np.vstack([straight, straight, straight, bend]).astype(np.float32)
+    k = 4 if bending else 3
+    rgb, odom = rgb[:8 * k], odom[:8 * k]
     n = len(rgb)
-    return OfflineDataset.from_arrays(rgb, [8, 8, 8], np.zeros((n, 2), np.float32), np.zeros(n, bool), odom,
-                                      ["morning"] * 3)
+    return OfflineDataset.from_arrays(rgb, [8] * k, np.zeros((n, 2), np.float32), np.zeros(n, bool), odom,
+                                      ["morning"] * k)
 
 
-def test_edges_off_the_trajectories_need_matching_sequences_so_aliases_make_no_wormholes():
+def test_cross_edges_need_verified_sequences_so_planted_look_alikes_make_no_wormholes():
     ds = aliased_dataset()
-    crossing = lambda tmap, a, b: {(i, j) for i, j in tmap.edges.tolist()  # noqa: E731
-                                   if {int(tmap.trajectory[i]), int(tmap.trajectory[j])} == {a, b}}
-    # where the frames were really taken: the second trajectory runs 20 m beside the other two
-    gt = np.c_[ds.odom[:, 0], np.repeat([0.0, 20.0, 0.5], 8), np.zeros(24)].astype(np.float32)
-    v_only = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, candidates=6, sequence=0), gt_pose=gt)
-    assert (4, 12) in crossing(v_only, 0, 1)  # V alone joins the alias to the first trajectory
-    matched = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, candidates=6, sequence=2), gt_pose=gt)
-    assert crossing(matched, 0, 1) == set()  # its neighbours do not match: no wormhole
-    assert (3, 19) in crossing(matched, 0, 2) and (19, 3) in crossing(matched, 0, 2)  # the real retrace stays
-    assert map_quality(v_only)["wormhole_share"] > 0 and map_quality(matched)["wormhole_share"] == 0
+    crossing = lambda tmap, a, b: {(i, j) for i, j, k in zip(*tmap.edges.T, tmap.kinds, strict=True)  # noqa: E731
+                                   if k == CROSS and {int(tmap.trajectory[i]), int(tmap.trajectory[j])} == {a, b}}
+    # where the frames were really taken: the second runs 20 m beside the first, the fourth bends away
+    gt = ds.odom.copy()
+    gt[8:16, 1] = 20.0
+    gt[24:, 1] += 10.0
+    tmap = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2), gt_pose=gt)
+    assert crossing(tmap, 0, 1) == set()  # the alias's neighbours do not match
+    assert crossing(tmap, 0, 3) == set() and crossing(tmap, 2, 3) == set()  # alike, but it bends: odometry disagrees
+    real = crossing(tmap, 0, 2)
+    assert (3, 19) in real and (19, 3) in real  # the real retrace is joined both ways
+    assert all(k == CROSS for (i, j), k in zip(map(tuple, tmap.edges.tolist()), tmap.kinds, strict=True)
+               if tmap.trajectory[i] != tmap.trajectory[j])
+    quality = map_quality(tmap)
+    assert quality["wormhole_share"] == 0 and quality["routable_of_truth_connected"] < 1.0
+    # with one side's sequence enough, the place match at the retrace's ends still holds
+    either = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2,
+                                                  sequence_sides="either"), gt_pose=gt)
+    assert (0, 16) in crossing(either, 0, 2) and crossing(either, 0, 1) == set()
+    # cross edges cost their base plus their doubt in metres: V = 0 at the retrace (identical frames)
+    w = dict(zip(map(tuple, tmap.edges.tolist()), tmap.weights.tolist(), strict=True))
+    assert w[(3, 19)] == pytest.approx(1.0, abs=1e-4)
+    doubtful = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2,
+                                                    doubt_m_per_step=0.5, cross_cost_m=2.0), gt_pose=gt)
+    w = dict(zip(map(tuple, doubtful.edges.tolist()), doubtful.weights.tolist(), strict=True))
+    assert w[(3, 19)] == pytest.approx(2.0, abs=1e-4)
 
 
 def test_bad_map_files_are_one_line_errors(tmp_path):
@@ -138,7 +171,7 @@ def test_large_maps_prefilter_in_a_pca_projection_and_still_find_the_node():
 
 
 def test_place_recognition_counts_frames_fooled_by_an_alias():
-    ds = aliased_dataset()
+    ds = aliased_dataset(bending=False)
     gt = np.c_[ds.odom[:, 0], np.repeat([0.0, 20.0, 0.5], 8), np.zeros(24)].astype(np.float32)
     tmap = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, candidates=6), gt_pose=gt)
     out = place_recognition(StubModel(), tmap, ds, gt, count=24)

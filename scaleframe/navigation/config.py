@@ -11,23 +11,38 @@ class _Section(BaseModel):
 
 
 class MapConfig(_Section):
-    """Building the topological map from a dataset (``scaleframe map``)."""
+    """Building the topological map from a dataset (``scaleframe map``).
+
+    Edges mean "the robot can drive this": the steps each trajectory drove (forward in time only),
+    and edges between trajectories only where a match is verified as loop closures are in SLAM
+    (see :mod:`scaleframe.navigation.topological_map`). Costs are metres of driving.
+    """
 
     node_min_distance_m: float = Field(1.0, gt=0)  # keep a frame when the robot moved this far ...
     node_min_turn_rad: float = Field(0.5, gt=0)  # ... or turned this much (odometry)
-    # edge i -> j when V(z_i, z_j) >= v_edge (about 14 steps apart) and its sequences match as well
+    # a cross edge's place match: V(z_i, z_j) and V(z_j, z_i) both >= v_edge (about 14 steps)
     v_edge: float = -14.0
-    # drop an edge when V doubts it both ways: V_ij and V_ji below this. Near V_min (-30), as only a
-    # trajectory step can be that doubtful: at -15 it cut 109 of the garden's steps, nearly all
-    # turns on the spot (0.4 m, 0.6 rad apart), and broke the trajectories' chains
-    prune_below: float = -25.0
-    # an edge that is not a trajectory step needs the sequences around its ends to match too: the
-    # median V over the s nodes before and after both ends >= v_edge (0 turns the check off).
-    # Measured on the garden (world seed 0): V alone at -8 joined places > 5 m apart with 47 % of its
-    # edges; s = 4 at -14: 2.8 % of the edges, 84 % of node pairs routable (see results/README.md).
-    sequence: int = Field(4, ge=0)
+    # ... and its sequences: the s nodes before (or after) i and j match pairwise in order, every
+    # V(z_{i+k}, z_{j+k}) >= v_sequence, and their odometry agrees with the matched relative motion
+    sequence: int = Field(4, ge=1)
+    v_sequence: float = -12.0
+    # "both": the nodes before and after must match; "either": one side (trajectories that merge or
+    # part at the place). Measured on the default garden data in results/README.md
+    sequence_sides: str = Field("both", pattern="^(both|either)$")
+    odometry_tolerance_m: float = Field(0.7, gt=0)  # relative motion of the two sequences, per node
+    odometry_tolerance_rad: float = Field(0.4, gt=0)
+    # costs, in metres of driving: a step costs its odometry length plus this per radian turned
+    # (a turn on the spot at ~1 rad/s takes as long as ~0.5 m of driving) ...
+    turn_cost_m_per_rad: float = Field(0.5, ge=0)
+    # ... and a cross edge this much, plus its doubt: doubt_m_per_step for every step of -V at the
+    # place match (V = -5: 1.25 m more), so no route takes a doubtful jump to save a little driving
+    cross_cost_m: float = Field(1.0, ge=0)
+    doubt_m_per_step: float = Field(0.25, ge=0)
     candidates: int = Field(48, ge=1)  # latent nearest neighbours per node scored by V for edges
     batch: int = Field(8192, ge=1)  # value evaluations per batch
+    # format-1 maps pruned the trajectory steps V doubted both ways; a format-2 map keeps every
+    # driven step, so this is no longer read (accepted so that configs and bundles written before load)
+    prune_below: float | None = None
 
 
 class NavigationConfig(_Section):
@@ -65,7 +80,14 @@ class NavigationConfig(_Section):
     lost_novelty_frames: int = Field(5, ge=1)
     v_reached: float = -3.0  # a waypoint counts as reached when V(z_t, z_wp) >= v_reached
     lookahead: int = Field(3, ge=1)  # waypoint at most this many nodes ahead on the route
-    v_arrive: float = -2.0  # arrived when at the goal node and V(z_t, z_g) >= v_arrive
+    # the route is planned once and kept while the robot is localized on or near it (a node of the
+    # route ahead, or one of their window); it is planned again after a recovery, after this many
+    # frames in a row localized off it, or when a waypoint is not reached within waypoint_budget_s
+    # (that edge is then left out of routes for the rest of the trial)
+    off_route_frames: int = Field(3, ge=1)
+    waypoint_budget_s: float = Field(20.0, gt=0)
+    # after the goal node, a final approach drives on the goal image until V says the goal is here
+    v_arrive: float = -2.0  # arrived when V(z_t, z_g) >= v_arrive at the goal node or on the final approach
     max_steps: int = Field(1500, ge=1)  # time limit in control steps (5 minutes at 5 Hz)
     no_progress_s: float = Field(30.0, gt=0)  # intervention: no progress toward the goal for this long
     # success is judged within the world's own goal radius (world.goal_radius, 1 m), the one radius

@@ -22,6 +22,7 @@ class ConsoleReporter:
         self.rate_hz, self.recovery = rate_hz, recovery
         self.lost_since: int | None = None
         self.route_len = 0
+        self.final = False
 
     def _say(self, text: str) -> None:
         print(text, file=self.stream, flush=True)
@@ -34,7 +35,7 @@ class ConsoleReporter:
 
     @hookimpl
     def scaleframe_trial_start(self, event: TrialStart) -> None:
-        self.route_len = len(event.route)
+        self.route_len, self.final, self.lost_since = len(event.route), False, None
         start = "unknown" if event.start_pose is None else "({:.1f}, {:.1f}, {:.2f})".format(*event.start_pose)
         goal = "image" if event.goal_pose is None else "({:.1f}, {:.1f}, {:.2f})".format(*event.goal_pose)
         self._say(f"[{event.trial_id}] {event.method} in {event.world}: start {start}, goal {goal}, "
@@ -68,6 +69,18 @@ class ConsoleReporter:
 
     @hookimpl
     def scaleframe_step(self, event: StepEvent) -> None:
+        why, edge = event.info.get("replanned"), event.info.get("failed_edge")
+        if edge is not None:
+            self._say(f"  {self._when(event.t)}  EDGE FAILED: {edge[0]} -> {edge[1]} not driven within the "
+                      f"waypoint budget; left out of routes from now on")
+        if why not in (None, "start"):
+            reasons = {"off_route": "localized off the route", "recovered": "after the recovery",
+                       "edge_failed": "around the failed edge"}
+            self._say(f"  {self._when(event.t)}  RE-PLANNED ({reasons.get(why, why)}): {len(event.route)} nodes "
+                      f"to the goal node")
+        if event.info.get("phase") == "final" and not self.final:
+            self.final = True
+            self._say(f"  {self._when(event.t)}  at the goal node: final approach on the goal image")
         if event.t % self.every == 0:
             geo = event.info.get("geodesic_to_goal")
             to_go = f"{geo:6.1f} m to go" if geo is not None else f"{len(event.route):3d} nodes to go"
@@ -78,4 +91,7 @@ class ConsoleReporter:
     @hookimpl
     def scaleframe_trial_end(self, event: TrialEnd) -> None:
         outcome = "REACHED THE GOAL" if event.success else f"ended: {event.reason}"
-        self._say(f"[{event.trial_id}] {outcome} after {self._span(event.steps)}, {event.distance_m:.1f} m driven")
+        replans = event.metrics.get("replans")
+        tail = "" if not replans else f"; route planned again {replans} time(s)"
+        self._say(f"[{event.trial_id}] {outcome} after {self._span(event.steps)}, "
+                  f"{event.distance_m:.1f} m driven{tail}")

@@ -3,6 +3,14 @@
 :class:`Navigator` decides one action per frame (Algorithm 2 around the topological map) from a
 :class:`scaleframe.interfaces.DeployedModel`; :func:`scaleframe.navigation.trial.run_trial`
 drives a world with it.
+
+It commits to a route: planned once from where the robot is first localized, kept while the robot
+is localized on or near it, and planned again only when the robot is localized off it for
+``off_route_frames`` frames, after a recovery, or when a waypoint is not reached within
+``waypoint_budget_s`` (that edge is then marked failed and left out for the rest of the trial).
+Re-planning every frame instead makes a robot whose localization flickers between two nodes of one
+place (on different trajectories, routed differently) turn left and right on the spot. After the
+goal node, a final approach drives on the goal image until V says the goal is here.
 """
 
 from __future__ import annotations
@@ -34,6 +42,11 @@ class Decision:
     recovered: bool = False
     recovery: RecoveryStep | None = None
     value_to_goal: float = float("nan")
+    # why the route was planned again at this frame ("start", "off_route", "recovered",
+    # "edge_failed"), and the edge (i, j) marked failed, if any
+    replanned: str | None = None
+    failed_edge: tuple[int, int] | None = None
+    phase: str = "route"  # "route", or "final" on the final approach to the goal image
 
 
 class Navigator:
@@ -52,8 +65,23 @@ class Navigator:
         self.goal_node: int | None = None
         self.novelty_threshold = novelty_threshold(model, tmap, config)
         self.recent_novelty: deque[float] = deque(maxlen=config.lost_novelty_frames)
+        self.rate_hz = 5.0
+        self._clear_route()
 
-    def reset(self) -> None:
+    def _clear_route(self) -> None:
+        self.route: tuple[int, ...] | None = None  # the committed route, node ids to the goal node
+        self.position = 0  # index in ``route`` of the node the robot is at
+        self.failed: set[tuple[int, int]] = set()
+        self.off_route = 0  # frames in a row localized off the route
+        self.final = False  # on the final approach
+        self.waypoint_since: tuple[int | None, int] = (None, 0)  # the waypoint and the frame it was set
+        self.t = 0
+
+    def reset(self, rate_hz: float | None = None) -> None:
+        """Forget the last trial; ``rate_hz``: the world's control rate (for the waypoint budget)."""
+        if rate_hz is not None:
+            self.rate_hz = float(rate_hz)
+        self._clear_route()
         self.history.clear()
         self.recent_novelty.clear()
         self.last_node, self.lost = None, False
@@ -134,19 +162,74 @@ class Navigator:
         self.lost = loc.lost  # without recovery a lost robot takes its best node anyway
         self.last_node = loc.node
         self.history.append(z_t)
-        route = self.route_from(self.routable_node(z_t, loc))
-        if loc.node == self.goal_node and v_goal >= cfg.v_arrive:
-            return Decision(np.zeros(2, np.float32), "arrived", loc, None, route, recovered, None, v_goal)
+        t, self.t = self.t, self.t + 1
+        replanned, failed = self._keep_or_replan(z_t, loc, recovered)
+        assert self.route is not None
+        route = self.route[self.position:]
+        if (loc.node == self.goal_node or self.final) and v_goal >= cfg.v_arrive:
+            return Decision(np.zeros(2, np.float32), "arrived", loc, None, route, recovered, None, v_goal,
+                            replanned, failed, "final" if self.final else "route")
+        if not self.final and self.position >= len(self.route) - 1:
+            self.final = True  # at the goal node: drive on the goal image from here
+        if self.final:
+            action = self.model.policy(z_t[None], self.z_goal[None])[0]
+            return Decision(action.numpy().astype(np.float32), "navigate", loc, self.goal_node, route, recovered,
+                            None, v_goal, replanned, failed, "final")
         # the waypoint: the first node ahead on the route that V does not yet count as reached
         ahead = list(route[1:1 + cfg.lookahead]) or [route[-1]]
         targets = self.map.latents[torch.tensor(ahead)]
         reached = self.model.value(z_t[None].expand(len(ahead), -1), targets) >= cfg.v_reached
         pick = next((i for i, r in enumerate(reached.tolist()) if not r), len(ahead) - 1)
         waypoint = ahead[pick]
+        if self.waypoint_since[0] != waypoint:
+            self.waypoint_since = (waypoint, t)
         goal_latent = self.z_goal if waypoint == self.goal_node else self.map.latents[waypoint]
         action = self.model.policy(z_t[None], goal_latent[None])[0]
         return Decision(action.numpy().astype(np.float32), "navigate", loc, waypoint, route, recovered, None,
-                        v_goal)
+                        v_goal, replanned, failed)
+
+    def _plan(self, z_t: torch.Tensor, loc: Localization) -> None:
+        """Commit to the route from where the robot is (a routable node of this place)."""
+        self.route = self.route_from(self.routable_node(z_t, loc), limit=100_000)
+        self.position, self.off_route, self.final = 0, 0, False
+        self.waypoint_since = (None, self.t)
+
+    def _keep_or_replan(self, z_t: torch.Tensor, loc: Localization, recovered: bool
+                        ) -> tuple[str | None, tuple[int, int] | None]:
+        """Follow the committed route, or plan it again (and why); the edge marked failed, if any."""
+        cfg = self.config
+        if self.route is None:
+            self._plan(z_t, loc)
+            return "start", None
+        if recovered:
+            self._plan(z_t, loc)
+            return "recovered", None
+        # where on the route the robot is: its node, or the route node V prefers among those near it
+        lo, hi = max(0, self.position - 2), min(len(self.route), self.position + cfg.lookahead + cfg.window + 1)
+        stretch = np.asarray(self.route[lo:hi])
+        if loc.node in self.route[lo:hi]:
+            self.position, self.off_route = lo + self.route[lo:hi].index(loc.node), 0
+        else:
+            near = stretch[np.isin(stretch, self.localizer.window(loc.node))]
+            if len(near):
+                node, _ = best_of(self.localizer.values(z_t, near), near)
+                self.position, self.off_route = lo + self.route[lo:hi].index(node), 0
+            else:
+                self.off_route += 1
+                if self.off_route >= cfg.off_route_frames:
+                    self._plan(z_t, loc)
+                    return "off_route", None
+        # a waypoint not reached within the budget: the edge toward it cannot be driven
+        waypoint, since = self.waypoint_since
+        if waypoint is not None and not self.final and self.t - since > cfg.waypoint_budget_s * self.rate_hz \
+                and self.position < len(self.route) - 1:
+            edge = (int(self.route[self.position]), int(self.route[self.position + 1]))
+            self.failed.add(edge)
+            assert self.goal_node is not None
+            self.field = route_field(self.map, self.goal_node, self.failed)
+            self._plan(z_t, loc)
+            return "edge_failed", edge
+        return None, None
 
 
 @torch.no_grad()

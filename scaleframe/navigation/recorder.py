@@ -31,6 +31,8 @@ class TrialResult:
     final_distance_m: float | None
     records: list[dict[str, Any]] = field(default_factory=list)
     wall_s: float = 0.0
+    replans: int = 0  # routes planned again after the first (off the route, recovered, an edge failed)
+    failed_edges: list[tuple[int, int]] = field(default_factory=list)  # marked failed, in order
 
     def summary(self) -> dict[str, Any]:
         return {k: v for k, v in self.__dict__.items() if k != "records"}
@@ -52,10 +54,16 @@ class TrialRecorder:
         self.last_pose = start_pose
         self.records: list[dict[str, Any]] = []
         self._was_lost = False
+        self.replans = 0
+        self.failed_edges: list[tuple[int, int]] = []
 
     def decided(self, decision: Decision) -> None:
         """Count one decision (before its action is driven)."""
         loc = decision.localization
+        if decision.replanned not in (None, "start"):
+            self.replans += 1
+        if decision.failed_edge is not None:
+            self.failed_edges.append(decision.failed_edge)
         if decision.mode == "recover":
             if not self._was_lost:
                 self.recoveries += 1
@@ -82,7 +90,8 @@ class TrialRecorder:
             "t": t, "pose": pose, "odom": [float(v) for v in odom], "action": decision.action.tolist(),
             "mode": decision.mode, "node": loc.node, "value": loc.value, "lost": loc.lost,
             "waypoint": decision.waypoint, "value_to_goal": decision.value_to_goal,
-            "route": list(decision.route[:20]),
+            "route": list(decision.route[:20]), "phase": decision.phase, "replanned": decision.replanned,
+            "failed_edge": None if decision.failed_edge is None else list(decision.failed_edge),
             "plan": None if plan is None else {
                 "cost": plan.plan.cost, "terms": plan.cost_terms,
                 "subgoal_nodes": [self.locate(z) for z in plan.subgoals]},
@@ -94,4 +103,4 @@ class TrialRecorder:
         final = None if self.last_pose is None or goal is None else math.dist(self.last_pose[:2], goal[:2])
         return TrialResult(trial_id, verdict.success, verdict.reason, steps, self.distance_m,
                            self.lost_steps / rate_hz, self.recoveries, self.recovered, final, self.records,
-                           wall_s)
+                           wall_s, self.replans, list(self.failed_edges))

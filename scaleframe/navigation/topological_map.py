@@ -1,19 +1,26 @@
-"""The topological map: nodes are dataset frames, edges are what V says is reachable.
+"""The topological map: nodes are dataset frames, edges are what the robot can drive.
 
 Nodes are kept along each trajectory whenever the robot moved >= 1 m or turned >= 0.5 rad by
-odometry since the last kept node. Edges: consecutive nodes of a trajectory, and i -> j wherever
-V(z_i, z_j) >= V_edge; the weight of an edge is -V(z_i, z_j) (steps), so route search finds the
-fewest expected steps. Edges V doubts both ways (V_ij and V_ji below ``prune_below``) are pruned,
-which removes trajectory edges across a collision or a teleport-like gap.
+odometry since the last kept node. Edges are of two kinds (``kinds``):
 
-Places that look alike (perceptual aliasing: grass, trees and paving repeat) make V vouch for
-pairs of frames that are far apart, and one such "wormhole" edge sends routes through walls. An
-edge that is not a trajectory step must therefore be backed by a sequence (sequence matching, as
-in SeqSLAM): the nodes before and after i must match the nodes before and after j, the median of
-V(z_{i+k}, z_{j+k}) over k = -s..s (k != 0, within each node's own trajectory) at least V_edge.
+- **steps** (0): consecutive nodes of a trajectory, forward in time only (no reverse edge unless a
+  reverse traversal was driven: that one is another trajectory's step, joined by a cross edge),
+  none across a collision. Cost: the odometry length driven plus ``turn_cost_m_per_rad`` per
+  radian turned.
+- **cross edges** (1), both ways, between nodes of different trajectories (or of one trajectory
+  passing a place again) where the match is *verified*, as loop closures are in SLAM, not taken
+  from one score: the place matches (V(z_i, z_j) and V(z_j, z_i) >= ``v_edge``), the ``sequence``
+  nodes before and/or after i and j match pairwise in order (V(z_{i+k}, z_{j+k}) >= ``v_sequence``)
+  and their odometry agrees with the matched relative motion (the pose of i+k seen from i against
+  that of j+k seen from j, within ``odometry_tolerance_m`` / ``_rad``). Places that look alike
+  (perceptual aliasing: grass, trees and paving repeat) pass the first test; two stretches of path
+  that look alike *and* bend alike for several metres are rare. Cost: ``cross_cost_m`` plus
+  ``doubt_m_per_step`` for every step of -V at the place match.
 
-Candidate pairs for V come from each node's nearest neighbours in latent space, so building is
-O(M k) value evaluations instead of O(M^2).
+Costs are metres of driving, so a route is the shortest drive the data vouches for. Candidate pairs
+come from each node's nearest neighbours in latent space (O(M k) value evaluations, not O(M^2)).
+
+Maps of format 1 (edges wherever V vouched, costs -V in steps) still load and route.
 """
 
 from __future__ import annotations
@@ -33,7 +40,10 @@ from scaleframe.errors import ScaleframeError
 from scaleframe.interfaces import DeployedModel
 from scaleframe.navigation.config import MapConfig
 
-MAP_FORMAT_VERSION = 1
+MAP_FORMAT_VERSION = 2
+#: formats this version reads (1: V-threshold edges with -V costs in steps)
+READABLE_FORMATS = (1, 2)
+STEP, CROSS = 0, 1  # edge kinds
 
 
 class MapError(ScaleframeError):
@@ -66,9 +76,10 @@ class TopologicalMap:
     odom: np.ndarray  # float32 [M, 3], odometry pose (per trajectory frame)
     gt_pose: np.ndarray | None  # float32 [M, 3], ground truth: for plots and evaluation only
     edges: np.ndarray  # int64 [E, 2], (i, j)
-    weights: np.ndarray  # float32 [E], -V(z_i, z_j) >= 0
+    weights: np.ndarray  # float32 [E], the cost of driving the edge (format 2: m; format 1: -V in steps)
     rgb: np.ndarray | None = None  # uint8 [M, H, W, 3], node images (visualizer, goal lookup)
     attrs: dict[str, Any] = field(default_factory=dict)
+    kinds: np.ndarray | None = None  # uint8 [E], STEP or CROSS (None: a format-1 map)
 
     @property
     def num_nodes(self) -> int:
@@ -99,6 +110,8 @@ class TopologicalMap:
             f["latents"] = self.latents.numpy()
             f["frames"], f["trajectory"], f["odom"] = self.frames, self.trajectory, self.odom
             f["edges"], f["weights"] = self.edges, self.weights
+            if self.kinds is not None:
+                f["kinds"] = self.kinds
             if self.gt_pose is not None:
                 f["gt_pose"] = self.gt_pose
             if self.rgb is not None:
@@ -115,15 +128,17 @@ class TopologicalMap:
             raise MapError(f"{path} is not a map file (not HDF5); build one with `scaleframe map`")
         try:
             with h5py.File(path, "r") as f:
-                if f.attrs.get("format_version") != MAP_FORMAT_VERSION:
-                    raise MapError(f"{path} is not a scaleframe map of format {MAP_FORMAT_VERSION}")
+                if f.attrs.get("format_version") not in READABLE_FORMATS:
+                    raise MapError(f"{path} is not a scaleframe map of format "
+                                   f"{' or '.join(map(str, READABLE_FORMATS))}; build it again with `scaleframe map`")
                 missing = [k for k in ("latents", "frames", "trajectory", "odom", "edges", "weights") if k not in f]
                 if missing:
                     raise MapError(f"map {path} has no '{missing[0]}'; build it again with `scaleframe map`")
                 attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
                 return cls(torch.from_numpy(f["latents"][()]), f["frames"][()], f["trajectory"][()],
                            f["odom"][()], f["gt_pose"][()] if "gt_pose" in f else None, f["edges"][()],
-                           f["weights"][()], f["rgb"][()] if "rgb" in f else None, attrs)
+                           f["weights"][()], f["rgb"][()] if "rgb" in f else None, attrs,
+                           f["kinds"][()] if "kinds" in f else None)
         except OSError as exc:
             raise MapError(f"map {path} cannot be read ({exc}); build it again") from None
 
@@ -135,45 +150,6 @@ def pairwise_values(model: DeployedModel, latents: torch.Tensor, pairs: np.ndarr
     for s in range(0, len(pairs), batch):
         p = torch.from_numpy(pairs[s:s + batch])
         out[s:s + batch] = model.value(latents[p[:, 0]], latents[p[:, 1]]).numpy()
-    return out
-
-
-def map_quality(tmap: TopologicalMap, far_m: float = 5.0, goals: int = 64, seed: int = 0) -> dict[str, float]:
-    """What a map is worth for routing: the share of ordered node pairs joined by a route (sampled
-    goals), and with ground truth the share of edges that join places more than ``far_m`` apart
-    (wormholes: V mistook one place for another) and their median length."""
-    from scipy.sparse.csgraph import dijkstra
-
-    rng = np.random.default_rng(seed)
-    targets = rng.choice(tmap.num_nodes, size=min(goals, tmap.num_nodes), replace=False)
-    to_goal = dijkstra(tmap.graph().T.tocsr(), indices=targets)  # from every node to each goal
-    out = {"routable_share": float(np.isfinite(to_goal).mean())}
-    if tmap.gt_pose is not None and len(tmap.edges):
-        length = np.linalg.norm(tmap.gt_pose[tmap.edges[:, 0], :2] - tmap.gt_pose[tmap.edges[:, 1], :2], axis=1)
-        out["wormhole_share"] = float(np.mean(length > far_m))
-        out["median_edge_m"] = float(np.median(length))
-    return out
-
-
-def sequence_support(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray, pairs: np.ndarray,
-                     config: MapConfig) -> np.ndarray:
-    """Median of V(z_{i+k}, z_{j+k}) over k = -s..s, k != 0, for each pair (i, j): how well the
-    sequences around i and j match. Offsets that leave either node's trajectory are skipped; a
-    pair with fewer than ``config.sequence`` usable offsets gets -inf (too little evidence)."""
-    m = len(latents)
-    offsets = [k for k in range(-config.sequence, config.sequence + 1) if k != 0]
-    values = np.full((len(pairs), len(offsets)), np.nan, np.float32)
-    for c, k in enumerate(offsets):
-        a, b = pairs[:, 0] + k, pairs[:, 1] + k
-        ok = (a >= 0) & (a < m) & (b >= 0) & (b < m)
-        a, b = np.clip(a, 0, m - 1), np.clip(b, 0, m - 1)
-        ok &= (traj[a] == traj[pairs[:, 0]]) & (traj[b] == traj[pairs[:, 1]])
-        if ok.any():
-            values[ok, c] = pairwise_values(model, latents, np.stack([a[ok], b[ok]], 1), config.batch)
-    enough = np.sum(~np.isnan(values), 1) >= config.sequence
-    out = np.full(len(pairs), -np.inf, np.float32)
-    if enough.any():
-        out[enough] = np.nanmedian(values[enough], 1)
     return out
 
 
@@ -192,40 +168,173 @@ def latent_neighbours(latents: torch.Tensor, k: int, chunk: int = 2048) -> np.nd
     return out
 
 
+
+def _relative(odom: np.ndarray, frm: np.ndarray, to: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pose of ``to`` seen from ``frm`` (odometry of one trajectory): (x, y) ``[N, 2]``, yaw ``[N]``."""
+    d = odom[to, :2] - odom[frm, :2]
+    c, s = np.cos(odom[frm, 2]), np.sin(odom[frm, 2])
+    xy = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], 1)
+    return xy, np.angle(np.exp(1j * (odom[to, 2] - odom[frm, 2])))
+
+
+def verify_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray, odom: np.ndarray,
+                   pairs: np.ndarray, config: MapConfig) -> np.ndarray:
+    """Which place matches ``pairs`` [N, 2] (node i, node j) are verified by their sequences (see the
+    module docstring): bool [N]. A side (the ``sequence`` nodes before, or after) counts only when
+    every offset stays on both nodes' trajectories, every pair matches by V, and the relative motion
+    agrees by odometry; ``sequence_sides`` says whether one side or both must count."""
+    m, s = len(latents), config.sequence
+    sides = []
+    for offsets in (range(-s, 0), range(1, s + 1)):
+        ok = np.ones(len(pairs), bool)
+        for k in offsets:
+            a, b = pairs[:, 0] + k, pairs[:, 1] + k
+            ok &= (a >= 0) & (a < m) & (b >= 0) & (b < m)
+            a, b = np.clip(a, 0, m - 1), np.clip(b, 0, m - 1)
+            ok &= (traj[a] == traj[pairs[:, 0]]) & (traj[b] == traj[pairs[:, 1]])
+            xy_a, yaw_a = _relative(odom, pairs[:, 0], a)
+            xy_b, yaw_b = _relative(odom, pairs[:, 1], b)
+            ok &= np.linalg.norm(xy_a - xy_b, axis=1) <= config.odometry_tolerance_m
+            ok &= np.abs(np.angle(np.exp(1j * (yaw_a - yaw_b)))) <= config.odometry_tolerance_rad
+            if ok.any():  # V only where the cheaper tests still pass
+                ok[ok] = pairwise_values(model, latents, np.stack([a[ok], b[ok]], 1), config.batch) >= config.v_sequence
+        sides.append(ok)
+    return (sides[0] & sides[1]) if config.sequence_sides == "both" else (sides[0] | sides[1])
+
+
+def step_costs(odom_frames: np.ndarray, nodes: np.ndarray, steps: np.ndarray, config: MapConfig) -> np.ndarray:
+    """Metres of driving of each trajectory step (node i -> i + 1): the odometry path length over
+    its frames plus ``turn_cost_m_per_rad`` per radian turned."""
+    moved = np.r_[0.0, np.linalg.norm(np.diff(odom_frames[:, :2], axis=0), axis=1)]
+    turned = np.r_[0.0, np.abs(np.angle(np.exp(1j * np.diff(odom_frames[:, 2]))))]
+    cum_m, cum_rad = np.cumsum(moved), np.cumsum(turned)
+    a, b = nodes[steps[:, 0]], nodes[steps[:, 1]]
+    return (cum_m[b] - cum_m[a] + config.turn_cost_m_per_rad * (cum_rad[b] - cum_rad[a])).astype(np.float32)
+
+
 def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, with_rgb: bool = True,
               gt_pose: np.ndarray | None = None, attrs: dict[str, Any] | None = None) -> TopologicalMap:
-    """Select nodes, encode them, and connect them by V (see the module docstring)."""
+    """Select nodes, encode them, and join them by driven steps and verified matches (module docstring)."""
     nodes = select_nodes(dataset.odom, dataset.traj_start, dataset.traj_length, config)
     if len(nodes) < 2:
         raise DatasetError(f"the dataset gives only {len(nodes)} map node(s); collect more data")
     latents = torch.cat([model.encode(dataset.rgb[nodes[s:s + 512]]) for s in range(0, len(nodes), 512)])
     traj = dataset.traj_id[nodes]
+    odom = dataset.odom[nodes].astype(np.float64)
 
-    # candidate pairs: trajectory successors (both ways) and latent nearest neighbours
+    # steps: forward along each trajectory; none across the frame whose action collided
     along = np.flatnonzero(traj[1:] == traj[:-1])
-    seq = np.stack([along, along + 1], 1)
-    # a trajectory edge across the frame whose action collided is not an edge
+    steps = np.stack([along, along + 1], 1)
     crossed = np.array([dataset.collisions[nodes[i]:nodes[i + 1]].any() for i in along], bool)
-    seq = seq[~crossed] if len(crossed) else seq
+    steps = steps[~crossed] if len(crossed) else steps
+    step_m = step_costs(dataset.odom.astype(np.float64), nodes, steps, config)
+
+    # cross edges: latent nearest neighbours that are not the same stretch of one trajectory ...
     knn = latent_neighbours(latents, config.candidates)
     near = np.stack([np.repeat(np.arange(len(nodes)), knn.shape[1]), knn.reshape(-1)], 1)
-    candidates = np.unique(np.concatenate([seq, seq[:, ::-1], near]), axis=0)
-    candidates = candidates[candidates[:, 0] != candidates[:, 1]]
+    near = np.unique(np.sort(near, 1), axis=0)
+    near = near[(traj[near[:, 0]] != traj[near[:, 1]]) | (np.abs(near[:, 0] - near[:, 1]) > 2 * config.sequence)]
+    # ... whose place matches both ways ...
+    v_ij = pairwise_values(model, latents, near, config.batch)
+    v_ji = pairwise_values(model, latents, near[:, ::-1].copy(), config.batch)
+    place = (v_ij >= config.v_edge) & (v_ji >= config.v_edge)
+    near, v_place = near[place], np.minimum(v_ij, v_ji)[place]
+    # ... and whose sequences and odometry agree
+    verified = verify_matches(model, latents, traj, odom, near, config) if len(near) else np.zeros(0, bool)
+    near, v_place = near[verified], v_place[verified]
+    cross_m = (config.cross_cost_m + config.doubt_m_per_step * np.maximum(-v_place, 0.0)).astype(np.float32)
 
-    v_ij = pairwise_values(model, latents, candidates, config.batch)
-    v_ji = pairwise_values(model, latents, candidates[:, ::-1].copy(), config.batch)
-    seq_set = {(int(a), int(b)) for a, b in seq}
-    is_seq = np.array([(int(a), int(b)) in seq_set for a, b in candidates], bool)
-    keep = (v_ij >= config.v_edge) | is_seq
-    keep &= ~((v_ij < config.prune_below) & (v_ji < config.prune_below))  # V doubts it both ways
-    if config.sequence > 0:
-        check = np.flatnonzero(keep & ~is_seq)
-        keep[check] = sequence_support(model, latents, traj, candidates[check], config) >= config.v_edge
-    edges = candidates[keep]
-    weights = np.maximum(-v_ij[keep], 0.0).astype(np.float32)
+    edges = np.concatenate([steps, near, near[:, ::-1]]).astype(np.int64).reshape(-1, 2)
+    weights = np.concatenate([step_m, cross_m, cross_m]).astype(np.float32)
+    kinds = np.r_[np.full(len(steps), STEP), np.full(2 * len(near), CROSS)].astype(np.uint8)
     return TopologicalMap(
         latents=latents, frames=nodes, trajectory=traj.astype(np.int64), odom=dataset.odom[nodes],
-        gt_pose=None if gt_pose is None else gt_pose[nodes].astype(np.float32), edges=edges.astype(np.int64),
-        weights=weights, rgb=dataset.rgb[nodes] if with_rgb else None,
+        gt_pose=None if gt_pose is None else gt_pose[nodes].astype(np.float32), edges=edges,
+        weights=weights, rgb=dataset.rgb[nodes] if with_rgb else None, kinds=kinds,
         attrs={**(attrs or {}), "dataset_fingerprint": dataset.fingerprint(), "v_edge": config.v_edge,
-               "nodes": len(nodes), "edges": len(edges)})
+               "nodes": len(nodes), "edges": len(edges), "cost_unit": "m"})
+
+
+# ------------------------------------------------------------------------------------------------
+# What a map is worth for routing (``scaleframe map info``)
+# ------------------------------------------------------------------------------------------------
+
+#: an edge joining places farther apart than this by ground truth is a wormhole (m)
+FAR_M = 5.0
+
+
+def node_near(tmap: TopologicalMap, pose: Any, heading_tol: float = 0.6) -> int:
+    """The node nearest ``pose`` (x, y, yaw) by ground truth among those facing within
+    ``heading_tol`` of it (any node when none does). Evaluation only: it reads ``gt_pose``."""
+    if tmap.gt_pose is None:
+        raise MapError("this map stores no ground-truth poses; build it from a simulated dataset")
+    gt = tmap.gt_pose.astype(np.float64)
+    d = np.hypot(gt[:, 0] - pose[0], gt[:, 1] - pose[1])
+    facing = np.abs(np.angle(np.exp(1j * (gt[:, 2] - pose[2])))) <= heading_tol
+    return int(np.argmin(np.where(facing, d, np.inf))) if facing.any() else int(np.argmin(d))
+
+
+def edge_lengths(tmap: TopologicalMap) -> np.ndarray:
+    """Ground-truth distance (m) between the ends of every edge."""
+    assert tmap.gt_pose is not None
+    return np.linalg.norm(tmap.gt_pose[tmap.edges[:, 0], :2] - tmap.gt_pose[tmap.edges[:, 1], :2], axis=1)
+
+
+def truth_graph(tmap: TopologicalMap, place_m: float = 1.0, heading_rad: float = 0.5) -> sp.csr_matrix:
+    """The drivable graph ground truth knows of the same nodes: the trajectory steps, and both ways
+    between nodes within ``place_m`` and ``heading_rad`` of each other (the same place, the same way)."""
+    from scipy.spatial import cKDTree
+
+    assert tmap.gt_pose is not None
+    m, gt = tmap.num_nodes, tmap.gt_pose.astype(np.float64)
+    same = np.flatnonzero(tmap.trajectory[1:] == tmap.trajectory[:-1])
+    pairs = cKDTree(gt[:, :2]).query_pairs(place_m, output_type="ndarray").reshape(-1, 2)
+    pairs = pairs[np.abs(np.angle(np.exp(1j * (gt[pairs[:, 0], 2] - gt[pairs[:, 1], 2])))) <= heading_rad]
+    e = np.concatenate([np.stack([same, same + 1], 1), pairs, pairs[:, ::-1]])
+    return sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(m, m)).tocsr()
+
+
+def map_quality(tmap: TopologicalMap, far_m: float = FAR_M, goals: int = 64, seed: int = 0) -> dict[str, float]:
+    """What a map is worth for routing, on ``goals`` sampled goal nodes: the share of ordered node
+    pairs joined by a route; with ground truth, the share of edges joining places more than
+    ``far_m`` apart (wormholes), their median length, and the share of the pairs ground truth can
+    drive (:func:`truth_graph`) that the map routes."""
+    from scipy.sparse.csgraph import dijkstra
+
+    rng = np.random.default_rng(seed)
+    targets = rng.choice(tmap.num_nodes, size=min(goals, tmap.num_nodes), replace=False)
+    routable = np.isfinite(dijkstra(tmap.graph().T.tocsr(), indices=targets))  # every node to each goal
+    out = {"routable_share": float(routable.mean())}
+    if tmap.gt_pose is not None and len(tmap.edges):
+        length = edge_lengths(tmap)
+        out["wormhole_share"] = float(np.mean(length > far_m))
+        out["median_edge_m"] = float(np.median(length))
+        truth = np.isfinite(dijkstra(truth_graph(tmap).T.tocsr(), indices=targets, unweighted=True))
+        out["truth_connected_share"] = float(truth.mean())
+        out["routable_of_truth_connected"] = float((routable & truth).sum() / max(int(truth.sum()), 1))
+    return out
+
+
+def trial_routes(tmap: TopologicalMap, trials: list[dict[str, Any]], far_m: float = FAR_M) -> list[dict[str, Any]]:
+    """For each trial (``start``, ``goal`` poses), the map's route between the nodes nearest its start
+    and goal by ground truth: hops, longest hop (m, ground truth), and whether any hop is over ``far_m``."""
+    from scaleframe.navigation.routing import route_field
+
+    out = []
+    fields: dict[int, Any] = {}
+    for t in trials:
+        start, goal = node_near(tmap, t["start"]), node_near(tmap, t["goal"])
+        if goal not in fields:
+            fields[goal] = route_field(tmap, goal)
+        field = fields[goal]
+        row: dict[str, Any] = {"trial_id": t.get("trial_id"), "start_node": start, "goal_node": goal,
+                               "goal_node_m": float(np.hypot(*(tmap.gt_pose[goal, :2] - np.asarray(t["goal"][:2]))))}
+        if not field.reachable(start):
+            out.append({**row, "routable": False, "hops": 0, "longest_hop_m": None, "far_hop": False})
+            continue
+        route = np.asarray(field.route(start))
+        hops = np.linalg.norm(np.diff(tmap.gt_pose[route, :2], axis=0), axis=1) if len(route) > 1 else np.zeros(0)
+        longest = float(hops.max()) if len(hops) else 0.0
+        out.append({**row, "routable": True, "hops": int(len(hops)), "longest_hop_m": round(longest, 2),
+                    "far_hop": longest > far_m, "cost": round(float(field.distance[start]), 2)})
+    return out

@@ -47,7 +47,7 @@ def run_trial(world: World, navigator: Navigator, hook: Any, reset_options: dict
         if goal_pose is None:
             raise ValueError("a trial needs a goal pose or a goal image")
         goal_rgb = world.render_at(goal_pose)
-    navigator.reset()
+    navigator.reset(rate_hz=float(world.control_rate_hz))
     navigator.set_goal(goal_rgb)
     start_pose = _pose(info)
     hook.scaleframe_trial_start(event=TrialStart(
@@ -75,7 +75,9 @@ def run_trial(world: World, navigator: Navigator, hook: Any, reset_options: dict
             loc = decision.localization
             hook.scaleframe_step(event=StepEvent(
                 trial_id, t, t / rate, rgb, odom, decision.action, pose, None if loc.lost else loc.node,
-                decision.mode, decision.route, {"value": loc.value, "geodesic_to_goal": info.get("geodesic_to_goal")}))
+                decision.mode, decision.route, {"value": loc.value, "geodesic_to_goal": info.get("geodesic_to_goal"),
+                                                "replanned": decision.replanned, "failed_edge": decision.failed_edge,
+                                                "phase": decision.phase}))
             ended = judge.after_step(t, pose, info, terminated, truncated)
             if ended is not None:
                 verdict = ended

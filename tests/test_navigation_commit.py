@@ -1,0 +1,92 @@
+"""The navigator commits to its route: kept while on it, planned again when an edge fails, and
+finished by a final approach on the goal image (stub model: latent = position, V = -2 distance)."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from navigation_stubs import StubModel, frame_at
+
+from scaleframe.navigation.config import NavigationConfig
+from scaleframe.navigation.localization import Localization
+from scaleframe.navigation.navigator import Navigator
+from scaleframe.navigation.topological_map import CROSS, STEP, TopologicalMap
+
+
+def two_lane_map() -> TopologicalMap:
+    """Two trajectories along the same 10 places, x = 0..9: A (nodes 0-9) at latents (x, 0) and B
+    (nodes 10-19) at (x, 0.4), each driven forward, joined both ways at every place."""
+    lat = torch.tensor([[float(i), 0.0] for i in range(10)] + [[float(i), 0.4] for i in range(10)])
+    traj = np.array([0] * 10 + [1] * 10)
+    steps = [[i, i + 1] for i in range(9)] + [[10 + i, 11 + i] for i in range(9)]
+    cross = [[i, 10 + i] for i in range(10)] + [[10 + i, i] for i in range(10)]
+    edges = np.array(steps + cross)
+    # lane B costs a little more: routes keep to lane A unless A fails
+    weights = np.array([1.0] * 9 + [1.2] * 9 + [0.5] * 20, np.float32)
+    kinds = np.array([STEP] * 18 + [CROSS] * 20, np.uint8)
+    return TopologicalMap(lat, np.arange(20), traj, np.zeros((20, 3), np.float32), None, edges, weights,
+                          kinds=kinds)
+
+
+def navigator(**kw) -> Navigator:
+    cfg = NavigationConfig(localization="window", window=1, v_reached=-1.0, **kw)
+    nav = Navigator(StubModel(), two_lane_map(), cfg, None)
+    nav.reset(rate_hz=5.0)
+    return nav
+
+
+class FlickeringNavigator(Navigator):
+    """Localizes every other frame on lane B's node of the place (as a belief torn between two
+    trajectories of one place does)."""
+
+    def localize(self, z_t: torch.Tensor) -> Localization:
+        x = int(round(float(z_t[0])))
+        return Localization(x + 10 * (x % 2), 0.0, False, "given")
+
+
+def test_the_route_is_kept_while_localization_flickers_between_the_lanes_of_one_place():
+    nav = FlickeringNavigator(StubModel(), two_lane_map(), NavigationConfig(window=1, v_reached=-1.0), None)
+    nav.reset(rate_hz=5.0)
+    nav.set_goal(frame_at(9, 0))
+    decisions = [nav.decide(frame_at(x, 0)) for x in range(9)]  # one place a frame
+    first = decisions[0].route
+    assert decisions[0].replanned == "start" and first == tuple(range(10))  # lane A to the goal
+    assert [d.replanned for d in decisions[1:]] == [None] * 8  # never planned again
+    assert all(d.route == first[nav_pos:] for nav_pos, d in enumerate(decisions))  # it moved along one route
+    assert {d.localization.node for d in decisions[1::2]} <= set(range(10, 20))  # localized on lane B meanwhile
+
+
+def test_a_waypoint_not_reached_in_its_budget_fails_its_edge_and_the_route_goes_around_it():
+    nav = navigator(waypoint_budget_s=1.0)  # 5 frames at 5 Hz
+    nav.set_goal(frame_at(9, 0))
+    decisions = [nav.decide(frame_at(3, 0)) for _ in range(8)]  # stuck at x = 3 on lane A
+    failed = [d for d in decisions if d.failed_edge is not None]
+    assert len(failed) == 1 and failed[0].failed_edge == (3, 4) and failed[0].replanned == "edge_failed"
+    assert nav.failed == {(3, 4)}
+    new_route = failed[0].route
+    assert (3, 4) not in set(zip(new_route[:-1], new_route[1:], strict=True))
+    assert new_route[:3] == (3, 13, 14)  # over to lane B at this place, on along B
+    # a robot that then moves on along lane B keeps the new route
+    later = [nav.decide(frame_at(x, 0.4)) for x in (4, 5, 6)]
+    assert [d.replanned for d in later] == [None, None, None]
+
+
+def test_localized_off_the_route_for_some_frames_plans_again():
+    nav = navigator(off_route_frames=2)
+    nav.set_goal(frame_at(9, 0))
+    nav.decide(frame_at(0, 0))
+    jumped = [nav.decide(frame_at(7, 0.4)) for _ in range(2)]  # kidnapped to lane B, 7 m on
+    assert [d.replanned for d in jumped] == [None, "off_route"]
+    assert jumped[1].route[0] == 17
+
+
+def test_after_the_goal_node_a_final_approach_drives_on_the_goal_image_until_v_says_here():
+    nav = navigator()
+    nav.set_goal(frame_at(12, 0))  # 3 m beyond the last node: V(node 9, goal) = -6, short of v_arrive
+    assert nav.goal_node == 9
+    at_node = nav.decide(frame_at(9, 0))
+    assert at_node.mode == "navigate" and at_node.phase == "final" and at_node.waypoint == 9
+    assert at_node.action.tolist() == [1.0, 0.0]  # the policy toward the goal image, not the node
+    on = [nav.decide(frame_at(x, 0)) for x in (10.0, 11.2)]
+    assert [d.mode for d in on] == ["navigate", "arrived"]  # V = -4 drives on; V = -1.6 >= -2 is here
+    assert on[1].phase == "final"

@@ -1,28 +1,47 @@
-"""``scaleframe map``: build the topological map of a dataset with a bundle's encoder and value."""
+"""``scaleframe map``: build the topological map of a dataset with a bundle's encoder and value;
+``scaleframe map info MAP [--trials SPEC]``: what a map is worth for routing."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
+from pathlib import Path
+from typing import Any
 
 from scaleframe.commands.options import add_config_options, check_output, config_from_args
 from scaleframe.data import OfflineDataset
-from scaleframe.navigation.topological_map import build_map, map_quality
+from scaleframe.errors import ConfigError
+from scaleframe.navigation.topological_map import CROSS, FAR_M, TopologicalMap, build_map, map_quality
 from scaleframe.plugins import ScaleframePluginManager
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("map", help="build a topological map from a dataset and a bundle")
-    parser.add_argument("--dataset", required=True, help="HDF5 dataset (scaleframe collect)")
-    parser.add_argument("--bundle", required=True, help="trained bundle folder (scaleframe train)")
-    parser.add_argument("--out", required=True, help="map file to write (HDF5)")
+    parser = sub.add_parser("map", help="build a topological map from a dataset and a bundle (map info: inspect one)",
+                            description="scaleframe map --dataset DATA --bundle BUNDLE --out MAP builds a map; "
+                                        "scaleframe map info MAP [--trials SPEC] [--json] says what it is worth")
+    parser.add_argument("--dataset", help="dataset folder (scaleframe collect)")
+    parser.add_argument("--bundle", help="trained bundle folder (scaleframe train)")
+    parser.add_argument("--out", help="map file to write (HDF5)")
     add_config_options(parser, kinds=())
     parser.set_defaults(handler=run_map)
+    actions = parser.add_subparsers(dest="map_action", metavar="ACTION", required=False, parser_class=type(parser))
+    info = actions.add_parser("info", help="nodes, edges, routable pairs; with ground truth, wormholes and "
+                                           "trial routes")
+    info.add_argument("path", help="map file (scaleframe map)")
+    info.add_argument("--trials", help="a trials_spec.json (scaleframe eval): count the trial routes with a hop "
+                                       f"over {FAR_M:g} m by ground truth")
+    info.add_argument("--json", action="store_true", help="print the numbers as JSON")
+    info.set_defaults(handler=run_info)
 
 
 def run_map(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     from scaleframe.bundle import load_bundle
 
+    missing = [f"--{k}" for k in ("dataset", "bundle", "out") if getattr(args, k) is None]
+    if missing:
+        raise ConfigError(f"scaleframe map needs {', '.join(missing)}: scaleframe map --dataset DATA --bundle BUNDLE "
+                          "--out MAP (or scaleframe map info MAP)")
     check_output(args.out)
     config = config_from_args(args, pm)
     bundle = load_bundle(args.bundle, pm=pm)
@@ -38,10 +57,76 @@ def run_map(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     degree = len(tmap.edges) / max(tmap.num_nodes, 1)
     print(f"{args.out}: {tmap.num_nodes} nodes, {len(tmap.edges)} edges ({degree:.1f} per node), "
           f"built in {time.time() - start:.1f} s")
-    quality = map_quality(tmap)
-    line = f"  node pairs with a route: {100 * quality['routable_share']:.0f} %"
-    if "wormhole_share" in quality:
-        line += (f"; edges joining places > 5 m apart (ground truth): {100 * quality['wormhole_share']:.1f} %, "
-                 f"median edge {quality['median_edge_m']:.1f} m")
-    print(line)
+    for line in info_lines(map_info(tmap)):
+        print(f"  {line}")
+    return 0
+
+
+def map_info(tmap: TopologicalMap, trials: list[dict[str, Any]] | None = None) -> dict[str, Any]:
+    """The numbers ``map info`` prints (see :func:`scaleframe.navigation.topological_map.map_quality`)."""
+    from scaleframe.navigation.topological_map import trial_routes
+
+    kinds = tmap.kinds
+    out: dict[str, Any] = {
+        "format_version": int(tmap.attrs.get("format_version", 2 if kinds is not None else 1)),
+        "cost_unit": str(tmap.attrs.get("cost_unit", "m" if kinds is not None else "steps (-V)")),
+        "nodes": tmap.num_nodes, "edges": int(len(tmap.edges)), "trajectories": int(len(set(tmap.trajectory.tolist())))}
+    if kinds is not None:
+        out["cross_edges"] = int((kinds == CROSS).sum())
+        out["step_edges"] = int(len(kinds) - out["cross_edges"])
+    out.update(map_quality(tmap))
+    if trials is not None:
+        if tmap.gt_pose is None:
+            raise ConfigError("--trials needs a map with ground-truth poses (built from a simulated dataset)")
+        scenario = str(tmap.attrs.get("scenario", ""))  # a spec of several worlds: this map's trials only
+        trials = [t for t in trials if not scenario or t.get("scenario", scenario) == scenario]
+        routes = trial_routes(tmap, trials)
+        out["trials"] = {"count": len(routes), "far_hop": sum(r["far_hop"] for r in routes),
+                         "unroutable": sum(not r["routable"] for r in routes),
+                         "goal_node_over_1m": sum(r["goal_node_m"] > 1.0 for r in routes), "routes": routes}
+    return out
+
+
+def info_lines(info: dict[str, Any]) -> list[str]:
+    """``map info``'s summary as lines of text."""
+    lines = [f"{info['nodes']} nodes, {info['edges']} edges"
+             + (f" ({info['step_edges']} driven steps, {info['cross_edges']} verified cross edges)"
+                if "cross_edges" in info else " (format 1: edges where V vouched)") + f"; costs in {info['cost_unit']}",
+             f"node pairs with a route: {100 * info['routable_share']:.1f} %"]
+    if "wormhole_share" in info:
+        lines.append(f"edges joining places > {FAR_M:g} m apart (ground truth): {100 * info['wormhole_share']:.2f} %, "
+                     f"median edge {info['median_edge_m']:.2f} m")
+        lines.append(f"node pairs ground truth can drive: {100 * info['truth_connected_share']:.1f} %, of which the "
+                     f"map routes {100 * info['routable_of_truth_connected']:.1f} %")
+    if "trials" in info:
+        t = info["trials"]
+        lines.append(f"trial routes: {t['far_hop']} of {t['count']} with a hop over {FAR_M:g} m, {t['unroutable']} "
+                     f"without a route, {t['goal_node_over_1m']} whose goal node is over 1 m from the goal")
+    return lines
+
+
+def read_trials(path: str) -> list[dict[str, Any]]:
+    """The trials of a ``trials_spec.json`` (a list, or a versioned object with ``trials``)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"--trials {p}: no such file; give the trials_spec.json an evaluation wrote")
+    try:
+        data = json.loads(p.read_text())
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"--trials {p}: not JSON ({exc.msg} at line {exc.lineno}); give a trials_spec.json") from None
+    trials = data.get("trials") if isinstance(data, dict) else data
+    if not isinstance(trials, list) or not all(isinstance(t, dict) and "start" in t and "goal" in t for t in trials):
+        raise ConfigError(f"--trials {p}: not a trials_spec.json (a list of trials with start and goal poses)")
+    return trials
+
+
+def run_info(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    tmap = TopologicalMap.load(args.path)
+    info = map_info(tmap, read_trials(args.trials) if args.trials else None)
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        print(f"{args.path}:")
+        for line in info_lines(info):
+            print(f"  {line}")
     return 0

@@ -69,3 +69,28 @@ def test_trials_are_fixed_by_the_seed_and_carry_their_conditions():
     assert not world.grid.on_path(by["active_init"].start) and world.grid.is_free(by["active_init"].start)
     assert by["nominal"].lighting is None and by["nominal"].obstacles == 0
     world.close()
+
+
+@pytest.mark.slow
+def test_spec_2_draws_a_trial_again_until_the_data_saw_its_goal_and_keeps_the_rest():
+    from scaleframe_worlds.mujoco_scout.env import ScoutMiniEnv
+
+    from scaleframe.evaluation.trials import seen
+
+    world = ScoutMiniEnv("garden", scale=0.3)
+    cfg = EvalConfig(trials=5, share_unseen_lighting=0.2, share_obstacles=0.2, share_active_init=0.2)
+    v1 = make_trials(world, "garden", cfg, "easy")
+    # data facing every way on every path cell, except around the goal of trial 3
+    rows, cols = np.nonzero(world.grid.paths)
+    xy = world.grid.to_world(rows, cols)
+    xy = xy[np.hypot(*(xy - np.asarray(v1[3].goal[:2])).T) > 3.0]
+    poses = np.concatenate([np.c_[xy, np.full(len(xy), yaw)] for yaw in np.linspace(-np.pi, np.pi, 16, endpoint=False)])
+    v2 = make_trials(world, "garden", cfg, "easy", data_poses=poses)
+    assert [t.condition for t in v2] == [t.condition for t in v1]  # the conditions stay where they were
+    assert [v2[i] == v1[i] for i in range(5)] == [True, True, True, False, True]
+    assert all(seen(poses, t.goal, cfg.goal_seen_m, cfg.goal_seen_rad) for t in v2)
+    assert not seen(poses, v1[3].goal, 1.0, 0.5)
+    assert v2 == make_trials(world, "garden", cfg, "easy", data_poses=poses)  # still fixed by the seed
+    # spec 1 on request: no check
+    assert make_trials(world, "garden", cfg.model_copy(update={"goal_seen_m": None}), "easy", data_poses=poses) == v1
+    world.close()

@@ -4,6 +4,13 @@ Per scenario and difficulty, ``trials`` trials: a start and goal on the paths wh
 lies in the difficulty band (scaled with the world), wheel slip always on, and in fixed shares of
 the trials one challenge each: a lighting preset the data never saw, novel obstacles on the route,
 or a start off the mapped paths beside the route's start ("active initialization").
+
+Trial spec versions (``TRIAL_SPEC_VERSION``, written into ``trials_spec.json``): 1, any goal on
+the paths; 2, a goal is a place the data saw (a frame within ``eval.goal_seen_m`` and
+``eval.goal_seen_rad`` of the goal pose): a route whose goal the data never saw is drawn again
+with the next seed of that trial, so a map built from the data can serve every trial. The start
+keeps its condition (active initialization stays off the paths); a trial whose first draw already
+meets the rule is the same as in version 1.
 """
 
 from __future__ import annotations
@@ -19,6 +26,9 @@ from scaleframe.evaluation.config import EvalConfig
 from scaleframe.interfaces import EvaluationWorld
 
 CONDITIONS = ("nominal", "unseen_lighting", "obstacles", "active_init")
+TRIAL_SPEC_VERSION = 2
+#: draws of a route per trial before giving up on a goal the data saw
+GOAL_DRAWS = 50
 
 
 @dataclass(frozen=True)
@@ -84,23 +94,41 @@ def pose_beside(world: EvaluationWorld, start: tuple[float, float, float], lo: f
     return float(x), float(y), float(rng.uniform(-math.pi, math.pi))
 
 
-def make_trials(world: EvaluationWorld, scenario: str, cfg: EvalConfig, difficulty: str) -> list[TrialSpec]:
+def seen(poses: np.ndarray, goal: tuple[float, float, float], within_m: float, within_rad: float) -> bool:
+    """Whether some pose of ``poses`` [N, 3] lies within ``within_m`` and ``within_rad`` of ``goal``."""
+    near = np.hypot(poses[:, 0] - goal[0], poses[:, 1] - goal[1]) <= within_m
+    return bool(np.any(np.abs(np.angle(np.exp(1j * (poses[near, 2] - goal[2])))) <= within_rad))
+
+
+def make_trials(world: EvaluationWorld, scenario: str, cfg: EvalConfig, difficulty: str,
+                data_poses: np.ndarray | None = None) -> list[TrialSpec]:
     """The fixed trials of one scenario and difficulty.
 
     ``world`` samples the routes: ``reset(seed, options={"difficulty": d})`` leaves the sampled
     route in ``world.route`` (start, goal, length); the time limit is in its control steps.
+    ``data_poses`` [N, 3]: the ground-truth poses of the data's frames; with them (and
+    ``cfg.goal_seen_m`` set) every goal is a place the data saw (spec version 2).
     """
     rate_hz = float(world.control_rate_hz)
     base = [cfg.seed, CONDITIONS_SEED, _stable(scenario), _stable(difficulty)]
     schedule = condition_schedule(cfg.trials, cfg, np.random.default_rng(base))
+    check = data_poses is not None and cfg.goal_seen_m is not None
     trials = []
     for i, condition in enumerate(schedule):
-        seed = int(np.random.default_rng([*base, i]).integers(0, 2**31 - 1))
+        for draw in range(GOAL_DRAWS if check else 1):
+            seq = [*base, i] if draw == 0 else [*base, i, draw]  # the first draw is version 1's
+            seed = int(np.random.default_rng(seq).integers(0, 2**31 - 1))
+            world.reset(seed=seed, options={"difficulty": difficulty})
+            route = world.route
+            if route is None:
+                raise ValueError(f"world {scenario!r} did not sample a route; it cannot run the evaluation")
+            if not check or seen(data_poses, tuple(route.goal), cfg.goal_seen_m, cfg.goal_seen_rad):
+                break
+        else:
+            raise ValueError(f"{scenario} {difficulty} trial {i}: the data saw none of {GOAL_DRAWS} goals drawn "
+                             f"(within {cfg.goal_seen_m} m and {cfg.goal_seen_rad} rad); collect more data or set "
+                             "eval.goal_seen_m")
         rng = np.random.default_rng([seed, 1])
-        world.reset(seed=seed, options={"difficulty": difficulty})
-        route = world.route
-        if route is None:
-            raise ValueError(f"world {scenario!r} did not sample a route; it cannot run the evaluation")
         start, goal, length = tuple(route.start), tuple(route.goal), float(route.length)
         lighting, obstacles = None, 0
         if condition == "unseen_lighting":

@@ -74,11 +74,17 @@ def swap_novelty(bundle: Any, config: Config, tmap: TopologicalMap) -> str | Non
 
 
 def build_navigator(config: Config, bundle_path: Path, map_path: Path, pm: ScaleframePluginManager,
-                    say: Callable[[str], None] | None = None) -> tuple[Navigator, Any, TopologicalMap]:
+                    say: Callable[[str], None] | None = None, world: Any = None, world_name: str = "world"
+                    ) -> tuple[Navigator, Any, TopologicalMap]:
     """The navigator of ``config`` on this bundle and map; ``say`` hears what was changed on the
-    way (a novelty estimator fitted in place of the bundle's)."""
+    way (a novelty estimator fitted in place of the bundle's). A diagnostic method (``oracle-*``,
+    :mod:`scaleframe.evaluation.oracles`) reads the ground truth of ``world``, which it needs."""
     from scaleframe.bundle import load_bundle
+    from scaleframe.evaluation.oracles import diagnostic_settings, ground_truth_world, oracle_navigator
 
+    diagnostic = diagnostic_settings(config)
+    if diagnostic is not None:  # refused before the bundle and map are read
+        ground_truth_world(world, world_name, config["method"].name, diagnostic.diagnostic)
     bundle = load_bundle(bundle_path, pm=pm)
     tmap = TopologicalMap.load(map_path)
     if tmap.latents.shape[1] != bundle.latent_dim:
@@ -93,6 +99,9 @@ def build_navigator(config: Config, bundle_path: Path, map_path: Path, pm: Scale
         keep = bool(pm.hook.scaleframe_plan_chosen.get_hookimpls())
         recovery = Recovery(bundle, planner, config.core.recovery, config.core.navigation.v_loc,
                             keep_candidates=keep, planner_info=config["planner"].info)
+    if diagnostic is not None:
+        return oracle_navigator(diagnostic, config["method"].name, bundle, tmap, config.core.navigation, recovery,
+                                world, world_name, str(map_path)), bundle, tmap
     return Navigator(bundle, tmap, config.core.navigation, recovery), bundle, tmap
 
 

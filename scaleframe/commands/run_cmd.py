@@ -103,6 +103,7 @@ def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int
     if args.seed is not None:
         args.set.append(f"seed={args.seed}")
     config = config_from_args(args, pm)
+    _refuse_oracle_off_simulation(config)
     viz = None
     if args.viz or args.static_html:  # registered before the navigator, so it keeps the candidates
         from scaleframe.viz.visualizer import Visualizer
@@ -117,7 +118,8 @@ def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int
     world = config.build("world")
     try:
         navigator, bundle, tmap = build_navigator(config, bundle_path, map_path, pm,
-                                                  say=None if args.quiet else print)
+                                                  say=None if args.quiet else print, world=world,
+                                                  world_name=world_sel.name)
         check_frame_size(world, world_sel.name, bundle)
         request = TrialRequest(
             start=parse_pose(args.start, "--start") if args.start else None, start_off_path=args.start_off_path,
@@ -150,6 +152,18 @@ def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int
     return 0 if result.success else 1
 
 
+def _refuse_oracle_off_simulation(config: Any) -> None:
+    """A diagnostic method (``oracle-*``) reads the simulator's ground truth: refused, before the
+    world is built or anything moves, in a world that is not simulated (the real robot). In a
+    simulated world it runs, and the outcome line says it is a diagnostic."""
+    from scaleframe.evaluation.oracles import check_world_settings, diagnostic_settings
+
+    diagnostic = diagnostic_settings(config)
+    if diagnostic is not None:
+        world = config["world"]
+        check_world_settings(config["method"].name, diagnostic.diagnostic, world.name, world.config)
+
+
 def _announce(args: argparse.Namespace, config: Any, bundle_path: Path, map_path: Path) -> str:
     """The first line of a run: which bundle, map, world and goal, and for how long."""
     from scaleframe.deployment import PACKAGED
@@ -163,5 +177,9 @@ def _announce(args: argparse.Namespace, config: Any, bundle_path: Path, map_path
     else:
         goal = f"a sampled {args.difficulty or 'easy'} route's goal (seed {config.core.seed})"
     limit = config.core.navigation.max_steps
+    from scaleframe.evaluation.oracles import diagnostic_settings
+
+    oracle = (f"; {config['method'].name} is a diagnostic: it reads the simulator's ground truth, it is not a method"
+              if diagnostic_settings(config) is not None else "")
     return (f"run: {assets} in {config['world'].name}, to {goal}, at most {limit} steps; progress every 10 "
-            "steps, then the outcome (exit 0 when the goal is reached, 1 otherwise)")
+            f"steps, then the outcome (exit 0 when the goal is reached, 1 otherwise){oracle}")

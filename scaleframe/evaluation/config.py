@@ -1,8 +1,14 @@
-"""The ``[eval]`` section: how trials are drawn and judged."""
+"""The ``[eval]`` section (how trials are drawn and judged), and the settings of a diagnostic
+method (an oracle row: ground truth in place of one part of a method)."""
 
 from __future__ import annotations
 
+import math
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
+
+from scaleframe.components import MethodConfig
 
 
 class EvalConfig(BaseModel):
@@ -26,3 +32,38 @@ class EvalConfig(BaseModel):
     # goal pose (a route is drawn again until its goal is); None: any goal on the paths (spec 1)
     goal_seen_m: float | None = Field(1.0, gt=0)
     goal_seen_rad: float = Field(0.5, gt=0)
+
+
+#: what each diagnostic puts in from the simulator's ground truth, and what it reads of the world
+#: (names of ``scaleframe.interfaces.GROUND_TRUTH``)
+DIAGNOSTICS: dict[str, tuple[str, frozenset[str]]] = {
+    "drive": ("true localization and goal node, a geometric driver on the map's route",
+              frozenset({"pose", "occupancy"})),
+    "localize": ("true localization and goal node, the method's own controller", frozenset({"pose"})),
+    "goal": ("true goal node, the method's own localization and controller", frozenset({"pose"})),
+}
+
+
+class DiagnosticMethodConfig(MethodConfig):
+    """A diagnostic row (``oracle-*``): a method's bundle and map with one part replaced by the
+    simulator's ground truth (``diagnostic``, see :data:`DIAGNOSTICS`), for evaluation only.
+
+    True nodes are the map nodes nearest a ground-truth pose (``gt_pose``): of those facing within
+    ``heading_tolerance_rad`` of the pose's heading, the nearest, unless a node facing elsewhere is
+    more than ``heading_slack_m`` nearer. The ``drive`` settings are its geometric driver's: pure
+    pursuit at ``speed_m_s`` toward a point ``lookahead_m`` ahead on a path planned between
+    consecutive route nodes on the episode's free cells within ``corridor_m`` of the straight
+    segment joining them, ``margin_m`` clear of what is blocked where it can be. The corridor is
+    tested on the layout's grid; where the episode's novel obstacles block a leg the layout allows,
+    the leg goes around them within ``detour_m`` of the segment.
+    """
+
+    diagnostic: Literal["drive", "localize", "goal"]
+    heading_tolerance_rad: float = Field(0.7, gt=0, le=math.pi)
+    heading_slack_m: float = Field(1.0, ge=0)
+    corridor_m: float = Field(3.0, gt=0)
+    detour_m: float = Field(8.0, gt=0)  # around novel obstacles where the layout has a path in the corridor
+    margin_m: float = Field(0.25, ge=0)
+    speed_m_s: float = Field(1.0, gt=0)
+    lookahead_m: float = Field(1.0, gt=0)
+    heading_gain: float = Field(1.8, gt=0)  # rad/s per rad of heading error

@@ -1,0 +1,68 @@
+"""The diagnostic rows of an evaluation as methods: ``oracle-drive``, ``oracle-localize``, ``oracle-goal``.
+
+Each takes a method's bundle and map (SCALE's by default: the same components, so an evaluation
+that makes its assets shares SCALE's bundle and map) and replaces one part with the simulator's
+ground truth, to measure where success is lost (read a table from the bottom up):
+
+- ``oracle-drive``: true localization and goal node, a geometric driver that follows the map's
+  route node by node. It measures the map.
+- ``oracle-localize``: true localization and goal node, the method's own controller. It
+  measures the controller.
+- ``oracle-goal``: the true goal node, the method's own localization and controller. It measures
+  goal localization.
+
+They read ground truth, so they run only in an evaluation world (``scaleframe eval``, or ``run``
+in a simulated world) and their rows are diagnostics, never averaged or paired with the methods.
+The navigators are in :mod:`scaleframe.evaluation.oracles`.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from scaleframe_plugins.methods.plugin import ScaleMethodConfig
+
+from scaleframe.components import Component
+from scaleframe.evaluation.config import DiagnosticMethodConfig
+from scaleframe.hookspecs import hookimpl
+
+
+class _OnScale(DiagnosticMethodConfig):
+    """A diagnostic on SCALE's components (its bundle and map, unless others are given)."""
+
+    components: dict[str, str] = dict(ScaleMethodConfig.model_fields["components"].default)
+
+
+class OracleDriveConfig(_OnScale):
+    """oracle-drive: ground-truth localization and goal node, a geometric driver on the route."""
+
+    diagnostic: Literal["drive"] = "drive"
+    recovery: bool = False  # never lost: it knows where it is
+
+
+class OracleLocalizeConfig(_OnScale):
+    """oracle-localize: ground-truth localization and goal node, the method's own controller."""
+
+    diagnostic: Literal["localize"] = "localize"
+
+
+class OracleGoalConfig(_OnScale):
+    """oracle-goal: the ground-truth goal node, everything else the method's own."""
+
+    diagnostic: Literal["goal"] = "goal"
+
+
+def _composition(config: DiagnosticMethodConfig) -> DiagnosticMethodConfig:
+    return config  # a method is a composition: the core reads its config and never builds it
+
+
+@hookimpl
+def scaleframe_components() -> list[Component]:
+    return [
+        Component("method", "oracle-drive", OracleDriveConfig, _composition,
+                  "diagnostic (simulator's ground truth): true localization, geometric driver on the map's route"),
+        Component("method", "oracle-localize", OracleLocalizeConfig, _composition,
+                  "diagnostic (simulator's ground truth): true localization and goal node, the method's controller"),
+        Component("method", "oracle-goal", OracleGoalConfig, _composition,
+                  "diagnostic (simulator's ground truth): true goal node, the method's localization"),
+    ]

@@ -1,0 +1,468 @@
+"""Diagnostic navigators: a method with one part replaced by the simulator's ground truth.
+
+An evaluation may read a simulated world's ground truth (:class:`scaleframe.interfaces.EvaluationWorld`);
+these navigators do, and nothing else in scaleframe that drives does. Each is a
+:class:`scaleframe.navigation.navigator.Navigator` on a method's bundle and map, so ``run_trial``,
+the recorder, the judge and the events treat it as any other:
+
+- ``goal`` (:class:`OracleGoalNavigator`): the goal node is the map node nearest the goal pose
+  (``set_goal(goal_rgb, goal_node=...)``); localization and control are the method's own.
+- ``localize`` (:class:`OracleLocalizeNavigator`): that, and every frame's node is the node nearest
+  the robot's pose (``localize`` returns ``Localization(node, V(z_t, z_node), lost=False,
+  searched="truth")``); the method's controller drives. Never lost, so it never recovers.
+- ``drive`` (:class:`OracleDriveNavigator`): true start and goal nodes, the route planned once on
+  the map's graph with the map's own costs, and a geometric driver (pure pursuit) that follows the
+  true positions of the route's nodes in order. Between consecutive nodes it plans on the
+  episode's free cells (``world.occupancy``: novel obstacles included) within ``corridor_m`` of the
+  straight segment joining them, ``margin_m`` clear of what is blocked where it can; an edge that
+  joins two places with no such path (a "wormhole": places far apart that looked alike) is driven
+  straight, and fails as the map would make a robot fail. The first leg (from an off-path start)
+  and the final approach (from the last node to the goal pose) are planned the same way.
+
+A true node is the nearest map node by ground truth (``gt_pose``), preferring one facing the
+pose's way (:class:`NodeTruth`); a map without ``gt_pose`` cannot serve an oracle.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from scaleframe.errors import ConfigError
+from scaleframe.evaluation.config import DIAGNOSTICS, DiagnosticMethodConfig
+from scaleframe.interfaces import DeployedModel, EvaluationWorld, PathNetwork, SimulatedWorldSettings
+from scaleframe.navigation.config import NavigationConfig
+from scaleframe.navigation.localization import Localization
+from scaleframe.navigation.navigator import Decision, Navigator
+from scaleframe.navigation.recovery import Recovery
+from scaleframe.navigation.routing import route_field
+from scaleframe.navigation.topological_map import TopologicalMap
+
+Pose = tuple[float, float, float]
+#: penalty (times the distance) of a free cell within the margin of something blocked
+MARGIN_COST = 6.0
+#: a blocked leg end (a node under a novel obstacle) moves to the nearest free cell this near (m)
+SNAP_M = 1.5
+#: the driver counts a leg's end as reached this near (m)
+REACHED_M = 0.3
+
+
+# -- which methods are diagnostics, and the worlds and maps they need ---------------------------------------
+
+
+def diagnostic_settings(config: Any) -> DiagnosticMethodConfig | None:
+    """The method's settings when the resolved ``config``'s method is a diagnostic, else None."""
+    if "method" not in config:
+        return None
+    settings = config["method"].config
+    return settings if isinstance(settings, DiagnosticMethodConfig) else None
+
+
+def diagnostic_of_method(pm: Any, name: str) -> str | None:
+    """``"drive"``, ``"localize"`` or ``"goal"`` when the registered method ``name`` is a diagnostic."""
+    cls = pm.get("method", name).component.config
+    if isinstance(cls, type) and issubclass(cls, DiagnosticMethodConfig):
+        return str(cls.model_fields["diagnostic"].default)
+    return None
+
+
+def check_world_settings(method: str, diagnostic: str, world_name: str, settings: Any) -> None:
+    """Refuse, before the world is built, a world that is not simulated (the real robot)."""
+    if not isinstance(settings, SimulatedWorldSettings):
+        raise ConfigError(f"method {method!r} is a diagnostic ({DIAGNOSTICS[diagnostic][0]}) that reads the "
+                          f"simulator's ground truth, and world {world_name!r} is not simulated; use it in a "
+                          "simulated world (e.g. --world garden), or pick a method that reads no ground truth")
+
+
+def ground_truth_world(world: Any, world_name: str, method: str, diagnostic: str) -> EvaluationWorld:
+    """``world`` when it is an evaluation world that declares the ground truth ``diagnostic`` reads."""
+    if not isinstance(world, EvaluationWorld):
+        raise ConfigError(f"method {method!r} reads the simulator's ground truth, and world {world_name!r} is not "
+                          "an evaluation world (scaleframe.interfaces.EvaluationWorld); use a simulated world")
+    needs = DIAGNOSTICS[diagnostic][1]
+    declared = frozenset(world.ground_truth)
+    missing = sorted(needs - declared)
+    if missing:
+        raise ConfigError(f"method {method!r} reads the ground truth {', '.join(missing)}, which world {world_name!r} "
+                          f"does not declare (its ground_truth: {', '.join(sorted(declared)) or 'nothing'}); add it "
+                          "to the world or pick another method")
+    return world
+
+
+def check_map(tmap: TopologicalMap, method: str, map_name: str) -> np.ndarray:
+    """The map's ground-truth node poses ``float [M, 3]``; a ConfigError for a map without them."""
+    if tmap.gt_pose is None or len(tmap.gt_pose) != tmap.num_nodes:
+        raise ConfigError(f"method {method!r} needs the map's ground-truth node poses, and map {map_name} has none "
+                          "(gt_pose); build it with `scaleframe map` from a dataset collected in simulation")
+    return np.asarray(tmap.gt_pose, np.float64)
+
+
+# -- true nodes -------------------------------------------------------------------------------------------
+
+
+def _wrap(a: np.ndarray | float) -> Any:
+    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+
+
+class NodeTruth:
+    """Map nodes by ground truth: the node nearest a pose, preferring one facing its way.
+
+    A node whose heading differs from the pose's by more than ``heading_tolerance_rad`` counts
+    ``heading_slack_m`` farther than it is: a node facing the pose's way wins unless one facing
+    elsewhere is more than the slack nearer.
+    """
+
+    def __init__(self, gt_pose: np.ndarray, heading_tolerance_rad: float, heading_slack_m: float) -> None:
+        self.xy = np.ascontiguousarray(gt_pose[:, :2], np.float64)
+        self.yaw = np.asarray(gt_pose[:, 2], np.float64)
+        self.tolerance, self.slack = heading_tolerance_rad, heading_slack_m
+
+    def costs(self, pose: Any) -> np.ndarray:
+        p = np.asarray(pose, np.float64)
+        dist = np.hypot(self.xy[:, 0] - p[0], self.xy[:, 1] - p[1])
+        if len(p) < 3:
+            return dist
+        off = np.abs(_wrap(self.yaw - p[2])) > self.tolerance
+        return dist + self.slack * off
+
+    def nearest(self, pose: Any) -> int:
+        return int(np.argmin(self.costs(pose)))
+
+    def distance(self, node: int, xy: Any) -> float:
+        return float(math.dist(self.xy[node], (float(xy[0]), float(xy[1]))))
+
+    def start_node(self, pose: Any, reachable: np.ndarray) -> int:
+        """The true node (:meth:`nearest`) when the route reaches the goal from it (``reachable
+        [M]`` bool); else the best by the same rule among the nodes from which it does that lie at
+        most ``heading_slack_m`` farther than the nearest node; else the true node."""
+        cost = self.costs(pose)
+        best = int(np.argmin(cost))
+        if reachable[best]:
+            return best
+        dist = np.hypot(self.xy[:, 0] - float(pose[0]), self.xy[:, 1] - float(pose[1]))
+        near = np.flatnonzero((dist <= dist.min() + self.slack) & reachable)
+        return int(near[np.argmin(cost[near])]) if len(near) else best
+
+
+# -- the oracles that keep the method's controller -----------------------------------------------------
+
+
+class OracleGoalNavigator(Navigator):
+    """The method's navigator with the true goal node (``set_goal``'s ``goal_node``)."""
+
+    def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
+                 recovery: Recovery | None, world: EvaluationWorld, settings: DiagnosticMethodConfig,
+                 gt_pose: np.ndarray) -> None:
+        super().__init__(model, tmap, config, recovery)
+        self.world, self.settings = world, settings
+        self.truth = NodeTruth(gt_pose, settings.heading_tolerance_rad, settings.heading_slack_m)
+
+    def true_goal_node(self) -> int:
+        goal = self.world.goal
+        if goal is None:
+            raise ConfigError("a diagnostic (oracle) method needs the goal as a pose to find its true node; give "
+                              "--goal x,y,yaw or --difficulty instead of --goal-image")
+        return self.truth.nearest(goal)
+
+    def set_goal(self, goal_rgb: np.ndarray, goal_node: int | None = None) -> Localization:
+        return super().set_goal(goal_rgb, goal_node=self.true_goal_node() if goal_node is None else goal_node)
+
+
+class OracleLocalizeNavigator(OracleGoalNavigator):
+    """The method's controller on true localization and the true goal node: never lost."""
+
+    def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
+                 recovery: Recovery | None, world: EvaluationWorld, settings: DiagnosticMethodConfig,
+                 gt_pose: np.ndarray) -> None:
+        super().__init__(model, tmap, config, recovery, world, settings, gt_pose)
+        self.novelty_threshold = None  # the truth says where it is: no novelty gate makes it lost
+
+    @torch.no_grad()
+    def localize(self, z_t: torch.Tensor) -> Localization:
+        node = self.truth.nearest(self.world.pose())
+        value = float(self.localizer.values(z_t, np.array([node]))[0])
+        return Localization(node, value, False, "truth")
+
+    def planned_route(self, rgb: np.ndarray, limit: int = 50) -> tuple[int, ...]:
+        assert self.goal_node is not None, "call set_goal first"
+        start = self.truth.nearest(self.world.pose())
+        return tuple(route_field(self.map, self.goal_node).route(start, limit))
+
+
+# -- the geometric driver ----------------------------------------------------------------------------------
+
+
+class CorridorPlanner:
+    """Paths on a world's occupancy grid, each restricted to a corridor around a straight segment.
+
+    Cells are the grid's free cells (where the robot's centre fits); a free cell within
+    ``margin_m`` of a blocked one costs :data:`MARGIN_COST` times its length, so a path keeps
+    the margin where there is room and squeezes through where there is not.
+    """
+
+    def __init__(self, grid: PathNetwork, corridor_m: float, margin_m: float) -> None:
+        free = np.asarray(grid.free, bool)
+        c0 = grid.to_world(np.array([0]), np.array([0]))[0]
+        c1 = grid.to_world(np.array([1]), np.array([1]))[0]
+        self.centre0, self.res = np.asarray(c0, np.float64), float(c1[0] - c0[0])
+        self.free, self.shape = free, free.shape
+        clearance = cv2.distanceTransform(free.astype(np.uint8), cv2.DIST_L2, 5) * self.res
+        self.cost = np.where(free, np.where(clearance > margin_m, 1.0, MARGIN_COST), np.inf)
+        self.corridor_m = corridor_m
+
+    def blocked(self, xy: Any) -> bool:
+        """Whether the robot's centre cannot be at ``xy`` (its cell is not free, or off the grid)."""
+        r, c = self.cell(xy)
+        return not (0 <= r < self.shape[0] and 0 <= c < self.shape[1] and self.free[r, c])
+
+    def cell(self, xy: Any) -> tuple[int, int]:
+        col = int(round((float(xy[0]) - self.centre0[0]) / self.res))
+        row = int(round((float(xy[1]) - self.centre0[1]) / self.res))
+        return row, col
+
+    def centre(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        return np.stack([self.centre0[0] + np.asarray(cols) * self.res, self.centre0[1] + np.asarray(rows) * self.res],
+                        -1)
+
+    def leg(self, a: np.ndarray, b: np.ndarray, corridor_m: float | None = None) -> np.ndarray | None:
+        """Waypoints ``[N, 2]`` from ``a`` to ``b`` (or to the free cell nearest ``b`` where ``b``
+        is blocked) on free cells within the corridor of the segment ab (``corridor_m``, default
+        the planner's); None when there is no such path (the caller drives the segment straight)."""
+        a, b = np.asarray(a, np.float64)[:2], np.asarray(b, np.float64)[:2]
+        if math.dist(a, b) < self.res:
+            return np.stack([a, b])
+        corridor = self.corridor_m if corridor_m is None else corridor_m
+        pad = corridor + self.res
+        lo = np.minimum(a, b) - pad
+        hi = np.maximum(a, b) + pad
+        r0, c0 = self.cell(lo)
+        r1, c1 = self.cell(hi)
+        r0, c0 = max(r0, 0), max(c0, 0)
+        r1, c1 = min(r1, self.shape[0] - 1), min(c1, self.shape[1] - 1)
+        if r0 > r1 or c0 > c1:
+            return None
+        rows, cols = np.mgrid[r0:r1 + 1, c0:c1 + 1]
+        xy = self.centre(rows, cols)
+        cost = self.cost[r0:r1 + 1, c0:c1 + 1].copy()
+        cost[_segment_distance(xy, a, b) > corridor] = np.inf
+        start, end = _snap(cost, xy, a), _snap(cost, xy, b)
+        if start is None or end is None:
+            return None
+        width = cost.shape[1]
+        graph = _cell_graph(cost, self.res)
+        dist, pred = dijkstra(graph, directed=False, indices=start[0] * width + start[1], return_predecessors=True)
+        target = end[0] * width + end[1]
+        if not np.isfinite(dist[target]):
+            return None
+        chain = [target]
+        while chain[-1] != start[0] * width + start[1]:
+            chain.append(int(pred[chain[-1]]))
+        rr, cc = np.unravel_index(np.array(chain[::-1]), cost.shape)
+        points = xy[rr, cc]
+        tail = b if end[2] else points[-1]  # b itself where its cell is free, else the cell it snapped to
+        return np.vstack([a, points[1:-1], tail]) if len(points) > 2 else np.stack([a, tail])
+
+
+def _segment_distance(xy: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of each point ``xy [..., 2]`` to the segment ab."""
+    ab = b - a
+    t = np.clip(((xy - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(xy - (a + t[..., None] * ab), axis=-1)
+
+
+def _snap(cost: np.ndarray, xy: np.ndarray, p: np.ndarray) -> tuple[int, int, bool] | None:
+    """(row, col, exact) of the crop's cell holding ``p`` when it is passable, else of the passable
+    cell nearest ``p`` within :data:`SNAP_M`; None when there is none."""
+    d = np.hypot(xy[..., 0] - p[0], xy[..., 1] - p[1])
+    r, c = np.unravel_index(int(np.argmin(d)), d.shape)
+    if np.isfinite(cost[r, c]):
+        return int(r), int(c), True
+    d = np.where(np.isfinite(cost), d, np.inf)
+    r, c = np.unravel_index(int(np.argmin(d)), d.shape)
+    return (int(r), int(c), False) if d[r, c] <= SNAP_M else None
+
+
+def _cell_graph(cost: np.ndarray, res: float) -> coo_matrix:
+    """8-connected graph of the passable cells (finite cost); an edge costs its length times the
+    mean cost of its two cells."""
+    rows, cols = cost.shape
+    idx = np.arange(rows * cols).reshape(rows, cols)
+    src, dst, weight = [], [], []
+    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        ca, cb = max(0, -dc), cols - max(0, dc)
+        here = cost[:rows - dr, ca:cb]
+        there = cost[dr:, ca + dc:cb + dc]
+        ok = np.isfinite(here) & np.isfinite(there)
+        src.append(idx[:rows - dr, ca:cb][ok])
+        dst.append(idx[dr:, ca + dc:cb + dc][ok])
+        weight.append(res * math.hypot(dr, dc) * (here[ok] + there[ok]) / 2)
+    n = rows * cols
+    return coo_matrix((np.concatenate(weight), (np.concatenate(src), np.concatenate(dst))), shape=(n, n)).tocsr()
+
+
+def _densify(a: np.ndarray, b: np.ndarray, spacing: float) -> np.ndarray:
+    n = max(1, int(math.ceil(math.dist(a, b) / spacing)))
+    return a + (b - a) * (np.arange(1, n + 1)[:, None] / n)
+
+
+class DrivePlan:
+    """The path the geometric driver follows: legs between consecutive targets (the start pose,
+    the route's nodes, the goal pose), each planned in its corridor or, failing that, straight.
+
+    ``episode`` plans on the episode's occupancy (novel obstacles blocked), ``layout`` on the
+    static grid (None: the same). Where the layout has a path within the corridor and the
+    episode's obstacles block it, the leg goes around them within ``detour_m`` of the segment:
+    what the corridor rule tests is the map's edge, not the obstacles placed on a route.
+
+    ``points [N, 2]`` with ``leg [N]`` (the index of the target each point leads to: 1 for the
+    route's first node, ..., the last for the goal), ``straight``, the targets reached by a
+    straight leg (no corridor path), ``detours``, those reached around novel obstacles, and
+    ``passed``, the route's nodes where the robot cannot be (under a novel obstacle), which the leg
+    from the node before to the node after passes.
+    """
+
+    def __init__(self, episode: CorridorPlanner, targets: np.ndarray, layout: CorridorPlanner | None = None,
+                 detour_m: float = 8.0, spacing: float = 0.25) -> None:
+        points, legs, self.straight, self.passed, self.detours = [targets[0][None]], [np.array([1])], [], [], []
+        self.straight_m = 0.0  # metres of the straight legs
+        here = targets[0]
+        for k in range(1, len(targets)):
+            if k < len(targets) - 1 and episode.blocked(targets[k]):
+                # a node where the robot cannot be (under a novel obstacle): passed beside, the leg
+                # to the next node planned in the corridor of the segment from here to it
+                self.passed.append(k)
+                continue
+            path = episode.leg(here, targets[k])
+            if path is None and layout is not None and detour_m > episode.corridor_m \
+                    and layout.leg(here, targets[k]) is not None:
+                widths = [w for w in (2 * episode.corridor_m, detour_m) if w <= detour_m]
+                path = next((p for w in widths if (p := episode.leg(here, targets[k], w)) is not None), None)
+                if path is not None:
+                    self.detours.append(k)
+            if path is None:
+                self.straight.append(k)
+                self.straight_m += math.dist(here, targets[k])
+                path = np.vstack([here, _densify(here, targets[k], spacing)])
+            points.append(path[1:])
+            legs.append(np.full(len(path) - 1, k))
+            here = path[-1]
+        self.points = np.vstack(points)
+        self.leg = np.concatenate(legs)[:len(self.points)]
+        seg = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
+        self.arc = np.concatenate([[0.0], np.cumsum(seg)])
+
+
+class OracleDriveNavigator(Navigator):
+    """True start and goal nodes, the map's route, a geometric driver (see the module doc)."""
+
+    def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
+                 recovery: Recovery | None, world: EvaluationWorld, settings: DiagnosticMethodConfig,
+                 gt_pose: np.ndarray) -> None:
+        super().__init__(model, tmap, config, None)
+        self.world, self.settings = world, settings
+        self.truth = NodeTruth(gt_pose, settings.heading_tolerance_rad, settings.heading_slack_m)
+        high = np.asarray(world.action_space.high, np.float64).reshape(-1)
+        self.v_max, self.w_max = float(high[0]), float(high[1])
+        self.oracle_route: tuple[int, ...] = ()
+        self.drive_plan: DrivePlan | None = None
+        self._progress = 0
+        self._planners: dict[int, tuple[PathNetwork, CorridorPlanner]] = {}
+
+    def reset(self, *args: Any, **kwargs: Any) -> None:
+        super().reset(*args, **kwargs)
+        self.oracle_route, self.drive_plan, self._progress = (), None, 0
+
+    def _planner(self, grid: PathNetwork) -> CorridorPlanner:
+        cached = self._planners.get(id(grid))
+        if cached is None or cached[0] is not grid:
+            s = self.settings
+            if len(self._planners) > 8:
+                self._planners.clear()
+            cached = (grid, CorridorPlanner(grid, s.corridor_m, s.margin_m))
+            self._planners[id(grid)] = cached
+        return cached[1]
+
+    def set_goal(self, goal_rgb: np.ndarray, goal_node: int | None = None) -> Localization:
+        """Find the true goal and start nodes, plan the route once and the path along it."""
+        goal = self.world.goal
+        if goal is None:
+            raise ConfigError("oracle-drive needs the goal as a pose; give --goal x,y,yaw or --difficulty instead "
+                              "of --goal-image")
+        self.goal_node = self.truth.nearest(goal) if goal_node is None else int(goal_node)
+        self.field = route_field(self.map, self.goal_node)
+        pose = self.world.pose()
+        start = self.truth.start_node(pose, np.isfinite(self.field.distance))
+        route = self.field.route(start)
+        self.oracle_route = tuple(route) if route[-1] == self.goal_node else ()
+        self._progress = 0
+        self.drive_plan = None
+        if self.oracle_route:
+            targets = np.vstack([np.asarray(pose[:2], np.float64)[None], self.truth.xy[list(self.oracle_route)],
+                                 np.asarray(goal[:2], np.float64)[None]])
+            episode, layout = self.world.occupancy, self.world.grid
+            self.drive_plan = DrivePlan(self._planner(episode), targets,
+                                        None if episode is layout else self._planner(layout), self.settings.detour_m)
+        return Localization(self.goal_node, float("nan"), False, "truth")
+
+    def planned_route(self, rgb: np.ndarray, limit: int = 50) -> tuple[int, ...]:
+        return self.oracle_route[:limit]
+
+    def notes(self) -> dict[str, Any]:
+        """What a trial's row says of the drive: the route's hops driven straight (no corridor path)."""
+        plan = self.drive_plan
+        return {"oracle_straight_hops": None if plan is None else len(plan.straight),
+                "oracle_straight_m": None if plan is None else round(plan.straight_m, 2),
+                "oracle_detours": None if plan is None else len(plan.detours)}
+
+    def decide(self, rgb: np.ndarray) -> Decision:
+        pose = self.world.pose()
+        loc = Localization(self.truth.nearest(pose), float("nan"), False, "truth")
+        plan = self.drive_plan
+        if plan is None:  # the map has no route from here to the goal: nothing to follow
+            return Decision(np.zeros(2, np.float32), "arrived", loc, None, ())
+        xy = np.asarray(pose[:2], np.float64)
+        n = len(plan.points)
+        # the nearest point a little ahead (never behind: a route may pass a place twice)
+        ahead = int(np.searchsorted(plan.arc, plan.arc[self._progress] + 3.0 * self.settings.lookahead_m))
+        window = plan.points[self._progress:max(ahead, self._progress + 1) + 1]
+        self._progress += int(np.argmin(np.hypot(*(window - xy).T)))
+        self._progress = min(self._progress, n - 1)
+        if math.dist(xy, plan.points[-1]) < REACHED_M:  # the end, and the judge has not seen the goal
+            return Decision(np.zeros(2, np.float32), "arrived", loc, None, ())
+        t = int(np.searchsorted(plan.arc, plan.arc[self._progress] + self.settings.lookahead_m))
+        target = plan.points[min(max(t, self._progress + 1), n - 1)]
+        v, w = self._pursue(pose, target, math.dist(xy, plan.points[-1]))
+        k = int(plan.leg[min(self._progress + 1, n - 1)])  # the target this stretch leads to
+        waypoint = self.oracle_route[k - 1] if k - 1 < len(self.oracle_route) else self.goal_node
+        route = self.oracle_route[min(k - 1, len(self.oracle_route) - 1):]
+        return Decision(np.array([v, w], np.float32), "navigate", loc, waypoint, route)
+
+    def _pursue(self, pose: Pose, target: np.ndarray, to_end_m: float) -> tuple[float, float]:
+        """Pure pursuit: steer by the heading error, slow in bends, turn on the spot when facing
+        away, slow down toward the end of the path."""
+        s = self.settings
+        error = float(_wrap(math.atan2(target[1] - pose[1], target[0] - pose[0]) - pose[2]))
+        w = s.heading_gain * error
+        v = s.speed_m_s * max(0.0, math.cos(error)) if abs(error) < 1.2 else 0.0
+        v = min(v, 0.3 + to_end_m)
+        return float(np.clip(v, -self.v_max, self.v_max)), float(np.clip(w, -self.w_max, self.w_max))
+
+
+ORACLES: dict[str, type[Navigator]] = {"drive": OracleDriveNavigator, "localize": OracleLocalizeNavigator,
+                                       "goal": OracleGoalNavigator}
+
+
+def oracle_navigator(settings: DiagnosticMethodConfig, method: str, model: DeployedModel, tmap: TopologicalMap,
+                     config: NavigationConfig, recovery: Recovery | None, world: Any, world_name: str,
+                     map_name: str) -> Navigator:
+    """The navigator of diagnostic ``method`` (settings ``settings``) in ``world``; a ConfigError
+    in one line for a world without the ground truth it reads or a map without ``gt_pose``."""
+    sim = ground_truth_world(world, world_name, method, settings.diagnostic)
+    gt_pose = check_map(tmap, method, map_name)
+    return ORACLES[settings.diagnostic](model, tmap, config, recovery, sim, settings, gt_pose)  # type: ignore[call-arg]

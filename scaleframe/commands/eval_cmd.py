@@ -22,7 +22,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     for name, methods, help_text in (("eval", TABLE1_METHODS, "Table I: methods on fixed trials"),
                                      ("ablate", TABLE2_METHODS, "Table II: ablations on fixed trials")):
         parser = sub.add_parser(name, help=help_text)
-        parser.add_argument("--methods", default=methods, help=f"comma-separated methods (default {methods})")
+        parser.add_argument("--methods", default=methods,
+                            help=f"comma-separated methods (default {methods}); LABEL=METHOD runs METHOD under its "
+                                 "own row name, e.g. to compare one method on two maps (--map LABEL=PATH)")
         parser.add_argument("--scenarios", default=SCENARIOS, help=f"comma-separated worlds (default {SCENARIOS})")
         parser.add_argument("--trials", type=count(1), help="trials per scenario and difficulty (eval.trials, 10)")
         parser.add_argument("--out", required=True, help="folder for trials.jsonl, summary.json, table.md, plots")
@@ -44,6 +46,50 @@ def register(sub: argparse._SubParsersAction) -> None:
         parser.set_defaults(handler=run_eval, table=name)
 
 
+def parse_methods(text: str, known: list[str]) -> tuple[list[str], dict[str, str]]:
+    """``--methods``: the rows' names in order and the method each runs. An item is a method, or
+    ``LABEL=METHOD`` (the method under a name of its own, so one method can have several rows,
+    each with its own ``--bundle`` / ``--map LABEL=PATH``); a bad item is one line naming it."""
+    labels: list[str] = []
+    components: dict[str, str] = {}
+    for item in (i.strip() for i in text.split(",")):
+        if not item:
+            continue
+        label, sep, method = (part.strip() for part in item.partition("="))
+        method = method if sep else label
+        if method not in known:
+            raise ConfigError(f"--methods {item!r}: no method named {method!r}; available: {', '.join(known)}")
+        if not label or not all(c.isalnum() or c in "-_." for c in label):
+            raise ConfigError(f"--methods {item!r}: a label is letters, digits, '-', '_' or '.'; "
+                              "write LABEL=METHOD, e.g. oracle-drive-oldmap=oracle-drive")
+        if label in known and label != method:
+            raise ConfigError(f"--methods {item!r}: the label {label!r} is another method's name; choose another "
+                              "label")
+        if label in components:
+            raise ConfigError(f"--methods: {label!r} is named twice; give each row its own label (LABEL=METHOD)")
+        labels.append(label)
+        components[label] = method
+    if not labels:
+        raise ConfigError("--methods is empty; name at least one method, e.g. --methods scale")
+    return labels, components
+
+
+def _refuse_diagnostics_off_simulation(pm: ScaleframePluginManager, methods: list[str], components: dict[str, str],
+                                       scenarios: list[str], files: list[str], overrides: list[str]) -> None:
+    """A diagnostic method (``oracle-*``) reads the simulator's ground truth: a world that is not
+    simulated is refused in one line that says so, before anything is built."""
+    from scaleframe.config import load_config
+    from scaleframe.evaluation.oracles import check_world_settings, diagnostic_of_method
+
+    diagnostics = {m: d for m in methods if (d := diagnostic_of_method(pm, components[m])) is not None}
+    if not diagnostics:
+        return
+    for sc in scenarios:
+        world = load_config(pm, files=files, overrides=overrides, selections={"world": sc})["world"]
+        for m, d in diagnostics.items():
+            check_world_settings(m if m == components[m] else f"{m}={components[m]}", d, sc, world.config)
+
+
 def _per_method(items: list[str], methods: list[str], flag: str) -> dict[str, str]:
     out: dict[str, str] = {}
     for item in items:
@@ -51,7 +97,8 @@ def _per_method(items: list[str], methods: list[str], flag: str) -> dict[str, st
         if not sep:
             out.update({m: item for m in methods})
         elif method not in methods:
-            raise ConfigError(f"{flag} {item!r} names method {method!r}, which is not in --methods")
+            raise ConfigError(f"{flag} {item!r} names method {method!r}, which is not in --methods (a label of "
+                              "--methods LABEL=METHOD is named by its label)")
         else:
             out[method] = path
     return out
@@ -59,12 +106,12 @@ def _per_method(items: list[str], methods: list[str], flag: str) -> dict[str, st
 
 def _confirm_plan(pm: ScaleframePluginManager, methods: list[str], scenarios: list[str], bundles: dict[str, str],
                   maps: dict[str, str], overrides: list[str], cache: Path, train_overrides: list[str],
-                  args: argparse.Namespace) -> None:
+                  args: argparse.Namespace, components: dict[str, str] | None = None) -> None:
     """Print what will be made before the trials (datasets, bundles, maps) with a time estimate;
     more than CONFIRM_ABOVE_S needs --yes (or --resume, which continues an evaluation agreed to)."""
     from scaleframe.evaluation.pipeline import planned_assets
 
-    planned = planned_assets(pm, methods, scenarios, bundles, maps, overrides, cache, train_overrides)
+    planned = planned_assets(pm, methods, scenarios, bundles, maps, overrides, cache, train_overrides, components)
     if not planned:
         return
     total = sum(s.seconds for s in planned)
@@ -99,13 +146,13 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
     check_output(args.out, folder=True)
     check_output(args.cache, "--cache", folder=True)
-    methods = [m for m in args.methods.split(",") if m]
+    methods, components = parse_methods(args.methods, list(pm.names("method")))
     scenarios = [s for s in args.scenarios.split(",") if s]
-    for kind, flag, names in (("method", "--methods", methods), ("world", "--scenarios", scenarios)):
-        unknown = [n for n in names if n not in pm.names(kind)]
-        if unknown:
-            raise ConfigError(f"{flag}: no {kind} named {unknown[0]!r}; available: {', '.join(pm.names(kind))}")
+    unknown = [n for n in scenarios if n not in pm.names("world")]
+    if unknown:
+        raise ConfigError(f"--scenarios: no world named {unknown[0]!r}; available: {', '.join(pm.names('world'))}")
     overrides = list(args.set) + ([f"eval.trials={args.trials}"] if args.trials else [])
+    _refuse_diagnostics_off_simulation(pm, methods, components, scenarios, args.config, overrides)
     base = load_config(pm, files=args.config, overrides=overrides, selections={"world": scenarios[0]})
     ecfg = base.core.eval
     out = Path(args.out)
@@ -122,13 +169,13 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
         train_overrides = preset_items(args.train_preset)
     say = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     check_given_assets(pm, methods, scenarios, bundles, maps, args.config, overrides)
-    _confirm_plan(pm, methods, scenarios, bundles, maps, overrides, cache, train_overrides, args)
+    _confirm_plan(pm, methods, scenarios, bundles, maps, overrides, cache, train_overrides, args, components)
     out.mkdir(parents=True, exist_ok=True)
 
     specs, world_configs = scenario_trials(pm, scenarios, args.config, overrides, ecfg)
     keep_trial_spec(out, specs, args.resume)
     tasks = make_tasks(pm, methods, scenarios, specs, bundles, maps, overrides, cache, train_overrides,
-                       args.disable_plugin, say)
+                       args.disable_plugin, say, components)
     rows, todo = pending(results, tasks)
     say(f"{len(tasks)} trials, {len(tasks) - len(todo)} already in {results}, {len(todo)} to run "
         f"({args.executor}, {args.workers} worker(s))")

@@ -11,7 +11,7 @@
 from __future__ import annotations
 
 import math
-from collections import defaultdict
+from collections import Counter, defaultdict
 from typing import Any
 
 import numpy as np
@@ -34,18 +34,34 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def summarize(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Per method: success rate, mean distance until intervention, SPL, counts per cell."""
+    """Per method (a row's ``method``: a method or its label): success rate, mean distance until
+    intervention, SPL, counts per cell (scenario and difficulty) and per condition, the endings
+    (``reasons``), and the map diagnostics where the rows have them (the mean share of frames
+    localized at the right place, the median longest hop of the start's route and the median
+    distance of the goal node from the goal; the trials whose start route does not reach the goal
+    node, ``no_route``). ``diagnostic`` is set for an oracle's rows: they read ground truth."""
     by_method: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
         by_method[r["method"]].append(r)
     out = {}
     for method, rs in sorted(by_method.items()):
         cells: dict[str, dict[str, int]] = defaultdict(lambda: {"success": 0, "trials": 0})
+        conditions: dict[str, dict[str, int]] = defaultdict(lambda: {"success": 0, "trials": 0})
         for r in rs:
-            cell = cells[f"{r['scenario']}/{r['difficulty']}"]
-            cell["trials"] += 1
-            cell["success"] += int(r["success"])
+            for cell in (cells[f"{r['scenario']}/{r['difficulty']}"], conditions[r.get("condition", "nominal")]):
+                cell["trials"] += 1
+                cell["success"] += int(r["success"])
+        reasons = Counter(str(r.get("reason", "goal" if r["success"] else "unknown")) for r in rs)
+        diagnostic = next((r["diagnostic"] for r in rs if r.get("diagnostic")), None)
         out[method] = {
+            "component": rs[0].get("component", method),
+            "diagnostic": diagnostic,
+            "conditions": dict(conditions),
+            "reasons": dict(reasons.most_common()),
+            "right_place_share": _mean(r.get("right_place_share") for r in rs),
+            "route_longest_hop_m": _median(r.get("route_longest_hop_m") for r in rs),
+            "goal_node_m": _median(r.get("goal_node_m") for r in rs),
+            "no_route": sum(1 for r in rs if r.get("route_reaches_goal") is False),
             "success_rate": float(np.mean([r["success"] for r in rs])),
             "distance_until_intervention_m": float(np.mean([r["distance_until_intervention_m"] for r in rs])),
             "spl": float(np.mean([r["spl"] for r in rs])),
@@ -56,6 +72,16 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
             "recoveries_succeeded": int(sum(r.get("recoveries_succeeded", 0) for r in rs)),
         }
     return out
+
+
+def _mean(values: Any) -> float | None:
+    v = [float(x) for x in values if x is not None]
+    return float(np.mean(v)) if v else None
+
+
+def _median(values: Any) -> float | None:
+    v = [float(x) for x in values if x is not None]
+    return float(np.median(v)) if v else None
 
 
 def paired(rows: list[dict[str, Any]], a: str, b: str, resamples: int, seed: int = 0) -> dict[str, Any] | None:
@@ -85,7 +111,9 @@ def paired(rows: list[dict[str, Any]], a: str, b: str, resamples: int, seed: int
 
 
 def paired_all(rows: list[dict[str, Any]], resamples: int, seed: int = 0) -> dict[str, Any]:
-    methods = sorted({r["method"] for r in rows})
+    """Every ordered pair of methods over their shared trials; diagnostic rows (oracles, which read
+    the simulator's ground truth) are left out: they are not methods."""
+    methods = sorted({r["method"] for r in rows if not r.get("diagnostic")})
     out = {}
     for a in methods:
         for b in methods:

@@ -100,16 +100,17 @@ def plan_assets(pm: ScaleframePluginManager, method: str, scenario: str, overrid
 
 
 def planned_assets(pm: ScaleframePluginManager, methods: list[str], scenarios: list[str], bundles: dict[str, str],
-                   maps: dict[str, str], overrides: list[str], cache: Path, train_overrides: list[str]
-                   ) -> list[PlannedStep]:
-    """Every asset an evaluation of ``methods`` in ``scenarios`` makes first, once each (methods that
-    train the same networks share them), leaving out what ``bundles`` and ``maps`` give."""
+                   maps: dict[str, str], overrides: list[str], cache: Path, train_overrides: list[str],
+                   components: dict[str, str] | None = None) -> list[PlannedStep]:
+    """Every asset an evaluation of ``methods`` (or labels: ``components`` maps a label to its
+    method) in ``scenarios`` makes first, once each (methods that train the same networks share
+    them), leaving out what ``bundles`` and ``maps`` give."""
     planned: dict[Path, PlannedStep] = {}
     for m in methods:
         if m in bundles and m in maps:
             continue
         for sc in scenarios:
-            for step in plan_assets(pm, m, sc, overrides, cache, train_overrides):
+            for step in plan_assets(pm, (components or {}).get(m, m), sc, overrides, cache, train_overrides):
                 skip = (step.what in ("train", "collect") and m in bundles) or (step.what == "map" and m in maps)
                 if not skip:
                     planned.setdefault(step.path, step)

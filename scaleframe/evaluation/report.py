@@ -12,26 +12,95 @@ from scaleframe.evaluation.metrics import wilson
 
 NAMES = {"ving": "ViNG", "revind": "ReViND", "scale-norecovery": "SCALE w/o recovery", "scale": "SCALE w/ recovery",
          "scale-no-affordance": "w/o affordance", "scale-no-rnn-rnd": "w/o RNN and RND", "scale-no-rnd": "w/o RND",
-         "scale-no-rnn": "w/o RNN"}
+         "scale-no-rnn": "w/o RNN", "oracle-drive": "oracle-drive (diagnostic: the map)",
+         "oracle-localize": "oracle-localize (diagnostic: the controller)",
+         "oracle-goal": "oracle-goal (diagnostic: goal localization)"}
+
+#: what heads the block of diagnostic rows in every table that has them
+DIAGNOSTICS_TITLE = "Diagnostics: uses the simulator's ground truth; not a method"
+DIAGNOSTICS_NOTE = ("Each replaces one part of a method with the simulator's ground truth; never averaged or paired "
+                    "with the methods. Read from the bottom up: if oracle-drive (true localization, a geometric "
+                    "driver on the map's route) fails, the map is the problem; if oracle-localize (true "
+                    "localization, the method's controller) fails, the controller; if oracle-goal (the true goal "
+                    "node) fails, localization.")
 
 
-def table_markdown(summary: dict[str, Any], methods: list[str], scenarios: list[str], difficulties: list[str],
-                   title: str) -> str:
-    """Success counts per cell, then average success, distance until intervention and SPL."""
-    head = ["Method"] + [f"{s} {d}" for s in scenarios for d in difficulties] + [
-        "Avg. success", "Avg. dist. until interv. (m)", "SPL"]
-    lines = [f"# {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for m in methods:
-        if m not in summary:
-            continue
+def display_name(method: str, summary: dict[str, Any] | None = None) -> str:
+    """A row's name in a table: the method's, or ``label (method)`` for a labelled one."""
+    component = (summary or {}).get("component") or method
+    return f"{method} ({component})" if component != method else NAMES.get(method, method)
+
+
+def _conditions(summary: dict[str, Any], names: list[str]) -> list[str]:
+    from scaleframe.evaluation.trials import CONDITIONS
+
+    seen = {c for m in names for c in summary[m].get("conditions", {})}
+    return [c for c in CONDITIONS if c in seen] + sorted(seen - set(CONDITIONS))
+
+
+def _number(value: float | None, fmt: str) -> str:
+    return "-" if value is None else format(value, fmt)
+
+
+def _by_difficulty(summary: dict[str, Any], names: list[str], scenarios: list[str], difficulties: list[str],
+                   first: str, average: str) -> list[str]:
+    head = [first] + [f"{s} {d}" for s in scenarios for d in difficulties] + [
+        average, "Avg. dist. until interv. (m)", "SPL"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for m in names:
         s = summary[m]
         cells = []
         for sc in scenarios:
             for d in difficulties:
                 c = s["cells"].get(f"{sc}/{d}")
                 cells.append(f"{c['success']}/{c['trials']}" if c else "-")
-        lines.append("| " + " | ".join([NAMES.get(m, m), *cells, f"{s['success_rate']:.2f}",
+        lines.append("| " + " | ".join([display_name(m, s), *cells, f"{s['success_rate']:.2f}",
                                         f"{s['distance_until_intervention_m']:.1f}", f"{s['spl']:.2f}"]) + " |")
+    return lines
+
+
+def _by_condition(summary: dict[str, Any], names: list[str], first: str) -> list[str]:
+    """Success k/n per condition, the map diagnostics, and how the trials ended."""
+    conditions = _conditions(summary, names)
+    head = [first, *conditions, "Right place", "Longest hop (m)", "Goal node (m)", "No route", "Endings"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for m in names:
+        s = summary[m]
+        cells = []
+        for c in conditions:
+            cell = s.get("conditions", {}).get(c)
+            cells.append(f"{cell['success']}/{cell['trials']}" if cell else "-")
+        endings = ", ".join(f"{reason} {n}" for reason, n in s.get("reasons", {}).items())
+        lines.append("| " + " | ".join([display_name(m, s), *cells, _number(s.get("right_place_share"), ".2f"),
+                                        _number(s.get("route_longest_hop_m"), ".1f"),
+                                        _number(s.get("goal_node_m"), ".1f"), str(s.get("no_route", 0)),
+                                        endings or "-"]) + " |")
+    return lines
+
+
+def table_markdown(summary: dict[str, Any], methods: list[str], scenarios: list[str], difficulties: list[str],
+                   title: str) -> str:
+    """Success counts per cell, then average success, distance until intervention and SPL; the
+    same rows by condition (with the map diagnostics and the endings, so that a miss can be read
+    by its cause); then, below a rule, the diagnostic rows (``summary[m]["diagnostic"]`` set:
+    oracles) in tables of their own, titled as what they are."""
+    present = [m for m in methods if m in summary]
+    ordinary = [m for m in present if not summary[m].get("diagnostic")]
+    diagnostic = [m for m in present if summary[m].get("diagnostic")]
+    lines = [f"# {title}", ""]
+    if ordinary:
+        lines += _by_difficulty(summary, ordinary, scenarios, difficulties, "Method", "Avg. success")
+        lines += ["", "## By condition", "",
+                  "Success per condition; right place: the mean share of frames localized within 3 m of the robot "
+                  "(ground truth); longest hop: the median longest edge of the route planned at the start; goal "
+                  "node: the median distance of the goal node from the goal; no route: trials whose start route "
+                  "does not reach the goal node.", ""]
+        lines += _by_condition(summary, ordinary, "Method")
+    if diagnostic:
+        lines += ["", "---", "", f"## {DIAGNOSTICS_TITLE}", "", DIAGNOSTICS_NOTE, ""]
+        lines += _by_difficulty(summary, diagnostic, scenarios, difficulties, "Diagnostic (ground truth)", "Success")
+        lines += ["", f"### By condition ({DIAGNOSTICS_TITLE.split(': ', 1)[1]})", ""]
+        lines += _by_condition(summary, diagnostic, "Diagnostic (ground truth)")
     return "\n".join(lines) + "\n"
 
 

@@ -9,21 +9,30 @@ time (that goes to ``timing``) and the results file is written sorted at the end
 from __future__ import annotations
 
 import json
+import math
 import multiprocessing as mp
 import os
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from scaleframe.evaluation.metrics import spl
 from scaleframe.evaluation.trials import TrialSpec
+from scaleframe.hookspecs import hookimpl
 
 
 @dataclass(frozen=True)
 class Task:
-    """One trial for one method, with everything a fresh process needs to run it."""
+    """One trial for one method, with everything a fresh process needs to run it.
+
+    ``method`` is the row's name: the method's, or the label it was given (``--methods
+    LABEL=METHOD``, e.g. the same method on another map); ``component`` the method component
+    run under that label (empty: ``method`` itself).
+    """
 
     method: str
     spec: TrialSpec
@@ -31,10 +40,32 @@ class Task:
     map: str
     overrides: tuple[str, ...]  # --set items of the evaluation (world scale, recovery weights, ...)
     disabled: tuple[str, ...] = ()
+    component: str = ""
 
     @property
     def key(self) -> tuple[str, str]:
         return self.method, self.spec.trial_id
+
+    @property
+    def method_name(self) -> str:
+        """The method component this task runs."""
+        return self.component or self.method
+
+
+class TrialStartRoute:
+    """Keeps the last trial's start: the route planned from the start to the goal node, and the
+    start pose (a hook observer, registered by :class:`TrialRunner`)."""
+
+    def __init__(self) -> None:
+        self.clear()
+
+    def clear(self) -> None:
+        self.route: tuple[int, ...] = ()
+        self.start_pose: tuple[float, float, float] | None = None
+
+    @hookimpl
+    def scaleframe_trial_start(self, event: Any) -> None:
+        self.route, self.start_pose = tuple(event.route), event.start_pose
 
 
 class TrialRunner:
@@ -46,15 +77,18 @@ class TrialRunner:
         self.pm = load_plugins(disabled=disabled)
         self.worlds: dict[tuple[str, tuple[str, ...]], Any] = {}
         self.navigators: dict[tuple[str, str, str, str, tuple[str, ...]], Any] = {}
+        self.start = TrialStartRoute()
+        self.pm.register(self.start, name="evaluation-trial-start")
 
     def _config(self, task: Task) -> Any:
         from scaleframe.config import load_config
 
         return load_config(self.pm, overrides=list(task.overrides),
-                           selections={"method": task.method, "world": task.spec.scenario})
+                           selections={"method": task.method_name, "world": task.spec.scenario})
 
     def run(self, task: Task) -> tuple[dict[str, Any], float]:
         from scaleframe.deployment import build_navigator
+        from scaleframe.evaluation.oracles import diagnostic_settings
         from scaleframe.navigation.trial import run_trial
 
         config = self._config(task)
@@ -63,20 +97,66 @@ class TrialRunner:
             self.worlds[wkey] = config.build("world")
         world = self.worlds[wkey]
         nkey = (task.method, task.spec.scenario, task.bundle, task.map, task.overrides)
-        if nkey not in self.navigators:
-            self.navigators[nkey] = build_navigator(config, Path(task.bundle), Path(task.map), self.pm)[0]
+        if nkey not in self.navigators:  # an oracle keeps the world it reads: the one of this scenario
+            self.navigators[nkey] = build_navigator(config, Path(task.bundle), Path(task.map), self.pm, world=world,
+                                                    world_name=task.spec.scenario)[0]
         navigator = self.navigators[nkey]
         navigator.config = config.core.navigation.model_copy(update={"max_steps": task.spec.max_steps})
         started = time.time()
+        self.start.clear()
         result = run_trial(world, navigator, self.pm.hook, task.spec.reset_options(), task.spec.seed,
                            trial_id=task.spec.trial_id, method=task.method, world_name=task.spec.scenario)
-        return trial_row(task, result), time.time() - started
+        diagnostic = diagnostic_settings(config)
+        extra: dict[str, Any] = {"component": task.method_name,
+                                 "diagnostic": None if diagnostic is None else diagnostic.diagnostic}
+        extra |= map_diagnostics(navigator.map, result.records, self.start.start_pose, self.start.route,
+                                 navigator.goal_node, task.spec.goal)
+        notes = getattr(navigator, "notes", None)
+        if callable(notes):
+            extra |= notes()
+        return trial_row(task, result, extra), time.time() - started
 
 
-def trial_row(task: Task, result: Any) -> dict[str, Any]:
+#: a frame is localized at the right place when its node lies this near the robot (m, ground truth)
+RIGHT_PLACE_M = 3.0
+
+
+def map_diagnostics(tmap: Any, records: list[dict[str, Any]], start_pose: Any, start_route: Sequence[int],
+                    goal_node: int | None, goal: Any) -> dict[str, Any]:
+    """Per trial, where the map has ground-truth node poses (``gt_pose``), for every method:
+
+    - ``right_place_share``: the share of frames whose node was used to drive (not recovering)
+      and lies within :data:`RIGHT_PLACE_M` of where the robot was when the frame was taken;
+    - ``route_longest_hop_m``: the longest edge, by ground truth, of the route planned at the start
+      (start node to goal node), and ``route_reaches_goal``: whether that route ends at the goal node;
+    - ``goal_node_m``: how far the goal node used lies from the goal pose.
+
+    All None without ``gt_pose``.
+    """
+    keys = ("right_place_share", "route_longest_hop_m", "route_reaches_goal", "goal_node_m")
+    gt = getattr(tmap, "gt_pose", None)
+    if gt is None:
+        return dict.fromkeys(keys)
+    xy = np.asarray(gt, np.float64)[:, :2]
+    # the pose each recorded decision's frame was taken at: the start, then where the step before ended
+    before = [start_pose, *[r["pose"] for r in records[:-1]]][:len(records)]
+    right = [r["mode"] != "recover" and r.get("node") is not None and p is not None
+             and math.dist(xy[int(r["node"])], p[:2]) <= RIGHT_PLACE_M for r, p in zip(records, before, strict=True)]
+    route = [int(n) for n in start_route]
+    hops = np.linalg.norm(np.diff(xy[route], axis=0), axis=1) if len(route) > 1 else np.zeros(0)
+    return {"right_place_share": round(float(np.mean(right)), 4) if right else None,
+            "route_longest_hop_m": round(float(hops.max()), 2) if len(hops) else (0.0 if route else None),
+            "route_reaches_goal": bool(route) and goal_node is not None and route[-1] == goal_node,
+            "goal_node_m": None if goal_node is None else round(math.dist(xy[goal_node], tuple(goal)[:2]), 3)}
+
+
+def trial_row(task: Task, result: Any, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The results file's row of one trial; ``extra``: the runner's diagnostics (component,
+    diagnostic, :func:`map_diagnostics`, an oracle's notes)."""
     spec = task.spec
     poses = [r["pose"] for r in result.records if r["pose"] is not None]
     return {
+        **(extra or {}),
         "method": task.method, "trial_id": spec.trial_id, "scenario": spec.scenario,
         "difficulty": spec.difficulty, "condition": spec.condition, "seed": spec.seed,
         "route_length_m": round(spec.route_length_m, 3),

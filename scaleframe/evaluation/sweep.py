@@ -74,21 +74,25 @@ def keep_trial_spec(out: Path, specs: list[TrialSpec], resume: bool) -> None:
 def make_tasks(pm: ScaleframePluginManager, methods: Sequence[str], scenarios: Sequence[str],
                specs: Sequence[TrialSpec], bundles: dict[str, str], maps: dict[str, str], overrides: list[str],
                cache: Path, train_overrides: list[str], disabled: Sequence[str],
-               say: Callable[[str], None]) -> list[Task]:
-    """One task per method and trial; a method's bundle and map are the given ones (``{scenario}``
-    replaced) or made in ``cache`` (collected, trained, mapped) where missing."""
+               say: Callable[[str], None], components: dict[str, str] | None = None) -> list[Task]:
+    """One task per method (or label: ``components`` maps a label to its method) and trial; its
+    bundle and map are the given ones (``{scenario}`` replaced) or made in ``cache`` (collected,
+    trained, mapped) where missing."""
     from scaleframe.evaluation.pipeline import ensure_assets
 
+    components = components or {}
     tasks = []
     for m in methods:
+        component = components.get(m, m)
         for sc in scenarios:
             if m in bundles and m in maps:
                 bundle, tmap = Path(bundles[m].format(scenario=sc)), Path(maps[m].format(scenario=sc))
             else:
-                bundle, tmap = ensure_assets(pm, m, sc, overrides, cache, train_overrides, say)
+                bundle, tmap = ensure_assets(pm, component, sc, overrides, cache, train_overrides, say)
                 bundle = Path(bundles[m].format(scenario=sc)) if m in bundles else bundle
                 tmap = Path(maps[m].format(scenario=sc)) if m in maps else tmap
-            tasks += [Task(m, s, str(bundle), str(tmap), tuple(overrides), tuple(disabled))
+            tasks += [Task(m, s, str(bundle), str(tmap), tuple(overrides), tuple(disabled),
+                           "" if component == m else component)
                       for s in specs if s.scenario == sc]
     return tasks
 
@@ -112,12 +116,16 @@ def write_reports(out: Path, rows: list[dict[str, Any]], tasks: Sequence[Task], 
     keys = {t.key for t in tasks}
     rows = [r for r in rows if (r["method"], r["trial_id"]) in keys]
     write_sorted(out / "trials.jsonl", rows)
-    summary = {"methods": summarize(rows), "paired": paired_all(rows, ecfg.bootstrap, ecfg.seed),
+    every = summarize(rows)
+    # diagnostic rows (oracles: the simulator's ground truth) are summarised apart, never paired with methods
+    summary = {"methods": {m: s for m, s in every.items() if not s.get("diagnostic")},
+               "diagnostics": {m: s for m, s in every.items() if s.get("diagnostic")},
+               "paired": paired_all(rows, ecfg.bootstrap, ecfg.seed),
                "scenarios": list(scenarios), "difficulties": ecfg.difficulties, "trials_per_cell": ecfg.trials,
                "eval": ecfg.model_dump(mode="json")}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    (out / "table.md").write_text(table_markdown(summary["methods"], list(methods), list(scenarios),
-                                                 ecfg.difficulties, TITLES[table]))
+    (out / "table.md").write_text(table_markdown(every, list(methods), list(scenarios), ecfg.difficulties,
+                                                 TITLES[table]))
     success_plot(rows, list(methods), ecfg.difficulties, out / "success_by_difficulty.png")
     trajectory_plots(rows, list(methods), list(scenarios), world_configs, pm, out)
     with open(out / "timing.jsonl", "a") as f:

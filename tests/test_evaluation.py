@@ -92,5 +92,5 @@ def test_spec_2_draws_a_trial_again_until_the_data_saw_its_goal_and_keeps_the_re
     assert not seen(poses, v1[3].goal, 1.0, 0.5)
     assert v2 == make_trials(world, "garden", cfg, "easy", data_poses=poses)  # still fixed by the seed
     # spec 1 on request: no check
-    assert make_trials(world, "garden", cfg.model_copy(update={"goal_seen_m": None}), "easy", data_poses=poses) == v1
+    assert make_trials(world, "garden", cfg.model_copy(update={"goal_seen_m": 0.0}), "easy", data_poses=poses) == v1
     world.close()

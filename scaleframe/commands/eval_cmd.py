@@ -37,6 +37,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         parser.add_argument("--map", action="append", default=[], metavar="[METHOD=]PATH",
                             help="a map file ({scenario} is replaced), instead of building one")
         parser.add_argument("--cache", help="where missing datasets, bundles and maps go (default <out>/assets)")
+        parser.add_argument("--dataset", metavar="PATH",
+                            help="the data whose frames decide which goals are places the data saw (trial spec 2; "
+                                 "{scenario} is replaced); default: the evaluation's own collection in --cache, "
+                                 "collected first if missing, or the data a given bundle was trained on")
         parser.add_argument("--train-preset", choices=("quick",), help="training preset for missing bundles")
         parser.add_argument("--yes", action="store_true",
                             help="go ahead when the datasets, bundles and maps to make first would take more "
@@ -141,6 +145,8 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
         make_tasks,
         pending,
         scenario_trials,
+        trial_data,
+        trial_spec_document,
         write_reports,
     )
 
@@ -172,8 +178,11 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     _confirm_plan(pm, methods, scenarios, bundles, maps, overrides, cache, train_overrides, args, components)
     out.mkdir(parents=True, exist_ok=True)
 
-    specs, world_configs = scenario_trials(pm, scenarios, args.config, overrides, ecfg)
-    keep_trial_spec(out, specs, args.resume)
+    makes = any(m not in bundles or m not in maps for m in methods)
+    data = trial_data(pm, scenarios, args.dataset, overrides, cache, ecfg, say, list(dict.fromkeys(bundles.values())),
+                      makes)
+    specs, world_configs = scenario_trials(pm, scenarios, args.config, overrides, ecfg, data)
+    keep_trial_spec(out, specs, args.resume, trial_spec_document(specs, ecfg, data))
     tasks = make_tasks(pm, methods, scenarios, specs, bundles, maps, overrides, cache, train_overrides,
                        args.disable_plugin, say, components)
     rows, todo = pending(results, tasks)

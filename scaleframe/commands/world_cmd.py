@@ -48,6 +48,8 @@ def read_trial_marks(path: str | Path, scenario: str) -> list[tuple[str, list[fl
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise ConfigError(f"--trials {path}: not a trial spec ({reason}); {hint}") from None
+    if isinstance(spec, dict) and isinstance(spec.get("trials"), list):  # trial spec 2 and later
+        spec = spec["trials"]
     if not isinstance(spec, list):
         raise ConfigError(f"--trials {path}: not a trial spec (a JSON list of trials is expected); {hint}")
     marks, scenarios = [], set()

@@ -29,8 +29,8 @@ class EvalConfig(BaseModel):
     time_slack_s: float = Field(60.0, ge=0)
     bootstrap: int = Field(2000, ge=100)  # resamples of the paired intervals
     # trial spec 2: a goal is a place the data saw, a frame within this distance and heading of the
-    # goal pose (a route is drawn again until its goal is); None: any goal on the paths (spec 1)
-    goal_seen_m: float | None = Field(1.0, gt=0)
+    # goal pose (a route is drawn again until its goal is); 0: any goal on the paths (spec 1)
+    goal_seen_m: float = Field(1.0, ge=0)
     goal_seen_rad: float = Field(0.5, gt=0)
 
 

@@ -117,17 +117,11 @@ def planned_assets(pm: ScaleframePluginManager, methods: list[str], scenarios: l
     return list(planned.values())
 
 
-def ensure_assets(pm: ScaleframePluginManager, method: str, scenario: str, overrides: list[str], cache: Path,
-                  train_overrides: list[str], log: Any = print) -> tuple[Path, Path]:
-    """(bundle, map) for ``method`` in ``scenario``, collecting, training and mapping what is missing."""
-    from scaleframe.data import OfflineDataset
+def _collect(config: Config, scenario: str, data: Path, log: Any) -> None:
+    """Collect ``data`` for ``config``'s world; collect() resumes, so a complete dataset costs only a
+    look at the world and an interrupted one is finished."""
     from scaleframe.data.collect import collect, collection_world
-    from scaleframe.training.driver import train
 
-    config = load_config(pm, overrides=[*overrides, *train_overrides], selections={"method": method,
-                                                                                    "world": scenario})
-    data, bundle, tmap = asset_paths(config, cache)
-    # collect() resumes: a complete dataset costs only a look at the world, an interrupted one is finished
     legacy = data.with_name(f"{data.name}.h5")
     if legacy.is_file() and not data.exists():  # a cache from before datasets were folders
         from scaleframe.data.convert import convert_single_file
@@ -137,6 +131,28 @@ def ensure_assets(pm: ScaleframePluginManager, method: str, scenario: str, overr
     log(f"dataset {data}")
     world = collection_world(scenario, config["world"].config.model_dump(), config.to_toml())
     collect(world, data, config.core.collect, config.core.seed)
+
+
+def ensure_dataset(pm: ScaleframePluginManager, scenario: str, overrides: list[str], cache: Path,
+                   log: Any = print) -> Path:
+    """The evaluation's own dataset of ``scenario`` in ``cache`` (the one its methods train on),
+    collected if missing."""
+    config = load_config(pm, overrides=list(overrides), selections={"world": scenario})
+    data = cache / "data" / world_tag(config)
+    _collect(config, scenario, data, log)
+    return data
+
+
+def ensure_assets(pm: ScaleframePluginManager, method: str, scenario: str, overrides: list[str], cache: Path,
+                  train_overrides: list[str], log: Any = print) -> tuple[Path, Path]:
+    """(bundle, map) for ``method`` in ``scenario``, collecting, training and mapping what is missing."""
+    from scaleframe.data import OfflineDataset
+    from scaleframe.training.driver import train
+
+    config = load_config(pm, overrides=[*overrides, *train_overrides], selections={"method": method,
+                                                                                    "world": scenario})
+    data, bundle, tmap = asset_paths(config, cache)
+    _collect(config, scenario, data, log)
     if not (bundle / "manifest.json").is_file():
         log(f"training {bundle} for {method}")
         dataset = OfflineDataset.open(data)

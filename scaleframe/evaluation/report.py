@@ -79,7 +79,7 @@ def _by_condition(summary: dict[str, Any], names: list[str], first: str) -> list
 
 
 def table_markdown(summary: dict[str, Any], methods: list[str], scenarios: list[str], difficulties: list[str],
-                   title: str) -> str:
+                   title: str, spec_version: int | None = None) -> str:
     """Success counts per cell, then average success, distance until intervention and SPL; the
     same rows by condition (with the map diagnostics and the endings, so that a miss can be read
     by its cause); then, below a rule, the diagnostic rows (``summary[m]["diagnostic"]`` set:
@@ -88,6 +88,9 @@ def table_markdown(summary: dict[str, Any], methods: list[str], scenarios: list[
     ordinary = [m for m in present if not summary[m].get("diagnostic")]
     diagnostic = [m for m in present if summary[m].get("diagnostic")]
     lines = [f"# {title}", ""]
+    if spec_version is not None:
+        goals = "every goal is a place the data saw" if spec_version >= 2 else "goals anywhere on the paths"
+        lines += [f"Trial spec version {spec_version} (trials_spec.json; {goals}).", ""]
     if ordinary:
         lines += _by_difficulty(summary, ordinary, scenarios, difficulties, "Method", "Avg. success")
         lines += ["", "## By condition", "",

@@ -15,20 +15,71 @@ from pathlib import Path
 from typing import Any
 
 from scaleframe.config import load_config
-from scaleframe.errors import ConfigError
+from scaleframe.errors import ConfigError, ScaleframeError
 from scaleframe.evaluation.config import EvalConfig
 from scaleframe.evaluation.runner import Task, read_rows, write_sorted
-from scaleframe.evaluation.trials import TrialSpec, make_trials
+from scaleframe.evaluation.trials import TRIAL_SPEC_VERSION, TrialSpec, make_trials
 from scaleframe.evaluation.world import check_simulated, evaluation_world
 from scaleframe.plugins import ScaleframePluginManager
 
 TITLES = {"eval": "Table I: navigation in simulation", "ablate": "Table II: ablations in simulation"}
 
 
+def trial_data(pm: ScaleframePluginManager, scenarios: Sequence[str], dataset: str | None, overrides: list[str],
+               cache: Path, ecfg: EvalConfig, say: Callable[[str], None], bundles: Sequence[str] = (),
+               makes_assets: bool = True) -> dict[str, tuple[Path, Any]]:
+    """Per scenario, the dataset whose frames say which goals are places the data saw (trial spec 2)
+    and its ground-truth poses: ``dataset`` ({scenario} replaced); else the dataset a given bundle
+    (``bundles``, {scenario} replaced) was trained on, where it is still there unchanged (same
+    fingerprint); else, when the evaluation makes assets anyway, its own collection in ``cache``
+    (collected first if missing). Empty when ``eval.goal_seen_m`` is 0."""
+    from scaleframe.data import OfflineDataset
+    from scaleframe.evaluation.pipeline import ensure_dataset
+
+    for sc in scenarios:  # a world that is not simulated has no data poses to check: refuse it first
+        check_simulated(sc, load_config(pm, overrides=overrides, selections={"world": sc})["world"].config)
+    if not ecfg.goal_seen_m:
+        return {}
+    out = {}
+    for sc in scenarios:
+        path = Path(dataset.format(scenario=sc)) if dataset else _trained_on(bundles, sc)
+        if path is None:
+            if not makes_assets:
+                raise ConfigError(f"trial spec 2 draws goals the data saw, and no given bundle of {sc} records data "
+                                  "that is still there: pass --dataset DATA ({scenario} is replaced), or --set "
+                                  "eval.goal_seen_m=0 for any goal")
+            path = ensure_dataset(pm, sc, overrides, cache, say)
+        poses = OfflineDataset.open(path).load_gt_pose()
+        if poses is None:
+            raise ConfigError(f"--dataset {path}: holds no ground-truth poses, so it cannot say which goals the data "
+                              "saw; give a simulated collection, or --set eval.goal_seen_m=0 for any goal")
+        out[sc] = (path, poses)
+    return out
+
+
+def _trained_on(bundles: Sequence[str], scenario: str) -> Path | None:
+    """The dataset folder a given bundle of ``scenario`` records it was trained on, if it is still there
+    with the same fingerprint."""
+    from scaleframe.data import OfflineDataset
+
+    for template in bundles:
+        record = Path(template.format(scenario=scenario)) / "dataset.json"
+        try:
+            info = json.loads(record.read_text())
+            path = Path(info["path"])
+            if path.exists() and OfflineDataset.open(path).fingerprint() == info.get("fingerprint"):
+                return path
+        except (OSError, KeyError, TypeError, ValueError, ScaleframeError):
+            continue
+    return None
+
+
 def scenario_trials(pm: ScaleframePluginManager, scenarios: Sequence[str], files: Sequence[str],
-                    overrides: Sequence[str], ecfg: EvalConfig) -> tuple[list[TrialSpec], dict[str, Any]]:
-    """The fixed trials of every scenario and difficulty, and each scenario's world settings; a
-    world that is not simulated is refused before it is built."""
+                    overrides: Sequence[str], ecfg: EvalConfig,
+                    data: dict[str, tuple[Path, Any]] | None = None) -> tuple[list[TrialSpec], dict[str, Any]]:
+    """The fixed trials of every scenario and difficulty (goals the data of ``data`` saw, where
+    given: :func:`trial_data`), and each scenario's world settings; a world that is not simulated
+    is refused before it is built."""
     specs: list[TrialSpec] = []
     world_configs: dict[str, Any] = {}
     for sc in scenarios:
@@ -38,8 +89,9 @@ def scenario_trials(pm: ScaleframePluginManager, scenarios: Sequence[str], files
         world = cfg.build("world")
         try:
             sim = evaluation_world(world, sc)
+            poses = (data or {}).get(sc, (None, None))[1]
             for d in ecfg.difficulties:
-                specs += make_trials(sim, sc, ecfg, d)
+                specs += make_trials(sim, sc, ecfg, d, data_poses=poses)
         finally:
             world.close()
     return specs, world_configs
@@ -60,10 +112,31 @@ def check_given_assets(pm: ScaleframePluginManager, methods: Sequence[str], scen
                                    Path(maps[m].format(scenario=sc)))
 
 
-def keep_trial_spec(out: Path, specs: list[TrialSpec], resume: bool) -> None:
-    """Write ``trials_spec.json``; a resumed sweep must meet the trials it was started with."""
+def trial_spec_document(specs: list[TrialSpec], ecfg: EvalConfig, data: dict[str, tuple[Path, Any]]) -> dict[str, Any]:
+    """What ``trials_spec.json`` holds: the spec version, how goals were checked against which data
+    (by fingerprint), and the trials."""
+    from scaleframe.data import OfflineDataset
+
+    version = TRIAL_SPEC_VERSION if data else 1
+    doc: dict[str, Any] = {"version": version}
+    if data:
+        doc["goal_seen"] = {"within_m": ecfg.goal_seen_m, "within_rad": ecfg.goal_seen_rad,
+                            "datasets": {sc: OfflineDataset.open(p).fingerprint() for sc, (p, _) in data.items()}}
+    doc["trials"] = [s.to_dict() for s in specs]
+    return doc
+
+
+def read_trial_spec(path: Path) -> dict[str, Any]:
+    """A ``trials_spec.json``: version 2 (an object) or version 1 (a bare list of trials)."""
+    doc = json.loads(path.read_text())
+    return doc if isinstance(doc, dict) else {"version": 1, "trials": doc}
+
+
+def keep_trial_spec(out: Path, specs: list[TrialSpec], resume: bool, doc: dict[str, Any] | None = None) -> None:
+    """Write ``trials_spec.json`` (``doc``: :func:`trial_spec_document`; by default a version-1 list);
+    a resumed sweep must meet the trials it was started with."""
     spec_file = out / "trials_spec.json"
-    spec_json = [s.to_dict() for s in specs]
+    spec_json: Any = doc if doc is not None else [s.to_dict() for s in specs]
     if spec_file.is_file() and resume:
         if json.loads(spec_file.read_text()) != json.loads(json.dumps(spec_json)):
             raise ConfigError(f"{spec_file} holds other trials than these settings make; use the same settings "
@@ -109,7 +182,10 @@ def write_reports(out: Path, rows: list[dict[str, Any]], tasks: Sequence[Task], 
                   scenarios: Sequence[str], ecfg: EvalConfig, world_configs: dict[str, Any],
                   pm: ScaleframePluginManager, table: str, timing: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """The sorted results file, ``summary.json``, ``table.md``, the plots and ``timing.jsonl``, for
-    the rows of this sweep's tasks; returns those rows."""
+    the rows of this sweep's tasks; returns those rows. Both reports say which trial spec version
+    (``trials_spec.json`` in ``out``) the rows were run on."""
+    spec_file = out / "trials_spec.json"
+    spec_version = read_trial_spec(spec_file)["version"] if spec_file.is_file() else None
     from scaleframe.evaluation.metrics import paired_all, summarize
     from scaleframe.evaluation.report import success_plot, table_markdown, trajectory_plots
 
@@ -121,11 +197,12 @@ def write_reports(out: Path, rows: list[dict[str, Any]], tasks: Sequence[Task], 
     summary = {"methods": {m: s for m, s in every.items() if not s.get("diagnostic")},
                "diagnostics": {m: s for m, s in every.items() if s.get("diagnostic")},
                "paired": paired_all(rows, ecfg.bootstrap, ecfg.seed),
+               "trial_spec_version": spec_version,
                "scenarios": list(scenarios), "difficulties": ecfg.difficulties, "trials_per_cell": ecfg.trials,
                "eval": ecfg.model_dump(mode="json")}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     (out / "table.md").write_text(table_markdown(every, list(methods), list(scenarios), ecfg.difficulties,
-                                                 TITLES[table]))
+                                                 TITLES[table], spec_version))
     success_plot(rows, list(methods), ecfg.difficulties, out / "success_by_difficulty.png")
     trajectory_plots(rows, list(methods), list(scenarios), world_configs, pm, out)
     with open(out / "timing.jsonl", "a") as f:

@@ -107,12 +107,12 @@ def make_trials(world: EvaluationWorld, scenario: str, cfg: EvalConfig, difficul
     ``world`` samples the routes: ``reset(seed, options={"difficulty": d})`` leaves the sampled
     route in ``world.route`` (start, goal, length); the time limit is in its control steps.
     ``data_poses`` [N, 3]: the ground-truth poses of the data's frames; with them (and
-    ``cfg.goal_seen_m`` set) every goal is a place the data saw (spec version 2).
+    ``cfg.goal_seen_m`` > 0) every goal is a place the data saw (spec version 2).
     """
     rate_hz = float(world.control_rate_hz)
     base = [cfg.seed, CONDITIONS_SEED, _stable(scenario), _stable(difficulty)]
     schedule = condition_schedule(cfg.trials, cfg, np.random.default_rng(base))
-    check = data_poses is not None and cfg.goal_seen_m is not None
+    check = data_poses is not None and cfg.goal_seen_m > 0
     trials = []
     for i, condition in enumerate(schedule):
         for draw in range(GOAL_DRAWS if check else 1):
@@ -127,7 +127,7 @@ def make_trials(world: EvaluationWorld, scenario: str, cfg: EvalConfig, difficul
         else:
             raise ValueError(f"{scenario} {difficulty} trial {i}: the data saw none of {GOAL_DRAWS} goals drawn "
                              f"(within {cfg.goal_seen_m} m and {cfg.goal_seen_rad} rad); collect more data or set "
-                             "eval.goal_seen_m")
+                             "eval.goal_seen_m=0 (any goal)")
         rng = np.random.default_rng([seed, 1])
         start, goal, length = tuple(route.start), tuple(route.goal), float(route.length)
         lighting, obstacles = None, 0

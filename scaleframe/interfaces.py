@@ -384,9 +384,13 @@ class CollectingWorld(SimulatedWorld, Protocol):
     #: the lighting presets a collection alternates over, trajectory by trajectory
     data_lighting: tuple[str, ...]
 
-    def behaviour_policy(self, rng: np.random.Generator, collide: bool, duration_s: float) -> BehaviourPolicy:
+    def behaviour_policy(self, rng: np.random.Generator, collide: bool, duration_s: float, *,
+                         offset_s: float | None = None) -> BehaviourPolicy:
         """A fresh behaviour policy for one trajectory of ``duration_s``, driven as the world's
-        own settings say; ``collide``: end in a collision."""
+        own settings say; ``collide``: end in a collision. ``offset_s`` (optional; a world may
+        leave it out of its signature): the planned seconds of the earlier trajectories of the
+        same lighting that do not end in a collision (``TrajectoryPlan.offset_s``), so that each
+        trajectory can drive its own share of the world though none sees the others."""
         ...
 
     def dataset_attrs(self) -> dict[str, Any]:

@@ -12,6 +12,7 @@ same seed always gives the same dataset contents, whatever the number of workers
 from __future__ import annotations
 
 import functools
+import inspect
 import math
 import multiprocessing as mp
 import os
@@ -47,11 +48,17 @@ class CollectConfig(BaseModel):
 
 @dataclass(frozen=True)
 class TrajectoryPlan:
+    """One planned trajectory. ``offset_s``: the planned seconds of the earlier trajectories of
+    the same lighting that do not end in a collision; a world's behaviour policy may use it to give
+    each trajectory its own share of one drive over the world (the simulated Scout's tour of its
+    paths), so that a collection's trajectories, driven apart, together cover the world."""
+
     index: int
     seed: int
     lighting: str
     duration_s: float
     collide: bool
+    offset_s: float = 0.0
 
 
 def plan_collection(config: CollectConfig, seed: int, lighting: Sequence[str], start: int = 0,
@@ -61,7 +68,8 @@ def plan_collection(config: CollectConfig, seed: int, lighting: Sequence[str], s
     lighting ``lighting[i % len(lighting)]`` (the world's ``data_lighting``).
 
     Trajectory i depends only on (seed, i), never on how many there are, so collecting more
-    minutes into an existing dataset extends it without changing what is already there.
+    minutes into an existing dataset extends it without changing what is already there (its
+    ``offset_s`` sums the trajectories before it, each of which depends only on (seed, its index)).
     """
     lo, hi = config.trajectory_seconds
     if not 0 < lo <= hi:
@@ -70,15 +78,28 @@ def plan_collection(config: CollectConfig, seed: int, lighting: Sequence[str], s
     # an exact share of collision trajectories in every prefix, at a phase set by the seed
     phase = float(np.random.default_rng([seed, 0xC011]).random())
     share = config.collision_share
+
+    def draw(i: int) -> tuple[float, int, bool]:
+        rng = np.random.default_rng([seed, i])
+        duration = float(rng.uniform(lo, hi))
+        collide = math.floor((i + 1) * share + phase) > math.floor(i * share + phase)
+        return duration, int(rng.integers(0, 2**31 - 1)), collide
+
+    # each lighting's schedule so far: what the trajectories before ``start`` were planned to drive
+    offsets = [0.0] * len(lighting)
+    for i in range(start):
+        duration, _, collide = draw(i)
+        if not collide:
+            offsets[i % len(lighting)] += duration
     plans: list[TrajectoryPlan] = []
     total = 0.0
     while total < budget:
         i = start + len(plans)
-        rng = np.random.default_rng([seed, i])
-        duration = float(rng.uniform(lo, hi))
-        collide = math.floor((i + 1) * share + phase) > math.floor(i * share + phase)
-        plans.append(TrajectoryPlan(i, int(rng.integers(0, 2**31 - 1)), lighting[i % len(lighting)], duration,
-                                    collide))
+        duration, traj_seed, collide = draw(i)
+        slot = i % len(lighting)
+        plans.append(TrajectoryPlan(i, traj_seed, lighting[slot], duration, collide, offsets[slot]))
+        if not collide:
+            offsets[slot] += duration
         total += duration
     return plans
 
@@ -86,7 +107,10 @@ def plan_collection(config: CollectConfig, seed: int, lighting: Sequence[str], s
 def drive_trajectory(world: CollectingWorld, plan: TrajectoryPlan) -> Trajectory:
     """Drive one planned trajectory with the world's behaviour policy and record it."""
     rng = np.random.default_rng(plan.seed)
-    policy = world.behaviour_policy(rng, plan.collide, plan.duration_s)
+    if _takes_offset(world):
+        policy = world.behaviour_policy(rng, plan.collide, plan.duration_s, offset_s=plan.offset_s)
+    else:  # a world written before the schedule offset
+        policy = world.behaviour_policy(rng, plan.collide, plan.duration_s)
     obs, info = world.reset(seed=plan.seed, options={"lighting": plan.lighting,
                                                      "start": policy.start_pose()})
     steps = max(2, int(round(plan.duration_s * world.control_rate_hz)))
@@ -107,6 +131,14 @@ def drive_trajectory(world: CollectingWorld, plan: TrajectoryPlan) -> Trajectory
                       time=np.array(rows["time"]), gt_pose=np.stack(rows["gt_pose"]),
                       lighting=plan.lighting, seed=plan.seed,
                       attrs={"planned_collision": plan.collide, "planned_seconds": plan.duration_s})
+
+
+def _takes_offset(world: Any) -> bool:
+    try:
+        params = inspect.signature(world.behaviour_policy).parameters
+    except (TypeError, ValueError):
+        return False
+    return "offset_s" in params or any(p.kind is p.VAR_KEYWORD for p in params.values())
 
 
 def build_world(name: str, fields: dict[str, Any], disabled: tuple[str, ...] = ()) -> Any:

@@ -1,13 +1,30 @@
 """The behaviour policy that collects the offline data: a noisy teleoperator on the path network.
 
-It stands in for the paper's human driver, who drove "both expert and collision trajectories":
-it follows shortest routes between random points of the path network with a pure-pursuit
-controller and noise on the steering, and now and then
+It stands in for the paper's human driver, who drove "both expert and collision trajectories".
+With ``route = "tour"`` (the default) it drives its share of the world's tour of the paths
+(:meth:`ScoutMiniEnv.path_tour`: every segment once each way, turning at junctions and turning
+around on the spot at dead ends and at some junctions); trajectory i's share starts where the
+earlier trajectories of its lighting were planned to reach, so together they drive the whole
+network both ways under each recording lighting, with no state shared between trajectories.
+With ``route = "random"`` it follows shortest routes between random points of the paths. It
+steers with a pure-pursuit controller and noise on the steering, and now and then
 
 - leaves the path to a free point a few metres beside it and comes back (so the data holds views
   from off the paths, which recovery needs to drive back from),
 - turns sharply on the spot or reverses for a moment,
 - and, in the trajectories marked ``collide``, heads for the nearest obstacle until it hits it.
+
+Otherwise it gives way to the shuttle bus and the pedestrians, stepping off their line until they
+have passed: the tour drives the middle of the roads, where the bus runs, and without giving way
+46 % of the office park's trajectories ended in a collision nobody planned (2 % with it, 105
+minutes, seed 0; random routes: 4 of 28 in 30 minutes).
+
+Measured on the default garden collection (``scaleframe collect --world garden --minutes 105
+--workers 2 --seed 0``, then ``scaleframe data info --json``, key ``coverage``): shortest routes
+between random points covered 69 % of the paths forward and 79 % backward in the afternoon,
+70 / 71 % in the morning; the tour covers 100 % each way in each lighting (also with ``--seed 1``).
+One pass of the garden's 946 m tour takes about 80 of the 105 minutes (``--minutes 80``: 100 / 85 %
+forward / backward in the afternoon, 100 / 100 % in the morning), the rest starts a second pass.
 
 Like a human operator it sees where the robot is (ground truth); nothing learned does.
 """
@@ -23,16 +40,28 @@ from scaleframe_worlds.mujoco_scout.config import BehaviourConfig
 if TYPE_CHECKING:
     from scaleframe_worlds.mujoco_scout.env import ScoutMiniEnv
 
+REACH_M = 0.7  # a turning point of the tour counts as reached this close
+STOP_TIMEOUT_S = 10.0  # ... or passed when the driver could not reach it in this long
+TOUR_CHUNK = 100  # tour points added to the route at a time
+GIVE_WAY_AHEAD_S = np.arange(1, 25) * 0.25  # how far ahead the driver watches the bus and pedestrians
+GIVE_WAY_GAP_M = 0.5  # ... keeping at least this between them and the robot's footprint
+GIVE_WAY_CLEAR_S = 1.0  # back to the route once nothing has come near for this long
+
 
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 class RouteFollowingBehaviour:
-    """``act(obs, info) -> [v, w]`` at the control rate; one instance per trajectory."""
+    """``act(obs, info) -> [v, w]`` at the control rate; one instance per trajectory.
+
+    offset_s: planned seconds of the earlier trajectories of this one's lighting; its share of the
+              tour starts ``tour_speed * offset_s`` m along it. None, and in a collision trajectory
+              (whose drive ends early), it starts at a place drawn from ``rng``.
+    """
 
     def __init__(self, env: ScoutMiniEnv, rng: np.random.Generator, config: BehaviourConfig,
-                 collide: bool, duration_s: float) -> None:
+                 collide: bool, duration_s: float, offset_s: float | None = None) -> None:
         self.env, self.rng, self.cfg = env, rng, config
         self.dt = 1.0 / env.control_rate_hz
         self.v_cruise = float(rng.uniform(*config.speed_range))
@@ -43,21 +72,50 @@ class RouteFollowingBehaviour:
         self.mode_left = 0.0
         self.manoeuvre = (0.0, 0.0)
         self.target: np.ndarray | None = None  # excursion or crash target (x, y)
+        # the route ahead: points at most 0.5 m apart, whether the drive turns sharply at each
+        # (reach it before turning), and the distance along the route to each
         self.waypoints = np.zeros((0, 2))
-        self.progress = 0
+        self.stops = np.zeros(0, bool)
+        self.along = np.zeros(0)
+        self.progress = 0  # the route point pursued now
+        self.progress_since = 0.0  # when progress last moved on
+        self.detour: np.ndarray | None = None  # back to the route after an excursion
+        self.detour_progress = 0
+        # stepping aside for a moving thing: (which, side of its line) and since when it is clear
+        self.give_way: tuple[int, float] | None = None
+        self.clear_since = 0.0
+        self.v_last = 0.0
+        self._movers = np.zeros((len(GIVE_WAY_AHEAD_S), 0, 5))
         self._obstacles = self._obstacle_cells()
+        self._start: tuple[float, float, float] | None = None
+        self.tour = env.path_tour() if config.route == "tour" else None
+        if self.tour is not None:
+            s0 = (float(rng.uniform(0.0, self.tour.length)) if offset_s is None or collide
+                  else config.tour_speed * float(offset_s))
+            self.tour_next = self.tour.index_at(s0)  # the next tour point to add to the route
+            k = self.tour_next
+            p = self.tour.points[k % len(self.tour.points)] + rng.uniform(-0.2, 0.2, 2)
+            self._start = (float(p[0]), float(p[1]),
+                           _wrap(self.tour.heading(k) + float(rng.uniform(-0.5, 0.5))))
+            self._extend(np.asarray(self._start))
 
     # -- the start ---------------------------------------------------------------------------
 
     def start_pose(self) -> tuple[float, float, float]:
         from scaleframe_worlds.mujoco_scout.routes import sample_pose
 
-        return sample_pose(self.rng, self.env.grid, on_path=True)
+        if self._start is None:
+            self._start = sample_pose(self.rng, self.env.grid, on_path=True)
+        return self._start
 
     # -- one control step --------------------------------------------------------------------
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
-        pose = np.asarray(info["pose"], dtype=np.float64)
+        command = self._act(np.asarray(info["pose"], dtype=np.float64))
+        self.v_last = float(command[0])
+        return command
+
+    def _act(self, pose: np.ndarray) -> np.ndarray:
         self.time += self.dt
         cfg = self.cfg
         self.noise += -self.noise * self.dt / cfg.noise_tau_s + cfg.steer_noise * math.sqrt(
@@ -65,14 +123,20 @@ class RouteFollowingBehaviour:
 
         if self.time >= self.collide_at and self.mode != "crash":
             self.mode, self.target = "crash", self._nearest_obstacle(pose)
-        if self.mode == "route" and self.time > 1.0:
+        if self.mode != "crash" and self._watch_movers(pose):
+            # something is coming: no manoeuvre now, step aside (see _follow_route)
+            if self.mode == "excursion":
+                self._back_to_route(pose)
+            self.mode = "route"
+        # no manoeuvre on the way back from an excursion, while giving way, or when behind
+        if (self.mode == "route" and self.time > 1.0 and self.detour is None and self.give_way is None
+                and not self._behind()):
             self._maybe_start_event(pose)
 
         if self.mode in ("turn", "reverse"):
             self.mode_left -= self.dt
             if self.mode_left <= 0:
-                self.mode = "route"
-                self._new_route(pose)
+                self.mode = "route"  # and on along the route from where it is
             return np.array(self.manoeuvre, np.float32)
         if self.mode == "crash":
             assert self.target is not None
@@ -82,8 +146,7 @@ class RouteFollowingBehaviour:
             assert self.target is not None
             self.mode_left -= self.dt
             if np.hypot(*(self.target - pose[:2])) < 0.8 or self.mode_left <= 0:
-                self.mode = "route"
-                self._new_route(pose, keep_goal=True)
+                self._back_to_route(pose)
             else:
                 return self._safe(pose, self._pursue(pose, self.target, 0.7 * self.v_cruise))
         return self._safe(pose, self._follow_route(pose))
@@ -96,39 +159,140 @@ class RouteFollowingBehaviour:
             ahead = pose[:2] + v * horizon * np.array([math.cos(yaw), math.sin(yaw)])
             if not self.env.grid.is_free(ahead):
                 if self.mode == "excursion":  # give up the excursion, go back to the route
-                    self.mode = "route"
-                    self._new_route(pose, keep_goal=True)
+                    self._back_to_route(pose)
                 return np.array([0.0, w if abs(w) > 0.3 else math.copysign(0.8, w or 1.0)], np.float32)
         return np.array([v, w], np.float32)
 
     # -- route following ---------------------------------------------------------------------
 
-    def _new_route(self, pose: np.ndarray, keep_goal: bool = False) -> None:
+    def _behind(self) -> bool:
+        """Behind its share of the tour (with a 10 % margin): no excursions or manoeuvres then,
+        so that a slow driver still reaches where the next trajectory of its lighting starts."""
+        if self.tour is None or len(self.along) == 0:
+            return False
+        driven = self.along[self.progress] - self.cfg.lookahead_m
+        return driven < 1.1 * self.cfg.tour_speed * self.time
+
+    def _extend(self, pose: np.ndarray) -> None:
+        """Add the next stretch of the route: more of the tour, or a route to a random goal."""
+        if self.tour is not None:
+            n = len(self.tour.points)
+            ks = np.arange(self.tour_next, self.tour_next + TOUR_CHUNK)
+            points, stops = self.tour.points[ks % n], self.tour.stop[ks % n]
+            self.tour_next += TOUR_CHUNK
+        else:
+            points = self._random_leg(self.waypoints[-1] if len(self.waypoints) else pose[:2])
+            stops = np.zeros(len(points), bool)
+        if len(self.waypoints):
+            gaps = np.hypot(*np.diff(np.vstack([self.waypoints[-1:], points]), axis=0).T)
+            along = self.along[-1] + np.cumsum(gaps)
+        else:
+            along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+        self.waypoints = np.vstack([self.waypoints, points])
+        self.stops = np.concatenate([self.stops, stops])
+        self.along = np.concatenate([self.along, along])
+
+    def _random_leg(self, start: np.ndarray) -> np.ndarray:
         from scaleframe_worlds.mujoco_scout.routes import sample_pose
 
-        goal = self.waypoints[-1] if keep_goal and len(self.waypoints) else None
         for _ in range(10):
-            if goal is None:
-                gx, gy, _ = sample_pose(self.rng, self.env.grid, on_path=True)
-                goal = np.array([gx, gy])
-                if np.hypot(*(goal - pose[:2])) < self.cfg.min_leg_m * self.env.config.scale:
-                    goal = None
-                    continue
-            route = self.env.planner.route(pose[:2], goal)
+            gx, gy, _ = sample_pose(self.rng, self.env.grid, on_path=True)
+            goal = np.array([gx, gy])
+            if np.hypot(*(goal - start)) < self.cfg.min_leg_m * self.env.config.scale:
+                continue
+            route = self.env.planner.route(start, goal)
             if route is not None and len(route.waypoints) >= 2:
-                self.waypoints, self.progress = _densify(route.waypoints, 0.5), 0
-                return
-            goal = None
-        self.waypoints, self.progress = np.array([pose[:2], pose[:2]]), 0
+                return _densify(route.waypoints, 0.5)[1:]
+        return np.array([start, start])
+
+    def _back_to_route(self, pose: np.ndarray) -> None:
+        """Leave the excursion: a shortest route on the paths back to where the route was left."""
+        self.mode = "route"
+        route = self.env.planner.route(pose[:2], self.waypoints[self.progress])
+        self.detour = _densify(route.waypoints, 0.5) if route is not None else None
+        self.detour_progress = 0
+        self.progress_since = self.time
 
     def _follow_route(self, pose: np.ndarray) -> tuple[float, float]:
-        if len(self.waypoints) == 0 or np.hypot(*(self.waypoints[-1] - pose[:2])) < 1.0:
-            self._new_route(pose)
-        # advance along the route to the first waypoint at least the lookahead away
-        while self.progress < len(self.waypoints) - 1 and np.hypot(
-                *(self.waypoints[self.progress] - pose[:2])) < self.cfg.lookahead_m:
+        look = self.cfg.lookahead_m
+        if self.detour is not None:
+            if np.hypot(*(self.detour[-1] - pose[:2])) < 1.0:
+                self.detour = None
+            else:
+                while self.detour_progress < len(self.detour) - 1 and np.hypot(
+                        *(self.detour[self.detour_progress] - pose[:2])) < look:
+                    self.detour_progress += 1
+                return self._pursue_giving_way(pose, self.detour[self.detour_progress])
+        if self.progress >= len(self.waypoints) - 2 * look / 0.5:
+            self._extend(pose)
+        # advance along the route to the first point at least the lookahead away, but not past a
+        # turning point before it is reached (or the driver spent too long trying)
+        while self.progress < len(self.waypoints) - 1:
+            gap = np.hypot(*(self.waypoints[self.progress] - pose[:2]))
+            if gap >= look or (self.stops[self.progress] and gap > REACH_M
+                               and self.time - self.progress_since < STOP_TIMEOUT_S):
+                break
             self.progress += 1
-        return self._pursue(pose, self.waypoints[self.progress], self.v_cruise)
+            self.progress_since = self.time
+        return self._pursue_giving_way(pose, self.waypoints[self.progress])
+
+    # -- the shuttle bus and the pedestrians ---------------------------------------------------
+
+    def _watch_movers(self, pose: np.ndarray) -> bool:
+        """Whether the robot must give way to a moving thing now; updates ``give_way``.
+
+        A careful driver looks ``GIVE_WAY_AHEAD_S`` ahead: where the bus and the pedestrians will
+        be (the bus keeps to its loop, a pedestrian to its walk) against where the robot will be if
+        it stays or drives on. When one would come within ``GIVE_WAY_GAP_M``, it steps aside, off
+        that one's line, and goes back to the route once its route point has been clear a while.
+        """
+        from scaleframe_worlds.mujoco_scout.routes import ROBOT_RADIUS
+
+        self._movers = movers = self.env.movers(GIVE_WAY_AHEAD_S)
+        if movers.shape[1] == 0:
+            return False
+        heading = np.array([math.cos(pose[2]), math.sin(pose[2])])
+        stay = np.broadcast_to(pose[:2], (len(GIVE_WAY_AHEAD_S), 2))
+        drive_on = pose[:2] + heading * self.v_last * np.minimum(GIVE_WAY_AHEAD_S, 2.0)[:, None]
+        limit = ROBOT_RADIUS + GIVE_WAY_GAP_M
+        if self.give_way is None:
+            gaps = np.minimum(_gaps(movers, stay), _gaps(movers, drive_on))
+            if gaps.min() >= limit:
+                return False
+            t, k = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+            x, y, yaw = movers[t, k, :3]
+            normal = np.array([-math.sin(yaw), math.cos(yaw)])
+            lateral = float(normal @ (pose[:2] - (x, y)))
+            if abs(lateral) < 0.3:  # right on its line: to the robot's right
+                lateral = float(normal @ np.array([heading[1], -heading[0]])) or 1.0
+            self.give_way, self.clear_since = (int(k), math.copysign(1.0, lateral)), self.time
+            return True
+        route_point = self.detour[self.detour_progress] if self.detour is not None else self.waypoints[self.progress]
+        back = np.broadcast_to(route_point, stay.shape)
+        if min(_gaps(movers, stay).min(), _gaps(movers, back).min()) < limit:
+            self.clear_since = self.time
+        elif self.time - self.clear_since >= GIVE_WAY_CLEAR_S:
+            self.give_way = None
+            return False
+        return True
+
+    def _pursue_giving_way(self, pose: np.ndarray, target: np.ndarray) -> tuple[float, float]:
+        """Pursue ``target``, or the point beside it off the line of the mover given way to (or
+        stand, when nowhere beside it is free)."""
+        if self.give_way is None:
+            return self._pursue(pose, target, self.v_cruise)
+        from scaleframe_worlds.mujoco_scout.routes import ROBOT_RADIUS
+
+        k, side = self.give_way
+        gaps = _gaps(self._movers[:, k:k + 1], np.broadcast_to(pose[:2], (len(GIVE_WAY_AHEAD_S), 2)))
+        x, y, yaw, _, half_w = self._movers[int(np.argmin(gaps[:, 0])), k]
+        normal = side * np.array([-math.sin(yaw), math.cos(yaw)])
+        need = half_w + ROBOT_RADIUS + GIVE_WAY_GAP_M + 0.3 - float(normal @ (target - (x, y)))
+        for share in (1.0, 0.75, 0.5):
+            aside = target + normal * max(0.0, need) * share
+            if self.env.grid.is_free(aside):
+                return self._pursue(pose, aside, self.v_cruise)
+        return 0.0, 0.0
 
     def _pursue(self, pose: np.ndarray, target: np.ndarray, v_cruise: float,
                 noise: float | None = None) -> tuple[float, float]:
@@ -159,14 +323,29 @@ class RouteFollowingBehaviour:
             self.mode, self.manoeuvre, self.mode_left = "reverse", (v, 0.0), float(rng.uniform(1.0, 2.0))
 
     def _beside_path(self, pose: np.ndarray) -> np.ndarray | None:
+        """A free point off the paving, about ``excursion_m`` beside the robot, in sight of it."""
         lo, hi = self.cfg.excursion_m
+        grid = self.env.grid
         for _ in range(8):
             side = self.rng.choice([-1.0, 1.0]) * math.pi / 2 + self.rng.uniform(-0.6, 0.6)
             dist = self.rng.uniform(lo, hi)
             heading = pose[2] + side
-            p = pose[:2] + dist * np.array([math.cos(heading), math.sin(heading)])
-            if self.env.grid.is_free(p) and not self.env.grid.on_path(p):
-                return p
+            way = np.array([math.cos(heading), math.sin(heading)])
+            # walk out that way while it is free: from the middle of a wide road (where the tour
+            # drives) ``dist`` may still be on the paving: then ``dist`` beyond its edge, or as far
+            # as it is free
+            edge = last = None
+            for r in np.arange(0.5, hi + 8.01, 0.5):
+                p = pose[:2] + r * way
+                if not grid.is_free(p):
+                    break
+                last = r
+                if edge is None and not grid.on_path(p):
+                    edge = r
+                if edge is not None and r >= (dist if edge <= dist else edge + dist):
+                    break
+            if edge is not None and last is not None and last >= edge + 0.5:
+                return pose[:2] + last * way
         return None
 
     def _obstacle_cells(self) -> np.ndarray:
@@ -182,6 +361,16 @@ class RouteFollowingBehaviour:
         near = np.flatnonzero(d < max(np.min(d) + 3.0, 1.0))
         return self._obstacles[int(self.rng.choice(near))]
 
+
+
+def _gaps(movers: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``[T, K]`` distances from ``points`` ``[T, 2]`` (the robot's centre at each time) to the
+    footprints ``movers`` ``[T, K, 5]`` (x, y, yaw, half length, half width)."""
+    d = points[:, None, :] - movers[..., :2]
+    c, s = np.cos(movers[..., 2]), np.sin(movers[..., 2])
+    along = np.maximum(np.abs(d[..., 0] * c + d[..., 1] * s) - movers[..., 3], 0.0)
+    across = np.maximum(np.abs(-d[..., 0] * s + d[..., 1] * c) - movers[..., 4], 0.0)
+    return np.hypot(along, across)
 
 
 def _densify(points: np.ndarray, spacing: float) -> np.ndarray:

@@ -32,7 +32,18 @@ class BehaviourConfig(BaseModel):
     excursion_m: tuple[float, float] = (2.0, 5.0)
     sharp_turn_per_min: float = Field(1.0, ge=0)
     reverse_per_min: float = Field(0.5, ge=0)
-    min_leg_m: float = Field(20.0, gt=0)  # shortest route leg at scale 1
+    # "tour": each trajectory drives its share of one tour of the world's paths that drives every
+    # segment once each way (so a collection covers the network both ways in each lighting);
+    # "random": shortest routes between random points of the paths, at least min_leg_m apart
+    route: Literal["tour", "random"] = "tour"
+    min_leg_m: float = Field(20.0, gt=0)  # shortest random route leg at scale 1
+    # m of the tour per planned second of a trajectory: trajectory i starts where the earlier ones
+    # of its lighting were planned to reach at this rate, and holds back its excursions, turns and
+    # reversals while it is behind it, so the shares join up. Measured in the garden, a driver at
+    # the slowest cruise speed (0.6 m/s) makes 0.59 m/s along the tour with no events and 0.45-0.53
+    # with them, so at 0.45 even the slowest reach the end of their share.
+    tour_speed: float = Field(0.45, gt=0)
+    junction_uturn: float = Field(0.3, ge=0, le=1)  # share of junctions where the tour turns around
 
 
 class ScoutWorldConfig(ComponentConfig):

@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 from scaleframe_worlds.mujoco_scout.arena import (
+    BUS_SIZE,
     BUS_SPEED,
     HIDDEN_Z,
     SKY_HORIZON,
@@ -47,8 +48,11 @@ from scaleframe_worlds.mujoco_scout.rendering import make_renderer, render, uplo
 from scaleframe_worlds.mujoco_scout.robot.scout_mini import SCOUT_MINI
 from scaleframe_worlds.mujoco_scout.routes import (
     OccupancyGrid,
+    PathTour,
     Route,
     RoutePlanner,
+    path_network,
+    path_tour,
     sample_pose,
     sample_route,
 )
@@ -59,6 +63,7 @@ Pose = tuple[float, float, float]
 RESET_OPTIONS = ("lighting", "slip", "actuator_noise", "odom_noise", "start", "goal",
                  "difficulty", "start_off_path", "obstacles", "max_steps")
 COLLISION_REWARD, STEP_REWARD, GOAL_REWARD = -10.0, -1.0, 0.0
+WALKER_RADIUS = 0.22  # m, of the pedestrians' capsule (arena.py)
 
 
 class ScoutMiniEnv(gymnasium.Env):
@@ -96,6 +101,7 @@ class ScoutMiniEnv(gymnasium.Env):
         self._occupancy = self.grid  # the episode's, with its novel obstacles (see _place_obstacles)
         self.planner = RoutePlanner(self.grid, paths_only=True)  # routes follow the paths
         self._free_planner = RoutePlanner(self.grid, paths_only=False)  # geodesics may cut across
+        self._tour: PathTour | None = None  # made on first use: evaluation never needs it
 
         s = SCOUT_MINI  # the robot's description holds its speed limits; everything else reads them here
         self.v_max, self.w_max = s.v_max, s.w_max
@@ -275,12 +281,26 @@ class ScoutMiniEnv(gymnasium.Env):
 
     # -- data collection (scaleframe.interfaces.CollectingWorld) ---------------------------------
 
-    def behaviour_policy(self, rng: np.random.Generator, collide: bool, duration_s: float) -> Any:
+    def behaviour_policy(self, rng: np.random.Generator, collide: bool, duration_s: float, *,
+                         offset_s: float | None = None) -> Any:
         """The simulated teleoperator for one trajectory, driving as ``world.behaviour`` says
-        (see ``behaviour.py``)."""
+        (see ``behaviour.py``). ``offset_s``: the planned seconds of the earlier trajectories of
+        this one's lighting (:class:`scaleframe.data.collect.TrajectoryPlan`); it picks where on
+        :meth:`path_tour` this trajectory drives (None: a place drawn from ``rng``)."""
         from scaleframe_worlds.mujoco_scout.behaviour import RouteFollowingBehaviour
 
-        return RouteFollowingBehaviour(self, rng, self.config.behaviour, collide, duration_s)
+        return RouteFollowingBehaviour(self, rng, self.config.behaviour, collide, duration_s,
+                                       offset_s=offset_s)
+
+    def path_tour(self) -> PathTour:
+        """The drive over every segment of the path network once each way that the behaviour
+        policy shares out among a collection's trajectories; made once per world, from the
+        layout and the world seed alone."""
+        if self._tour is None:
+            rng = np.random.default_rng([self.config.world_seed, SCENARIOS.index(self.scenario), 0x70E])
+            self._tour = path_tour(path_network(self.layout), self.planner, rng,
+                                   self.config.behaviour.junction_uturn)
+        return self._tour
 
     def dataset_attrs(self) -> dict[str, Any]:
         """Root attributes of a dataset collected in this world."""
@@ -364,16 +384,37 @@ class ScoutMiniEnv(gymnasium.Env):
 
     def _move_mocaps(self, t: float) -> None:
         d = self.data
-        if self._bus is not None and self.layout.bus_loop is not None:
-            xy, yaw = _along(self.layout.bus_loop, BUS_SPEED * t, self._phases[0], closed=True)
-            d.mocap_pos[self._bus] = (*xy, 0.0)
-            d.mocap_quat[self._bus] = _yaw_quat(yaw)
-        routes = self.layout.walker_routes
-        for i, mocap in enumerate(self._walkers):
-            xy, yaw = _along(routes[i % len(routes)], WALK_SPEED * t, self._phases[1 + i],
-                             closed=False)
+        for mocap, xy, yaw in self._mover_poses(t):
             d.mocap_pos[mocap] = (*xy, 0.0)
             d.mocap_quat[mocap] = _yaw_quat(yaw)
+
+    def _mover_poses(self, t: float) -> list[tuple[int, np.ndarray, float]]:
+        """(mocap id, x y, yaw) of the shuttle bus and each pedestrian at episode time ``t``."""
+        return [(mocap, xy[0], float(yaw[0])) for mocap, xy, yaw, _ in self._mover_paths(np.array([t]))]
+
+    def _mover_paths(self, times: np.ndarray) -> list[tuple[int, np.ndarray, np.ndarray, tuple[float, float]]]:
+        """Per moving thing: mocap id, x y ``[T, 2]`` and yaw ``[T]`` at episode ``times``, and
+        its footprint's half length and half width."""
+        out = []
+        if self._bus is not None and self.layout.bus_loop is not None:
+            xy, yaw = _along_many(self.layout.bus_loop, BUS_SPEED * times, self._phases[0], closed=True)
+            out.append((self._bus, xy, yaw, (BUS_SIZE[0] / 2, BUS_SIZE[1] / 2)))
+        routes = self.layout.walker_routes
+        for i, mocap in enumerate(self._walkers):
+            xy, yaw = _along_many(routes[i % len(routes)], WALK_SPEED * times, self._phases[1 + i], closed=False)
+            out.append((mocap, xy, yaw, (WALKER_RADIUS, WALKER_RADIUS)))
+        return out
+
+    def movers(self, ahead_s: Sequence[float]) -> np.ndarray:
+        """Where the moving things (shuttle bus, pedestrians) will be ``ahead_s`` seconds from now:
+        ``float [T, K, 5]`` (x, y, yaw, half length, half width) of their footprints. Ground truth
+        for the behaviour policy: a teleoperator sees them coming and knows the bus's loop."""
+        times = self._time + np.asarray(ahead_s, dtype=np.float64)
+        paths = self._mover_paths(times)
+        out = np.zeros((len(times), len(paths), 5))
+        for k, (_, xy, yaw, (half_l, half_w)) in enumerate(paths):
+            out[:, k, :2], out[:, k, 2], out[:, k, 3], out[:, k, 4] = xy, yaw, half_l, half_w
+        return out
 
     def _inside(self, pose: Pose, name: str) -> Pose:
         """The pose, or a ConfigError when it lies outside the scenario's ground."""
@@ -476,24 +517,25 @@ def _yaw_quat(yaw: float) -> tuple[float, float, float, float]:
     return math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)
 
 
-def _along(points: np.ndarray, distance: float, phase: float, closed: bool
-           ) -> tuple[np.ndarray, float]:
-    """Position and heading ``distance`` m along a polyline (looping, or back and forth)."""
+def _along_many(points: np.ndarray, distance: np.ndarray, phase: float, closed: bool
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Positions ``[T, 2]`` and headings ``[T]`` ``distance`` ``[T]`` m along a polyline (looping,
+    or back and forth), from a start ``phase`` (share of the loop or of the way there and back)."""
     pts = np.vstack([points, points[:1]]) if closed else np.asarray(points)
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     total = float(seg.sum())
     if total <= 0:
-        return pts[0], 0.0
+        return np.repeat(pts[:1], len(distance), axis=0), np.zeros(len(distance))
     if closed:
         s = (distance + phase * total) % total
-        forward = True
+        forward = np.ones(len(distance), bool)
     else:
         s = (distance + phase * 2 * total) % (2 * total)
         forward = s <= total
-        s = s if forward else 2 * total - s
+        s = np.where(forward, s, 2 * total - s)
     cum = np.concatenate([[0.0], np.cumsum(seg)])
-    i = int(np.clip(np.searchsorted(cum, s) - 1, 0, len(seg) - 1))
-    d = (pts[i + 1] - pts[i]) / max(seg[i], 1e-9)
-    xy = pts[i] + d * (s - cum[i])
-    yaw = math.atan2(d[1], d[0]) + (0.0 if forward else math.pi)
+    i = np.clip(np.searchsorted(cum, s) - 1, 0, len(seg) - 1)
+    d = (pts[i + 1] - pts[i]) / np.maximum(seg[i], 1e-9)[:, None]
+    xy = pts[i] + d * (s - cum[i])[:, None]
+    yaw = np.arctan2(d[:, 1], d[:, 0]) + np.where(forward, 0.0, math.pi)
     return xy, yaw

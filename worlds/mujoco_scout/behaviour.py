@@ -89,9 +89,12 @@ class RouteFollowingBehaviour:
         self._obstacles = self._obstacle_cells()
         self._start: tuple[float, float, float] | None = None
         self.tour = env.path_tour() if config.route == "tour" else None
+        self.overlap_m = 0.0
         if self.tour is not None:
+            overlap = 0.0 if offset_s is None or collide else config.tour_overlap_m
             s0 = (float(rng.uniform(0.0, self.tour.length)) if offset_s is None or collide
-                  else config.tour_speed * float(offset_s))
+                  else (config.tour_speed * float(offset_s) - overlap) % self.tour.length)
+            self.overlap_m = overlap  # driven before the share proper begins
             self.tour_next = self.tour.index_at(s0)  # the next tour point to add to the route
             k = self.tour_next
             p = self.tour.points[k % len(self.tour.points)] + rng.uniform(-0.2, 0.2, 2)
@@ -170,7 +173,7 @@ class RouteFollowingBehaviour:
         so that a slow driver still reaches where the next trajectory of its lighting starts."""
         if self.tour is None or len(self.along) == 0:
             return False
-        driven = self.along[self.progress] - self.cfg.lookahead_m
+        driven = self.along[self.progress] - self.cfg.lookahead_m - self.overlap_m
         return driven < 1.1 * self.cfg.tour_speed * self.time
 
     def _extend(self, pose: np.ndarray) -> None:

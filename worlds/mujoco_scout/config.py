@@ -43,6 +43,11 @@ class BehaviourConfig(BaseModel):
     # the slowest cruise speed (0.6 m/s) makes 0.59 m/s along the tour with no events and 0.45-0.53
     # with them, so at 0.45 even the slowest reach the end of their share.
     tour_speed: float = Field(0.45, gt=0)
+    # each trajectory of the tour starts this far back before its share, so consecutive shares are
+    # driven over the same stretch: a map can join them only where both trajectories drove the same
+    # place the same way for several metres (its verified matches need 4 nodes on one side). Without
+    # it the join of two shares is a place the data has no verifiable match for
+    tour_overlap_m: float = Field(12.0, ge=0)
     junction_uturn: float = Field(0.3, ge=0, le=1)  # share of junctions where the tour turns around
 
 

@@ -149,6 +149,22 @@ class NodeTruth:
         near = np.flatnonzero((dist <= dist.min() + self.slack) & reachable)
         return int(near[np.argmin(cost[near])]) if len(near) else best
 
+    def goal_node(self, goal: Any, start_pose: Any, tmap: TopologicalMap, radius_m: float = 1.0,
+                  most: int = 16) -> int:
+        """The true goal node: the :meth:`nearest` node when a route reaches it from the start node
+        (:meth:`start_node`); else the nearest of the nodes facing the goal's way within ``radius_m``
+        of it (the map has one per trajectory that drove there; at most ``most``) that a route reaches;
+        else the nearest node."""
+        cost = self.costs(goal)
+        dist = np.hypot(self.xy[:, 0] - float(goal[0]), self.xy[:, 1] - float(goal[1]))
+        order = np.argsort(cost)
+        near = [int(g) for g in order[:most] if dist[g] <= radius_m and cost[g] <= dist[g] + 1e-9]
+        for g in [int(order[0]), *near]:
+            field = route_field(tmap, g)
+            if field.reachable(self.start_node(start_pose, np.isfinite(field.distance))):
+                return g
+        return int(order[0])
+
 
 # -- the oracles that keep the method's controller -----------------------------------------------------
 
@@ -168,7 +184,7 @@ class OracleGoalNavigator(Navigator):
         if goal is None:
             raise ConfigError("a diagnostic (oracle) method needs the goal as a pose to find its true node; give "
                               "--goal x,y,yaw or --difficulty instead of --goal-image")
-        return self.truth.nearest(goal)
+        return self.truth.goal_node(goal, self.world.pose(), self.map)
 
     def set_goal(self, goal_rgb: np.ndarray, goal_node: int | None = None) -> Localization:
         return super().set_goal(goal_rgb, goal_node=self.true_goal_node() if goal_node is None else goal_node)
@@ -394,9 +410,9 @@ class OracleDriveNavigator(Navigator):
         if goal is None:
             raise ConfigError("oracle-drive needs the goal as a pose; give --goal x,y,yaw or --difficulty instead "
                               "of --goal-image")
-        self.goal_node = self.truth.nearest(goal) if goal_node is None else int(goal_node)
-        self.field = route_field(self.map, self.goal_node)
         pose = self.world.pose()
+        self.goal_node = self.truth.goal_node(goal, pose, self.map) if goal_node is None else int(goal_node)
+        self.field = route_field(self.map, self.goal_node)
         start = self.truth.start_node(pose, np.isfinite(self.field.distance))
         route = self.field.route(start)
         self.oracle_route = tuple(route) if route[-1] == self.goal_node else ()

@@ -24,13 +24,22 @@ class MapConfig(_Section):
     v_edge: float = -14.0
     # ... and its sequences: the s nodes before (or after) i and j match pairwise in order, every
     # V(z_{i+k}, z_{j+k}) >= v_sequence, and their odometry agrees with the matched relative motion
-    sequence: int = Field(4, ge=1)
-    v_sequence: float = -12.0
+    sequence: int = Field(5, ge=1)
+    v_sequence: float = -13.0
     # "both": the nodes before and after must match; "either": one side (trajectories that merge or
-    # part at the place). Measured on the default garden data in results/README.md
-    sequence_sides: str = Field("both", pattern="^(both|either)$")
+    # part at the place). Measured on the default garden collection (results/README.md): "both" with
+    # s = 4 joined only 21 % of the node pairs ground truth can drive; "either" with s = 5 at -13
+    # joins 88 % with 0.2 % of its edges wormholes (s = 4 at -12: 90 %, 1.2 %)
+    sequence_sides: str = Field("either", pattern="^(both|either)$")
     odometry_tolerance_m: float = Field(0.7, gt=0)  # relative motion of the two sequences, per node
     odometry_tolerance_rad: float = Field(0.4, gt=0)
+    # ... and the rest of the map must agree: the two places a match joins must already be within
+    # detour_max_m of each other through the other trajectories (driven steps, and their matches
+    # counted at detour_cross_m each), without any match of this pair of trajectories. Look-alike
+    # stretches of path that pass the tests above are shortcuts of tens of metres or more: a route
+    # search is drawn to them. 0 turns the check off
+    detour_max_m: float = Field(40.0, ge=0)
+    detour_cross_m: float = Field(5.0, ge=0)
     # costs, in metres of driving: a step costs its odometry length plus this per radian turned
     # (a turn on the spot at ~1 rad/s takes as long as ~0.5 m of driving) ...
     turn_cost_m_per_rad: float = Field(0.5, ge=0)

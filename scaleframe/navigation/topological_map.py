@@ -12,10 +12,13 @@ odometry since the last kept node. Edges are of two kinds (``kinds``):
   from one score: the place matches (V(z_i, z_j) and V(z_j, z_i) >= ``v_edge``), the ``sequence``
   nodes before and/or after i and j match pairwise in order (V(z_{i+k}, z_{j+k}) >= ``v_sequence``)
   and their odometry agrees with the matched relative motion (the pose of i+k seen from i against
-  that of j+k seen from j, within ``odometry_tolerance_m`` / ``_rad``). Places that look alike
-  (perceptual aliasing: grass, trees and paving repeat) pass the first test; two stretches of path
-  that look alike *and* bend alike for several metres are rare. Cost: ``cross_cost_m`` plus
-  ``doubt_m_per_step`` for every step of -V at the place match.
+  that of j+k seen from j, within ``odometry_tolerance_m`` / ``_rad``), and the rest of the map
+  agrees: without any match of these two trajectories, the two nodes are already within
+  ``detour_max_m`` of each other through the other trajectories (a loop closure must be consistent
+  with what was driven). Places that look alike (perceptual aliasing: grass, trees and paving
+  repeat) pass the first test; straight stretches of path that look alike can pass the sequence and
+  odometry tests too, but they join places tens of metres apart, which the rest of the map does
+  not. Cost: ``cross_cost_m`` plus ``doubt_m_per_step`` for every step of -V at the place match.
 
 Costs are metres of driving, so a route is the shortest drive the data vouches for. Candidate pairs
 come from each node's nearest neighbours in latent space (O(M k) value evaluations, not O(M^2)).
@@ -202,6 +205,33 @@ def verify_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray
     return (sides[0] & sides[1]) if config.sequence_sides == "both" else (sides[0] | sides[1])
 
 
+def consistent_with_the_rest(traj: np.ndarray, steps: np.ndarray, step_m: np.ndarray, matches: np.ndarray,
+                             config: MapConfig) -> np.ndarray:
+    """Which ``matches`` [N, 2] the rest of the map agrees with: for each pair of trajectories, its
+    matches are left out and each must join nodes within ``detour_max_m`` of each other through
+    what remains (steps both ways at their length, other matches at ``detour_cross_m``): bool [N]."""
+    from scipy.sparse.csgraph import dijkstra
+
+    m = len(traj)
+    if config.detour_max_m <= 0 or len(matches) == 0:
+        return np.ones(len(matches), bool)
+    ends = np.concatenate([steps, matches])
+    cost = np.concatenate([step_m.astype(np.float64), np.full(len(matches), max(config.detour_cross_m, 1e-3))])
+    group = np.sort(np.stack([traj[matches[:, 0]], traj[matches[:, 1]]], 1), 1)
+    gid = np.unique(group, axis=0, return_inverse=True)[1].reshape(-1)
+    ok = np.zeros(len(matches), bool)
+    for g in np.unique(gid):
+        mine = np.flatnonzero(gid == g)
+        keep = np.ones(len(ends), bool)
+        keep[len(steps) + mine] = False
+        graph = sp.coo_matrix((cost[keep], (ends[keep, 0], ends[keep, 1])), shape=(m, m)).tocsr()
+        sources = np.unique(matches[mine, 0])
+        dist = dijkstra(graph, directed=False, indices=sources, limit=config.detour_max_m)
+        row = np.searchsorted(sources, matches[mine, 0])
+        ok[mine] = np.isfinite(dist[row, matches[mine, 1]])
+    return ok
+
+
 def step_costs(odom_frames: np.ndarray, nodes: np.ndarray, steps: np.ndarray, config: MapConfig) -> np.ndarray:
     """Metres of driving of each trajectory step (node i -> i + 1): the odometry path length over
     its frames plus ``turn_cost_m_per_rad`` per radian turned."""
@@ -242,6 +272,8 @@ def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, 
     # ... and whose sequences and odometry agree
     verified = verify_matches(model, latents, traj, odom, near, config) if len(near) else np.zeros(0, bool)
     near, v_place = near[verified], v_place[verified]
+    agreed = consistent_with_the_rest(traj, steps, step_m, near, config)
+    near, v_place = near[agreed], v_place[agreed]
     cross_m = (config.cross_cost_m + config.doubt_m_per_step * np.maximum(-v_place, 0.0)).astype(np.float32)
 
     edges = np.concatenate([steps, near, near[:, ::-1]]).astype(np.int64).reshape(-1, 2)
@@ -261,17 +293,6 @@ def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, 
 
 #: an edge joining places farther apart than this by ground truth is a wormhole (m)
 FAR_M = 5.0
-
-
-def node_near(tmap: TopologicalMap, pose: Any, heading_tol: float = 0.6) -> int:
-    """The node nearest ``pose`` (x, y, yaw) by ground truth among those facing within
-    ``heading_tol`` of it (any node when none does). Evaluation only: it reads ``gt_pose``."""
-    if tmap.gt_pose is None:
-        raise MapError("this map stores no ground-truth poses; build it from a simulated dataset")
-    gt = tmap.gt_pose.astype(np.float64)
-    d = np.hypot(gt[:, 0] - pose[0], gt[:, 1] - pose[1])
-    facing = np.abs(np.angle(np.exp(1j * (gt[:, 2] - pose[2])))) <= heading_tol
-    return int(np.argmin(np.where(facing, d, np.inf))) if facing.any() else int(np.argmin(d))
 
 
 def edge_lengths(tmap: TopologicalMap) -> np.ndarray:
@@ -316,17 +337,22 @@ def map_quality(tmap: TopologicalMap, far_m: float = FAR_M, goals: int = 64, see
 
 
 def trial_routes(tmap: TopologicalMap, trials: list[dict[str, Any]], far_m: float = FAR_M) -> list[dict[str, Any]]:
-    """For each trial (``start``, ``goal`` poses), the map's route between the nodes nearest its start
-    and goal by ground truth: hops, longest hop (m, ground truth), and whether any hop is over ``far_m``."""
+    """For each trial (``start``, ``goal`` poses), the map's route between its true start and goal
+    nodes as the oracle rows choose them (:class:`scaleframe.evaluation.oracles.NodeTruth`, default
+    settings): hops, longest hop (m, ground truth), and whether any hop is over ``far_m``."""
+    from scaleframe.evaluation.config import DiagnosticMethodConfig
+    from scaleframe.evaluation.oracles import NodeTruth
     from scaleframe.navigation.routing import route_field
 
+    if tmap.gt_pose is None:
+        raise MapError("this map stores no ground-truth poses; build it from a simulated dataset")
+    defaults = DiagnosticMethodConfig(diagnostic="drive")
+    truth = NodeTruth(tmap.gt_pose, defaults.heading_tolerance_rad, defaults.heading_slack_m)
     out = []
-    fields: dict[int, Any] = {}
     for t in trials:
-        start, goal = node_near(tmap, t["start"]), node_near(tmap, t["goal"])
-        if goal not in fields:
-            fields[goal] = route_field(tmap, goal)
-        field = fields[goal]
+        goal = truth.goal_node(t["goal"], t["start"], tmap)
+        field = route_field(tmap, goal)
+        start = truth.start_node(t["start"], np.isfinite(field.distance))
         row: dict[str, Any] = {"trial_id": t.get("trial_id"), "start_node": start, "goal_node": goal,
                                "goal_node_m": float(np.hypot(*(tmap.gt_pose[goal, :2] - np.asarray(t["goal"][:2]))))}
         if not field.reachable(start):

@@ -61,7 +61,9 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
             "right_place_share": _mean(r.get("right_place_share") for r in rs),
             "route_longest_hop_m": _median(r.get("route_longest_hop_m") for r in rs),
             "goal_node_m": _median(r.get("goal_node_m") for r in rs),
-            "no_route": sum(1 for r in rs if r.get("route_reaches_goal") is False),
+            # None where the rows do not say (made before rows carried the map diagnostics)
+            "no_route": (sum(1 for r in rs if r.get("route_reaches_goal") is False)
+                         if any("route_reaches_goal" in r for r in rs) else None),
             "success_rate": float(np.mean([r["success"] for r in rs])),
             "distance_until_intervention_m": float(np.mean([r["distance_until_intervention_m"] for r in rs])),
             "spl": float(np.mean([r["spl"] for r in rs])),

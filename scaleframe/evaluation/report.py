@@ -73,7 +73,8 @@ def _by_condition(summary: dict[str, Any], names: list[str], first: str) -> list
         endings = ", ".join(f"{reason} {n}" for reason, n in s.get("reasons", {}).items())
         lines.append("| " + " | ".join([display_name(m, s), *cells, _number(s.get("right_place_share"), ".2f"),
                                         _number(s.get("route_longest_hop_m"), ".1f"),
-                                        _number(s.get("goal_node_m"), ".1f"), str(s.get("no_route", 0)),
+                                        _number(s.get("goal_node_m"), ".1f"),
+                                        "-" if s.get("no_route") is None else str(s["no_route"]),
                                         endings or "-"]) + " |")
     return lines
 
@@ -167,3 +168,30 @@ def trajectory_plots(rows: list[dict[str, Any]], methods: list[str], scenarios: 
         cv2.imwrite(str(path), img)
         written.append(path)
     return written
+
+
+def rerender_table(out: Path, title: str) -> str:
+    """``table.md`` of an evaluation folder again, from its ``trials.jsonl``, ``summary.json`` and
+    ``trials_spec.json`` alone (methods in the order the summary lists them, diagnostics after),
+    so that a table made by an earlier version of this report reads as today's do."""
+    import json
+
+    from scaleframe.evaluation.metrics import summarize
+    from scaleframe.evaluation.sweep import TITLES, read_trial_spec
+
+    rows = [json.loads(line) for line in (out / "trials.jsonl").read_text().splitlines() if line.strip()]
+    old = json.loads((out / "summary.json").read_text())
+    methods = [*old.get("methods", {}), *old.get("diagnostics", {})]
+    spec = out / "trials_spec.json"
+    version = read_trial_spec(spec)["version"] if spec.is_file() else None
+    text = table_markdown(summarize(rows), methods, old["scenarios"], old["difficulties"], TITLES[title], version)
+    (out / "table.md").write_text(text)
+    return text
+
+
+if __name__ == "__main__":  # python -m scaleframe.evaluation.report OUT_DIR {eval|ablate}
+    import sys
+
+    if len(sys.argv) != 3 or sys.argv[2] not in ("eval", "ablate"):
+        sys.exit("usage: python -m scaleframe.evaluation.report OUT_DIR {eval|ablate}")
+    print(rerender_table(Path(sys.argv[1]), sys.argv[2]))

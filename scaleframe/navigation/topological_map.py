@@ -118,8 +118,9 @@ class TopologicalMap:
             if self.gt_pose is not None:
                 f["gt_pose"] = self.gt_pose
             if self.rgb is not None:
-                f.create_dataset("rgb", data=self.rgb, compression="gzip", chunks=(min(64, len(self.rgb)),
-                                                                                   *self.rgb.shape[1:]))
+                # the node images are most of a map's size: the strongest gzip (1 MB less on the garden)
+                f.create_dataset("rgb", data=self.rgb, compression="gzip", compression_opts=9,
+                                 chunks=(min(64, len(self.rgb)), *self.rgb.shape[1:]))
         tmp.replace(path)  # a map file is complete or absent
 
     @classmethod

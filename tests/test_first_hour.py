@@ -12,6 +12,7 @@ import pytest
 from scaleframe.cli import main
 from scaleframe.deployment import PACKAGED, build_navigator, check_assets_agree
 from scaleframe.errors import ConfigError
+from scaleframe.navigation.topological_map import TopologicalMap
 
 
 def test_import_scaleframe_registers_the_gymnasium_ids_without_importing_torch_or_mujoco():
@@ -77,8 +78,9 @@ def test_a_swapped_novelty_estimator_is_announced_with_what_it_was_fitted_on():
     config = load_config(pm, overrides=["novelty.steps=5"], selections={"novelty": "ensemble"})
     said: list[str] = []
     build_navigator(config, PACKAGED / "garden-bundle", PACKAGED / "garden-map.h5", pm, say=said.append)
+    nodes = TopologicalMap.load(PACKAGED / "garden-map.h5").num_nodes
     assert len(said) == 1 and said[0].startswith("novelty: the bundle was trained with 'rnd'; 'ensemble' was "
-                                                 "fitted now on the map's 5316 node latents"), said
+                                                 f"fitted now on the map's {nodes} node latents"), said
     said.clear()
     build_navigator(load_config(pm), PACKAGED / "garden-bundle", PACKAGED / "garden-map.h5", pm, say=said.append)
     assert said == []

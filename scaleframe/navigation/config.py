@@ -27,9 +27,10 @@ class MapConfig(_Section):
     sequence: int = Field(5, ge=1)
     v_sequence: float = -13.0
     # "both": the nodes before and after must match; "either": one side (trajectories that merge or
-    # part at the place). Measured on the default garden collection (results/README.md): "both" with
-    # s = 4 joined only 21 % of the node pairs ground truth can drive; "either" with s = 5 at -13
-    # joins 88 % with 0.2 % of its edges wormholes (s = 4 at -12: 90 %, 1.2 %)
+    # part at the place). Measured on the default garden collection and bundle (results/README.md):
+    # "either" with s = 5 at -13 routes 88.9 % of the node pairs ground truth can drive, 0.69 % of its
+    # edges wormholes (s = 4 at -12: 90.1 %, 1.31 %; s = 5 at -11: 36 %, 0.19 %); "both" routed 21 %
+    # on an earlier collection
     sequence_sides: str = Field("either", pattern="^(both|either)$")
     odometry_tolerance_m: float = Field(0.7, gt=0)  # relative motion of the two sequences, per node
     odometry_tolerance_rad: float = Field(0.4, gt=0)

@@ -134,6 +134,11 @@ def test_a_match_the_rest_of_the_map_cannot_reach_nearby_is_a_shortcut_and_is_dr
     matches = np.array(real + alias)
     ok = consistent_with_the_rest(traj, steps, step_m, matches, MapConfig(detour_max_m=40.0, detour_cross_m=5.0))
     assert ok.tolist() == [True] * len(real) + [False] * len(alias)
+    # the way round that vouches for a match: 0 -> 30 + i -> 20 + i, two other matches at 5 m each
+    # (node 3 of trajectory 0 matched directly to trajectory 3); a match's cost counts it (detour_weight)
+    detours = np.zeros(len(matches))
+    consistent_with_the_rest(traj, steps, step_m, matches, MapConfig(detour_max_m=40.0, detour_cross_m=5.0), detours)
+    assert detours[1] == pytest.approx(10.0) and np.isinf(detours[len(real):]).all()
     # off: every verified match stays
     assert consistent_with_the_rest(traj, steps, step_m, matches, MapConfig(detour_max_m=0)).all()
     # two trajectories alone cannot vouch for each other: nothing else joins them

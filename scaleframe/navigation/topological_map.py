@@ -18,7 +18,8 @@ odometry since the last kept node. Edges are of two kinds (``kinds``):
   with what was driven). Places that look alike (perceptual aliasing: grass, trees and paving
   repeat) pass the first test; straight stretches of path that look alike can pass the sequence and
   odometry tests too, but they join places tens of metres apart, which the rest of the map does
-  not. Cost: ``cross_cost_m`` plus ``doubt_m_per_step`` for every step of -V at the place match.
+  not. Cost: ``cross_cost_m`` plus ``doubt_m_per_step`` for every step of -V at the place match,
+  plus ``detour_weight`` times that way round (a match saves a route at most what its doubt allows).
 
 Costs are metres of driving, so a route is the shortest drive the data vouches for. Candidate pairs
 come from each node's nearest neighbours in latent space (O(M k) value evaluations, not O(M^2)).
@@ -207,10 +208,11 @@ def verify_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray
 
 
 def consistent_with_the_rest(traj: np.ndarray, steps: np.ndarray, step_m: np.ndarray, matches: np.ndarray,
-                             config: MapConfig) -> np.ndarray:
+                             config: MapConfig, detours: np.ndarray | None = None) -> np.ndarray:
     """Which ``matches`` [N, 2] the rest of the map agrees with: for each pair of trajectories, its
     matches are left out and each must join nodes within ``detour_max_m`` of each other through
-    what remains (steps both ways at their length, other matches at ``detour_cross_m``): bool [N]."""
+    what remains (steps both ways at their length, other matches at ``detour_cross_m``): bool [N].
+    ``detours`` [N], when given, receives that distance (inf beyond ``detour_max_m``)."""
     from scipy.sparse.csgraph import dijkstra
 
     m = len(traj)
@@ -230,6 +232,8 @@ def consistent_with_the_rest(traj: np.ndarray, steps: np.ndarray, step_m: np.nda
         dist = dijkstra(graph, directed=False, indices=sources, limit=config.detour_max_m)
         row = np.searchsorted(sources, matches[mine, 0])
         ok[mine] = np.isfinite(dist[row, matches[mine, 1]])
+        if detours is not None:
+            detours[mine] = dist[row, matches[mine, 1]]
     return ok
 
 
@@ -273,9 +277,12 @@ def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, 
     # ... and whose sequences and odometry agree
     verified = verify_matches(model, latents, traj, odom, near, config) if len(near) else np.zeros(0, bool)
     near, v_place = near[verified], v_place[verified]
-    agreed = consistent_with_the_rest(traj, steps, step_m, near, config)
-    near, v_place = near[agreed], v_place[agreed]
-    cross_m = (config.cross_cost_m + config.doubt_m_per_step * np.maximum(-v_place, 0.0)).astype(np.float32)
+    detour = np.zeros(len(near))
+    agreed = consistent_with_the_rest(traj, steps, step_m, near, config, detour)
+    near, v_place, detour = near[agreed], v_place[agreed], detour[agreed]
+    # doubt: how far V is from sure at the place, and how long the way round the rest of the map knows
+    cross_m = (config.cross_cost_m + config.doubt_m_per_step * np.maximum(-v_place, 0.0)
+               + config.detour_weight * detour).astype(np.float32)
 
     edges = np.concatenate([steps, near, near[:, ::-1]]).astype(np.int64).reshape(-1, 2)
     weights = np.concatenate([step_m, cross_m, cross_m]).astype(np.float32)

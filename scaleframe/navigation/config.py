@@ -41,11 +41,13 @@ class MapConfig(_Section):
     # search is drawn to them. 0 turns the check off
     detour_max_m: float = Field(40.0, ge=0)
     detour_cross_m: float = Field(5.0, ge=0)
-    # a match also costs this many times the way round the rest of the map knows between its two
+    # a match can also cost this many times the way round the rest of the map knows between its two
     # places: a look-alike that passed the check joins places the map can only reach the long way,
-    # and then saves a route less than it seems to. On the shipped garden map, 3 turned the trial
-    # routes with a hop over 5 m from 17 of 30 (0) to 12 at the same routed share (1: still 17)
-    detour_weight: float = Field(3.0, ge=0)
+    # and then saves a route less than it seems to. Measured on the shipped garden map and the 30
+    # trials of results/diagnostics: 3 turned the trial routes with a hop over 5 m from 17 to 12 (1:
+    # still 17) at the same routed share, oracle-drive 13 -> 14 of 30 (noise), but SCALE 7 -> 4,
+    # oracle-localize 8 -> 3: not the default
+    detour_weight: float = Field(0.0, ge=0)
     # costs, in metres of driving: a step costs its odometry length plus this per radian turned
     # (a turn on the spot at ~1 rad/s takes as long as ~0.5 m of driving) ...
     turn_cost_m_per_rad: float = Field(0.5, ge=0)

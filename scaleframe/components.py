@@ -39,6 +39,12 @@ class MethodConfig(ComponentConfig):
     novelty_cost: bool = True  # the novelty term of the recovery cost; false sets recovery.weight_novelty = 0
 
 
+def method_composition(config: MethodConfig) -> MethodConfig:
+    """The factory of every ``method`` component: a method is a composition, its config is all the
+    core reads, and the core never builds it (``Component("method", name, Config, method_composition)``)."""
+    return config
+
+
 @dataclass(frozen=True)
 class Component:
     """One component a plugin provides.

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from scaleframe_plugins.methods.plugin import ScaleMethodConfig
 
-from scaleframe.components import Component
+from scaleframe.components import Component, method_composition
 from scaleframe.hookspecs import hookimpl
 
 _NO_GRU = {"encoder": "vqvae", "value": "iql", "affordance": "cvae", "novelty": "rnd", "planner": "mppi"}
@@ -47,18 +47,14 @@ class NoRnnConfig(ScaleMethodConfig):
     components: dict[str, str] = _NO_GRU
 
 
-def _composition(config: ScaleMethodConfig) -> ScaleMethodConfig:
-    return config
-
-
 @hookimpl
 def scaleframe_components() -> list[Component]:
     return [
-        Component("method", "scale-norecovery", NoRecoveryConfig, _composition, "SCALE without recovery"),
-        Component("method", "scale-no-affordance", NoAffordanceConfig, _composition,
+        Component("method", "scale-norecovery", NoRecoveryConfig, method_composition, "SCALE without recovery"),
+        Component("method", "scale-no-affordance", NoAffordanceConfig, method_composition,
                   "ablation: no imagined trajectories (no recovery)"),
-        Component("method", "scale-no-rnn-rnd", NoRnnNoRndConfig, _composition,
+        Component("method", "scale-no-rnn-rnd", NoRnnNoRndConfig, method_composition,
                   "ablation: affordance without GRU, cost without novelty"),
-        Component("method", "scale-no-rnd", NoRndConfig, _composition, "ablation: cost without novelty"),
-        Component("method", "scale-no-rnn", NoRnnConfig, _composition, "ablation: affordance without GRU"),
+        Component("method", "scale-no-rnd", NoRndConfig, method_composition, "ablation: cost without novelty"),
+        Component("method", "scale-no-rnn", NoRnnConfig, method_composition, "ablation: affordance without GRU"),
     ]

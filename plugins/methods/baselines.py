@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from scaleframe.components import Component, MethodConfig
+from scaleframe.components import Component, MethodConfig, method_composition
 from scaleframe.hookspecs import hookimpl
 
 
@@ -40,15 +40,11 @@ class ReViNDMethodConfig(MethodConfig):
     recovery: bool = False
 
 
-def _composition(config: MethodConfig) -> MethodConfig:
-    return config  # a method is a composition: the core reads its config and never builds it
-
-
 @hookimpl
 def scaleframe_components() -> list[Component]:
     return [
-        Component("method", "ving", ViNGMethodConfig, _composition,
+        Component("method", "ving", ViNGMethodConfig, method_composition,
                   "ViNG: vqvae + temporal-distance/pose regression + waypoint controller, no recovery"),
-        Component("method", "revind", ReViNDMethodConfig, _composition,
+        Component("method", "revind", ReViNDMethodConfig, method_composition,
                   "ReViND: conv from scratch + IQL with absolute goal embedding, no recovery"),
     ]

@@ -22,7 +22,7 @@ from typing import Literal
 
 from scaleframe_plugins.methods.plugin import ScaleMethodConfig
 
-from scaleframe.components import Component
+from scaleframe.components import Component, method_composition
 from scaleframe.evaluation.config import DiagnosticMethodConfig
 from scaleframe.hookspecs import hookimpl
 
@@ -52,17 +52,13 @@ class OracleGoalConfig(_OnScale):
     diagnostic: Literal["goal"] = "goal"
 
 
-def _composition(config: DiagnosticMethodConfig) -> DiagnosticMethodConfig:
-    return config  # a method is a composition: the core reads its config and never builds it
-
-
 @hookimpl
 def scaleframe_components() -> list[Component]:
     return [
-        Component("method", "oracle-drive", OracleDriveConfig, _composition,
+        Component("method", "oracle-drive", OracleDriveConfig, method_composition,
                   "diagnostic (simulator's ground truth): true localization, geometric driver on the map's route"),
-        Component("method", "oracle-localize", OracleLocalizeConfig, _composition,
+        Component("method", "oracle-localize", OracleLocalizeConfig, method_composition,
                   "diagnostic (simulator's ground truth): true localization and goal node, the method's controller"),
-        Component("method", "oracle-goal", OracleGoalConfig, _composition,
+        Component("method", "oracle-goal", OracleGoalConfig, method_composition,
                   "diagnostic (simulator's ground truth): true goal node, the method's localization"),
     ]

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from scaleframe.components import Component, MethodConfig
+from scaleframe.components import Component, MethodConfig, method_composition
 from scaleframe.hookspecs import hookimpl
 
 
@@ -13,11 +13,7 @@ class ScaleMethodConfig(MethodConfig):
                                   "novelty": "rnd", "planner": "mppi"}
 
 
-def _no_object(config: ScaleMethodConfig) -> ScaleMethodConfig:
-    return config  # a method is a composition: the core reads its config and never builds it
-
-
 @hookimpl
 def scaleframe_components() -> list[Component]:
-    return [Component("method", "scale", ScaleMethodConfig, _no_object,
+    return [Component("method", "scale", ScaleMethodConfig, method_composition,
                       "SCALE: vqvae + iql + cvae-gru + rnd + mppi, with localization recovery")]

@@ -64,7 +64,7 @@ def run_map(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
 def map_info(tmap: TopologicalMap, trials: list[dict[str, Any]] | None = None) -> dict[str, Any]:
     """The numbers ``map info`` prints (see :func:`scaleframe.navigation.topological_map.map_quality`)."""
-    from scaleframe.navigation.topological_map import trial_routes
+    from scaleframe.evaluation.oracles import trial_routes
 
     kinds = tmap.kinds
     out: dict[str, Any] = {

@@ -41,8 +41,8 @@ from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import Localization
 from scaleframe.navigation.navigator import Decision, Navigator
 from scaleframe.navigation.recovery import Recovery
-from scaleframe.navigation.routing import route_field
-from scaleframe.navigation.topological_map import TopologicalMap
+from scaleframe.navigation.routing import RouteField, route_field
+from scaleframe.navigation.topological_map import FAR_M, TopologicalMap, route_hops
 
 Pose = tuple[float, float, float]
 #: penalty (times the distance) of a free cell within the margin of something blocked
@@ -150,20 +150,23 @@ class NodeTruth:
         return int(near[np.argmin(cost[near])]) if len(near) else best
 
     def goal_node(self, goal: Any, start_pose: Any, tmap: TopologicalMap, radius_m: float = 1.0,
-                  most: int = 16) -> int:
-        """The true goal node: the :meth:`nearest` node when a route reaches it from the start node
-        (:meth:`start_node`); else the nearest of the nodes facing the goal's way within ``radius_m``
-        of it (the map has one per trajectory that drove there; at most ``most``) that a route reaches;
-        else the nearest node."""
+                  most: int = 16) -> tuple[int, RouteField]:
+        """The true goal node and every node's route to it: the :meth:`nearest` node when a route
+        reaches it from the start node (:meth:`start_node`); else the nearest of the nodes facing the
+        goal's way within ``radius_m`` of it (the map has one per trajectory that drove there; at most
+        ``most``) that a route reaches; else the nearest node."""
         cost = self.costs(goal)
         dist = np.hypot(self.xy[:, 0] - float(goal[0]), self.xy[:, 1] - float(goal[1]))
         order = np.argsort(cost)
         near = [int(g) for g in order[:most] if dist[g] <= radius_m and cost[g] <= dist[g] + 1e-9]
+        first = None
         for g in [int(order[0]), *near]:
             field = route_field(tmap, g)
+            first = first or (g, field)
             if field.reachable(self.start_node(start_pose, np.isfinite(field.distance))):
-                return g
-        return int(order[0])
+                return g, field
+        assert first is not None
+        return first
 
 
 # -- the oracles that keep the method's controller -----------------------------------------------------
@@ -179,12 +182,16 @@ class OracleGoalNavigator(Navigator):
         self.world, self.settings = world, settings
         self.truth = NodeTruth(gt_pose, settings.heading_tolerance_rad, settings.heading_slack_m)
 
-    def true_goal_node(self) -> int:
+    def true_goal(self) -> Pose:
+        """The episode's goal pose; a ConfigError when the trial gave the goal as an image only."""
         goal = self.world.goal
         if goal is None:
             raise ConfigError("a diagnostic (oracle) method needs the goal as a pose to find its true node; give "
                               "--goal x,y,yaw or --difficulty instead of --goal-image")
-        return self.truth.goal_node(goal, self.world.pose(), self.map)
+        return goal
+
+    def true_goal_node(self) -> int:
+        return self.truth.goal_node(self.true_goal(), self.world.pose(), self.map)[0]
 
     def set_goal(self, goal_rgb: np.ndarray, goal_node: int | None = None) -> Localization:
         return super().set_goal(goal_rgb, goal_node=self.true_goal_node() if goal_node is None else goal_node)
@@ -374,15 +381,13 @@ class DrivePlan:
         self.arc = np.concatenate([[0.0], np.cumsum(seg)])
 
 
-class OracleDriveNavigator(Navigator):
+class OracleDriveNavigator(OracleGoalNavigator):
     """True start and goal nodes, the map's route, a geometric driver (see the module doc)."""
 
     def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
                  recovery: Recovery | None, world: EvaluationWorld, settings: DiagnosticMethodConfig,
                  gt_pose: np.ndarray) -> None:
-        super().__init__(model, tmap, config, None)
-        self.world, self.settings = world, settings
-        self.truth = NodeTruth(gt_pose, settings.heading_tolerance_rad, settings.heading_slack_m)
+        super().__init__(model, tmap, config, None, world, settings, gt_pose)  # it never recovers
         high = np.asarray(world.action_space.high, np.float64).reshape(-1)
         self.v_max, self.w_max = float(high[0]), float(high[1])
         self.oracle_route: tuple[int, ...] = ()
@@ -406,13 +411,12 @@ class OracleDriveNavigator(Navigator):
 
     def set_goal(self, goal_rgb: np.ndarray, goal_node: int | None = None) -> Localization:
         """Find the true goal and start nodes, plan the route once and the path along it."""
-        goal = self.world.goal
-        if goal is None:
-            raise ConfigError("oracle-drive needs the goal as a pose; give --goal x,y,yaw or --difficulty instead "
-                              "of --goal-image")
+        goal = self.true_goal()
         pose = self.world.pose()
-        self.goal_node = self.truth.goal_node(goal, pose, self.map) if goal_node is None else int(goal_node)
-        self.field = route_field(self.map, self.goal_node)
+        if goal_node is None:
+            self.goal_node, self.field = self.truth.goal_node(goal, pose, self.map)
+        else:
+            self.goal_node, self.field = int(goal_node), route_field(self.map, int(goal_node))
         start = self.truth.start_node(pose, np.isfinite(self.field.distance))
         route = self.field.route(start)
         self.oracle_route = tuple(route) if route[-1] == self.goal_node else ()
@@ -482,3 +486,27 @@ def oracle_navigator(settings: DiagnosticMethodConfig, method: str, model: Deplo
     sim = ground_truth_world(world, world_name, method, settings.diagnostic)
     gt_pose = check_map(tmap, method, map_name)
     return ORACLES[settings.diagnostic](model, tmap, config, recovery, sim, settings, gt_pose)  # type: ignore[call-arg]
+
+
+def trial_routes(tmap: TopologicalMap, trials: list[dict[str, Any]], far_m: float = FAR_M) -> list[dict[str, Any]]:
+    """For each trial (``start``, ``goal`` poses), the map's route between its true start and goal
+    nodes as the oracle rows choose them (:class:`NodeTruth`, default settings): hops, longest hop
+    (m, ground truth), and whether any hop is over ``far_m`` (``scaleframe map info --trials``)."""
+    defaults = DiagnosticMethodConfig(diagnostic="drive")
+    if tmap.gt_pose is None:
+        raise ConfigError("trial routes need a map with ground-truth node poses (built from a simulated dataset)")
+    truth = NodeTruth(np.asarray(tmap.gt_pose, np.float64), defaults.heading_tolerance_rad, defaults.heading_slack_m)
+    out = []
+    for t in trials:
+        goal, field = truth.goal_node(t["goal"], t["start"], tmap)
+        start = truth.start_node(t["start"], np.isfinite(field.distance))
+        row: dict[str, Any] = {"trial_id": t.get("trial_id"), "start_node": start, "goal_node": goal,
+                               "goal_node_m": truth.distance(goal, t["goal"])}
+        if not field.reachable(start):
+            out.append({**row, "routable": False, "hops": 0, "longest_hop_m": None, "far_hop": False})
+            continue
+        hops = route_hops(tmap, field.route(start))
+        longest = float(hops.max()) if len(hops) else 0.0
+        out.append({**row, "routable": True, "hops": int(len(hops)), "longest_hop_m": round(longest, 2),
+                    "far_hop": longest > far_m, "cost": round(float(field.distance[start]), 2)})
+    return out

@@ -137,13 +137,15 @@ def map_diagnostics(tmap: Any, records: list[dict[str, Any]], start_pose: Any, s
     gt = getattr(tmap, "gt_pose", None)
     if gt is None:
         return dict.fromkeys(keys)
+    from scaleframe.navigation.topological_map import route_hops
+
     xy = np.asarray(gt, np.float64)[:, :2]
     # the pose each recorded decision's frame was taken at: the start, then where the step before ended
     before = [start_pose, *[r["pose"] for r in records[:-1]]][:len(records)]
     right = [r["mode"] != "recover" and r.get("node") is not None and p is not None
              and math.dist(xy[int(r["node"])], p[:2]) <= RIGHT_PLACE_M for r, p in zip(records, before, strict=True)]
     route = [int(n) for n in start_route]
-    hops = np.linalg.norm(np.diff(xy[route], axis=0), axis=1) if len(route) > 1 else np.zeros(0)
+    hops = route_hops(tmap, route)
     return {"right_place_share": round(float(np.mean(right)), 4) if right else None,
             "route_longest_hop_m": round(float(hops.max()), 2) if len(hops) else (0.0 if route else None),
             "route_reaches_goal": bool(route) and goal_node is not None and route[-1] == goal_node,

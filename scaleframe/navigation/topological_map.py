@@ -309,6 +309,13 @@ def edge_lengths(tmap: TopologicalMap) -> np.ndarray:
     return np.linalg.norm(tmap.gt_pose[tmap.edges[:, 0], :2] - tmap.gt_pose[tmap.edges[:, 1], :2], axis=1)
 
 
+def route_hops(tmap: TopologicalMap, route: Any) -> np.ndarray:
+    """Ground-truth length (m) of each hop of ``route`` (node ids in order): ``[len(route) - 1]``."""
+    assert tmap.gt_pose is not None
+    xy = np.asarray(tmap.gt_pose, np.float64)[np.asarray(route, np.int64), :2]
+    return np.linalg.norm(np.diff(xy, axis=0), axis=1) if len(xy) > 1 else np.zeros(0)
+
+
 def truth_graph(tmap: TopologicalMap, place_m: float = 1.0, heading_rad: float = 0.5) -> sp.csr_matrix:
     """The drivable graph ground truth knows of the same nodes: the trajectory steps, and both ways
     between nodes within ``place_m`` and ``heading_rad`` of each other (the same place, the same way)."""
@@ -341,34 +348,4 @@ def map_quality(tmap: TopologicalMap, far_m: float = FAR_M, goals: int = 64, see
         truth = np.isfinite(dijkstra(truth_graph(tmap).T.tocsr(), indices=targets, unweighted=True))
         out["truth_connected_share"] = float(truth.mean())
         out["routable_of_truth_connected"] = float((routable & truth).sum() / max(int(truth.sum()), 1))
-    return out
-
-
-def trial_routes(tmap: TopologicalMap, trials: list[dict[str, Any]], far_m: float = FAR_M) -> list[dict[str, Any]]:
-    """For each trial (``start``, ``goal`` poses), the map's route between its true start and goal
-    nodes as the oracle rows choose them (:class:`scaleframe.evaluation.oracles.NodeTruth`, default
-    settings): hops, longest hop (m, ground truth), and whether any hop is over ``far_m``."""
-    from scaleframe.evaluation.config import DiagnosticMethodConfig
-    from scaleframe.evaluation.oracles import NodeTruth
-    from scaleframe.navigation.routing import route_field
-
-    if tmap.gt_pose is None:
-        raise MapError("this map stores no ground-truth poses; build it from a simulated dataset")
-    defaults = DiagnosticMethodConfig(diagnostic="drive")
-    truth = NodeTruth(tmap.gt_pose, defaults.heading_tolerance_rad, defaults.heading_slack_m)
-    out = []
-    for t in trials:
-        goal = truth.goal_node(t["goal"], t["start"], tmap)
-        field = route_field(tmap, goal)
-        start = truth.start_node(t["start"], np.isfinite(field.distance))
-        row: dict[str, Any] = {"trial_id": t.get("trial_id"), "start_node": start, "goal_node": goal,
-                               "goal_node_m": float(np.hypot(*(tmap.gt_pose[goal, :2] - np.asarray(t["goal"][:2]))))}
-        if not field.reachable(start):
-            out.append({**row, "routable": False, "hops": 0, "longest_hop_m": None, "far_hop": False})
-            continue
-        route = np.asarray(field.route(start))
-        hops = np.linalg.norm(np.diff(tmap.gt_pose[route, :2], axis=0), axis=1) if len(route) > 1 else np.zeros(0)
-        longest = float(hops.max()) if len(hops) else 0.0
-        out.append({**row, "routable": True, "hops": int(len(hops)), "longest_hop_m": round(longest, 2),
-                    "far_hop": longest > far_m, "cost": round(float(field.distance[start]), 2)})
     return out

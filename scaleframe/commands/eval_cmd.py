@@ -179,8 +179,8 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     out.mkdir(parents=True, exist_ok=True)
 
     makes = any(m not in bundles or m not in maps for m in methods)
-    data = trial_data(pm, scenarios, args.dataset, overrides, cache, ecfg, say, list(dict.fromkeys(bundles.values())),
-                      makes)
+    data = trial_data(pm, scenarios, args.dataset, args.config, overrides, cache, ecfg, say,
+                      list(dict.fromkeys(bundles.values())), makes)
     specs, world_configs = scenario_trials(pm, scenarios, args.config, overrides, ecfg, data)
     keep_trial_spec(out, specs, args.resume, trial_spec_document(specs, ecfg, data))
     tasks = make_tasks(pm, methods, scenarios, specs, bundles, maps, overrides, cache, train_overrides,

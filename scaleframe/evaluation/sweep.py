@@ -11,8 +11,11 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from scaleframe.config import load_config
 from scaleframe.errors import ConfigError, ScaleframeError
@@ -25,41 +28,50 @@ from scaleframe.plugins import ScaleframePluginManager
 TITLES = {"eval": "Table I: navigation in simulation", "ablate": "Table II: ablations in simulation"}
 
 
-def trial_data(pm: ScaleframePluginManager, scenarios: Sequence[str], dataset: str | None, overrides: list[str],
-               cache: Path, ecfg: EvalConfig, say: Callable[[str], None], bundles: Sequence[str] = (),
-               makes_assets: bool = True) -> dict[str, tuple[Path, Any]]:
-    """Per scenario, the dataset whose frames say which goals are places the data saw (trial spec 2)
-    and its ground-truth poses: ``dataset`` ({scenario} replaced); else the dataset a given bundle
-    (``bundles``, {scenario} replaced) was trained on, where it is still there unchanged (same
-    fingerprint); else, when the evaluation makes assets anyway, its own collection in ``cache``
-    (collected first if missing). Empty when ``eval.goal_seen_m`` is 0."""
+@dataclass(frozen=True)
+class TrialData:
+    """The dataset a scenario's trial goals were checked against (trial spec 2)."""
+
+    path: Path
+    poses: np.ndarray  # float [N, 3], the ground-truth pose of every frame
+    fingerprint: str
+
+
+def trial_data(pm: ScaleframePluginManager, scenarios: Sequence[str], dataset: str | None, files: Sequence[str],
+               overrides: list[str], cache: Path, ecfg: EvalConfig, say: Callable[[str], None],
+               bundles: Sequence[str] = (), makes_assets: bool = True) -> dict[str, TrialData]:
+    """Per scenario, the dataset whose frames say which goals are places the data saw (trial spec 2):
+    ``dataset`` ({scenario} replaced); else the dataset a given bundle (``bundles``, {scenario}
+    replaced) was trained on, where it is still there unchanged (same fingerprint); else, when the
+    evaluation makes assets anyway, its own collection in ``cache`` (collected first if missing).
+    Empty when ``eval.goal_seen_m`` is 0. A world that is not simulated is refused first."""
     from scaleframe.data import OfflineDataset
     from scaleframe.evaluation.pipeline import ensure_dataset
 
-    for sc in scenarios:  # a world that is not simulated has no data poses to check: refuse it first
-        check_simulated(sc, load_config(pm, overrides=overrides, selections={"world": sc})["world"].config)
+    for sc in scenarios:
+        check_simulated(sc, load_config(pm, files=files, overrides=overrides, selections={"world": sc})["world"].config)
     if not ecfg.goal_seen_m:
         return {}
     out = {}
     for sc in scenarios:
-        path = Path(dataset.format(scenario=sc)) if dataset else _trained_on(bundles, sc)
-        if path is None:
+        data = OfflineDataset.open(Path(dataset.format(scenario=sc))) if dataset else _trained_on(bundles, sc)
+        if data is None:
             if not makes_assets:
                 raise ConfigError(f"trial spec 2 draws goals the data saw, and no given bundle of {sc} records data "
                                   "that is still there: pass --dataset DATA ({scenario} is replaced), or --set "
                                   "eval.goal_seen_m=0 for any goal")
-            path = ensure_dataset(pm, sc, overrides, cache, say)
-        poses = OfflineDataset.open(path).load_gt_pose()
+            data = OfflineDataset.open(ensure_dataset(pm, sc, overrides, cache, say))
+        poses = data.load_gt_pose()
         if poses is None:
-            raise ConfigError(f"--dataset {path}: holds no ground-truth poses, so it cannot say which goals the data "
-                              "saw; give a simulated collection, or --set eval.goal_seen_m=0 for any goal")
-        out[sc] = (path, poses)
+            raise ConfigError(f"--dataset {data.path}: holds no ground-truth poses, so it cannot say which goals the "
+                              "data saw; give a simulated collection, or --set eval.goal_seen_m=0 for any goal")
+        out[sc] = TrialData(Path(data.path), poses, data.fingerprint())
     return out
 
 
-def _trained_on(bundles: Sequence[str], scenario: str) -> Path | None:
-    """The dataset folder a given bundle of ``scenario`` records it was trained on, if it is still there
-    with the same fingerprint."""
+def _trained_on(bundles: Sequence[str], scenario: str) -> Any:
+    """The dataset (opened) a given bundle of ``scenario`` records it was trained on, if it is still
+    there with the same fingerprint; else None."""
     from scaleframe.data import OfflineDataset
 
     for template in bundles:
@@ -67,8 +79,11 @@ def _trained_on(bundles: Sequence[str], scenario: str) -> Path | None:
         try:
             info = json.loads(record.read_text())
             path = Path(info["path"])
-            if path.exists() and OfflineDataset.open(path).fingerprint() == info.get("fingerprint"):
-                return path
+            if not path.exists():
+                continue
+            data = OfflineDataset.open(path)
+            if data.fingerprint() == info.get("fingerprint"):
+                return data
         except (OSError, KeyError, TypeError, ValueError, ScaleframeError):
             continue
     return None
@@ -76,7 +91,7 @@ def _trained_on(bundles: Sequence[str], scenario: str) -> Path | None:
 
 def scenario_trials(pm: ScaleframePluginManager, scenarios: Sequence[str], files: Sequence[str],
                     overrides: Sequence[str], ecfg: EvalConfig,
-                    data: dict[str, tuple[Path, Any]] | None = None) -> tuple[list[TrialSpec], dict[str, Any]]:
+                    data: dict[str, TrialData] | None = None) -> tuple[list[TrialSpec], dict[str, Any]]:
     """The fixed trials of every scenario and difficulty (goals the data of ``data`` saw, where
     given: :func:`trial_data`), and each scenario's world settings; a world that is not simulated
     is refused before it is built."""
@@ -89,7 +104,7 @@ def scenario_trials(pm: ScaleframePluginManager, scenarios: Sequence[str], files
         world = cfg.build("world")
         try:
             sim = evaluation_world(world, sc)
-            poses = (data or {}).get(sc, (None, None))[1]
+            poses = data[sc].poses if data and sc in data else None
             for d in ecfg.difficulties:
                 specs += make_trials(sim, sc, ecfg, d, data_poses=poses)
         finally:
@@ -112,16 +127,14 @@ def check_given_assets(pm: ScaleframePluginManager, methods: Sequence[str], scen
                                    Path(maps[m].format(scenario=sc)))
 
 
-def trial_spec_document(specs: list[TrialSpec], ecfg: EvalConfig, data: dict[str, tuple[Path, Any]]) -> dict[str, Any]:
+def trial_spec_document(specs: list[TrialSpec], ecfg: EvalConfig, data: dict[str, TrialData]) -> dict[str, Any]:
     """What ``trials_spec.json`` holds: the spec version, how goals were checked against which data
     (by fingerprint), and the trials."""
-    from scaleframe.data import OfflineDataset
-
     version = TRIAL_SPEC_VERSION if data else 1
     doc: dict[str, Any] = {"version": version}
     if data:
         doc["goal_seen"] = {"within_m": ecfg.goal_seen_m, "within_rad": ecfg.goal_seen_rad,
-                            "datasets": {sc: OfflineDataset.open(p).fingerprint() for sc, (p, _) in data.items()}}
+                            "datasets": {sc: d.fingerprint for sc, d in data.items()}}
     doc["trials"] = [s.to_dict() for s in specs]
     return doc
 

@@ -114,6 +114,23 @@ def test_the_true_node_is_the_nearest_facing_the_same_way_unless_another_is_much
     assert truth.start_node((0.4, 0.0, math.pi), np.array([True, False, False])) == 0  # the routable one near
 
 
+def test_the_true_goal_node_is_the_nearest_one_a_route_reaches_within_a_metre():
+    # nodes 0-4 along x (one trajectory, forward only), and node 5 beside node 4's place, nearest the
+    # goal but on a trajectory nothing routes to from the start
+    xy = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 0.0], [4.4, 0.1]])
+    gt = np.column_stack([xy, np.zeros(6)]).astype(np.float32)
+    edges = np.array([[i, i + 1] for i in range(4)])
+    tmap = TopologicalMap(torch.tensor(xy, dtype=torch.float32), np.arange(6), np.array([0, 0, 0, 0, 0, 1]),
+                          np.zeros((6, 3), np.float32), gt, edges, np.ones(4, np.float32))
+    truth = NodeTruth(gt.astype(np.float64), heading_tolerance_rad=0.7, heading_slack_m=2.0)
+    assert truth.nearest((4.5, 0.0, 0.0)) == 5
+    node, field = truth.goal_node((4.5, 0.0, 0.0), (0.0, 0.0, 0.0), tmap)
+    assert node == 4 and field.goal == 4 and field.route(0) == [0, 1, 2, 3, 4]
+    # no node a route reaches within the radius: the nearest, and its field
+    node, field = truth.goal_node((4.5, 0.0, 0.0), (0.0, 0.0, 0.0), tmap, radius_m=0.3)
+    assert node == 5 and not field.reachable(0)
+
+
 def test_oracle_localize_and_oracle_goal_put_in_only_their_truth():
     world = StubWorld()
     world.reset(options={"start": (2.0, 0.0, 0.0), "goal": (9.0, 0.0, 0.0)})

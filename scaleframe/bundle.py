@@ -8,6 +8,8 @@ Layout::
     value.safetensors
     affordance.safetensors
     novelty.safetensors
+    controller.safetensors  (stage 4; absent from a bundle trained before it: its controller is
+                            added with ``scaleframe train --stage 4 --resume``)
     metrics.json            training losses, timings and the held-out diagnostics
     reconstructions.png     stage-1 reconstructions, for a person to look at
     manifest.json           sha256 of every file above: a changed or missing file is refused
@@ -29,9 +31,11 @@ from scaleframe.boundary import calling, check_tensor
 from scaleframe.errors import ConfigError
 from scaleframe.interfaces import ValueSettings
 
-WEIGHTS = {kind: f"{kind}.safetensors" for kind in ("encoder", "value", "affordance", "novelty")}
+WEIGHTS = {kind: f"{kind}.safetensors" for kind in ("encoder", "value", "affordance", "novelty", "controller")}
 MANIFEST = "manifest.json"
-REQUIRED = ["config.toml", "dataset.json", *WEIGHTS.values()]
+#: a bundle trained before the controller existed (stage 4) has no controller.safetensors
+OPTIONAL = ("controller",)
+REQUIRED = ["config.toml", "dataset.json", *(f for k, f in WEIGHTS.items() if k not in OPTIONAL)]
 
 
 class BundleError(ConfigError):
@@ -106,6 +110,8 @@ class Bundle:
         self.value_function = components["value"]
         self.affordance = components["affordance"]
         self.novelty_estimator = components["novelty"]
+        #: the trained local controller, or None (a bundle trained before stage 4)
+        self.controller = components.get("controller")
         # who provides each component, so that a failing call names the plugin (scaleframe.boundary)
         self.infos: dict[str, Any] = {k: config[k].info for k in components if k in config}
         self.dataset_info = dataset_info or {}
@@ -240,6 +246,8 @@ def load_bundle(path: str | Path, image_size: int | None = None, pm: Any = None)
     components = {}
     torch.manual_seed(config.core.seed)  # initial weights are overwritten below; keep building quiet
     for kind, name in WEIGHTS.items():
+        if kind in OPTIONAL and not (folder / name).is_file():
+            continue
         component = config.build(kind)
         try:
             component.load_state_dict(read_weights(folder / name))

@@ -57,10 +57,12 @@ DEFAULT_COMPONENTS: dict[str, str] = {
     "affordance": "cvae-gru",
     "novelty": "rnd",
     "planner": "mppi",
+    # a method that names no controller drives with its value function's own policy
+    "controller": "policy",
 }
 # The order in which kinds are resolved and written: the method first, since it picks the others.
 KIND_ORDER: tuple[str, ...] = ("method", "world", "encoder", "value", "affordance", "novelty",
-                               "planner")
+                               "planner", "controller")
 assert set(KIND_ORDER) == set(KINDS)
 #: the top-level key that names a preset (``scaleframe/training/presets/NAME.toml``)
 PRESET_KEY = "preset"

@@ -73,6 +73,35 @@ def swap_novelty(bundle: Any, config: Config, tmap: TopologicalMap) -> str | Non
             f"{time.perf_counter() - began:.1f} s")
 
 
+def deployed_controller(bundle: Any, config: Config) -> tuple[Any, str | None]:
+    """The configured controller: the bundle's own when it was trained with it (stage 4), or a
+    fresh one when it has no weights (the value function's policy); with a line saying which.
+    A controller with weights the bundle does not hold is refused in one line naming the fix."""
+    wanted = config["controller"]
+    trained = bundle.config["controller"].name if bundle.controller is not None else None
+    if wanted.name == trained:
+        # how it drives is the run's to set (the fields its config names ``runtime_fields``); what
+        # it learned, and how, is the bundle's
+        own = bundle.config["controller"].config
+        runtime = [f for f in getattr(type(own), "runtime_fields", ()) if f in type(own).model_fields]
+        if not runtime:
+            return bundle.controller, None
+        merged = own.model_copy(update={f: getattr(wanted.config, f) for f in runtime})
+        controller = wanted.info.build(type(own).model_validate(merged.model_dump()))
+        controller.load_state_dict(bundle.controller.state_dict())
+        if hasattr(controller, "eval"):
+            controller.eval()
+        return controller, None
+    controller = config.build("controller")
+    if controller.state_dict():
+        where = bundle.path if bundle.path is not None else "the bundle"
+        holds = f"holds the {trained!r} controller" if trained else "was trained before stage 4 (no controller)"
+        raise ConfigError(f"controller {wanted.name!r} needs trained weights and {where} {holds}; add it with "
+                          f"`scaleframe train --stage 4 --resume --dataset DATA --out {where}` (the bundle's "
+                          f"own data), or pick a controller without weights (--controller policy)")
+    return controller, (None if trained is None else f"controller: {wanted.name!r} in place of the bundle's {trained!r}")
+
+
 def build_navigator(config: Config, bundle_path: Path, map_path: Path, pm: ScaleframePluginManager,
                     say: Callable[[str], None] | None = None, world: Any = None, world_name: str = "world"
                     ) -> tuple[Navigator, Any, TopologicalMap]:
@@ -99,10 +128,13 @@ def build_navigator(config: Config, bundle_path: Path, map_path: Path, pm: Scale
         keep = bool(pm.hook.scaleframe_plan_chosen.get_hookimpls())
         recovery = Recovery(bundle, planner, config.core.recovery, config.core.navigation.v_loc,
                             keep_candidates=keep, planner_info=config["planner"].info)
+    controller, note = deployed_controller(bundle, config)
+    if note and say is not None:
+        say(note)
     if diagnostic is not None:
         return oracle_navigator(diagnostic, config["method"].name, bundle, tmap, config.core.navigation, recovery,
-                                world, world_name, str(map_path)), bundle, tmap
-    return Navigator(bundle, tmap, config.core.navigation, recovery), bundle, tmap
+                                world, world_name, str(map_path), controller), bundle, tmap
+    return Navigator(bundle, tmap, config.core.navigation, recovery, controller), bundle, tmap
 
 
 def check_frame_size(world: World, world_name: str, model: DeployedModel) -> None:

@@ -154,6 +154,86 @@ class Planner(Protocol):
         ...
 
 
+@dataclass(frozen=True)
+class ControlInput:
+    """What the navigator hands the local controller for one frame.
+
+    rgb:      ``uint8 [S, S, 3]``, the current frame.
+    z:        ``float32 [D]``, its latent (the bundle's encoder).
+    odom:     ``(x, y, yaw)``, the robot's wheel odometry (its own frame, drifting), or None when the
+              world gives none.
+    ahead:    ``float32 [K, D]``, latents of the route's next nodes, the node the robot is at first;
+              on the final approach ``[z_goal]`` alone.
+    ahead_ids: ``int64 [K]``, their map node ids (-1 for the goal image on the final approach): a
+              controller that keeps state per node (estimates fused over frames) keys it by these.
+    ahead_odom, ahead_trajectory: ``float [K, 3]`` and ``int64 [K]``, the nodes' odometry poses
+              and trajectories in the map (consecutive nodes of one trajectory: their relative
+              pose is what the robot's odometry measured when it drove there); None on the final
+              approach.
+    goal_latent: ``float32 [D]``, the goal image's latent, and ``goal_node`` the map node it was
+              localized at (the route's last node).
+    final:    True on the final approach to the goal image.
+    model:    the bundle (:class:`DeployedModel`): V, the policy, the encoder.
+    v_reached, lookahead: the navigation settings of a waypoint counted as reached by V and of the
+              nodes ahead a waypoint may be (``[navigation]``), for a controller that uses them.
+    """
+
+    rgb: np.ndarray
+    z: torch.Tensor
+    odom: tuple[float, float, float] | None
+    ahead: torch.Tensor
+    ahead_ids: np.ndarray
+    ahead_odom: np.ndarray | None
+    ahead_trajectory: np.ndarray | None
+    goal_latent: torch.Tensor | None
+    goal_node: int | None
+    final: bool
+    model: DeployedModel
+    v_reached: float
+    lookahead: int
+
+    def at_goal_node(self, k: int) -> bool:
+        """Whether ``ahead[k]`` is the goal node (the goal image is then the better target)."""
+        return self.goal_node is not None and int(self.ahead_ids[k]) == self.goal_node
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """The controller's decision: ``action`` ``float32 [2]`` (v m/s, w rad/s) and ``target``, the
+    index in ``ControlInput.ahead`` of the node it drives toward (the navigator's waypoint, whose
+    time budget it keeps); ``info``: numbers for the run's record (e.g. the estimated target pose)."""
+
+    action: np.ndarray
+    target: int
+    info: dict[str, float] | None = None
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """The local controller: turns the route into motion, one action per frame.
+
+    It sees the current frame (pixels, latent, odometry) and the route's next nodes
+    (:class:`ControlInput`) and returns an action and the node it drives toward
+    (:class:`ControlOutput`); it must reach waypoints one to a few nodes ahead, including ones
+    that need a turn on the spot, and not drive into what it can see. ``horizon`` is how many
+    route nodes it wants ahead (the navigator passes at most that many). ``reset`` forgets a trial.
+
+    A controller with weights is trained in stage 4 of Algorithm 1 (:class:`TrainsItself`) and its
+    ``state_dict`` is saved in the bundle (``controller.safetensors``); one without (the value
+    function's own policy) has an empty ``state_dict``.
+    """
+
+    horizon: int
+
+    def reset(self) -> None: ...
+
+    def act(self, step: ControlInput) -> ControlOutput: ...
+
+    def state_dict(self) -> dict[str, torch.Tensor]: ...
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> Any: ...
+
+
 # --------------------------------------------------------------------------------------------
 # Deployment: the trained model as the navigator, localizer, map builder and recovery see it
 # --------------------------------------------------------------------------------------------
@@ -419,6 +499,8 @@ class TrainsItself(Protocol):
                                        :class:`CodeCachingEncoder`, :class:`IQLValue`,
                                        :class:`TrainableAffordance`
     3      novelty                     ``NoveltyEstimator.fit`` on the encoder's latents
+    4      controller                  nothing, for a controller without weights (the value
+                                       function's policy); one with weights trains itself
     =====  ==========================  ===================================================
 
     Built-in examples: the VQ-VAE's stage 1 (``plugins/encoders/vqvae.py``), the conv encoder's
@@ -427,13 +509,13 @@ class TrainsItself(Protocol):
     """
 
     def train_stage(self, stage: int, run: TrainingRun) -> dict[str, float] | None:
-        """Train ``stage`` (1, 2 or 3) of ``run``, or return ``None`` to leave it to the next in line.
+        """Train ``stage`` (1, 2, 3 or 4) of ``run``, or return ``None`` to leave it to the next in line.
 
         ``run`` (:class:`scaleframe.training.run.TrainingRun`) carries everything a stage reads:
 
         - ``run.config``: the resolved config; ``run.config[kind].config`` is a component's own
           settings, ``run.train`` the ``[train]`` section (steps, batch size, lr, checkpoints);
-        - ``run.components``: the built ``encoder``, ``value``, ``affordance`` and ``novelty``,
+        - ``run.components``: the built ``encoder``, ``value``, ``affordance``, ``novelty`` and ``controller``,
           trained in place (earlier stages' weights are already loaded);
         - ``run.train_data`` / ``run.heldout_data``: the data split (an ``OfflineDataset``:
           ``rgb`` uint8 ``[N, H, W, 3]``, ``actions``, ``collisions``, ``odom``, ``trajectories``;
@@ -449,7 +531,7 @@ class TrainsItself(Protocol):
         Return the stage's metrics (a dict of floats, keys prefixed ``stage{N}_``; possibly empty)
         when this component trained the stage: they go into the bundle's ``metrics.json``. After
         the stage the driver writes the weights of the kinds the stage produces (stage 1: encoder;
-        2: encoder, value, affordance; 3: novelty) from their ``state_dict``; leave the modules in
+        2: encoder, value, affordance; 3: novelty; 4: controller) from their ``state_dict``; leave the modules in
         eval mode. The same config, seed and data must give the same weights.
         """
         ...

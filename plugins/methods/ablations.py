@@ -13,7 +13,7 @@ from scaleframe_plugins.methods.plugin import ScaleMethodConfig
 from scaleframe.components import Component, method_composition
 from scaleframe.hookspecs import hookimpl
 
-_NO_GRU = {"encoder": "vqvae", "value": "iql", "affordance": "cvae", "novelty": "rnd", "planner": "mppi"}
+_NO_GRU = {**ScaleMethodConfig().components, "affordance": "cvae"}
 
 
 class NoRecoveryConfig(ScaleMethodConfig):

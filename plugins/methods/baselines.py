@@ -22,7 +22,7 @@ class ViNGMethodConfig(MethodConfig):
     controller, no recovery. ``cvae-gru``, ``rnd`` and ``mppi`` only complete the bundle (unused)."""
 
     components: dict[str, str] = {"encoder": "vqvae", "value": "ving", "affordance": "cvae-gru",
-                                  "novelty": "rnd", "planner": "mppi"}
+                                  "novelty": "rnd", "planner": "mppi", "controller": "policy"}
     recovery: bool = False
 
 
@@ -33,7 +33,7 @@ class ReViNDMethodConfig(MethodConfig):
     ``cvae-gru``, ``rnd`` and ``mppi`` only complete the bundle (unused)."""
 
     components: dict[str, str] = {"encoder": "conv", "value": "iql", "affordance": "cvae-gru",
-                                  "novelty": "rnd", "planner": "mppi"}
+                                  "novelty": "rnd", "planner": "mppi", "controller": "policy"}
     overrides: dict[str, dict[str, Any]] = {
         # ReViND is one-step IQL (Eq. 1 as printed), whatever scaleframe's own IQL default is
         "value": {"goal_embedding": "absolute", "expectile": 0.9, "inverse_temperature": 1.0, "n_step": 1}}

@@ -7,13 +7,22 @@ from scaleframe.hookspecs import hookimpl
 
 
 class ScaleMethodConfig(MethodConfig):
-    """SCALE: VQ-VAE encoder, IQL, GRU affordance model, RND novelty and the MPPI planner."""
+    """SCALE: VQ-VAE encoder, IQL, GRU affordance model, RND novelty and the MPPI planner, driven
+    along the route by the relative-pose controller (``scale-awr``: by the paper's AWR policy)."""
 
     components: dict[str, str] = {"encoder": "vqvae", "value": "iql", "affordance": "cvae-gru",
-                                  "novelty": "rnd", "planner": "mppi"}
+                                  "novelty": "rnd", "planner": "mppi", "controller": "pose"}
+
+
+class ScaleAwrMethodConfig(ScaleMethodConfig):
+    """SCALE as the paper drives it: the AWR policy on the IQL critic toward a waypoint V picks."""
+
+    components: dict[str, str] = {**ScaleMethodConfig().components, "controller": "policy"}
 
 
 @hookimpl
 def scaleframe_components() -> list[Component]:
     return [Component("method", "scale", ScaleMethodConfig, method_composition,
-                      "SCALE: vqvae + iql + cvae-gru + rnd + mppi, with localization recovery")]
+                      "SCALE: vqvae + iql + cvae-gru + rnd + mppi, pose controller, with localization recovery"),
+            Component("method", "scale-awr", ScaleAwrMethodConfig, method_composition,
+                      "SCALE driven by the paper's AWR policy (controller policy)")]

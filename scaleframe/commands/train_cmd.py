@@ -1,4 +1,4 @@
-"""``scaleframe train``: the three stages of Algorithm 1 on a dataset, into a bundle folder."""
+"""``scaleframe train``: the stages of Algorithm 1 (and the controller's, stage 4) on a dataset, into a bundle folder."""
 
 from __future__ import annotations
 
@@ -18,8 +18,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="HDF5 dataset from `scaleframe collect`")
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="bundle folder to write, e.g. bundles/garden")
-    parser.add_argument("--stage", default="all", choices=["1", "2", "3", "all"],
-                        help="run one stage (its predecessors must be done in --out) or all")
+    parser.add_argument("--stage", default="all", choices=["1", "2", "3", "4", "all"],
+                        help="run one stage (its predecessors must be done in --out) or all; 4 is the local "
+                        "controller's (add it to a bundle trained before it with --stage 4 --resume)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--force", action="store_true", help="start over in an --out that holds a run")
     parser.add_argument("--preset", choices=preset_names(),

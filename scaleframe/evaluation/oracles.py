@@ -36,7 +36,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from scaleframe.errors import ConfigError
 from scaleframe.evaluation.config import DIAGNOSTICS, DiagnosticMethodConfig
-from scaleframe.interfaces import DeployedModel, EvaluationWorld, PathNetwork, SimulatedWorldSettings
+from scaleframe.interfaces import Controller, DeployedModel, EvaluationWorld, PathNetwork, SimulatedWorldSettings
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import Localization
 from scaleframe.navigation.navigator import Decision, Navigator
@@ -177,8 +177,8 @@ class OracleGoalNavigator(Navigator):
 
     def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
                  recovery: Recovery | None, world: EvaluationWorld, settings: DiagnosticMethodConfig,
-                 gt_pose: np.ndarray) -> None:
-        super().__init__(model, tmap, config, recovery)
+                 gt_pose: np.ndarray, controller: Controller | None = None) -> None:
+        super().__init__(model, tmap, config, recovery, controller)
         self.world, self.settings = world, settings
         self.truth = NodeTruth(gt_pose, settings.heading_tolerance_rad, settings.heading_slack_m)
 
@@ -202,8 +202,8 @@ class OracleLocalizeNavigator(OracleGoalNavigator):
 
     def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
                  recovery: Recovery | None, world: EvaluationWorld, settings: DiagnosticMethodConfig,
-                 gt_pose: np.ndarray) -> None:
-        super().__init__(model, tmap, config, recovery, world, settings, gt_pose)
+                 gt_pose: np.ndarray, controller: Controller | None = None) -> None:
+        super().__init__(model, tmap, config, recovery, world, settings, gt_pose, controller)
         self.novelty_threshold = None  # the truth says where it is: no novelty gate makes it lost
 
     @torch.no_grad()
@@ -386,8 +386,9 @@ class OracleDriveNavigator(OracleGoalNavigator):
 
     def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
                  recovery: Recovery | None, world: EvaluationWorld, settings: DiagnosticMethodConfig,
-                 gt_pose: np.ndarray) -> None:
-        super().__init__(model, tmap, config, None, world, settings, gt_pose)  # it never recovers
+                 gt_pose: np.ndarray, controller: Controller | None = None) -> None:
+        # it never recovers, and drives itself (the method's controller is not used)
+        super().__init__(model, tmap, config, None, world, settings, gt_pose)
         high = np.asarray(world.action_space.high, np.float64).reshape(-1)
         self.v_max, self.w_max = float(high[0]), float(high[1])
         self.oracle_route: tuple[int, ...] = ()
@@ -440,7 +441,7 @@ class OracleDriveNavigator(OracleGoalNavigator):
                 "oracle_straight_m": None if plan is None else round(plan.straight_m, 2),
                 "oracle_detours": None if plan is None else len(plan.detours)}
 
-    def decide(self, rgb: np.ndarray) -> Decision:
+    def decide(self, rgb: np.ndarray, odom: np.ndarray | None = None) -> Decision:
         pose = self.world.pose()
         loc = Localization(self.truth.nearest(pose), float("nan"), False, "truth")
         plan = self.drive_plan
@@ -480,12 +481,13 @@ ORACLES: dict[str, type[Navigator]] = {"drive": OracleDriveNavigator, "localize"
 
 def oracle_navigator(settings: DiagnosticMethodConfig, method: str, model: DeployedModel, tmap: TopologicalMap,
                      config: NavigationConfig, recovery: Recovery | None, world: Any, world_name: str,
-                     map_name: str) -> Navigator:
+                     map_name: str, controller: Controller | None = None) -> Navigator:
     """The navigator of diagnostic ``method`` (settings ``settings``) in ``world``; a ConfigError
     in one line for a world without the ground truth it reads or a map without ``gt_pose``."""
     sim = ground_truth_world(world, world_name, method, settings.diagnostic)
     gt_pose = check_map(tmap, method, map_name)
-    return ORACLES[settings.diagnostic](model, tmap, config, recovery, sim, settings, gt_pose)  # type: ignore[call-arg]
+    return ORACLES[settings.diagnostic](model, tmap, config, recovery, sim, settings, gt_pose,  # type: ignore[call-arg]
+                                        controller)
 
 
 def trial_routes(tmap: TopologicalMap, trials: list[dict[str, Any]], far_m: float = FAR_M) -> list[dict[str, Any]]:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from scaleframe.interfaces import DeployedModel
+from scaleframe.interfaces import ControlInput, Controller, DeployedModel
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import BeliefTracker, Localization, Localizer, best_of
 from scaleframe.navigation.recovery import Recovery, RecoveryStep
@@ -47,14 +47,20 @@ class Decision:
     replanned: str | None = None
     failed_edge: tuple[int, int] | None = None
     phase: str = "route"  # "route", or "final" on the final approach to the goal image
+    control: dict[str, float] | None = None  # what the controller reports (e.g. its target's estimated pose)
 
 
 class Navigator:
     """Topological navigation with SCALE's localization recovery (or without, like ReViND/ViNG)."""
 
     def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
-                 recovery: Recovery | None) -> None:
+                 recovery: Recovery | None, controller: Controller | None = None) -> None:
         self.model, self.map, self.config, self.recovery = model, tmap, config, recovery
+        if controller is None:  # the value function's own policy, as the paper drives
+            from scaleframe_plugins.controllers.policy import PolicyController
+
+            controller = PolicyController()
+        self.controller = controller
         self.localizer = Localizer(tmap, model, config)
         self.tracker = BeliefTracker(self.localizer) if config.localization == "bayes" else None
         self.history: deque[torch.Tensor] = deque(maxlen=max(1, int(model.history_len)))
@@ -85,6 +91,7 @@ class Navigator:
         self.history.clear()
         self.recent_novelty.clear()
         self.last_node, self.lost = None, False
+        self.controller.reset()
         if self.tracker is not None:
             self.tracker.reset()
         if self.recovery is not None:
@@ -137,7 +144,9 @@ class Navigator:
         return node if value >= self.config.v_loc else loc.node
 
     @torch.no_grad()
-    def decide(self, rgb: np.ndarray) -> Decision:
+    def decide(self, rgb: np.ndarray, odom: np.ndarray | None = None) -> Decision:
+        """One action for frame ``rgb`` (``odom``: the robot's wheel odometry (x, y, yaw), if any,
+        which a controller may use to fuse its estimates over frames)."""
         assert self.field is not None and self.z_goal is not None, "call set_goal first"
         cfg = self.config
         z_t = self.model.encode(rgb[None])[0]
@@ -172,21 +181,23 @@ class Navigator:
         if not self.final and self.position >= len(self.route) - 1:
             self.final = True  # at the goal node: drive on the goal image from here
         if self.final:
-            action = self.model.policy(z_t[None], self.z_goal[None])[0]
-            return Decision(action.numpy().astype(np.float32), "navigate", loc, self.goal_node, route, recovered,
-                            None, v_goal, replanned, failed, "final")
-        # the waypoint: the first node ahead on the route that V does not yet count as reached
-        ahead = list(route[1:1 + cfg.lookahead]) or [route[-1]]
-        targets = self.map.latents[torch.tensor(ahead)]
-        reached = self.model.value(z_t[None].expand(len(ahead), -1), targets) >= cfg.v_reached
-        pick = next((i for i, r in enumerate(reached.tolist()) if not r), len(ahead) - 1)
-        waypoint = ahead[pick]
+            ahead, ids, ahead_odom, ahead_traj = self.z_goal[None], np.array([-1]), None, None
+        else:
+            ids = np.asarray(route[:max(2, self.controller.horizon)], np.int64)
+            ahead = self.map.latents[torch.from_numpy(ids)]
+            ahead_odom, ahead_traj = self.map.odom[ids], self.map.trajectory[ids]
+        step = ControlInput(rgb, z_t, None if odom is None else tuple(float(v) for v in odom), ahead, ids,
+                            ahead_odom, ahead_traj, self.z_goal, self.goal_node, self.final, self.model,
+                            cfg.v_reached, cfg.lookahead)
+        out = self.controller.act(step)
+        if self.final:
+            return Decision(np.asarray(out.action, np.float32), "navigate", loc, self.goal_node, route, recovered,
+                            None, v_goal, replanned, failed, "final", out.info)
+        waypoint = int(ids[min(max(out.target, 1 if len(ids) > 1 else 0), len(ids) - 1)])
         if self.waypoint_since[0] != waypoint:
             self.waypoint_since = (waypoint, t)
-        goal_latent = self.z_goal if waypoint == self.goal_node else self.map.latents[waypoint]
-        action = self.model.policy(z_t[None], goal_latent[None])[0]
-        return Decision(action.numpy().astype(np.float32), "navigate", loc, waypoint, route, recovered, None,
-                        v_goal, replanned, failed)
+        return Decision(np.asarray(out.action, np.float32), "navigate", loc, waypoint, route, recovered, None,
+                        v_goal, replanned, failed, "route", out.info)
 
     def _plan(self, z_t: torch.Tensor, loc: Localization) -> None:
         """Commit to the route from where the robot is (a routable node of this place)."""

@@ -62,7 +62,7 @@ def run_trial(world: World, navigator: Navigator, hook: Any, reset_options: dict
     verdict, t = Verdict("stopped", False), 0  # until the judge says otherwise: Ctrl-C or an error
     try:
         for t in itertools.count():
-            decision = navigator.decide(obs["rgb"])
+            decision = navigator.decide(obs["rgb"], obs.get("odom"))
             recorder.decided(decision)
             _tell_decision(hook, trial_id, t, decision, cfg.v_loc)
             if decision.mode == "arrived":

@@ -29,14 +29,15 @@ from scaleframe.training.run import TrainingRun
 from scaleframe.training.stage1 import train_stage1
 from scaleframe.training.stage2 import train_stage2
 from scaleframe.training.stage3 import train_stage3
+from scaleframe.training.stage4 import train_stage4
 
-STAGES = (1, 2, 3)
+STAGES = (1, 2, 3, 4)
 #: the weight files each stage (re)writes
-STAGE_OUTPUTS = {1: ("encoder",), 2: ("encoder", "value", "affordance"), 3: ("novelty",)}
+STAGE_OUTPUTS = {1: ("encoder",), 2: ("encoder", "value", "affordance"), 3: ("novelty",), 4: ("controller",)}
 #: the kinds whose component may train a stage itself (``TrainsItself``), asked in this order
-STAGE_OWNERS = {1: ("encoder",), 2: ("value", "encoder"), 3: ("novelty",)}
+STAGE_OWNERS = {1: ("encoder",), 2: ("value", "encoder"), 3: ("novelty",), 4: ("controller",)}
 #: what runs when no owner trains the stage
-DEFAULT_STAGES = {1: train_stage1, 2: train_stage2, 3: train_stage3}
+DEFAULT_STAGES = {1: train_stage1, 2: train_stage2, 3: train_stage3, 4: train_stage4}
 STATE = "state.json"
 
 
@@ -89,12 +90,26 @@ def run_stage(stage: int, run: TrainingRun) -> dict[str, float]:
 NOT_TRAINING = ("train", "collect", "map", "navigation", "recovery", "eval", "world", "planner")
 
 
-def _comparable(config: Config | dict[str, Any]) -> dict[str, Any]:
+def _comparable(config: Config | dict[str, Any], without: tuple[str, ...] = ()) -> dict[str, Any]:
     """The part of a config that must stay the same for a run to be resumed or re-run stage by stage."""
     out = dict(config.to_dict() if isinstance(config, Config) else config)
-    for section in NOT_TRAINING:
+    for section in NOT_TRAINING + without:
         out.pop(section, None)
+    if without and isinstance(out.get("method"), dict):  # and what the method says of those kinds
+        method = dict(out["method"])
+        for key in ("components", "overrides"):
+            if isinstance(method.get(key), dict):
+                method[key] = {k: v for k, v in method[key].items() if k not in without}
+        out["method"] = method
     return out
+
+
+def _free_kinds(state: dict[str, Any], running: list[int]) -> tuple[str, ...]:
+    """Kinds whose settings may differ from the recorded run's: every stage that produces them is
+    run now or has not run (a stage re-run with other settings, or a stage added since, such as a
+    bundle trained before the controller's stage 4)."""
+    done = set(state["completed"]) - set(running)
+    return tuple(kind for kind in WEIGHTS if not any(kind in STAGE_OUTPUTS[s] for s in done))
 
 
 def _read_state(out: Path) -> dict[str, Any] | None:
@@ -122,15 +137,16 @@ def _world_novelty(bundle: Bundle, dataset: Any, held: Any, count: int, seed: in
 
 
 def use_robot_limits(config: Config, dataset: Any) -> None:
-    """The policy's action limits are the robot's, as the dataset records them (``v_max``, ``w_max``:
-    the world's action space when it was collected), so the limits have one source. A value
-    component takes them by having an ``action_limits`` field; an in-memory dataset without the
-    attributes keeps the component's own."""
-    if "value" not in config or not {"v_max", "w_max"} <= set(dataset.attrs):
+    """The policy's and the controller's action limits are the robot's, as the dataset records them
+    (``v_max``, ``w_max``: the world's action space when it was collected), so the limits have one
+    source. A value or controller component takes them by having an ``action_limits`` field; an
+    in-memory dataset without the attributes keeps the component's own."""
+    if not {"v_max", "w_max"} <= set(dataset.attrs):
         return
-    settings = config["value"].config
-    if "action_limits" in type(settings).model_fields:
-        settings.action_limits = (float(dataset.attrs["v_max"]), float(dataset.attrs["w_max"]))
+    for kind in ("value", "controller"):
+        settings = config[kind].config if kind in config else None
+        if settings is not None and "action_limits" in type(settings).model_fields:
+            settings.action_limits = (float(dataset.attrs["v_max"]), float(dataset.attrs["w_max"]))
 
 
 def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...] = STAGES,
@@ -170,20 +186,24 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
         if state["fingerprint"] != fingerprint:
             raise ConfigError(f"{out} was trained on another dataset (fingerprint {state['fingerprint']}, "
                               f"this one {fingerprint}); use another --out or --force")
-        if _comparable(state["config"]) != _comparable(config):
+        free = _free_kinds(state, [st for st in stages if not (resume and st in state["completed"])])
+        if _comparable(state["config"], free) != _comparable(config, free):
             raise ConfigError(f"{out / 'config.toml'} differs from this run's config outside [train]; use "
                               "the same settings to resume, or another --out, or --force")
     out.mkdir(parents=True, exist_ok=True)
     state = state or {"fingerprint": fingerprint, "config": _comparable(config), "completed": []}
+    state["config"] = _comparable(config)  # the same, or with the kinds of a stage added since
 
     train_ids, held_ids = holdout_split(len(dataset.trajectories), train_cfg.holdout_fraction,
                                         config.core.seed)
     train_data = dataset.subset(train_ids)
     held_data = dataset.subset(held_ids) if held_ids else None
-    # earlier stages' results, from the bundle's weight files
+    # earlier stages' results, from the bundle's weight files (not of a kind only the stages run now
+    # produce: a stage run again starts from its initial weights, whose shapes its config may change)
+    running = [st for st in stages if not (resume and st in state["completed"])]
     for kind in WEIGHTS:
         path = out / WEIGHTS[kind]
-        producers = [s for s in STAGES if kind in STAGE_OUTPUTS[s] and s in state["completed"]]
+        producers = [s for s in STAGES if kind in STAGE_OUTPUTS[s] and s in state["completed"] and s not in running]
         if producers and path.is_file():
             components[kind].load_state_dict(read_weights(path))
     (out / "config.toml").write_text(config.to_toml())

@@ -209,8 +209,9 @@ def stage_loop(run: TrainingRun, stage: int, steps: int, modules: dict[str, nn.M
                parameters: Iterable[nn.Parameter], loss: StepLoss, generator: torch.Generator, *,
                after_step: Callable[[int], None] | None = None, sampler: Any | None = None,
                extra: dict[str, torch.Tensor] | None = None, frozen: Iterable[str] = (),
-               foreach: bool | None = True) -> dict[str, float]:
-    """``steps`` AdamW updates (``train.lr``, ``train.weight_decay``) of ``parameters``, resumably.
+               foreach: bool | None = True, lr: float | None = None) -> dict[str, float]:
+    """``steps`` AdamW updates (``lr``, by default ``train.lr``; ``train.weight_decay``) of
+    ``parameters``, resumably.
 
     Each update is ``loss(step)``, backward, the optimiser step, then ``after_step(step)`` (e.g.
     the target networks' soft update). A checkpoint holds ``modules`` (by name), the optimiser,
@@ -225,7 +226,8 @@ networks; None: torch's choice).
     """
     params = list(parameters)
     train = run.train
-    optimiser = torch.optim.AdamW(params, lr=train.lr, weight_decay=train.weight_decay, foreach=foreach)
+    optimiser = torch.optim.AdamW(params, lr=train.lr if lr is None else lr, weight_decay=train.weight_decay,
+                                  foreach=foreach)
     state = LoopState(modules, optimiser, generator, {} if extra is None else extra, sampler)
     frozen = set(frozen)
     for name, module in modules.items():

@@ -1,0 +1,162 @@
+"""What the pose controller must not drive into: unfamiliar ground ahead, seen in the frame.
+
+Novel obstacles (a parked car, a barrier, a bin) never appear in the logs, so nothing labels them;
+what the logs do show is every patch of the near field the robot has seen, by the row of the image
+it was seen in. A patch of the lower image (rows ``near_rows_from``.. of an 8 x 8 grid) that looks like
+none of them (its nearest neighbours among the data's patches are ``novel`` times farther than the
+data's own neighbours are, at the 99th percentile of that row) is where the robot has never been able to see ground: it is treated as
+blocked, from the ground distance of the lowest such patch in its column outward (a column of the
+image is a bearing, a row a distance on the ground plane). This is SCALE's anti-novelty at the
+scale of patches, and learns from what a robot's log has (frames; the camera's mounting).
+
+The blocked points are kept in the odometry frame for ``memory_frames`` frames, so that an
+obstacle the robot turned away from is still avoided as it passes it. Among arcs of constant
+curvature, the controller drives the one nearest the arc pure pursuit wants whose first
+``check_m`` metres pass ``clearance_m`` clear of every blocked point; when none does, it turns on
+the spot to the side with more free columns.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+#: patch size (pixels) of the grid the frame is cut into
+PATCH = 8
+
+
+def patch_features(rgb: np.ndarray) -> np.ndarray:
+    """``uint8 [B, S, S, 3]`` -> ``float32 [B, S/8, S/8, 7]`` per 8 x 8 patch: mean and spread of
+    the log-chromaticity (r - g, b - g) and of the intensity relative to the frame's mean (so a
+    darker or brighter scene looks alike), and the mean gradient (texture)."""
+    x = rgb.astype(np.float32) / 255.0 + 0.02
+    lg = np.log(x)
+    intensity = lg.mean(-1, keepdims=True)
+    intensity = intensity - intensity.mean(axis=(1, 2), keepdims=True)
+    chans = np.concatenate([lg[..., :1] - lg[..., 1:2], lg[..., 2:3] - lg[..., 1:2], intensity], -1)
+    b, h, w, _ = rgb.shape
+    g = PATCH
+    cells = chans.reshape(b, h // g, g, w // g, g, 3)
+    gray = x.mean(-1)
+    grad = (np.abs(np.diff(gray, axis=2, append=gray[:, :, -1:])) + np.abs(np.diff(gray, axis=1, append=gray[:, -1:])))
+    grad = grad.reshape(b, h // g, g, w // g, g).mean(axis=(2, 4))[..., None]
+    return np.concatenate([cells.mean(axis=(2, 4)), cells.std(axis=(2, 4)), 4.0 * grad], -1).astype(np.float32)
+
+
+class Camera:
+    """The forward camera's ground-plane geometry: ``height_m`` above the ground, ``forward_m`` ahead
+    of the base centre, pitched ``pitch_deg`` down, ``hfov_deg`` across a square ``size`` frame."""
+
+    def __init__(self, size: int, hfov_deg: float, height_m: float, forward_m: float, pitch_deg: float) -> None:
+        self.size, self.height, self.forward = size, height_m, forward_m
+        self.pitch = math.radians(pitch_deg)
+        self.focal = (size / 2) / math.tan(math.radians(hfov_deg) / 2)
+
+    def ground(self, row: np.ndarray, col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixel coordinates (continuous, 0 at the top-left corner) -> the ground point (x ahead,
+        y left) seen there, in metres; inf where the ray does not reach the ground."""
+        up = -(np.asarray(row, np.float64) - self.size / 2) / self.focal
+        right = (np.asarray(col, np.float64) - self.size / 2) / self.focal
+        dx = math.cos(self.pitch) + up * math.sin(self.pitch)
+        dz = -math.sin(self.pitch) + up * math.cos(self.pitch)
+        t = np.where(dz < -1e-6, self.height / np.maximum(-dz, 1e-6), np.inf)
+        return self.forward + t * dx, -t * right
+
+
+class ObstacleModel(nn.Module):
+    """Patch novelty of the near field against the data's patches (its buffers are saved in the bundle)."""
+
+    def __init__(self, reference: int, features: int = 7, rows: int = 8) -> None:
+        super().__init__()
+        self.register_buffer("reference", torch.zeros(reference, features + rows))
+        self.register_buffer("feature_std", torch.ones(features))
+        self.register_buffer("scale", torch.ones(rows))  # per row of the grid
+        self.rows = rows
+
+    def _features(self, rgb: np.ndarray, rows: range) -> torch.Tensor:
+        """``[B, len(rows), C, F + rows]``: scaled patch features with the row (one-hot, weight 3)."""
+        f = torch.from_numpy(patch_features(rgb)[:, rows.start:rows.stop]) / self.feature_std
+        onehot = torch.zeros(*f.shape[:3], self.rows)
+        for i, r in enumerate(rows):
+            onehot[:, i, :, r] = 3.0
+        return torch.cat([f, onehot], -1)
+
+    def fit(self, rgb: np.ndarray, rows: range, rng: np.random.Generator, k: int = 5) -> dict[str, float]:
+        """Reference patches of frames ``rgb`` (already sampled and distorted as wanted) in ``rows``."""
+        raw = torch.from_numpy(patch_features(rgb)[:, rows.start:rows.stop]).reshape(-1, 7)
+        self.feature_std.copy_(raw.std(0).clamp(min=1e-3))
+        feats = self._features(rgb, rows).reshape(-1, 7 + self.rows)
+        pick = torch.from_numpy(rng.permutation(len(feats))[:len(self.reference)])
+        self.reference.copy_(feats[pick])
+        # each row's scale: a high quantile of the data's own kNN distances in that row (the
+        # horizon's row holds far more variety than the ground just ahead)
+        row_of = self._features(rgb, rows)[..., 7:].argmax(-1).reshape(-1)
+        probe = torch.from_numpy(rng.permutation(len(feats))[:6000])
+        own = torch.cdist(feats[probe], self.reference).topk(k + 1, largest=False).values[:, 1:].mean(1)
+        out = {"stage4_obstacle_reference_patches": float(len(self.reference))}
+        for r in rows:
+            mine = own[row_of[probe] == r]
+            if len(mine):
+                self.scale[r] = mine.quantile(0.99).clamp(min=1e-6)
+                out[f"stage4_obstacle_scale_row{r}"] = float(self.scale[r])
+        return out
+
+    @torch.no_grad()
+    def novelty(self, rgb: np.ndarray, rows: range, k: int = 5) -> np.ndarray:
+        """``uint8 [S, S, 3]`` -> ``[len(rows), S/8]``: each patch's kNN distance over the data's own."""
+        f = self._features(rgb[None], rows)[0]
+        d = torch.cdist(f.reshape(-1, f.shape[-1]), self.reference).topk(k, largest=False).values.mean(1)
+        return (d.reshape(f.shape[0], f.shape[1]) / self.scale[rows.start:rows.stop, None]).numpy()
+
+
+def blocked_points(novelty: np.ndarray, rows: range, camera: Camera, threshold: float) -> np.ndarray:
+    """``[P, 2]`` ground points (robot frame) where each column's lowest novel patch stands."""
+    points = []
+    for c in range(novelty.shape[1]):
+        novel = np.nonzero(novelty[:, c] > threshold)[0]
+        if len(novel) == 0:
+            continue
+        r = rows.start + int(novel.max())  # the lowest (nearest) novel patch of the column
+        for col in (c * PATCH + 1.0, (c + 0.5) * PATCH, (c + 1) * PATCH - 1.0):  # its bottom edge
+            x, y = camera.ground(np.array([(r + 1) * PATCH - 0.5]), np.array([col]))
+            if np.isfinite(x[0]):
+                points.append((float(x[0]), float(y[0])))
+    return np.asarray(points, np.float64).reshape(-1, 2)
+
+
+def arc_points(curvature: np.ndarray, length_m: float, n: int = 8) -> np.ndarray:
+    """``[A, n, 2]`` points along arcs of the given curvatures (1/m) from the robot, to ``length_m``."""
+    s = np.linspace(length_m / n, length_m, n)[None, :]
+    k = curvature[:, None]
+    straight = np.abs(k) < 1e-6
+    safe = np.where(straight, 1.0, k)
+    x = np.where(straight, s, np.sin(safe * s) / safe)
+    y = np.where(straight, 0.0, (1.0 - np.cos(safe * s)) / safe)
+    return np.stack([x, y], -1)
+
+
+class ObstacleMemory:
+    """Blocked ground points in the odometry frame, forgotten after ``frames`` frames."""
+
+    def __init__(self, frames: int) -> None:
+        self.frames = frames
+        self.points: list[tuple[int, np.ndarray]] = []
+
+    def clear(self) -> None:
+        self.points.clear()
+
+    def update(self, t: int, points: np.ndarray, odom: Any | None) -> np.ndarray:
+        """Add this frame's points (robot frame); all remembered points, in the robot frame."""
+        if odom is None:
+            return points
+        x, y, yaw = (float(v) for v in odom)
+        c, s = math.cos(yaw), math.sin(yaw)
+        world = np.stack([x + c * points[:, 0] - s * points[:, 1], y + s * points[:, 0] + c * points[:, 1]], -1)
+        self.points = [(when, p) for when, p in self.points if t - when <= self.frames] + [(t, world)]
+        every = np.concatenate([p for _, p in self.points]) if self.points else np.zeros((0, 2))
+        d = every - np.array([x, y])
+        return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)

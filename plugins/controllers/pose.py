@@ -1,0 +1,370 @@
+"""The ``pose`` controller: where the route's next nodes are, seen from the current frame, and
+pure pursuit toward them.
+
+A network reads a pair of latents (the current frame's, a route node's) and regresses the node's
+pose in the robot's frame, ``(dx, dy, sin dyaw, cos dyaw)``: dx ahead, dy to the left. It learns
+from what a robot's log has: pairs of frames of one trajectory up to ``ahead_frames`` after (or
+``behind_frames`` before) each other, labelled by **wheel odometry**, never ground truth. So
+that it holds up under lighting the data never showed, half the query frames are photometrically
+distorted copies (gain, colour tint, gamma) encoded by the same frozen encoder; the node side is
+always a clean data frame, as the map's nodes are. The field's GNM and ViNT predict relative
+waypoints the same way (supervised by odometry) and follow them with a simple controller.
+
+Driving (:meth:`PoseController.act`): every route node ahead gets an estimate each frame; with
+odometry, estimates of one node are fused across frames in the odometry frame (an exponential
+average, ``fuse`` the weight of the new one), so one bad frame does not jerk the robot. The target
+is the first node at least ``lookahead_m`` away (the goal image after the goal node, and alone on
+the final approach); pure pursuit steers ``heading_gain`` rad/s per rad of bearing, slows in bends
+and turns on the spot when the target is more than ``turn_in_place_rad`` off the heading (a
+waypoint beside or behind the robot).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from pydantic import Field
+from scaleframe_plugins.controllers.obstacles import PATCH, Camera, ObstacleMemory, ObstacleModel, arc_points, blocked_points
+from scaleframe_plugins.nets import mlp
+from scaleframe_plugins.values.ving import relative_pose
+from torch import nn
+
+from scaleframe.components import ComponentConfig
+from scaleframe.interfaces import ControlInput, ControlOutput
+from scaleframe.training.loop import stage_loop
+
+if TYPE_CHECKING:
+    from scaleframe.training.run import TrainingRun
+
+
+class PoseControllerConfig(ComponentConfig):
+    """Settings of the ``pose`` controller: its network and training (stage 4), and how it drives.
+    How it drives (``runtime_fields``) is the run's to set; the rest is the bundle's."""
+
+    runtime_fields: ClassVar[tuple[str, ...]] = (
+        "route_nodes", "lookahead_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate", "consensus_m",
+        "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_m", "max_curvature",
+        "avoid_speed_m_s", "memory_frames")
+
+    latent_dim: int = Field(128, ge=1, description="D, must equal encoder.latent_dim")
+    hidden: int = Field(256, ge=1)
+    layers: int = Field(3, ge=1)
+    steps: int = Field(4000, ge=0, description="stage-4 updates")
+    batch_size: int = Field(256, ge=1)
+    lr: float = Field(1e-3, gt=0, description="AdamW learning rate of stage 4")
+    # training pairs: the node 1..ahead_frames frames after the query frame, or up to behind_frames
+    # before it (a waypoint behind), no more than max_offset_m away by odometry
+    ahead_frames: int = Field(40, ge=1)
+    behind_frames: int = Field(10, ge=0)
+    max_offset_m: float = Field(8.0, gt=0)
+    # photometric augmentation of the query frames: the share of pairs whose query is a distorted
+    # copy, the gain range (x), the tint (per channel, log-uniform within +-) and the gamma (likewise)
+    augment_share: float = Field(0.5, ge=0, le=1)
+    augment_gain: tuple[float, float] = (0.2, 1.3)
+    augment_tint: float = Field(0.25, ge=0)
+    augment_gamma: float = Field(0.3, ge=0)
+    # driving
+    route_nodes: int = Field(8, ge=2, description="route nodes ahead the navigator passes")
+    lookahead_m: float = Field(1.5, gt=0, description="the target: the first node at least this far")
+    speed_m_s: float = Field(1.0, gt=0)
+    heading_gain: float = Field(1.8, gt=0, description="rad/s per rad of bearing to the target")
+    turn_in_place_rad: float = Field(1.2, gt=0, description="turn on the spot beyond this bearing")
+    # "chain": the robot's pose among the route's nodes from every node's estimate (near nodes in
+    # front weigh most), the nodes placed by the map's odometry between consecutive nodes of one
+    # trajectory (by the network between two nodes' clean frames across a cross edge), so a node
+    # behind the robot is placed as well as the one in front; "direct": each node's own estimate
+    estimate: str = Field("chain", pattern="^(chain|direct)$")
+    consensus_m: float = Field(1.0, gt=0, description="chain: estimates of the robot's pose this near agree")
+    fuse: float = Field(0.5, gt=0, le=1, description="weight of this frame's estimate of a node "
+                        "(1: no fusion across frames)")
+    fuse_frames: int = Field(10, ge=1, description="an estimate older than this many frames is replaced")
+    # not driving into what it can see (scaleframe_plugins.controllers.obstacles): the data's patches
+    # of the lower image (rows near_rows_from.. of the 8 x 8 grid) from obstacle_frames frames (half
+    # distorted as above), obstacle_reference of them kept
+    avoid_obstacles: bool = True
+    obstacle_frames: int = Field(6000, ge=1)
+    obstacle_reference: int = Field(8000, ge=1)
+    near_rows_from: int = Field(4, ge=0, le=7)
+    novel: float = Field(2.0, gt=0, description="a patch this many times the data's own kNN distance "
+                         "(its row's 99th percentile) is blocked")
+    clearance_m: float = Field(0.45, gt=0, description="arcs pass this far from blocked points")
+    check_m: float = Field(2.0, gt=0, description="length of the arcs checked")
+    max_curvature: float = Field(1.5, gt=0, description="1/m, the sharpest arc tried")
+    avoid_speed_m_s: float = Field(0.6, gt=0, description="speed on an arc that avoids")
+    memory_frames: int = Field(50, ge=0, description="blocked points are remembered this long (odometry)")
+    # the camera's mounting (the simulated Scout mini's by default; a robot's own on a robot)
+    camera_hfov_deg: float = Field(69.0, gt=0, lt=180)
+    camera_height_m: float = Field(0.4, gt=0)
+    camera_forward_m: float = 0.2
+    camera_pitch_deg: float = 5.0
+    # |v| m/s, |w| rad/s: training sets them from the dataset's robot limits (the world's action space)
+    action_limits: tuple[float, float] = (3.0, 2.52)
+
+
+def augment_frames(rgb: np.ndarray, rng: np.random.Generator, config: PoseControllerConfig) -> np.ndarray:
+    """Photometric copies of ``uint8 [N, H, W, 3]`` frames: gain, per-channel tint, gamma."""
+    n = len(rgb)
+    lo, hi = config.augment_gain
+    gain = np.exp(rng.uniform(math.log(lo), math.log(hi), (n, 1, 1, 1)))
+    tint = np.exp(rng.uniform(-config.augment_tint, config.augment_tint, (n, 1, 1, 3)))
+    gamma = np.exp(rng.uniform(-config.augment_gamma, config.augment_gamma, (n, 1, 1, 1)))
+    x = (rgb.astype(np.float32) / 255.0) ** gamma * gain * tint
+    return (np.clip(x, 0.0, 1.0) * 255.0).round().astype(np.uint8)
+
+
+def relative_pose_loss(pred: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
+    """SmoothL1 on (dx, dy) in metres plus the squared error of (sin, cos) of dyaw."""
+    target = torch.stack([pose[:, 0], pose[:, 1], torch.sin(pose[:, 2]), torch.cos(pose[:, 2])], -1)
+    return F.smooth_l1_loss(pred[:, :2], target[:, :2]) + F.mse_loss(pred[:, 2:], target[:, 2:])
+
+
+class PairSampler:
+    """Pairs (query, node) of one trajectory and their odometry relative pose; ``rng`` is checkpointed."""
+
+    def __init__(self, data: Any, config: PoseControllerConfig, seed: int) -> None:
+        self.config = config
+        self.rng = np.random.default_rng([seed, 4])
+        self.odom = data.odom.astype(np.float64)
+        lengths = np.array([t.length for t in data.trajectories])
+        starts = np.array([t.start for t in data.trajectories])
+        self.first = np.repeat(starts, lengths)
+        self.last = np.repeat(starts + lengths - 1, lengths)
+
+    def sample(self, n: int) -> tuple[np.ndarray, np.ndarray, torch.Tensor, np.ndarray]:
+        cfg = self.config
+        i = self.rng.integers(0, len(self.odom), n)
+        k = self.rng.integers(-cfg.behind_frames, cfg.ahead_frames + 1, n)
+        j = np.clip(i + k, self.first[i], self.last[i])
+        pose = relative_pose(self.odom[i], self.odom[j])
+        keep = torch.hypot(pose[:, 0], pose[:, 1]).numpy() <= cfg.max_offset_m
+        augmented = self.rng.random(n) < cfg.augment_share
+        return i[keep], j[keep], pose[torch.from_numpy(keep)], augmented[keep]
+
+
+def _poses(pred: torch.Tensor) -> np.ndarray:
+    """``[B, 4]`` network outputs -> ``[B, 3]`` (dx, dy, dyaw)."""
+    p = pred.detach().double().numpy()
+    return np.stack([p[:, 0], p[:, 1], np.arctan2(p[:, 2], p[:, 3])], -1)
+
+
+def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pose ``b`` given in the frame of pose ``a`` -> in ``a``'s parent frame."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], a[2] + b[2]])
+
+
+def _inverse(a: np.ndarray) -> np.ndarray:
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return np.array([-c * a[0] - s * a[1], s * a[0] - c * a[1], -a[2]])
+
+
+def bearing_errors(pred: torch.Tensor, pose: torch.Tensor) -> np.ndarray:
+    """|bearing of the predicted (dx, dy) - true bearing| in rad."""
+    d = torch.atan2(pred[:, 1], pred[:, 0]) - torch.atan2(pose[:, 1], pose[:, 0])
+    return torch.remainder(d + math.pi, 2 * math.pi).sub(math.pi).abs().numpy()
+
+
+class PoseController(nn.Module):
+    """Relative-pose regression on latent pairs, and pure pursuit on its estimates."""
+
+    def __init__(self, config: PoseControllerConfig | None = None) -> None:
+        super().__init__()
+        self.config = cfg = config or PoseControllerConfig()
+        self.net = mlp(2 * cfg.latent_dim, cfg.hidden, 4, cfg.layers)
+        self.register_buffer("z_mean", torch.zeros(cfg.latent_dim))
+        self.register_buffer("z_std", torch.ones(cfg.latent_dim))
+        self.obstacles = ObstacleModel(cfg.obstacle_reference)
+        self.horizon = cfg.route_nodes
+        self._memory: dict[int, tuple[np.ndarray, int]] = {}
+        self._blocked = ObstacleMemory(cfg.memory_frames)
+        self._camera: Camera | None = None
+        self._t = 0
+
+    # -- the network -------------------------------------------------------------------------------
+
+    def forward(self, z: torch.Tensor, z_node: torch.Tensor) -> torch.Tensor:
+        """``[B, D], [B, D]`` -> ``[B, 4]``: the node's (dx, dy, sin dyaw, cos dyaw) in z's frame."""
+        return self.net(torch.cat([(z - self.z_mean) / self.z_std, (z_node - self.z_mean) / self.z_std], -1))
+
+    # -- driving -----------------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        self._memory.clear()
+        self._blocked.clear()
+        self._t = 0
+
+    @torch.no_grad()
+    def act(self, step: ControlInput) -> ControlOutput:
+        cfg = self.config
+        targets, ids = step.ahead, [int(i) for i in step.ahead_ids]
+        if not step.final and step.goal_latent is not None and step.at_goal_node(len(ids) - 1):
+            targets, ids = torch.cat([targets, step.goal_latent[None]]), ids + [-1]  # then the goal image
+        pred = self(step.z[None].expand(len(targets), -1), targets).double()
+        if cfg.estimate == "chain" and len(ids) > 1 and step.ahead_odom is not None:
+            xy = self._chain(pred, targets, ids, step)
+        else:
+            xy = pred[:, :2].numpy()
+        if step.odom is not None and cfg.fuse < 1.0:
+            xy = self._fused(xy, ids, step.odom)
+        self._t += 1
+        dist = np.hypot(xy[:, 0], xy[:, 1])
+        if step.final:
+            k = 0
+        else:
+            k = next((i for i in range(1, len(xy)) if dist[i] >= cfg.lookahead_m), len(xy) - 1)
+        to_end = float(dist[-1]) if ids[-1] == -1 or step.final else math.inf
+        v, w = self._pursue(float(xy[k, 0]), float(xy[k, 1]), to_end)
+        info = {"target_dx": round(float(xy[k, 0]), 3), "target_dy": round(float(xy[k, 1]), 3)}
+        if cfg.avoid_obstacles:
+            v, w, info["blocked_points"] = self._avoid(step, v, w)
+        return ControlOutput(np.array([v, w], np.float32), min(k, len(step.ahead) - 1), info)
+
+    def _chain(self, pred: torch.Tensor, targets: torch.Tensor, ids: list[int], step: ControlInput) -> np.ndarray:
+        """The nodes in the robot's frame, placed by the chain of the route and the robot's pose among them."""
+        cfg = self.config
+        assert step.ahead_odom is not None and step.ahead_trajectory is not None
+        measured = _poses(pred)  # node k in the robot's frame, [K, 3]
+        k_map = len(step.ahead_ids)
+        steps = np.zeros((len(ids), 3))
+        for k in range(1, len(ids)):
+            if k < k_map and step.ahead_trajectory[k] == step.ahead_trajectory[k - 1]:
+                steps[k] = relative_pose(step.ahead_odom[k - 1:k], step.ahead_odom[k:k + 1])[0].double().numpy()
+            else:  # a cross edge, or the goal image after the goal node: the network on two clean frames
+                steps[k] = _poses(self(targets[k - 1:k], targets[k:k + 1]).double())[0]
+        nodes = np.zeros((len(ids), 3))  # node k in node 0's frame
+        for k in range(1, len(ids)):
+            nodes[k] = _compose(nodes[k - 1], steps[k])
+        robot = np.stack([_compose(nodes[k], _inverse(measured[k])) for k in range(len(ids))])  # in node 0's frame
+        dist = np.hypot(measured[:, 0], measured[:, 1])
+        bearing = np.abs(np.arctan2(measured[:, 1], measured[:, 0]))
+        weight = np.exp(-dist / 2.0) * np.where(bearing < 0.6, 1.0, 0.3)
+        near = np.hypot(*(robot[:, None, :2] - robot[None, :, :2]).transpose(2, 0, 1)) <= cfg.consensus_m
+        best = int(np.argmax(near.astype(float) @ weight))
+        w = weight * near[best]
+        c = np.average(np.cos(robot[:, 2]), weights=w), np.average(np.sin(robot[:, 2]), weights=w)
+        pose = np.array([np.average(robot[:, 0], weights=w), np.average(robot[:, 1], weights=w), math.atan2(c[1], c[0])])
+        inv = _inverse(pose)
+        return np.stack([_compose(inv, nodes[k])[:2] for k in range(len(ids))])
+
+    def _fused(self, xy: np.ndarray, ids: list[int], odom: tuple[float, float, float]) -> np.ndarray:
+        """Each node's estimate averaged over frames in the odometry frame, back in the robot's."""
+        cfg = self.config
+        x, y, yaw = (float(v) for v in odom)
+        c, s = math.cos(yaw), math.sin(yaw)
+        world = np.stack([x + c * xy[:, 0] - s * xy[:, 1], y + s * xy[:, 0] + c * xy[:, 1]], -1)
+        for n, node in enumerate(ids):
+            old = self._memory.get(node)
+            if old is not None and self._t - old[1] <= cfg.fuse_frames:
+                world[n] = (1.0 - cfg.fuse) * old[0] + cfg.fuse * world[n]
+            self._memory[node] = (world[n].copy(), self._t)
+        d = world - np.array([x, y])
+        return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)
+
+    def _avoid(self, step: ControlInput, v: float, w: float) -> tuple[float, float, float]:
+        """Pursuit's arc if it is clear of what the frame shows blocked (and what was), else the
+        nearest clear arc, else a turn on the spot to the freer side; and how many points are blocked."""
+        cfg = self.config
+        size = int(step.rgb.shape[0])
+        if self._camera is None or self._camera.size != size:
+            self._camera = Camera(size, cfg.camera_hfov_deg, cfg.camera_height_m, cfg.camera_forward_m,
+                                  cfg.camera_pitch_deg)
+        rows = range(cfg.near_rows_from, size // PATCH)
+        novelty = self.obstacles.novelty(step.rgb, rows)
+        points = self._blocked.update(self._t, blocked_points(novelty, rows, self._camera, cfg.novel), step.odom)
+        if v <= 0.0 or len(points) == 0:
+            return v, w, float(len(points))
+        wanted = w / v
+        curvatures = np.concatenate([[wanted], np.linspace(-cfg.max_curvature, cfg.max_curvature, 15)])
+        arcs = arc_points(curvatures, cfg.check_m)  # [A, n, 2]
+        gap = np.linalg.norm(arcs[:, :, None, :] - points[None, None], axis=-1).min(axis=(1, 2))
+        clear = gap >= cfg.clearance_m
+        if clear[0]:
+            return v, w, float(len(points))
+        v_max, w_max = cfg.action_limits
+        if clear.any():
+            pick = int(np.argmin(np.where(clear, np.abs(curvatures - wanted), np.inf)))
+            speed = min(v, cfg.avoid_speed_m_s)
+            return speed, float(np.clip(speed * curvatures[pick], -w_max, w_max)), float(len(points))
+        free = (novelty <= cfg.novel).all(axis=0)  # columns free of anything novel, left of the image first
+        half = len(free) // 2
+        side = 1.0 if free[:half].sum() >= free[half:].sum() else -1.0  # image left is the robot's left
+        return 0.0, side * min(w_max, cfg.heading_gain), float(len(points))
+
+    def _pursue(self, dx: float, dy: float, to_end_m: float) -> tuple[float, float]:
+        cfg = self.config
+        bearing = math.atan2(dy, dx)
+        w = cfg.heading_gain * bearing
+        v = cfg.speed_m_s * max(0.0, math.cos(bearing)) if abs(bearing) < cfg.turn_in_place_rad else 0.0
+        v = min(v, 0.3 + to_end_m)
+        v_max, w_max = cfg.action_limits
+        return float(np.clip(v, -v_max, v_max)), float(np.clip(w, -w_max, w_max))
+
+    # -- training (stage 4) ----------------------------------------------------------------------
+
+    def train_stage(self, stage: int, run: TrainingRun) -> dict[str, float] | None:
+        """Stage 4: regress odometry relative poses of frame pairs, half the queries distorted."""
+        if stage != 4:
+            return None
+        from scaleframe.training.stage3 import latents_of
+
+        cfg = self.config
+        data = run.train_data
+        encoder = run.components["encoder"]
+        began = time.perf_counter()
+        rng = np.random.default_rng([run.config.core.seed, 41])
+        z = latents_of(encoder, data.rgb)
+        z_aug = self._augmented_latents(encoder, data.rgb, rng)
+        self.z_mean.copy_(z.mean(0))
+        self.z_std.copy_(z.std(0).clamp(min=1e-6))
+        encoded_s = time.perf_counter() - began
+        sampler = PairSampler(data, cfg, run.config.core.seed)
+
+        def loss(step: int) -> tuple[torch.Tensor, dict[str, float]]:
+            i, j, pose, augmented = sampler.sample(cfg.batch_size)
+            query = torch.where(torch.from_numpy(augmented)[:, None], z_aug[i], z[i])
+            value = relative_pose_loss(self(query, z[j]), pose)
+            return value, {"pose": value.item()}
+
+        metrics = stage_loop(run, 4, cfg.steps, {"controller": self}, self.parameters(), loss, run.generator(4),
+                             sampler=sampler, lr=cfg.lr)
+        metrics["stage4_encode_s"] = encoded_s
+        # the obstacle model is fitted whether or not avoid_obstacles is on: the switch is the run's
+        frames = rng.permutation(len(data.rgb))[:cfg.obstacle_frames]
+        rgb = data.rgb[np.sort(frames)]
+        distort = rng.random(len(rgb)) < cfg.augment_share
+        rgb[distort] = augment_frames(rgb[distort], rng, cfg)
+        metrics.update(self.obstacles.fit(rgb, range(cfg.near_rows_from, rgb.shape[1] // PATCH), rng))
+        if run.heldout_data is not None:
+            metrics.update(self.heldout_metrics(encoder, run.heldout_data, run.config.core.seed))
+        return metrics
+
+    def _augmented_latents(self, encoder: Any, rgb: np.ndarray, rng: np.random.Generator,
+                           chunk: int = 2048) -> torch.Tensor:
+        from scaleframe.training.stage3 import latents_of
+
+        return torch.cat([latents_of(encoder, augment_frames(rgb[i:i + chunk], rng, self.config))
+                          for i in range(0, len(rgb), chunk)])
+
+    @torch.no_grad()
+    def heldout_metrics(self, encoder: Any, data: Any, seed: int, pairs: int = 4000) -> dict[str, float]:
+        """Bearing errors (rad) to held-out nodes over 1 m away, clean and distorted queries."""
+        from scaleframe.training.stage3 import latents_of
+
+        self.eval()
+        rng = np.random.default_rng([seed, 42])
+        z = latents_of(encoder, data.rgb)
+        z_aug = self._augmented_latents(encoder, data.rgb, rng)
+        sampler = PairSampler(data, self.config.model_copy(update={"behind_frames": 0}), seed + 1)
+        i, j, pose, _ = sampler.sample(pairs)
+        far = torch.hypot(pose[:, 0], pose[:, 1]).numpy() > 1.0
+        out = {}
+        for name, query in (("", z), ("_distorted", z_aug)):
+            err = bearing_errors(self(query[i], z[j]), pose)[far]
+            out[f"stage4_heldout_bearing_median{name}"] = float(np.median(err)) if len(err) else float("nan")
+            out[f"stage4_heldout_bearing_p90{name}"] = float(np.quantile(err, 0.9)) if len(err) else float("nan")
+        return out

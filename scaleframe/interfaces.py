@@ -201,11 +201,14 @@ class ControlInput:
 class ControlOutput:
     """The controller's decision: ``action`` ``float32 [2]`` (v m/s, w rad/s) and ``target``, the
     index in ``ControlInput.ahead`` of the node it drives toward (the navigator's waypoint, whose
-    time budget it keeps); ``info``: numbers for the run's record (e.g. the estimated target pose)."""
+    time budget it keeps); ``info``: numbers for the run's record (e.g. the estimated target pose);
+    ``at_goal``: the controller's own estimate puts the goal image here (the navigator then counts
+    the robot arrived, as when V says so)."""
 
     action: np.ndarray
     target: int
     info: dict[str, float] | None = None
+    at_goal: bool = False
 
 
 @runtime_checkable

@@ -10,10 +10,10 @@ image is a bearing, a row a distance on the ground plane). This is SCALE's anti-
 scale of patches, and learns from what a robot's log has (frames; the camera's mounting).
 
 The blocked points are kept in the odometry frame for ``memory_frames`` frames, so that an
-obstacle the robot turned away from is still avoided as it passes it. Among arcs of constant
-curvature, the controller drives the one nearest the arc pure pursuit wants whose first
-``check_m`` metres pass ``clearance_m`` clear of every blocked point; when none does, it turns on
-the spot to the side with more free columns.
+obstacle the robot turned away from is still avoided as it passes it. The controller keeps pure
+pursuit's command while its next ``check_s`` seconds pass ``clearance_m`` clear of every blocked
+point; otherwise it drives the clear command of a small dynamic window (a few speeds, turn rates
+and turns on the spot) that ends nearest a route node a few metres on, facing it.
 """
 
 from __future__ import annotations
@@ -128,15 +128,16 @@ def blocked_points(novelty: np.ndarray, rows: range, camera: Camera, threshold: 
     return np.asarray(points, np.float64).reshape(-1, 2)
 
 
-def arc_points(curvature: np.ndarray, length_m: float, n: int = 8) -> np.ndarray:
-    """``[A, n, 2]`` points along arcs of the given curvatures (1/m) from the robot, to ``length_m``."""
-    s = np.linspace(length_m / n, length_m, n)[None, :]
-    k = curvature[:, None]
-    straight = np.abs(k) < 1e-6
-    safe = np.where(straight, 1.0, k)
-    x = np.where(straight, s, np.sin(safe * s) / safe)
-    y = np.where(straight, 0.0, (1.0 - np.cos(safe * s)) / safe)
-    return np.stack([x, y], -1)
+def unicycle(commands: np.ndarray, seconds: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Where constant commands ``[C, 2]`` (v, w) take the robot from the origin: ``[C, n, 2]``
+    points over ``seconds`` and the heading at the end ``[C]`` (exact arcs of a unicycle)."""
+    t = np.linspace(seconds / n, seconds, n)[None, :]
+    v, w = commands[:, :1], commands[:, 1:]
+    straight = np.abs(w) < 1e-6
+    safe = np.where(straight, 1.0, w)
+    x = np.where(straight, v * t, v / safe * np.sin(safe * t))
+    y = np.where(straight, 0.0, v / safe * (1.0 - np.cos(safe * t)))
+    return np.stack([x, y], -1), (w * seconds)[:, 0]
 
 
 class ObstacleMemory:

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from pydantic import Field
-from scaleframe_plugins.controllers.obstacles import PATCH, Camera, ObstacleMemory, ObstacleModel, arc_points, blocked_points
+from scaleframe_plugins.controllers.obstacles import PATCH, Camera, ObstacleMemory, ObstacleModel, blocked_points, unicycle
 from scaleframe_plugins.nets import mlp
 from scaleframe_plugins.values.ving import relative_pose
 from torch import nn
@@ -47,13 +47,13 @@ class PoseControllerConfig(ComponentConfig):
     How it drives (``runtime_fields``) is the run's to set; the rest is the bundle's."""
 
     runtime_fields: ClassVar[tuple[str, ...]] = (
-        "route_nodes", "lookahead_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate", "consensus_m",
-        "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_m", "max_curvature",
-        "avoid_speed_m_s", "memory_frames")
+        "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate", "consensus_m",
+        "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s", "max_curvature", "avoid_speed_m_s",
+        "avoid_goal_m", "facing_weight", "memory_frames")
 
     latent_dim: int = Field(128, ge=1, description="D, must equal encoder.latent_dim")
     hidden: int = Field(256, ge=1)
-    layers: int = Field(3, ge=1)
+    layers: int = Field(2, ge=1)
     steps: int = Field(4000, ge=0, description="stage-4 updates")
     batch_size: int = Field(256, ge=1)
     lr: float = Field(1e-3, gt=0, description="AdamW learning rate of stage 4")
@@ -78,8 +78,10 @@ class PoseControllerConfig(ComponentConfig):
     # front weigh most), the nodes placed by the map's odometry between consecutive nodes of one
     # trajectory (by the network between two nodes' clean frames across a cross edge), so a node
     # behind the robot is placed as well as the one in front; "direct": each node's own estimate
-    estimate: str = Field("chain", pattern="^(chain|direct)$")
+    estimate: str = Field("direct", pattern="^(chain|direct)$")
     consensus_m: float = Field(1.0, gt=0, description="chain: estimates of the robot's pose this near agree")
+    arrive_m: float = Field(0.0, ge=0, description="arrived when the goal image is estimated this near "
+                            "(0: only V says arrived)")
     fuse: float = Field(0.5, gt=0, le=1, description="weight of this frame's estimate of a node "
                         "(1: no fusion across frames)")
     fuse_frames: int = Field(10, ge=1, description="an estimate older than this many frames is replaced")
@@ -88,14 +90,16 @@ class PoseControllerConfig(ComponentConfig):
     # distorted as above), obstacle_reference of them kept
     avoid_obstacles: bool = True
     obstacle_frames: int = Field(6000, ge=1)
-    obstacle_reference: int = Field(8000, ge=1)
+    obstacle_reference: int = Field(4000, ge=1)
     near_rows_from: int = Field(4, ge=0, le=7)
-    novel: float = Field(2.0, gt=0, description="a patch this many times the data's own kNN distance "
+    novel: float = Field(1.5, gt=0, description="a patch this many times the data's own kNN distance "
                          "(its row's 99th percentile) is blocked")
-    clearance_m: float = Field(0.45, gt=0, description="arcs pass this far from blocked points")
-    check_m: float = Field(2.0, gt=0, description="length of the arcs checked")
-    max_curvature: float = Field(1.5, gt=0, description="1/m, the sharpest arc tried")
-    avoid_speed_m_s: float = Field(0.6, gt=0, description="speed on an arc that avoids")
+    clearance_m: float = Field(0.45, gt=0, description="commands pass this far from blocked points")
+    check_s: float = Field(2.0, gt=0, description="seconds of a command checked for clearance")
+    max_curvature: float = Field(1.5, gt=0, description="1/m, the sharpest arc tried around an obstacle")
+    avoid_speed_m_s: float = Field(0.6, gt=0, description="the slower speeds of the window")
+    avoid_goal_m: float = Field(4.0, gt=0, description="the window drives toward the first node this far")
+    facing_weight: float = Field(0.3, ge=0, description="m per rad of not facing that node at the end")
     memory_frames: int = Field(50, ge=0, description="blocked points are remembered this long (odometry)")
     # the camera's mounting (the simulated Scout mini's by default; a robot's own on a robot)
     camera_hfov_deg: float = Field(69.0, gt=0, lt=180)
@@ -183,6 +187,7 @@ class PoseController(nn.Module):
         self._memory: dict[int, tuple[np.ndarray, int]] = {}
         self._blocked = ObstacleMemory(cfg.memory_frames)
         self._camera: Camera | None = None
+        self._turn_side = 0.0  # the way it turns on the spot while nothing ahead is clear
         self._t = 0
 
     # -- the network -------------------------------------------------------------------------------
@@ -196,6 +201,7 @@ class PoseController(nn.Module):
     def reset(self) -> None:
         self._memory.clear()
         self._blocked.clear()
+        self._turn_side = 0.0
         self._t = 0
 
     @torch.no_grad()
@@ -221,8 +227,11 @@ class PoseController(nn.Module):
         v, w = self._pursue(float(xy[k, 0]), float(xy[k, 1]), to_end)
         info = {"target_dx": round(float(xy[k, 0]), 3), "target_dy": round(float(xy[k, 1]), 3)}
         if cfg.avoid_obstacles:
-            v, w, info["blocked_points"] = self._avoid(step, v, w)
-        return ControlOutput(np.array([v, w], np.float32), min(k, len(step.ahead) - 1), info)
+            far = next((i for i in range(k, len(xy)) if dist[i] >= cfg.avoid_goal_m), len(xy) - 1)
+            v, w, info["blocked_points"] = self._avoid(step, v, w, xy[far])
+        # the goal image is here by this estimate: on the final approach, or the route's end in sight
+        at_goal = (step.final or ids[-1] == -1) and float(dist[-1]) <= cfg.arrive_m
+        return ControlOutput(np.array([v, w], np.float32), min(k, len(step.ahead) - 1), info, at_goal)
 
     def _chain(self, pred: torch.Tensor, targets: torch.Tensor, ids: list[int], step: ControlInput) -> np.ndarray:
         """The nodes in the robot's frame, placed by the chain of the route and the robot's pose among them."""
@@ -265,9 +274,11 @@ class PoseController(nn.Module):
         d = world - np.array([x, y])
         return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)
 
-    def _avoid(self, step: ControlInput, v: float, w: float) -> tuple[float, float, float]:
-        """Pursuit's arc if it is clear of what the frame shows blocked (and what was), else the
-        nearest clear arc, else a turn on the spot to the freer side; and how many points are blocked."""
+    def _avoid(self, step: ControlInput, v: float, w: float, goal: np.ndarray) -> tuple[float, float, float]:
+        """Pursuit's command if its next ``check_s`` seconds pass clear of what the frame shows
+        blocked (and what was); else the clear command of a small dynamic window (speeds x turn
+        rates) that ends nearest ``goal`` (a node a few metres on, robot frame) and faces it.
+        Returns (v, w, how many points are blocked)."""
         cfg = self.config
         size = int(step.rgb.shape[0])
         if self._camera is None or self._camera.size != size:
@@ -276,24 +287,46 @@ class PoseController(nn.Module):
         rows = range(cfg.near_rows_from, size // PATCH)
         novelty = self.obstacles.novelty(step.rgb, rows)
         points = self._blocked.update(self._t, blocked_points(novelty, rows, self._camera, cfg.novel), step.odom)
-        if v <= 0.0 or len(points) == 0:
+        points = points[np.hypot(points[:, 0], points[:, 1]) < cfg.check_s * cfg.speed_m_s + 2.0]
+        if len(points) == 0 or v <= 0.0:  # nothing in the way, or a turn on the spot
+            self._turn_side = 0.0
             return v, w, float(len(points))
-        wanted = w / v
-        curvatures = np.concatenate([[wanted], np.linspace(-cfg.max_curvature, cfg.max_curvature, 15)])
-        arcs = arc_points(curvatures, cfg.check_m)  # [A, n, 2]
+        v_max, w_max = cfg.action_limits
+        # the arc nearest pursuit's whose first check_s * v metres are clear, a little slower
+        curvatures = np.concatenate([[w / v], np.linspace(-cfg.max_curvature, cfg.max_curvature, 15)])
+        speed = min(v, cfg.avoid_speed_m_s)
+        arcs, _ = unicycle(np.stack([np.full_like(curvatures, speed), speed * curvatures], -1),
+                           cfg.check_s * v / speed, 10)
         gap = np.linalg.norm(arcs[:, :, None, :] - points[None, None], axis=-1).min(axis=(1, 2))
         clear = gap >= cfg.clearance_m
         if clear[0]:
+            self._turn_side = 0.0
             return v, w, float(len(points))
-        v_max, w_max = cfg.action_limits
         if clear.any():
-            pick = int(np.argmin(np.where(clear, np.abs(curvatures - wanted), np.inf)))
-            speed = min(v, cfg.avoid_speed_m_s)
+            pick = int(np.argmin(np.where(clear, np.abs(curvatures - w / v), np.inf)))
+            self._turn_side = 0.0
             return speed, float(np.clip(speed * curvatures[pick], -w_max, w_max)), float(len(points))
-        free = (novelty <= cfg.novel).all(axis=0)  # columns free of anything novel, left of the image first
-        half = len(free) // 2
-        side = 1.0 if free[:half].sum() >= free[half:].sum() else -1.0  # image left is the robot's left
-        return 0.0, side * min(w_max, cfg.heading_gain), float(len(points))
+        # no clear arc: the clear command of the dynamic window that ends nearest the goal, facing it
+        turns = np.linspace(-1.0, 1.0, 11) * min(w_max, cfg.heading_gain)
+        speeds = np.array([cfg.avoid_speed_m_s / 2, cfg.avoid_speed_m_s])
+        commands = np.array([[a, b] for a in speeds for b in turns])
+        paths, heading = unicycle(commands, cfg.check_s, 10)  # [C, n, 2], [C]
+        gap = np.linalg.norm(paths[:, :, None, :] - points[None, None], axis=-1).min(axis=(1, 2))
+        clear = gap >= cfg.clearance_m
+        if clear.any():
+            end = paths[:, -1]
+            to_goal = np.hypot(*(goal[None] - end).T)
+            facing = np.abs(np.remainder(np.arctan2(goal[1] - end[:, 1], goal[0] - end[:, 0]) - heading + math.pi,
+                                         2 * math.pi) - math.pi)
+            pick = int(np.argmin(np.where(clear, to_goal + cfg.facing_weight * facing, np.inf)))
+            self._turn_side = 0.0
+            return float(commands[pick, 0]), float(np.clip(commands[pick, 1], -w_max, w_max)), float(len(points))
+        # nothing clear: turn on the spot, the way it turned last (else to the freer side of the frame)
+        if self._turn_side == 0.0:
+            free = (novelty <= cfg.novel).all(axis=0)  # columns with nothing novel, the image's left first
+            half = len(free) // 2
+            self._turn_side = 1.0 if free[:half].sum() >= free[half:].sum() else -1.0  # image left: robot's left
+        return 0.0, self._turn_side * min(w_max, cfg.heading_gain), float(len(points))
 
     def _pursue(self, dx: float, dy: float, to_end_m: float) -> tuple[float, float]:
         cfg = self.config

@@ -102,6 +102,9 @@ class NavigationConfig(_Section):
     # frames in a row localized off it, or when a waypoint is not reached within waypoint_budget_s
     # (that edge is then left out of routes for the rest of the trial)
     off_route_frames: int = Field(3, ge=1)
+    # ... and, where the world gives odometry, once the robot has moved this far from where it was
+    # last on the route (turning on the spot toward a waypoint behind changes the view, not the place)
+    off_route_m: float = Field(0.0, ge=0)
     waypoint_budget_s: float = Field(20.0, gt=0)
     # after the goal node, a final approach drives on the goal image until V says the goal is here
     v_arrive: float = -2.0  # arrived when V(z_t, z_g) >= v_arrive at the goal node or on the final approach

@@ -6,7 +6,8 @@ drives a world with it.
 
 It commits to a route: planned once from where the robot is first localized, kept while the robot
 is localized on or near it, and planned again only when the robot is localized off it for
-``off_route_frames`` frames, after a recovery, or when a waypoint is not reached within
+``off_route_frames`` frames (and, with odometry, has moved ``off_route_m`` since it was last on it:
+a robot turning on the spot sees other places' views), after a recovery, or when a waypoint is not reached within
 ``waypoint_budget_s`` (that edge is then marked failed and left out for the rest of the trial).
 Re-planning every frame instead makes a robot whose localization flickers between two nodes of one
 place (on different trajectories, routed differently) turn left and right on the spot. After the
@@ -79,6 +80,8 @@ class Navigator:
         self.position = 0  # index in ``route`` of the node the robot is at
         self.failed: set[tuple[int, int]] = set()
         self.off_route = 0  # frames in a row localized off the route
+        self.on_route_odom: np.ndarray | None = None  # odometry where the robot was last on the route
+        self.odom: np.ndarray | None = None  # this frame's odometry, if the world gives it
         self.final = False  # on the final approach
         self.waypoint_since: tuple[int | None, int] = (None, 0)  # the waypoint and the frame it was set
         self.t = 0
@@ -172,6 +175,7 @@ class Navigator:
         self.last_node = loc.node
         self.history.append(z_t)
         t, self.t = self.t, self.t + 1
+        self.odom = None if odom is None else np.asarray(odom, np.float64)
         replanned, failed = self._keep_or_replan(z_t, loc, recovered)
         assert self.route is not None
         route = self.route[self.position:]
@@ -190,6 +194,9 @@ class Navigator:
                             ahead_odom, ahead_traj, self.z_goal, self.goal_node, self.final, self.model,
                             cfg.v_reached, cfg.lookahead)
         out = self.controller.act(step)
+        if out.at_goal:
+            return Decision(np.zeros(2, np.float32), "arrived", loc, None, route, recovered, None, v_goal,
+                            replanned, failed, "final" if self.final else "route", out.info)
         if self.final:
             return Decision(np.asarray(out.action, np.float32), "navigate", loc, self.goal_node, route, recovered,
                             None, v_goal, replanned, failed, "final", out.info)
@@ -203,6 +210,7 @@ class Navigator:
         """Commit to the route from where the robot is (a routable node of this place)."""
         self.route = self.route_from(self.routable_node(z_t, loc), limit=100_000)
         self.position, self.off_route, self.final = 0, 0, False
+        self.on_route_odom = self.odom
         self.waypoint_since = (None, self.t)
 
     def _keep_or_replan(self, z_t: torch.Tensor, loc: Localization, recovered: bool
@@ -220,14 +228,20 @@ class Navigator:
         stretch = np.asarray(self.route[lo:hi])
         if loc.node in self.route[lo:hi]:
             self.position, self.off_route = lo + self.route[lo:hi].index(loc.node), 0
+            self.on_route_odom = self.odom
         else:
             near = stretch[np.isin(stretch, self.localizer.window(loc.node))]
             if len(near):
                 node, _ = best_of(self.localizer.values(z_t, near), near)
                 self.position, self.off_route = lo + self.route[lo:hi].index(node), 0
+                self.on_route_odom = self.odom
             else:
                 self.off_route += 1
-                if self.off_route >= cfg.off_route_frames:
+                # a robot turning on the spot sees another place's view, not another place: with
+                # odometry, it is off the route only once it also moved off_route_m from where it was on it
+                moved = (self.odom is None or self.on_route_odom is None
+                         or float(np.hypot(*(self.odom[:2] - self.on_route_odom[:2]))) >= cfg.off_route_m)
+                if self.off_route >= cfg.off_route_frames and moved:
                     self._plan(z_t, loc)
                     return "off_route", None
         # a waypoint not reached within the budget: the edge toward it cannot be driven

@@ -92,6 +92,7 @@ class TrialRecorder:
             "waypoint": decision.waypoint, "value_to_goal": decision.value_to_goal,
             "route": list(decision.route[:20]), "phase": decision.phase, "replanned": decision.replanned,
             "failed_edge": None if decision.failed_edge is None else list(decision.failed_edge),
+            "control": decision.control,
             "plan": None if plan is None else {
                 "cost": plan.plan.cost, "terms": plan.cost_terms,
                 "subgoal_nodes": [self.locate(z) for z in plan.subgoals]},

@@ -1,6 +1,7 @@
 """Deployment timings on one thread at 64 x 64 with the default network sizes (untrained weights:
-the arithmetic is the same): a navigation step (encode, localize on a 2,000-node map, policy), a
-recovery step (planner over the affordance, value and novelty), and localization on maps of 1k,
+the arithmetic is the same): a navigation step (encode, localize on a 2,000-node map, the local
+controller: the pose controller, SCALE's default, against the value function's policy), the
+controller's own step, a recovery step (planner over the affordance, value and novelty), and localization on maps of 1k,
 10k and 100k nodes (synthetic latents). Also the official code's recovery sizes for comparison.
 
 Each pair of variants (belief / window navigation, global / belief localization, default / official
@@ -10,7 +11,8 @@ so a shared machine's changing load does not decide which variant looks faster.
 
     python benchmarks/bench_deploy.py [--pairs 20] [--block 5]
 
-Goals: navigation <= 5 ms, localization <= 10 ms at 100k nodes, recovery <= 50 ms.
+Goals: navigation <= 5 ms (the controller's step within it), localization <= 10 ms at 100k nodes,
+recovery <= 50 ms.
 """
 
 from __future__ import annotations
@@ -76,9 +78,11 @@ def main() -> None:
     from scaleframe.navigation.routing import route_field
 
     tmap = synthetic_map(2000, d, rng)
+    pose = config.build("controller")  # the pose controller, untrained: the same arithmetic
+    pose.eval()
     steps = {}
     for mode in ("bayes", "window"):
-        nav = Navigator(bundle, tmap, config.core.navigation.model_copy(update={"localization": mode}), None)
+        nav = Navigator(bundle, tmap, config.core.navigation.model_copy(update={"localization": mode}), None, pose)
         nav.z_goal = tmap.latents[1999]
         nav.field, nav.goal_node = route_field(tmap, 1999), 1999
         nav.last_node = 1000
@@ -86,6 +90,26 @@ def main() -> None:
         steps[mode] = lambda nav=nav: nav.decide(frame[0])
     compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),
             ("navigation_step_window_ms", steps["window"]), args.pairs, args.block)
+    # the same step with the paper's controller (the AWR policy toward a waypoint V picks)
+    from scaleframe_plugins.controllers.policy import PolicyController
+
+    nav = Navigator(bundle, tmap, config.core.navigation, None, PolicyController())
+    nav.z_goal = tmap.latents[1999]
+    nav.field, nav.goal_node = route_field(tmap, 1999), 1999
+    nav.decide(frame[0])
+    compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),
+            ("navigation_step_policy_controller_ms", lambda: nav.decide(frame[0])), args.pairs, args.block)
+    # the pose controller's own step: 8 route nodes, the patch novelty of the frame and the arcs
+    # (a blocked point in front, so the arcs and the window are searched as well)
+    from scaleframe.interfaces import ControlInput
+
+    ids = np.arange(1000, 1008)
+    step = ControlInput(frame[0], tmap.latents[999], (0.0, 0.0, 0.0), tmap.latents[ids], ids, tmap.odom[ids],
+                        tmap.trajectory[ids], tmap.latents[1999], 1999, False, bundle, -3.0, 3)
+    pose.obstacles.scale.fill_(1e-3)  # untrained: every patch novel, the worst case for the search
+    pose.reset()
+    results["controller_step_ms"] = round(1e3 * statistics.median(block_seconds(lambda: pose.act(step), args.block)
+                                                                   for _ in range(args.pairs)), 3)
     z = bundle.encode(frame)[0]
     results["encode_ms"] = round(1e3 * statistics.median(block_seconds(lambda: bundle.encode(frame), args.block)
                                                          for _ in range(args.pairs)), 3)
@@ -110,8 +134,8 @@ def main() -> None:
     compare(results, comparisons, ("recovery_step_default_ms", recoveries["default"]),
             ("recovery_step_official_sizes_ms", recoveries["official_sizes"]), max(4, args.pairs // 2), 1)
     results["comparisons"] = comparisons
-    results["goals_ms"] = {"navigation_step": 5, "localize_global_100000": 10, "localize_belief_100000": 10,
-                           "recovery_step_default": 50}
+    results["goals_ms"] = {"navigation_step": 5, "controller_step": 5, "localize_global_100000": 10,
+                           "localize_belief_100000": 10, "recovery_step_default": 50}
     results["machine"] = platform.machine()
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(results, indent=2))

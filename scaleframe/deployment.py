@@ -99,7 +99,8 @@ def deployed_controller(bundle: Any, config: Config) -> tuple[Any, str | None]:
         raise ConfigError(f"controller {wanted.name!r} needs trained weights and {where} {holds}; add it with "
                           f"`scaleframe train --stage 4 --resume --dataset DATA --out {where}` (the bundle's "
                           f"own data), or pick a controller without weights (--controller policy)")
-    return controller, (None if trained is None else f"controller: {wanted.name!r} in place of the bundle's {trained!r}")
+    note = None if trained is None else f"controller: {wanted.name!r} in place of the bundle's {trained!r}"
+    return controller, note
 
 
 def build_navigator(config: Config, bundle_path: Path, map_path: Path, pm: ScaleframePluginManager,

@@ -2,18 +2,19 @@
 
 Novel obstacles (a parked car, a barrier, a bin) never appear in the logs, so nothing labels them;
 what the logs do show is every patch of the near field the robot has seen, by the row of the image
-it was seen in. A patch of the lower image (rows ``near_rows_from``.. of an 8 x 8 grid) that looks like
-none of them (its nearest neighbours among the data's patches are ``novel`` times farther than the
-data's own neighbours are, at the 99th percentile of that row) is where the robot has never been able to see ground: it is treated as
-blocked, from the ground distance of the lowest such patch in its column outward (a column of the
-image is a bearing, a row a distance on the ground plane). This is SCALE's anti-novelty at the
-scale of patches, and learns from what a robot's log has (frames; the camera's mounting).
-
-The blocked points are kept in the odometry frame for ``memory_frames`` frames, so that an
-obstacle the robot turned away from is still avoided as it passes it. The controller keeps pure
-pursuit's command while its next ``check_s`` seconds pass ``clearance_m`` clear of every blocked
-point; otherwise it drives the clear command of a small dynamic window (a few speeds, turn rates
-and turns on the spot) that ends nearest a route node a few metres on, facing it.
+it was seen in. A patch of the lower image (the lower half of the grid of 8 x 8 patches) that
+looks like none of them (its nearest neighbours among the data's patches are ``novel`` times
+farther than the data's own neighbours are, at the 99th percentile of that row) is where the robot
+has never been able to see ground: it is treated as blocked, from the ground distance of the lowest
+such patch in its column outward (a column of the image is a bearing, a row a distance on the
+ground plane). This is SCALE's anti-novelty at the scale of patches, and learns from what a robot's
+log has (frames; the camera's mounting). The blocked points are kept in the odometry frame for
+``memory_frames`` frames, so that an obstacle the robot turned away from is still avoided as it
+passes it. The controller keeps pure pursuit's command while its next ``check_s`` seconds pass
+``clearance_m`` clear of every blocked point; otherwise the clear arc nearest it, a little slower;
+otherwise the clear command of a small dynamic window (two slower speeds, eleven turn rates) that
+ends nearest a route node a few metres on, facing it; and when nothing is clear it turns on the
+spot, the way it turned last.
 """
 
 from __future__ import annotations
@@ -29,21 +30,25 @@ from torch import nn
 PATCH = 8
 
 
-def patch_features(rgb: np.ndarray) -> np.ndarray:
-    """``uint8 [B, S, S, 3]`` -> ``float32 [B, S/8, S/8, 7]`` per 8 x 8 patch: mean and spread of
-    the log-chromaticity (r - g, b - g) and of the intensity relative to the frame's mean (so a
-    darker or brighter scene looks alike), and the mean gradient (texture)."""
-    x = rgb.astype(np.float32) / 255.0 + 0.02
-    lg = np.log(x)
-    intensity = lg.mean(-1, keepdims=True)
-    intensity = intensity - intensity.mean(axis=(1, 2), keepdims=True)
-    chans = np.concatenate([lg[..., :1] - lg[..., 1:2], lg[..., 2:3] - lg[..., 1:2], intensity], -1)
-    b, h, w, _ = rgb.shape
+def patch_features(rgb: np.ndarray, rows: range | None = None) -> np.ndarray:
+    """``uint8 [B, S, S, 3]`` -> ``float32 [B, R, S/8, 7]`` per 8 x 8 patch of the grid's ``rows``
+    (all by default): mean and spread of the log-chromaticity (r - g, b - g) and of the intensity
+    relative to the frame's mean (so a darker or brighter scene looks alike), and the mean
+    gradient (texture)."""
     g = PATCH
-    cells = chans.reshape(b, h // g, g, w // g, g, 3)
+    b, h, w, _ = rgb.shape
+    rows = range(h // g) if rows is None else rows
+    lg = np.log(rgb.astype(np.float32) / 255.0 + 0.02)
+    frame_mean = lg.mean(axis=(1, 2, 3))[:, None, None, None]  # the frame's mean log-intensity
+    part = slice(rows.start * g, rows.stop * g)
+    lg, x = lg[:, part], rgb[:, part].astype(np.float32) / 255.0 + 0.02
+    intensity = lg.mean(-1, keepdims=True) - frame_mean
+    chans = np.concatenate([lg[..., :1] - lg[..., 1:2], lg[..., 2:3] - lg[..., 1:2], intensity], -1)
+    n = len(rows)
+    cells = chans.reshape(b, n, g, w // g, g, 3)
     gray = x.mean(-1)
     grad = (np.abs(np.diff(gray, axis=2, append=gray[:, :, -1:])) + np.abs(np.diff(gray, axis=1, append=gray[:, -1:])))
-    grad = grad.reshape(b, h // g, g, w // g, g).mean(axis=(2, 4))[..., None]
+    grad = grad.reshape(b, n, g, w // g, g).mean(axis=(2, 4))[..., None]
     return np.concatenate([cells.mean(axis=(2, 4)), cells.std(axis=(2, 4)), 4.0 * grad], -1).astype(np.float32)
 
 
@@ -63,8 +68,10 @@ class Camera:
         right = (np.asarray(col, np.float64) - self.size / 2) / self.focal
         dx = math.cos(self.pitch) + up * math.sin(self.pitch)
         dz = -math.sin(self.pitch) + up * math.cos(self.pitch)
-        t = np.where(dz < -1e-6, self.height / np.maximum(-dz, 1e-6), np.inf)
-        return self.forward + t * dx, -t * right
+        hits = dz < -1e-6
+        t = np.where(hits, self.height / np.maximum(-dz, 1e-6), 0.0)
+        return (np.where(hits, self.forward + t * dx, np.inf),
+                np.where(hits, -t * right, np.inf))
 
 
 class ObstacleModel(nn.Module):
@@ -79,26 +86,29 @@ class ObstacleModel(nn.Module):
 
     def _features(self, rgb: np.ndarray, rows: range) -> torch.Tensor:
         """``[B, len(rows), C, F + rows]``: scaled patch features with the row (one-hot, weight 3)."""
-        f = torch.from_numpy(patch_features(rgb)[:, rows.start:rows.stop]) / self.feature_std
+        f = torch.from_numpy(patch_features(rgb, rows)) / self.feature_std
         onehot = torch.zeros(*f.shape[:3], self.rows)
         for i, r in enumerate(rows):
-            onehot[:, i, :, r] = 3.0
+            onehot[:, i, :, min(r, self.rows - 1)] = 3.0  # rows past the one-hot's share its last
         return torch.cat([f, onehot], -1)
 
     def fit(self, rgb: np.ndarray, rows: range, rng: np.random.Generator, k: int = 5) -> dict[str, float]:
         """Reference patches of frames ``rgb`` (already sampled and distorted as wanted) in ``rows``."""
-        raw = torch.from_numpy(patch_features(rgb)[:, rows.start:rows.stop]).reshape(-1, 7)
+        raw = torch.from_numpy(patch_features(rgb, rows)).reshape(-1, 7)
         self.feature_std.copy_(raw.std(0).clamp(min=1e-3))
         feats = self._features(rgb, rows).reshape(-1, 7 + self.rows)
-        pick = torch.from_numpy(rng.permutation(len(feats))[:len(self.reference)])
+        n = len(self.reference)  # a small dataset repeats patches (the buffer's size is the config's)
+        pick = rng.permutation(len(feats))[:n] if len(feats) >= n else rng.choice(len(feats), size=n)
+        pick = torch.from_numpy(pick)
         self.reference.copy_(feats[pick])
         # each row's scale: a high quantile of the data's own kNN distances in that row (the
         # horizon's row holds far more variety than the ground just ahead)
         row_of = self._features(rgb, rows)[..., 7:].argmax(-1).reshape(-1)
         probe = torch.from_numpy(rng.permutation(len(feats))[:6000])
+        k = min(k, n - 1)
         own = torch.cdist(feats[probe], self.reference).topk(k + 1, largest=False).values[:, 1:].mean(1)
         out = {"stage4_obstacle_reference_patches": float(len(self.reference))}
-        for r in rows:
+        for r in sorted({min(r, self.rows - 1) for r in rows}):
             mine = own[row_of[probe] == r]
             if len(mine):
                 self.scale[r] = mine.quantile(0.99).clamp(min=1e-6)
@@ -110,7 +120,8 @@ class ObstacleModel(nn.Module):
         """``uint8 [S, S, 3]`` -> ``[len(rows), S/8]``: each patch's kNN distance over the data's own."""
         f = self._features(rgb[None], rows)[0]
         d = torch.cdist(f.reshape(-1, f.shape[-1]), self.reference).topk(k, largest=False).values.mean(1)
-        return (d.reshape(f.shape[0], f.shape[1]) / self.scale[rows.start:rows.stop, None]).numpy()
+        scale = self.scale[[min(r, self.rows - 1) for r in rows]]
+        return (d.reshape(f.shape[0], f.shape[1]) / scale[:, None]).numpy()
 
 
 def blocked_points(novelty: np.ndarray, rows: range, camera: Camera, threshold: float) -> np.ndarray:

@@ -29,7 +29,14 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from pydantic import Field
-from scaleframe_plugins.controllers.obstacles import PATCH, Camera, ObstacleMemory, ObstacleModel, blocked_points, unicycle
+from scaleframe_plugins.controllers.obstacles import (
+    PATCH,
+    Camera,
+    ObstacleMemory,
+    ObstacleModel,
+    blocked_points,
+    unicycle,
+)
 from scaleframe_plugins.nets import mlp
 from scaleframe_plugins.values.ving import relative_pose
 from torch import nn
@@ -47,9 +54,9 @@ class PoseControllerConfig(ComponentConfig):
     How it drives (``runtime_fields``) is the run's to set; the rest is the bundle's."""
 
     runtime_fields: ClassVar[tuple[str, ...]] = (
-        "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate", "consensus_m",
-        "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s", "max_curvature", "avoid_speed_m_s",
-        "avoid_goal_m", "facing_weight", "memory_frames")
+        "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate",
+        "consensus_m", "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s", "max_curvature",
+        "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames")
 
     latent_dim: int = Field(128, ge=1, description="D, must equal encoder.latent_dim")
     hidden: int = Field(256, ge=1)
@@ -86,12 +93,13 @@ class PoseControllerConfig(ComponentConfig):
                         "(1: no fusion across frames)")
     fuse_frames: int = Field(10, ge=1, description="an estimate older than this many frames is replaced")
     # not driving into what it can see (scaleframe_plugins.controllers.obstacles): the data's patches
-    # of the lower image (rows near_rows_from.. of the 8 x 8 grid) from obstacle_frames frames (half
+    # of the lower image (rows near_rows_from.. of the grid of 8 x 8 patches) from obstacle_frames frames (half
     # distorted as above), obstacle_reference of them kept
     avoid_obstacles: bool = True
     obstacle_frames: int = Field(6000, ge=1)
     obstacle_reference: int = Field(4000, ge=1)
-    near_rows_from: int = Field(4, ge=0, le=7)
+    near_rows_from: int | None = Field(None, ge=0, description="first row of the patch grid checked "
+                                       "(None: the lower half of the frame)")
     novel: float = Field(1.5, gt=0, description="a patch this many times the data's own kNN distance "
                          "(its row's 99th percentile) is blocked")
     clearance_m: float = Field(0.45, gt=0, description="commands pass this far from blocked points")
@@ -148,6 +156,12 @@ class PairSampler:
         keep = torch.hypot(pose[:, 0], pose[:, 1]).numpy() <= cfg.max_offset_m
         augmented = self.rng.random(n) < cfg.augment_share
         return i[keep], j[keep], pose[torch.from_numpy(keep)], augmented[keep]
+
+
+def near_rows(size: int, first: int | None) -> range:
+    """The rows of the patch grid of a ``size``-pixel frame that show the near ground."""
+    grid = max(1, size // PATCH)
+    return range(min(grid - 1, grid // 2 if first is None else first), grid)
 
 
 def _poses(pred: torch.Tensor) -> np.ndarray:
@@ -256,7 +270,8 @@ class PoseController(nn.Module):
         best = int(np.argmax(near.astype(float) @ weight))
         w = weight * near[best]
         c = np.average(np.cos(robot[:, 2]), weights=w), np.average(np.sin(robot[:, 2]), weights=w)
-        pose = np.array([np.average(robot[:, 0], weights=w), np.average(robot[:, 1], weights=w), math.atan2(c[1], c[0])])
+        pose = np.array([np.average(robot[:, 0], weights=w), np.average(robot[:, 1], weights=w),
+                         math.atan2(c[1], c[0])])
         inv = _inverse(pose)
         return np.stack([_compose(inv, nodes[k])[:2] for k in range(len(ids))])
 
@@ -284,7 +299,7 @@ class PoseController(nn.Module):
         if self._camera is None or self._camera.size != size:
             self._camera = Camera(size, cfg.camera_hfov_deg, cfg.camera_height_m, cfg.camera_forward_m,
                                   cfg.camera_pitch_deg)
-        rows = range(cfg.near_rows_from, size // PATCH)
+        rows = near_rows(size, cfg.near_rows_from)
         novelty = self.obstacles.novelty(step.rgb, rows)
         points = self._blocked.update(self._t, blocked_points(novelty, rows, self._camera, cfg.novel), step.odom)
         points = points[np.hypot(points[:, 0], points[:, 1]) < cfg.check_s * cfg.speed_m_s + 2.0]
@@ -371,7 +386,7 @@ class PoseController(nn.Module):
         rgb = data.rgb[np.sort(frames)]
         distort = rng.random(len(rgb)) < cfg.augment_share
         rgb[distort] = augment_frames(rgb[distort], rng, cfg)
-        metrics.update(self.obstacles.fit(rgb, range(cfg.near_rows_from, rgb.shape[1] // PATCH), rng))
+        metrics.update(self.obstacles.fit(rgb, near_rows(rgb.shape[1], cfg.near_rows_from), rng))
         if run.heldout_data is not None:
             metrics.update(self.heldout_metrics(encoder, run.heldout_data, run.config.core.seed))
         return metrics

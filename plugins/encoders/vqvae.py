@@ -320,4 +320,5 @@ def save_reconstructions(encoder: VQVAEEncoder, frames: np.ndarray, path: Path, 
     grid = np.concatenate(rows)
     grid = cv2.resize(grid, (grid.shape[1] * 2, grid.shape[0] * 2), interpolation=cv2.INTER_NEAREST)
     path.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), cv2.cvtColor(grid, cv2.COLOR_RGB2BGR))
+    # the strongest (lossless) PNG compression: the picture ships inside the default bundle
+    cv2.imwrite(str(path), cv2.cvtColor(grid, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])

@@ -7,7 +7,7 @@ ground truth, to measure where success is lost (read a table from the bottom up)
 - ``oracle-drive``: true localization and goal node, a geometric driver that follows the map's
   route node by node. It measures the map.
 - ``oracle-localize``: true localization and goal node, the method's own controller. It
-  measures the controller.
+  measures the controller (``oracle-localize-awr``: the paper's, SCALE's AWR policy).
 - ``oracle-goal``: the true goal node, the method's own localization and controller. It measures
   goal localization.
 
@@ -46,6 +46,12 @@ class OracleLocalizeConfig(_OnScale):
     diagnostic: Literal["localize"] = "localize"
 
 
+class OracleLocalizeAwrConfig(OracleLocalizeConfig):
+    """oracle-localize-awr: the same, driven by the paper's controller (SCALE's AWR policy)."""
+
+    components: dict[str, str] = {**_OnScale.model_fields["components"].default, "controller": "policy"}
+
+
 class OracleGoalConfig(_OnScale):
     """oracle-goal: the ground-truth goal node, everything else the method's own."""
 
@@ -59,6 +65,8 @@ def scaleframe_components() -> list[Component]:
                   "diagnostic (simulator's ground truth): true localization, geometric driver on the map's route"),
         Component("method", "oracle-localize", OracleLocalizeConfig, method_composition,
                   "diagnostic (simulator's ground truth): true localization and goal node, the method's controller"),
+        Component("method", "oracle-localize-awr", OracleLocalizeAwrConfig, method_composition,
+                  "diagnostic (simulator's ground truth): true localization and goal node, the AWR policy"),
         Component("method", "oracle-goal", OracleGoalConfig, method_composition,
                   "diagnostic (simulator's ground truth): true goal node, the method's localization"),
     ]

@@ -1,4 +1,4 @@
-"""``scaleframe train``: the stages of Algorithm 1 (and the controller's, stage 4) on a dataset, into a bundle folder."""
+"""``scaleframe train``: the stages of Algorithm 1 (and the controller's, stage 4) on a dataset, into a bundle."""
 
 from __future__ import annotations
 

@@ -55,6 +55,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
         diagnostic = next((r["diagnostic"] for r in rs if r.get("diagnostic")), None)
         out[method] = {
             "component": rs[0].get("component", method),
+            "controller": rs[0].get("controller"),
             "diagnostic": diagnostic,
             "conditions": dict(conditions),
             "reasons": dict(reasons.most_common()),

@@ -11,9 +11,11 @@ import numpy as np
 from scaleframe.evaluation.metrics import wilson
 
 NAMES = {"ving": "ViNG", "revind": "ReViND", "scale-norecovery": "SCALE w/o recovery", "scale": "SCALE w/ recovery",
+         "scale-awr": "SCALE w/ recovery, AWR policy",
          "scale-no-affordance": "w/o affordance", "scale-no-rnn-rnd": "w/o RNN and RND", "scale-no-rnd": "w/o RND",
          "scale-no-rnn": "w/o RNN", "oracle-drive": "oracle-drive (diagnostic: the map)",
          "oracle-localize": "oracle-localize (diagnostic: the controller)",
+         "oracle-localize-awr": "oracle-localize (diagnostic: the controller), AWR policy",
          "oracle-goal": "oracle-goal (diagnostic: goal localization)"}
 
 #: what heads the block of diagnostic rows in every table that has them
@@ -26,9 +28,12 @@ DIAGNOSTICS_NOTE = ("Each replaces one part of a method with the simulator's gro
 
 
 def display_name(method: str, summary: dict[str, Any] | None = None) -> str:
-    """A row's name in a table: the method's, or ``label (method)`` for a labelled one."""
+    """A row's name in a table: the method's, or ``label (method)`` for a labelled one, with the
+    local controller it drove with (rows made before the controller kind existed name none)."""
     component = (summary or {}).get("component") or method
-    return f"{method} ({component})" if component != method else NAMES.get(method, method)
+    name = f"{method} ({component})" if component != method else NAMES.get(method, method)
+    controller = (summary or {}).get("controller")
+    return f"{name} [controller {controller}]" if controller else name
 
 
 def _conditions(summary: dict[str, Any], names: list[str]) -> list[str]:

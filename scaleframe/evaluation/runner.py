@@ -108,6 +108,9 @@ class TrialRunner:
                            trial_id=task.spec.trial_id, method=task.method, world_name=task.spec.scenario)
         diagnostic = diagnostic_settings(config)
         extra: dict[str, Any] = {"component": task.method_name,
+                                 # the local controller the row drove with (oracle-drive drives itself)
+                                 "controller": config["controller"].name if "controller" in config and (
+                                     diagnostic is None or diagnostic.diagnostic != "drive") else None,
                                  "diagnostic": None if diagnostic is None else diagnostic.diagnostic}
         extra |= map_diagnostics(navigator.map, result.records, self.start.start_pose, self.start.route,
                                  navigator.goal_node, task.spec.goal)

@@ -1,0 +1,155 @@
+"""The local controllers: swappable by name, refused without their weights, and the pose controller's
+driving on a scaled-down garden (a waypoint behind, a parked car in front).
+
+The driving tests give the pose controller the true relative pose of its targets (a stand-in for
+its network, which stage 4 trains and the bundle's held-out metrics measure), so that what they
+test is the controller's own part: turning on the spot, pure pursuit, and not driving into what the
+frame shows, from the frame's pixels alone.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+from scaleframe_plugins.controllers.obstacles import Camera, ObstacleModel, unicycle
+from scaleframe_plugins.controllers.policy import PolicyController
+from scaleframe_plugins.controllers.pose import PoseController, PoseControllerConfig, near_rows
+
+from scaleframe.config import load_config
+from scaleframe.deployment import deployed_controller
+from scaleframe.errors import ConfigError
+from scaleframe.interfaces import ControlInput, Controller
+from scaleframe.plugins import get_plugin_manager
+
+D = 8  # latent size of the stand-in
+
+
+def test_methods_name_their_controllers_and_the_kind_is_swappable():
+    pm = get_plugin_manager()
+    assert {"pose", "policy"} <= set(pm.names("controller"))
+    assert load_config(pm, selections={"method": "scale"})["controller"].name == "pose"
+    assert load_config(pm, selections={"method": "scale-awr"})["controller"].name == "policy"
+    assert load_config(pm, selections={"method": "ving"})["controller"].name == "policy"
+    swapped = load_config(pm, selections={"method": "scale", "controller": "policy"})
+    assert swapped["controller"].name == "policy"
+    assert isinstance(PoseController(), Controller) and isinstance(PolicyController(), Controller)
+
+
+def test_a_controller_with_weights_the_bundle_lacks_is_refused_in_one_line():
+    pm = get_plugin_manager()
+    old = SimpleNamespace(controller=None, config=None, path=Path("bundles/old"))  # trained before stage 4
+    with pytest.raises(ConfigError) as err:
+        deployed_controller(old, load_config(pm, selections={"method": "scale"}))
+    message = str(err.value)
+    assert "\n" not in message and "--stage 4 --resume" in message and "bundles/old" in message
+    controller, note = deployed_controller(old, load_config(pm, selections={"method": "scale-awr"}))
+    assert isinstance(controller, PolicyController) and note is None
+
+
+def test_ground_points_and_projection_agree():
+    cam = Camera(64, 69.0, 0.4, 0.2, 5.0)
+    x, y = cam.ground(np.array([63.5, 48.0, 40.0]), np.array([32.0, 32.0, 10.0]))
+    assert np.all(np.diff(x[:2]) > 0) and 0.3 < x[0] < 0.8  # lower in the frame is nearer
+    assert y[2] > 0.0  # the left of the frame is the robot's left
+    assert not np.isfinite(cam.ground(np.array([10.0]), np.array([32.0]))[0][0])  # above the horizon
+    paths, heading = unicycle(np.array([[1.0, 0.0], [1.0, 1.0]]), 2.0, 4)
+    assert np.allclose(paths[0, -1], [2.0, 0.0]) and paths[1, -1, 1] > 0.0 and math.isclose(heading[1], 2.0)
+    assert near_rows(64, None) == range(4, 8) and near_rows(32, None) == range(2, 4)
+
+
+class _TruthPose(PoseController):
+    """The pose controller with its network replaced by the truth: a target latent holds the
+    target's world (x, y) in its first two entries; the robot's pose is the world's."""
+
+    def __init__(self, world, config: PoseControllerConfig) -> None:
+        super().__init__(config)
+        self.world = world
+
+    def forward(self, z: torch.Tensor, z_node: torch.Tensor) -> torch.Tensor:
+        x, y, yaw = self.world.pose()
+        d = z_node[:, :2].double() - torch.tensor([x, y], dtype=torch.float64)
+        c, s = math.cos(yaw), math.sin(yaw)
+        dx, dy = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+        return torch.stack([dx, dy, torch.zeros_like(dx), torch.ones_like(dx)], -1).float()
+
+
+def _targets(points: list[tuple[float, float]]) -> torch.Tensor:
+    z = torch.zeros(len(points), D)
+    z[:, :2] = torch.tensor(points)
+    return z
+
+
+def _step(obs, targets: torch.Tensor) -> ControlInput:
+    ids = np.arange(len(targets))
+    return ControlInput(obs["rgb"], torch.zeros(D), tuple(float(v) for v in obs["odom"]), targets, ids, None, None,
+                        None, None, False, None, -3.0, 3)  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def small_garden():
+    from scaleframe_worlds.mujoco_scout.config import ScoutWorldConfig
+    from scaleframe_worlds.mujoco_scout.env import ScoutMiniEnv
+    from scaleframe_worlds.mujoco_scout.plugin import ScoutWorldFactory
+
+    env = ScoutMiniEnv("garden", scale=0.2, image_size=64, pedestrians=0)
+    samples = ScoutWorldFactory("garden").path_samples(ScoutWorldConfig(scale=0.2), 1.0)
+    yield env, samples
+    env.close()
+
+
+def _on_path_pose(samples: np.ndarray, i: int) -> tuple[float, float, float]:
+    x, y, dx, dy = samples[i]
+    return float(x), float(y), math.atan2(dy, dx)
+
+
+@pytest.mark.slow
+def test_the_pose_controller_turns_on_the_spot_to_reach_a_waypoint_behind(small_garden):
+    env, samples = small_garden
+    start = _on_path_pose(samples, len(samples) // 2)
+    obs, _ = env.reset(seed=0, options={"start": start})
+    behind = (start[0] - 2.0 * math.cos(start[2]), start[1] - 2.0 * math.sin(start[2]))  # back along the path
+    ctl = _TruthPose(env, PoseControllerConfig(latent_dim=D, avoid_obstacles=False))
+    ctl.reset()
+    actions = []
+    for _ in range(60):
+        out = ctl.act(_step(obs, _targets([env.pose()[:2], behind])))
+        actions.append(out.action)
+        obs, _, terminated, _, info = env.step(out.action)
+        assert not info["collision"]
+        if math.dist(env.pose()[:2], behind) < 0.5:
+            break
+    assert math.dist(env.pose()[:2], behind) < 0.5, env.pose()
+    first = np.array(actions[:3])
+    assert np.all(first[:, 0] == 0.0) and np.all(np.abs(first[:, 1]) > 1.0)  # it turned on the spot first
+
+
+@pytest.mark.slow
+def test_the_pose_controller_stops_short_of_a_parked_car_in_front(small_garden):
+    env, samples = small_garden
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    # what the logs show: frames along the paths, both ways
+    poses = [_on_path_pose(samples, i) for i in range(len(samples))]
+    poses += [(x, y, yaw + math.pi) for x, y, yaw in poses]
+    frames = np.stack([env.render_at(p) for p in poses])
+    config = PoseControllerConfig(latent_dim=D, obstacle_reference=2000)
+    ctl = _TruthPose(env, config)
+    ctl.obstacles = ObstacleModel(config.obstacle_reference)
+    ctl.obstacles.fit(frames, near_rows(64, None), rng)
+    start = _on_path_pose(samples, len(samples) // 3)
+    ahead = lambda d: (start[0] + d * math.cos(start[2]), start[1] + d * math.sin(start[2]))  # noqa: E731
+    car = (*ahead(3.0), start[2] + math.pi / 2, "car")  # across the path, 3 m on
+    obs, _ = env.reset(seed=0, options={"start": start, "obstacles": [car]})
+    ctl.reset()
+    saw = 0.0
+    for _ in range(40):
+        out = ctl.act(_step(obs, _targets([env.pose()[:2], ahead(7.0)])))
+        saw = max(saw, (out.info or {}).get("blocked_points", 0.0))
+        obs, _, _, _, info = env.step(out.action)
+        assert not info["collision"], ("drove into the car", env.pose())
+    assert saw > 0  # the car was seen, in pixels, as ground the logs never showed

@@ -1,5 +1,5 @@
 """The local controllers: swappable by name, refused without their weights, and the pose controller's
-driving on a scaled-down garden (a waypoint behind, a parked car in front).
+driving on a scaled-down garden (a waypoint behind, a parked car and a hedge in front).
 
 The driving tests give the pose controller the true relative pose of its targets (a stand-in for
 its network, which stage 4 trains and the bundle's held-out metrics measure), so that what they
@@ -131,16 +131,7 @@ def test_the_pose_controller_turns_on_the_spot_to_reach_a_waypoint_behind(small_
 @pytest.mark.slow
 def test_the_pose_controller_stops_short_of_a_parked_car_in_front(small_garden):
     env, samples = small_garden
-    rng = np.random.default_rng(0)
-    env.reset(seed=0)
-    # what the logs show: frames along the paths, both ways
-    poses = [_on_path_pose(samples, i) for i in range(len(samples))]
-    poses += [(x, y, yaw + math.pi) for x, y, yaw in poses]
-    frames = np.stack([env.render_at(p) for p in poses])
-    config = PoseControllerConfig(latent_dim=D, obstacle_reference=2000)
-    ctl = _TruthPose(env, config)
-    ctl.obstacles = ObstacleModel(config.obstacle_reference)
-    ctl.obstacles.fit(frames, near_rows(64, None), rng)
+    ctl = _fitted(env, samples, PoseControllerConfig(latent_dim=D, obstacle_reference=2000))
     start = _on_path_pose(samples, len(samples) // 3)
     ahead = lambda d: (start[0] + d * math.cos(start[2]), start[1] + d * math.sin(start[2]))  # noqa: E731
     car = (*ahead(3.0), start[2] + math.pi / 2, "car")  # across the path, 3 m on
@@ -153,3 +144,39 @@ def test_the_pose_controller_stops_short_of_a_parked_car_in_front(small_garden):
         obs, _, _, _, info = env.step(out.action)
         assert not info["collision"], ("drove into the car", env.pose())
     assert saw > 0  # the car was seen, in pixels, as ground the logs never showed
+
+
+def _fitted(env, samples, config: PoseControllerConfig) -> _TruthPose:
+    """The truth-pose controller with its obstacle model fitted on frames along the paths, both ways
+    (what the logs show)."""
+    env.reset(seed=0)
+    poses = [_on_path_pose(samples, i) for i in range(len(samples))]
+    poses += [(x, y, yaw + math.pi) for x, y, yaw in poses]
+    ctl = _TruthPose(env, config)
+    ctl.obstacles = ObstacleModel(config.obstacle_reference)
+    ctl.obstacles.fit(np.stack([env.render_at(p) for p in poses]), near_rows(64, None), np.random.default_rng(0))
+    return ctl
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("avoid", [True, False])
+def test_the_pose_controller_stops_short_of_a_hedge_in_front(small_garden, avoid):
+    """Facing a hedge 3 m from its middle with the waypoint beyond it: the controller does not drive
+    into it (and without the obstacle check the same drive does: the test can fail)."""
+    env, samples = small_garden
+    ctl = _fitted(env, samples, PoseControllerConfig(latent_dim=D, obstacle_reference=2000, avoid_obstacles=avoid))
+    hedge = env.layout.hedges[0]
+    ang = next(a for a in np.linspace(0, 2 * math.pi, 16, endpoint=False)
+               if env.grid.is_free((hedge.x + 3.0 * math.cos(a), hedge.y + 3.0 * math.sin(a))))
+    start = (hedge.x + 3.0 * math.cos(ang), hedge.y + 3.0 * math.sin(ang), ang + math.pi)
+    beyond = (hedge.x - 3.0 * math.cos(ang), hedge.y - 3.0 * math.sin(ang))
+    obs, _ = env.reset(seed=0, options={"start": start})
+    ctl.reset()
+    hit = False
+    for _ in range(40):
+        out = ctl.act(_step(obs, _targets([env.pose()[:2], beyond])))
+        obs, _, _, _, info = env.step(out.action)
+        hit = hit or bool(info["collision"])
+        if hit:
+            break
+    assert hit is not avoid, ("drove into the hedge" if hit else "the unchecked drive missed the hedge", env.pose())

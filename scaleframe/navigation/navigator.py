@@ -47,7 +47,9 @@ class Decision:
     # "edge_failed"), and the edge (i, j) marked failed, if any
     replanned: str | None = None
     failed_edge: tuple[int, int] | None = None
-    phase: str = "route"  # "route", or "final" on the final approach to the goal image
+    # "route", "final" on the final approach to the goal image, or "no_route": no route leads from
+    # here to the goal node, and the robot stops there (it does not drive on the goal image from afar)
+    phase: str = "route"
     control: dict[str, float] | None = None  # what the controller reports (e.g. its target's estimated pose)
 
 
@@ -183,6 +185,9 @@ class Navigator:
             return Decision(np.zeros(2, np.float32), "arrived", loc, None, route, recovered, None, v_goal,
                             replanned, failed, "final" if self.final else "route")
         if not self.final and self.position >= len(self.route) - 1:
+            if self.route[-1] != self.goal_node:  # no route leads to the goal: nothing to follow
+                return Decision(np.zeros(2, np.float32), "arrived", loc, None, route, recovered, None, v_goal,
+                                replanned, failed, "no_route")
             self.final = True  # at the goal node: drive on the goal image from here
         if self.final:
             ahead, ids, ahead_odom, ahead_traj = self.z_goal[None], np.array([-1]), None, None
@@ -207,8 +212,14 @@ class Navigator:
                         v_goal, replanned, failed, "route", out.info)
 
     def _plan(self, z_t: torch.Tensor, loc: Localization) -> None:
-        """Commit to the route from where the robot is (a routable node of this place)."""
-        self.route = self.route_from(self.routable_node(z_t, loc), limit=100_000)
+        """Commit to the route from where the robot is (a routable node of this place); a route that
+        does not reach the goal node does not replace one that does (the robot keeps to the one
+        it has, and plans again later)."""
+        route = self.route_from(self.routable_node(z_t, loc), limit=100_000)
+        if route[-1] != self.goal_node and self.route is not None and self.route[-1] == self.goal_node:
+            self.off_route, self.on_route_odom = 0, self.odom
+            return
+        self.route = route
         self.position, self.off_route, self.final = 0, 0, False
         self.on_route_odom = self.odom
         self.waypoint_since = (None, self.t)

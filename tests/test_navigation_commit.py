@@ -90,3 +90,43 @@ def test_after_the_goal_node_a_final_approach_drives_on_the_goal_image_until_v_s
     on = [nav.decide(frame_at(x, 0)) for x in (10.0, 11.2)]
     assert [d.mode for d in on] == ["navigate", "arrived"]  # V = -4 drives on; V = -1.6 >= -2 is here
     assert on[1].phase == "final"
+
+
+def one_way_map() -> TopologicalMap:
+    """One trajectory along x = 0..9, driven forward only: no route leads back from x = 9 to x = 0."""
+    lat = torch.tensor([[float(i), 0.0] for i in range(10)])
+    edges = np.array([[i, i + 1] for i in range(9)])
+    return TopologicalMap(lat, np.arange(10), np.zeros(10, np.int64), np.zeros((10, 3), np.float32), None, edges,
+                          np.ones(9, np.float32), kinds=np.full(9, STEP, np.uint8))
+
+
+def test_with_no_route_to_the_goal_the_robot_stops_instead_of_driving_at_the_goal_image():
+    nav = Navigator(StubModel(), one_way_map(), NavigationConfig(localization="window", window=1, v_reached=-1.0),
+                    None)
+    nav.reset(rate_hz=5.0)
+    nav.set_goal(frame_at(0, 0))
+    d = nav.decide(frame_at(9, 0))  # at x = 9, facing on: the map knows no way back
+    assert d.mode == "arrived" and d.phase == "no_route" and not d.action.any()
+
+
+class OffRouteNavigator(Navigator):
+    """Localizes on lane B, beyond the route's window, from frame 3 on (as a robot that went astray)."""
+
+    def localize(self, z_t: torch.Tensor) -> Localization:
+        x = int(round(float(z_t[0])))
+        return Localization(x if self.t < 3 else 19, 0.0, False, "given")
+
+
+def test_a_route_that_does_not_reach_the_goal_does_not_replace_one_that_does():
+    tmap = two_lane_map()
+    keep = [i for i, (a, b) in enumerate(tmap.edges) if not (a >= 10 and b < 10)]  # lane B cannot cross back
+    tmap.edges, tmap.weights, tmap.kinds = tmap.edges[keep], tmap.weights[keep], tmap.kinds[keep]
+    nav = OffRouteNavigator(StubModel(), tmap, NavigationConfig(localization="window", window=1, v_reached=-1.0),
+                            None)
+    nav.reset(rate_hz=5.0)
+    nav.set_goal(frame_at(9, 0))  # the goal: lane A's end, which lane B's end (node 19) cannot reach
+    # from frame 3 on it sees nothing like lane A (V to its nodes below V_loc): no routable node nearby
+    decisions = [nav.decide(frame_at(x, 0 if x < 3 else 8.0)) for x in range(8)]
+    assert decisions[0].route[-1] == 9
+    assert "off_route" in [d.replanned for d in decisions]  # it planned again ...
+    assert all(d.mode == "navigate" for d in decisions) and nav.route[-1] == 9  # ... and kept the route it had

@@ -68,7 +68,7 @@ def test_quick_preset_trains_a_bundle_that_loads_with_the_right_shapes(trained, 
     for name in ("config.toml", "dataset.json", "metrics.json", "manifest.json", "reconstructions.png",
                  "encoder.safetensors", "value.safetensors", "affordance.safetensors", "novelty.safetensors"):
         assert (out / name).is_file(), name
-    assert set(metrics["timings"]) == {"stage1", "stage2", "stage3"}
+    assert set(metrics["timings"]) == {"stage1", "stage2", "stage3", "stage4"}  # stage 4: the pose controller
     assert "value_spearman" in metrics["diagnostics"]
     bundle = load_bundle(out, image_size=SIZE)
     z = bundle.encode(dataset.rgb[:6])
@@ -123,9 +123,10 @@ def test_interrupted_training_resumes_from_its_checkpoint_to_the_same_weights(tr
     # deployment settings are no part of training: changing them does not stop a resumption
     metrics = train(quick_config("navigation.v_loc=-8", "map.v_edge=-12"), dataset, out, resume=True,
                     show_progress=False, callback=lambda stage, step, m: resumed.append((stage, step)))
-    assert resumed[0] == (2, 251) and resumed[-1] == (2, 1500)  # stage 1 was not redone
+    stage2 = [s for s in resumed if s[0] == 2]
+    assert resumed[0] == (2, 251) and stage2[-1] == (2, 1500)  # stage 1 was not redone
     assert metrics["timings"]["stage2"]["steps"] == 1250
-    for name in ("encoder", "value", "affordance", "novelty"):
+    for name in ("encoder", "value", "affordance", "novelty", "controller"):
         mine = load_file(out / f"{name}.safetensors")
         reference = load_file(trained[0] / f"{name}.safetensors")
         assert all(torch.equal(mine[k], reference[k]) for k in reference), name
@@ -135,3 +136,27 @@ def test_a_dataset_of_another_image_size_is_refused_in_one_line(dataset, tmp_pat
     with pytest.raises(ConfigError, match=r"32x32 images but encoder.image_size = 64; pass --set "
                                           r"encoder.image_size=32"):
         train(load_config(load_plugins()), dataset, tmp_path / "x", show_progress=False)
+
+
+@pytest.mark.slow
+def test_a_bundle_trained_before_stage_4_gets_its_controller_by_resuming_stage_4(trained, dataset, tmp_path):
+    """A bundle whose record knows no controller (trained before stage 4 existed) gets one with
+    ``--stage 4 --resume``, the same weights a whole run gives; its other weights stay as they were."""
+    import shutil
+
+    old = tmp_path / "old"
+    shutil.copytree(trained[0], old)
+    state = json.loads((old / "state.json").read_text())
+    state["completed"] = [1, 2, 3]
+    del state["config"]["controller"]
+    state["config"]["method"]["components"].pop("controller")
+    (old / "state.json").write_text(json.dumps(state))
+    (old / "controller.safetensors").unlink()
+    before = {n: (old / f"{n}.safetensors").read_bytes() for n in ("encoder", "value", "affordance", "novelty")}
+    with pytest.raises(ConfigError, match="differs from this run's config"):  # not stage 2's settings, though
+        train(quick_config("value.expectile=0.8"), dataset, old, stages=(4,), resume=True, show_progress=False)
+    train(quick_config(), dataset, old, stages=(4,), resume=True, show_progress=False)
+    assert all((old / f"{n}.safetensors").read_bytes() == b for n, b in before.items())
+    mine, reference = load_file(old / "controller.safetensors"), load_file(trained[0] / "controller.safetensors")
+    assert all(torch.equal(mine[k], reference[k]) for k in reference)
+    assert load_bundle(old, image_size=SIZE).controller is not None

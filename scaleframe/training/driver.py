@@ -104,12 +104,18 @@ def _comparable(config: Config | dict[str, Any], without: tuple[str, ...] = ()) 
     return out
 
 
-def _free_kinds(state: dict[str, Any], running: list[int]) -> tuple[str, ...]:
-    """Kinds whose settings may differ from the recorded run's: every stage that produces them is
-    run now or has not run (a stage re-run with other settings, or a stage added since, such as a
-    bundle trained before the controller's stage 4)."""
-    done = set(state["completed"]) - set(running)
-    return tuple(kind for kind in WEIGHTS if not any(kind in STAGE_OUTPUTS[s] for s in done))
+def _free_kinds(state: dict[str, Any], stages: tuple[int, ...], resume: bool) -> tuple[str, ...]:
+    """Kinds whose settings may differ from the recorded run's. A stage run again from its start
+    (``--stage N`` without ``--resume``) may change the kinds only it produces; a resumed run may
+    configure only kinds the record does not know, of stages that have not run (a stage added since:
+    a bundle trained before the controller's stage 4). An interrupted stage continues with the
+    settings it began with."""
+    if not resume:
+        done = set(state["completed"]) - set(stages)
+        return tuple(kind for kind in WEIGHTS if not any(kind in STAGE_OUTPUTS[s] for s in done))
+    done = set(state["completed"])
+    return tuple(kind for kind in WEIGHTS if kind not in state["config"]
+                 and not any(kind in STAGE_OUTPUTS[s] for s in done))
 
 
 def _read_state(out: Path) -> dict[str, Any] | None:
@@ -186,7 +192,7 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
         if state["fingerprint"] != fingerprint:
             raise ConfigError(f"{out} was trained on another dataset (fingerprint {state['fingerprint']}, "
                               f"this one {fingerprint}); use another --out or --force")
-        free = _free_kinds(state, [st for st in stages if not (resume and st in state["completed"])])
+        free = _free_kinds(state, stages, resume)
         if _comparable(state["config"], free) != _comparable(config, free):
             raise ConfigError(f"{out / 'config.toml'} differs from this run's config outside [train]; use "
                               "the same settings to resume, or another --out, or --force")

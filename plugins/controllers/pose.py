@@ -164,6 +164,15 @@ def near_rows(size: int, first: int | None) -> range:
     return range(min(grid - 1, grid // 2 if first is None else first), grid)
 
 
+def _gaps(paths: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``[C, n, 2]`` paths, ``[P, 2]`` points -> ``[C]``: each path's nearest approach to a point
+    (inf without points)."""
+    if len(points) == 0:
+        return np.full(len(paths), np.inf)
+    d = paths.reshape(-1, 1, 2) - points[None]
+    return np.sqrt((d * d).sum(-1).min(-1)).reshape(paths.shape[:2]).min(-1)
+
+
 def _poses(pred: torch.Tensor) -> np.ndarray:
     """``[B, 4]`` network outputs -> ``[B, 3]`` (dx, dy, dyaw)."""
     p = pred.detach().double().numpy()
@@ -307,26 +316,31 @@ class PoseController(nn.Module):
             self._turn_side = 0.0
             return v, w, float(len(points))
         v_max, w_max = cfg.action_limits
+        count = float(len(points))
+        # only points a checked command can come within clearance_m of matter (the same answers,
+        # less arithmetic), each once (a robot standing still remembers the same points every frame)
+        reach = cfg.check_s * max(v, cfg.avoid_speed_m_s) + cfg.clearance_m
+        points = np.unique(points[np.hypot(points[:, 0], points[:, 1]) <= reach + 1e-9], axis=0)
         # the arc nearest pursuit's whose first check_s * v metres are clear, a little slower
         curvatures = np.concatenate([[w / v], np.linspace(-cfg.max_curvature, cfg.max_curvature, 15)])
         speed = min(v, cfg.avoid_speed_m_s)
         arcs, _ = unicycle(np.stack([np.full_like(curvatures, speed), speed * curvatures], -1),
                            cfg.check_s * v / speed, 10)
-        gap = np.linalg.norm(arcs[:, :, None, :] - points[None, None], axis=-1).min(axis=(1, 2))
+        gap = _gaps(arcs, points)
         clear = gap >= cfg.clearance_m
         if clear[0]:
             self._turn_side = 0.0
-            return v, w, float(len(points))
+            return v, w, count
         if clear.any():
             pick = int(np.argmin(np.where(clear, np.abs(curvatures - w / v), np.inf)))
             self._turn_side = 0.0
-            return speed, float(np.clip(speed * curvatures[pick], -w_max, w_max)), float(len(points))
+            return speed, float(np.clip(speed * curvatures[pick], -w_max, w_max)), count
         # no clear arc: the clear command of the dynamic window that ends nearest the goal, facing it
         turns = np.linspace(-1.0, 1.0, 11) * min(w_max, cfg.heading_gain)
         speeds = np.array([cfg.avoid_speed_m_s / 2, cfg.avoid_speed_m_s])
         commands = np.array([[a, b] for a in speeds for b in turns])
         paths, heading = unicycle(commands, cfg.check_s, 10)  # [C, n, 2], [C]
-        gap = np.linalg.norm(paths[:, :, None, :] - points[None, None], axis=-1).min(axis=(1, 2))
+        gap = _gaps(paths, points)
         clear = gap >= cfg.clearance_m
         if clear.any():
             end = paths[:, -1]
@@ -335,13 +349,13 @@ class PoseController(nn.Module):
                                          2 * math.pi) - math.pi)
             pick = int(np.argmin(np.where(clear, to_goal + cfg.facing_weight * facing, np.inf)))
             self._turn_side = 0.0
-            return float(commands[pick, 0]), float(np.clip(commands[pick, 1], -w_max, w_max)), float(len(points))
+            return float(commands[pick, 0]), float(np.clip(commands[pick, 1], -w_max, w_max)), count
         # nothing clear: turn on the spot, the way it turned last (else to the freer side of the frame)
         if self._turn_side == 0.0:
             free = (novelty <= cfg.novel).all(axis=0)  # columns with nothing novel, the image's left first
             half = len(free) // 2
             self._turn_side = 1.0 if free[:half].sum() >= free[half:].sum() else -1.0  # image left: robot's left
-        return 0.0, self._turn_side * min(w_max, cfg.heading_gain), float(len(points))
+        return 0.0, self._turn_side * min(w_max, cfg.heading_gain), count
 
     def _pursue(self, dx: float, dy: float, to_end_m: float) -> tuple[float, float]:
         cfg = self.config

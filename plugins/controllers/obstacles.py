@@ -84,9 +84,10 @@ class ObstacleModel(nn.Module):
         self.register_buffer("scale", torch.ones(rows))  # per row of the grid
         self.rows = rows
 
-    def _features(self, rgb: np.ndarray, rows: range) -> torch.Tensor:
-        """``[B, len(rows), C, F + rows]``: scaled patch features with the row (one-hot, weight 3)."""
-        f = torch.from_numpy(patch_features(rgb, rows)) / self.feature_std
+    def _features(self, rgb: np.ndarray, rows: range, raw: torch.Tensor | None = None) -> torch.Tensor:
+        """``[B, len(rows), C, F + rows]``: scaled patch features with the row (one-hot, weight 3);
+        ``raw``: the frames' ``patch_features`` when already computed."""
+        f = (torch.from_numpy(patch_features(rgb, rows)) if raw is None else raw) / self.feature_std
         onehot = torch.zeros(*f.shape[:3], self.rows)
         for i, r in enumerate(rows):
             onehot[:, i, :, min(r, self.rows - 1)] = 3.0  # rows past the one-hot's share its last
@@ -94,16 +95,16 @@ class ObstacleModel(nn.Module):
 
     def fit(self, rgb: np.ndarray, rows: range, rng: np.random.Generator, k: int = 5) -> dict[str, float]:
         """Reference patches of frames ``rgb`` (already sampled and distorted as wanted) in ``rows``."""
-        raw = torch.from_numpy(patch_features(rgb, rows)).reshape(-1, 7)
-        self.feature_std.copy_(raw.std(0).clamp(min=1e-3))
-        feats = self._features(rgb, rows).reshape(-1, 7 + self.rows)
+        raw = torch.from_numpy(patch_features(rgb, rows))
+        self.feature_std.copy_(raw.reshape(-1, 7).std(0).clamp(min=1e-3))
+        feats = self._features(rgb, rows, raw).reshape(-1, 7 + self.rows)
         n = len(self.reference)  # a small dataset repeats patches (the buffer's size is the config's)
         pick = rng.permutation(len(feats))[:n] if len(feats) >= n else rng.choice(len(feats), size=n)
         pick = torch.from_numpy(pick)
         self.reference.copy_(feats[pick])
         # each row's scale: a high quantile of the data's own kNN distances in that row (the
         # horizon's row holds far more variety than the ground just ahead)
-        row_of = self._features(rgb, rows)[..., 7:].argmax(-1).reshape(-1)
+        row_of = feats[:, 7:].argmax(-1)
         probe = torch.from_numpy(rng.permutation(len(feats))[:6000])
         k = min(k, n - 1)
         own = torch.cdist(feats[probe], self.reference).topk(k + 1, largest=False).values[:, 1:].mean(1)
@@ -165,10 +166,20 @@ class ObstacleMemory:
         """Add this frame's points (robot frame); all remembered points, in the robot frame."""
         if odom is None:
             return points
-        x, y, yaw = (float(v) for v in odom)
-        c, s = math.cos(yaw), math.sin(yaw)
-        world = np.stack([x + c * points[:, 0] - s * points[:, 1], y + s * points[:, 0] + c * points[:, 1]], -1)
-        self.points = [(when, p) for when, p in self.points if t - when <= self.frames] + [(t, world)]
-        every = np.concatenate([p for _, p in self.points]) if self.points else np.zeros((0, 2))
-        d = every - np.array([x, y])
-        return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)
+        self.points = [(when, p) for when, p in self.points if t - when <= self.frames] + [(t, to_odom(points, odom))]
+        return to_robot(np.concatenate([p for _, p in self.points]), odom)
+
+
+def to_odom(xy: np.ndarray, odom: Any) -> np.ndarray:
+    """``[N, 2]`` points in the robot's frame -> the odometry frame, the robot at pose ``odom``."""
+    x, y, yaw = (float(v) for v in odom)
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.stack([x + c * xy[:, 0] - s * xy[:, 1], y + s * xy[:, 0] + c * xy[:, 1]], -1)
+
+
+def to_robot(xy: np.ndarray, odom: Any) -> np.ndarray:
+    """``[N, 2]`` points in the odometry frame -> the frame of the robot at pose ``odom``."""
+    x, y, yaw = (float(v) for v in odom)
+    c, s = math.cos(yaw), math.sin(yaw)
+    d = xy - np.array([x, y])
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)

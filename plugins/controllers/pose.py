@@ -35,6 +35,8 @@ from scaleframe_plugins.controllers.obstacles import (
     ObstacleMemory,
     ObstacleModel,
     blocked_points,
+    to_odom,
+    to_robot,
     unicycle,
 )
 from scaleframe_plugins.nets import mlp
@@ -287,22 +289,19 @@ class PoseController(nn.Module):
     def _fused(self, xy: np.ndarray, ids: list[int], odom: tuple[float, float, float]) -> np.ndarray:
         """Each node's estimate averaged over frames in the odometry frame, back in the robot's."""
         cfg = self.config
-        x, y, yaw = (float(v) for v in odom)
-        c, s = math.cos(yaw), math.sin(yaw)
-        world = np.stack([x + c * xy[:, 0] - s * xy[:, 1], y + s * xy[:, 0] + c * xy[:, 1]], -1)
+        world = to_odom(xy, odom)
         for n, node in enumerate(ids):
             old = self._memory.get(node)
             if old is not None and self._t - old[1] <= cfg.fuse_frames:
                 world[n] = (1.0 - cfg.fuse) * old[0] + cfg.fuse * world[n]
             self._memory[node] = (world[n].copy(), self._t)
-        d = world - np.array([x, y])
-        return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)
+        return to_robot(world, odom)
 
     def _avoid(self, step: ControlInput, v: float, w: float, goal: np.ndarray) -> tuple[float, float, float]:
         """Pursuit's command if its next ``check_s`` seconds pass clear of what the frame shows
         blocked (and what was); else the clear command of a small dynamic window (speeds x turn
         rates) that ends nearest ``goal`` (a node a few metres on, robot frame) and faces it.
-        Returns (v, w, how many points are blocked)."""
+        Returns (v, w, how many blocked points a checked command could reach)."""
         cfg = self.config
         size = int(step.rgb.shape[0])
         if self._camera is None or self._camera.size != size:
@@ -311,16 +310,15 @@ class PoseController(nn.Module):
         rows = near_rows(size, cfg.near_rows_from)
         novelty = self.obstacles.novelty(step.rgb, rows)
         points = self._blocked.update(self._t, blocked_points(novelty, rows, self._camera, cfg.novel), step.odom)
-        points = points[np.hypot(points[:, 0], points[:, 1]) < cfg.check_s * cfg.speed_m_s + 2.0]
-        if len(points) == 0 or v <= 0.0:  # nothing in the way, or a turn on the spot
-            self._turn_side = 0.0
-            return v, w, float(len(points))
-        v_max, w_max = cfg.action_limits
-        count = float(len(points))
-        # only points a checked command can come within clearance_m of matter (the same answers,
-        # less arithmetic), each once (a robot standing still remembers the same points every frame)
+        # only points a checked command can come within clearance_m of matter, each once (a robot
+        # standing still remembers the same points every frame)
         reach = cfg.check_s * max(v, cfg.avoid_speed_m_s) + cfg.clearance_m
         points = np.unique(points[np.hypot(points[:, 0], points[:, 1]) <= reach + 1e-9], axis=0)
+        count = float(len(points))
+        if len(points) == 0 or v <= 0.0:  # nothing in the way, or a turn on the spot
+            self._turn_side = 0.0
+            return v, w, count
+        v_max, w_max = cfg.action_limits
         # the arc nearest pursuit's whose first check_s * v metres are clear, a little slower
         curvatures = np.concatenate([[w / v], np.linspace(-cfg.max_curvature, cfg.max_curvature, 15)])
         speed = min(v, cfg.avoid_speed_m_s)

@@ -16,9 +16,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
-from scaleframe_plugins.controllers.obstacles import Camera, ObstacleModel, unicycle
+from scaleframe_plugins.controllers.obstacles import Camera, ObstacleModel, driven_patches, unicycle
 from scaleframe_plugins.controllers.policy import PolicyController
-from scaleframe_plugins.controllers.pose import PoseController, PoseControllerConfig, near_rows
+from scaleframe_plugins.controllers.pose import PoseController, PoseControllerConfig, colour_statistics, near_rows
 
 from scaleframe.config import load_config
 from scaleframe.deployment import deployed_controller
@@ -180,3 +180,55 @@ def test_the_pose_controller_stops_short_of_a_hedge_in_front(small_garden, avoid
         if hit:
             break
     assert hit is not avoid, ("drove into the hedge" if hit else "the unchecked drive missed the hedge", env.pose())
+
+
+def test_pixels_and_ground_points_are_inverse():
+    cam = Camera(64, 69.0, 0.4, 0.2, 5.0)
+    rows, cols = np.array([63.5, 50.0, 40.5, 36.0]), np.array([2.0, 32.0, 60.0, 20.0])
+    x, y = cam.ground(rows, cols)
+    back = cam.pixel(x, y)
+    assert np.allclose(back[0], rows) and np.allclose(back[1], cols)
+    assert np.isnan(cam.pixel(np.array([0.1]), np.array([0.0]))[0][0])  # behind the camera
+
+
+def test_driven_patches_follow_the_track_ahead_and_stop_before_a_collision():
+    cam = Camera(64, 69.0, 0.4, 0.2, 5.0)
+    n = 40  # one straight trajectory, 0.2 m a frame
+    odom = np.stack([np.arange(n) * 0.2, np.zeros(n), np.zeros(n)], -1)
+    last = np.full(n, n - 1)
+    rows = near_rows(64, None)
+    clear = driven_patches(np.array([0, n - 1]), odom, last, np.zeros(n, bool), cam, rows, 5.0, 0.25)
+    assert clear[0, :, 3:5].all()  # the centre columns, every near row: where it drove
+    assert not clear[0, :, [0, 7]].any()  # the frame's edges are beside its track
+    assert not clear[1].any()  # the last frame: nothing driven after it
+    hit = np.zeros(n, bool)
+    hit[12] = True  # a collision 2.4 m on: the track ends guard_frames (1 m) before it
+    early = driven_patches(np.array([0]), odom, last, hit, cam, rows, 5.0, 0.25, guard_frames=5)
+    assert early[0].sum() < clear[0].sum() and early[0, -1, 3:5].all() and not early[0, 0].any()
+
+
+@pytest.mark.slow
+def test_a_frame_under_unseen_lighting_is_brought_to_the_data_colours(small_garden):
+    env, samples = small_garden
+    poses = [_on_path_pose(samples, i) for i in range(0, len(samples), max(1, len(samples) // 40))]
+    env.reset(seed=0, options={"lighting": "afternoon"})
+    data = np.stack([env.render_at(p) for p in poses])
+    ctl = PoseController(PoseControllerConfig(latent_dim=D))
+    assert ctl.normalized(data[0]) is None  # a bundle without colour statistics never normalizes
+    for name, value in zip(("rgb_mean", "rgb_std", "rgb_far"), colour_statistics(data), strict=True):
+        getattr(ctl, name).copy_(torch.from_numpy(value))
+    assert all(ctl.normalized(frame) is None for frame in data[:10])  # the data's own lighting
+    env.reset(seed=0, options={"lighting": "dusk"})
+    dusk = env.render_at(poses[3])
+    fixed = ctl.normalized(dusk)
+    assert fixed is not None
+    ref = ctl.rgb_mean.numpy()
+    assert np.abs(np.log(fixed.reshape(-1, 3).mean(0) / ref)).max() < 0.1 < np.abs(
+        np.log(dusk.reshape(-1, 3).mean(0) / ref)).max()
+    # a bundle trained before the colour statistics were kept loads, and never normalizes
+    state = {k: v for k, v in ctl.state_dict().items() if not k.startswith("rgb_")}
+    old = PoseController(PoseControllerConfig(latent_dim=D))
+    old.load_state_dict(state)
+    assert old.normalized(dusk) is None
+    with pytest.raises(ValueError, match="normalize_quantile"):
+        PoseControllerConfig(normalize_quantile=1.5)

@@ -21,6 +21,7 @@ waypoint beside or behind the robot).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -35,6 +36,7 @@ from scaleframe_plugins.controllers.obstacles import (
     ObstacleMemory,
     ObstacleModel,
     blocked_points,
+    driven_patches,
     to_odom,
     to_robot,
     unicycle,
@@ -58,7 +60,7 @@ class PoseControllerConfig(ComponentConfig):
     runtime_fields: ClassVar[tuple[str, ...]] = (
         "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate",
         "consensus_m", "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s", "max_curvature",
-        "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames")
+        "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile")
 
     latent_dim: int = Field(128, ge=1, description="D, must equal encoder.latent_dim")
     hidden: int = Field(256, ge=1)
@@ -100,6 +102,12 @@ class PoseControllerConfig(ComponentConfig):
     avoid_obstacles: bool = True
     obstacle_frames: int = Field(6000, ge=1)
     obstacle_reference: int = Field(4000, ge=1)
+    # the reference patches: every patch of those rows ("seen"), or only those showing ground the
+    # robot drove over within ground_ahead_m after the frame ("driven": the shuttle bus, walls and
+    # hedges of the data then count as blocked too; measured safer and slower, see results/README.md)
+    obstacle_ground: str = Field("seen", pattern="^(seen|driven)$")
+    ground_ahead_m: float = Field(5.0, gt=0, description="driven: the metres of the track after a frame")
+    ground_half_width_m: float = Field(0.25, gt=0, description="driven: the track's half width")
     near_rows_from: int | None = Field(None, ge=0, description="first row of the patch grid checked "
                                        "(None: the lower half of the frame)")
     novel: float = Field(1.5, gt=0, description="a patch this many times the data's own kNN distance "
@@ -111,6 +119,11 @@ class PoseControllerConfig(ComponentConfig):
     avoid_goal_m: float = Field(4.0, gt=0, description="the window drives toward the first node this far")
     facing_weight: float = Field(0.3, ge=0, description="m per rad of not facing that node at the end")
     memory_frames: int = Field(50, ge=0, description="blocked points are remembered this long (odometry)")
+    # lighting unlike the data's (a frame whose mean colour is farther from the data's, as the
+    # largest log ratio of a channel, than the normalize_quantile of the data's own frames are) is
+    # brought to the data's colour statistics before the pose network and the obstacle check read it
+    normalize_quantile: float | None = Field(0.999, gt=0, le=1, description="quantile of the data's frames "
+                                             "beyond whose colour a frame is normalized (None: never)")
     # the camera's mounting (the simulated Scout mini's by default; a robot's own on a robot)
     camera_hfov_deg: float = Field(69.0, gt=0, lt=180)
     camera_height_m: float = Field(0.4, gt=0)
@@ -158,6 +171,36 @@ class PairSampler:
         keep = torch.hypot(pose[:, 0], pose[:, 1]).numpy() <= cfg.max_offset_m
         augmented = self.rng.random(n) < cfg.augment_share
         return i[keep], j[keep], pose[torch.from_numpy(keep)], augmented[keep]
+
+
+#: the quantiles of the data's colour distances a bundle keeps (``rgb_far``)
+COLOUR_QUANTILES = (0.9, 0.99, 0.999, 1.0)
+
+
+def colour_distance(means: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """``[N, 3]`` frames' mean colours -> ``[N]``: the largest log ratio of a channel to ``ref``'s."""
+    return np.abs(np.log((means + 1.0) / (ref + 1.0))).max(-1)
+
+
+def colour_statistics(rgb: np.ndarray, chunk: int = 2048) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Frames ``uint8 [N, S, S, 3]`` -> the mean over frames of each frame's per-channel mean and
+    spread (``float32 [3]`` each), and the ``COLOUR_QUANTILES`` of the frames' colour distance from
+    that mean (:func:`colour_distance`)."""
+    means, stds = [], []
+    for i in range(0, len(rgb), chunk):
+        x = rgb[i:i + chunk].astype(np.float32)
+        means.append(x.mean(axis=(1, 2)))
+        stds.append(x.std(axis=(1, 2)))
+    m, s = np.concatenate(means), np.concatenate(stds)
+    ref = m.mean(0)
+    far = np.quantile(colour_distance(m, ref), COLOUR_QUANTILES)
+    return ref.astype(np.float32), s.mean(0).astype(np.float32), far.astype(np.float32)
+
+
+def _colour_defaults(module: nn.Module, state: dict[str, Any], prefix: str, *args: Any) -> None:
+    """A bundle trained before the colour statistics were kept loads with none (never normalized)."""
+    for name, size in (("rgb_mean", 3), ("rgb_std", 3), ("rgb_far", len(COLOUR_QUANTILES))):
+        state.setdefault(prefix + name, torch.zeros(size))
 
 
 def near_rows(size: int, first: int | None) -> range:
@@ -208,6 +251,13 @@ class PoseController(nn.Module):
         self.register_buffer("z_mean", torch.zeros(cfg.latent_dim))
         self.register_buffer("z_std", torch.ones(cfg.latent_dim))
         self.obstacles = ObstacleModel(cfg.obstacle_reference)
+        # the data's colour statistics: the mean over frames of each frame's per-channel mean and
+        # spread (stage 4; zeros in a bundle trained before they were kept: never normalized)
+        self.register_buffer("rgb_mean", torch.zeros(3))
+        self.register_buffer("rgb_std", torch.zeros(3))
+        # quantiles 0.9, 0.99, 0.999, 1 of the data's frames' colour distance from rgb_mean
+        self.register_buffer("rgb_far", torch.zeros(len(COLOUR_QUANTILES)))
+        self._register_load_state_dict_pre_hook(_colour_defaults, with_module=True)
         self.horizon = cfg.route_nodes
         self._memory: dict[int, tuple[np.ndarray, int]] = {}
         self._blocked = ObstacleMemory(cfg.memory_frames)
@@ -229,9 +279,28 @@ class PoseController(nn.Module):
         self._turn_side = 0.0
         self._t = 0
 
+    def normalized(self, rgb: np.ndarray) -> np.ndarray | None:
+        """``uint8 [S, S, 3]`` brought to the data's colour statistics (each channel's mean and
+        spread), or None when its colour is as near the data's as ``normalize_quantile`` of the
+        data's own frames are (or the bundle kept no statistics)."""
+        q = self.config.normalize_quantile
+        if q is None or float(self.rgb_std.sum()) <= 0.0:
+            return None
+        x = rgb.astype(np.float32)
+        mean = x.mean(axis=(0, 1))
+        ref_mean, ref_std = self.rgb_mean.numpy(), self.rgb_std.numpy()
+        beyond = float(np.interp(q, COLOUR_QUANTILES, self.rgb_far.numpy()))
+        if float(colour_distance(mean[None], ref_mean)[0]) <= beyond:
+            return None
+        std = x.std(axis=(0, 1)) + 1.0
+        return np.clip((x - mean) / std * ref_std + ref_mean, 0, 255).astype(np.uint8)
+
     @torch.no_grad()
     def act(self, step: ControlInput) -> ControlOutput:
         cfg = self.config
+        rgb = self.normalized(step.rgb)
+        if rgb is not None:  # unfamiliar lighting: the network and the obstacle check read the normalized frame
+            step = dataclasses.replace(step, rgb=rgb, z=step.model.encode(rgb[None])[0])
         targets, ids = step.ahead, [int(i) for i in step.ahead_ids]
         if not step.final and step.goal_latent is not None and step.at_goal_node(len(ids) - 1):
             targets, ids = torch.cat([targets, step.goal_latent[None]]), ids + [-1]  # then the goal image
@@ -250,7 +319,8 @@ class PoseController(nn.Module):
             k = next((i for i in range(1, len(xy)) if dist[i] >= cfg.lookahead_m), len(xy) - 1)
         to_end = float(dist[-1]) if ids[-1] == -1 or step.final else math.inf
         v, w = self._pursue(float(xy[k, 0]), float(xy[k, 1]), to_end)
-        info = {"target_dx": round(float(xy[k, 0]), 3), "target_dy": round(float(xy[k, 1]), 3)}
+        info = {"target_dx": round(float(xy[k, 0]), 3), "target_dy": round(float(xy[k, 1]), 3),
+                "normalized": float(rgb is not None)}
         if cfg.avoid_obstacles:
             far = next((i for i in range(k, len(xy)) if dist[i] >= cfg.avoid_goal_m), len(xy) - 1)
             v, w, info["blocked_points"] = self._avoid(step, v, w, xy[far])
@@ -379,6 +449,8 @@ class PoseController(nn.Module):
         rng = np.random.default_rng([run.config.core.seed, 41])
         z = latents_of(encoder, data.rgb)
         z_aug = self._augmented_latents(encoder, data.rgb, rng)
+        for name, value in zip(("rgb_mean", "rgb_std", "rgb_far"), colour_statistics(data.rgb), strict=True):
+            getattr(self, name).copy_(torch.from_numpy(value))
         self.z_mean.copy_(z.mean(0))
         self.z_std.copy_(z.std(0).clamp(min=1e-6))
         encoded_s = time.perf_counter() - began
@@ -398,7 +470,15 @@ class PoseController(nn.Module):
         rgb = data.rgb[np.sort(frames)]
         distort = rng.random(len(rgb)) < cfg.augment_share
         rgb[distort] = augment_frames(rgb[distort], rng, cfg)
-        metrics.update(self.obstacles.fit(rgb, near_rows(rgb.shape[1], cfg.near_rows_from), rng))
+        rows = near_rows(rgb.shape[1], cfg.near_rows_from)
+        driven = None
+        if cfg.obstacle_ground == "driven":
+            camera = Camera(rgb.shape[1], cfg.camera_hfov_deg, cfg.camera_height_m, cfg.camera_forward_m,
+                            cfg.camera_pitch_deg)
+            last = np.repeat(data.traj_start + data.traj_length - 1, data.traj_length)
+            driven = driven_patches(np.sort(frames), data.odom, last, data.collisions, camera, rows,
+                                    cfg.ground_ahead_m, cfg.ground_half_width_m)
+        metrics.update(self.obstacles.fit(rgb, rows, rng, driven=driven))
         if run.heldout_data is not None:
             metrics.update(self.heldout_metrics(encoder, run.heldout_data, run.config.core.seed))
         return metrics

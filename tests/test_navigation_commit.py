@@ -130,3 +130,42 @@ def test_a_route_that_does_not_reach_the_goal_does_not_replace_one_that_does():
     assert decisions[0].route[-1] == 9
     assert "off_route" in [d.replanned for d in decisions]  # it planned again ...
     assert all(d.mode == "navigate" for d in decisions) and nav.route[-1] == 9  # ... and kept the route it had
+
+
+def turning_map() -> TopologicalMap:
+    """Lane A (nodes 0-9) east along x = 0..9 to the goal, and lane W (nodes 10-19) at the same
+    places facing west, x = 9..0, which reaches lane A only at its west end (a U-turn at x = 0):
+    from W's node at x = 3 the map's route is 3 m back west and 9 m east again."""
+    lat = torch.tensor([[float(i), 0.0] for i in range(10)] + [[float(9 - i), -0.4] for i in range(10)])
+    traj = np.array([0] * 10 + [1] * 10)
+    edges = np.array([[i, i + 1] for i in range(9)] + [[10 + i, 11 + i] for i in range(9)] + [[19, 0]])
+    kinds = np.array([STEP] * 18 + [CROSS], np.uint8)
+    return TopologicalMap(lat, np.arange(20), traj, np.zeros((20, 3), np.float32), None, edges,
+                          np.ones(19, np.float32), kinds=kinds)
+
+
+class TurningNavigator(Navigator):
+    """On lane A at x = 3 until frame 2; from then on it sees lane W's node of its place (x = 3,
+    facing west), as a robot that turned on the spot toward an obstacle does."""
+
+    def localize(self, z_t: torch.Tensor) -> Localization:
+        x = int(round(float(z_t[0])))
+        return Localization(x if self.t < 2 else 19 - x, 0.0, False, "given")
+
+
+def test_a_robot_that_turned_on_the_spot_keeps_its_route_and_plans_again_once_it_moved_away():
+    def run(keep_route_m: float, moved_m: float) -> list:
+        nav = TurningNavigator(StubModel(), turning_map(), NavigationConfig(
+            localization="window", window=1, v_reached=-1.0, off_route_frames=2, keep_route_m=keep_route_m), None)
+        nav.reset(rate_hz=5.0)
+        nav.set_goal(frame_at(9, 0))
+        odom = [np.array([3.0, 0.0, 0.0])] * 2 + [np.array([3.0 + moved_m, 0.0, np.pi])] * 4
+        return [nav.decide(frame_at(3, 0), o) for o in odom]
+
+    kept = run(3.0, 0.0)  # turned on the spot: the route it has (6 m on) beats W's (12 m round)
+    assert kept[0].route[0] == 3 and [d.replanned for d in kept[1:]] == [None] * 5
+    assert all(d.route[-1] == 9 and d.route[0] == 3 for d in kept)
+    moved = run(3.0, 4.0)  # 4 m from where it was on the route: planned again from where it is
+    assert "off_route" in [d.replanned for d in moved] and moved[-1].route[0] == 16
+    off = run(0.0, 0.0)  # keep_route_m 0: always the new route, as before
+    assert "off_route" in [d.replanned for d in off] and off[-1].route[0] == 16

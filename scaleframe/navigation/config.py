@@ -105,6 +105,12 @@ class NavigationConfig(_Section):
     # ... and, where the world gives odometry, once the robot has moved this far from where it was
     # last on the route (turning on the spot toward a waypoint behind changes the view, not the place)
     off_route_m: float = Field(0.0, ge=0)
+    # planned again off the route within keep_route_m (odometry) of where it was last on it, the
+    # robot keeps the route it has when that costs no more by the map than the new one: the
+    # committed route's cost from the node it was last on plus the distance since (a robot that
+    # turned toward an obstacle sees a place facing the other way, whose own route can be far
+    # longer); farther, or 0, it always takes the new route
+    keep_route_m: float = Field(3.0, ge=0)
     waypoint_budget_s: float = Field(20.0, gt=0)
     # after the goal node, a final approach drives on the goal image until V says the goal is here
     v_arrive: float = -2.0  # arrived when V(z_t, z_g) >= v_arrive at the goal node or on the final approach

@@ -7,7 +7,10 @@ drives a world with it.
 It commits to a route: planned once from where the robot is first localized, kept while the robot
 is localized on or near it, and planned again only when the robot is localized off it for
 ``off_route_frames`` frames (and, with odometry, has moved ``off_route_m`` since it was last on it:
-a robot turning on the spot sees other places' views), after a recovery, or when a waypoint is not reached within
+a robot turning on the spot sees other places' views) and, within ``keep_route_m`` of that
+place, only when the new route costs less than the committed one from where it was on it plus the
+distance driven since (a robot turned toward an obstacle sees the place facing the other way, whose
+own route may lead far round), after a recovery, or when a waypoint is not reached within
 ``waypoint_budget_s`` (that edge is then marked failed and left out for the rest of the trial).
 Re-planning every frame instead makes a robot whose localization flickers between two nodes of one
 place (on different trajectories, routed differently) turn left and right on the spot. After the
@@ -224,6 +227,20 @@ class Navigator:
         self.on_route_odom = self.odom
         self.waypoint_since = (None, self.t)
 
+    def _committed_is_cheaper(self, z_t: torch.Tensor, loc: Localization) -> bool:
+        """Whether the robot, within ``keep_route_m`` (odometry) of where it was last on the committed
+        route, does better to keep it: the committed route from the node it was last on, plus the
+        distance driven since, costs no more than the route from where it is localized now."""
+        assert self.field is not None and self.route is not None
+        if self.odom is None or self.on_route_odom is None or self.route[-1] != self.goal_node:
+            return False
+        strayed = float(np.hypot(*(self.odom[:2] - self.on_route_odom[:2])))
+        if self.config.keep_route_m <= 0 or strayed > self.config.keep_route_m:
+            return False
+        committed = float(self.field.distance[self.route[self.position]]) + strayed
+        new = float(self.field.distance[self.routable_node(z_t, loc)])
+        return committed <= new
+
     def _keep_or_replan(self, z_t: torch.Tensor, loc: Localization, recovered: bool
                         ) -> tuple[str | None, tuple[int, int] | None]:
         """Follow the committed route, or plan it again (and why); the edge marked failed, if any."""
@@ -253,6 +270,9 @@ class Navigator:
                 moved = (self.odom is None or self.on_route_odom is None
                          or float(np.hypot(*(self.odom[:2] - self.on_route_odom[:2]))) >= cfg.off_route_m)
                 if self.off_route >= cfg.off_route_frames and moved:
+                    if self._committed_is_cheaper(z_t, loc):
+                        self.off_route = 0  # and it counts off the route afresh from here
+                        return None, None
                     self._plan(z_t, loc)
                     return "off_route", None
         # a waypoint not reached within the budget: the edge toward it cannot be driven

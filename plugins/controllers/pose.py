@@ -60,7 +60,7 @@ class PoseControllerConfig(ComponentConfig):
     runtime_fields: ClassVar[tuple[str, ...]] = (
         "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate",
         "consensus_m", "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s", "max_curvature",
-        "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile")
+        "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile", "detour_gain_m")
 
     latent_dim: int = Field(128, ge=1, description="D, must equal encoder.latent_dim")
     hidden: int = Field(256, ge=1)
@@ -118,6 +118,8 @@ class PoseControllerConfig(ComponentConfig):
     avoid_speed_m_s: float = Field(0.6, gt=0, description="the slower speeds of the window")
     avoid_goal_m: float = Field(4.0, gt=0, description="the window drives toward the first node this far")
     facing_weight: float = Field(0.3, ge=0, description="m per rad of not facing that node at the end")
+    detour_gain_m: float = Field(0.1, ge=0, description="instead of turning on the spot beside a blocked "
+                                 "point, a clear command of the window that ends this much nearer the goal")
     memory_frames: int = Field(50, ge=0, description="blocked points are remembered this long (odometry)")
     # lighting unlike the data's (a frame whose mean colour is farther from the data's, as the
     # largest log ratio of a channel, than the normalize_quantile of the data's own frames are) is
@@ -385,7 +387,16 @@ class PoseController(nn.Module):
         reach = cfg.check_s * max(v, cfg.avoid_speed_m_s) + cfg.clearance_m
         points = np.unique(points[np.hypot(points[:, 0], points[:, 1]) <= reach + 1e-9], axis=0)
         count = float(len(points))
-        if len(points) == 0 or v <= 0.0:  # nothing in the way, or a turn on the spot
+        if len(points) == 0:  # nothing in the way
+            self._turn_side = 0.0
+            return v, w, count
+        if v <= 0.0:
+            # pursuit turns on the spot; beside an obstacle that would face it again (and the
+            # obstacle check turn it away again): a clear command that gets nearer the goal wins
+            window = self._window(points, goal)
+            if window is not None and window[2] < float(np.hypot(*goal)) - cfg.detour_gain_m:
+                self._turn_side = 0.0
+                return window[0], window[1], count
             self._turn_side = 0.0
             return v, w, count
         v_max, w_max = cfg.action_limits
@@ -404,26 +415,36 @@ class PoseController(nn.Module):
             self._turn_side = 0.0
             return speed, float(np.clip(speed * curvatures[pick], -w_max, w_max)), count
         # no clear arc: the clear command of the dynamic window that ends nearest the goal, facing it
-        turns = np.linspace(-1.0, 1.0, 11) * min(w_max, cfg.heading_gain)
-        speeds = np.array([cfg.avoid_speed_m_s / 2, cfg.avoid_speed_m_s])
-        commands = np.array([[a, b] for a in speeds for b in turns])
-        paths, heading = unicycle(commands, cfg.check_s, 10)  # [C, n, 2], [C]
-        gap = _gaps(paths, points)
-        clear = gap >= cfg.clearance_m
-        if clear.any():
-            end = paths[:, -1]
-            to_goal = np.hypot(*(goal[None] - end).T)
-            facing = np.abs(np.remainder(np.arctan2(goal[1] - end[:, 1], goal[0] - end[:, 0]) - heading + math.pi,
-                                         2 * math.pi) - math.pi)
-            pick = int(np.argmin(np.where(clear, to_goal + cfg.facing_weight * facing, np.inf)))
+        window = self._window(points, goal)
+        if window is not None:
             self._turn_side = 0.0
-            return float(commands[pick, 0]), float(np.clip(commands[pick, 1], -w_max, w_max)), count
+            return window[0], window[1], count
         # nothing clear: turn on the spot, the way it turned last (else to the freer side of the frame)
         if self._turn_side == 0.0:
             free = (novelty <= cfg.novel).all(axis=0)  # columns with nothing novel, the image's left first
             half = len(free) // 2
             self._turn_side = 1.0 if free[:half].sum() >= free[half:].sum() else -1.0  # image left: robot's left
         return 0.0, self._turn_side * min(w_max, cfg.heading_gain), count
+
+    def _window(self, points: np.ndarray, goal: np.ndarray) -> tuple[float, float, float] | None:
+        """The clear command of a small dynamic window (two slower speeds x eleven turn rates) that
+        ends nearest ``goal`` (robot frame) and faces it: (v, w, its end's distance to the goal),
+        or None when none is clear."""
+        cfg = self.config
+        w_max = cfg.action_limits[1]
+        turns = np.linspace(-1.0, 1.0, 11) * min(w_max, cfg.heading_gain)
+        speeds = np.array([cfg.avoid_speed_m_s / 2, cfg.avoid_speed_m_s])
+        commands = np.array([[a, b] for a in speeds for b in turns])
+        paths, heading = unicycle(commands, cfg.check_s, 10)  # [C, n, 2], [C]
+        clear = _gaps(paths, points) >= cfg.clearance_m
+        if not clear.any():
+            return None
+        end = paths[:, -1]
+        to_goal = np.hypot(*(goal[None] - end).T)
+        facing = np.abs(np.remainder(np.arctan2(goal[1] - end[:, 1], goal[0] - end[:, 0]) - heading + math.pi,
+                                     2 * math.pi) - math.pi)
+        pick = int(np.argmin(np.where(clear, to_goal + cfg.facing_weight * facing, np.inf)))
+        return float(commands[pick, 0]), float(np.clip(commands[pick, 1], -w_max, w_max)), float(to_goal[pick])
 
     def _pursue(self, dx: float, dy: float, to_end_m: float) -> tuple[float, float]:
         cfg = self.config

@@ -232,3 +232,27 @@ def test_a_frame_under_unseen_lighting_is_brought_to_the_data_colours(small_gard
     assert old.normalized(dusk) is None
     with pytest.raises(ValueError, match="normalize_quantile"):
         PoseControllerConfig(normalize_quantile=1.5)
+
+
+def test_beside_an_obstacle_a_turn_on_the_spot_gives_way_to_a_clear_command_toward_the_target():
+    """The target lies beyond an obstacle on the right (pursuit would turn on the spot to face it,
+    and the obstacle check turn it away again): the controller drives on, clear of the obstacle;
+    with nothing in the way it turns on the spot as pursuit says."""
+    novelty = np.zeros((4, 8))
+    novelty[1, 4:] = 10.0  # the right half of the frame blocked, about 1.1 m ahead
+    step = ControlInput(np.zeros((64, 64, 3), np.uint8), torch.zeros(D), (0.0, 0.0, 0.0), torch.zeros(1, D),
+                        np.zeros(1, np.int64), None, None, None, None, False, None, -3.0, 3)  # type: ignore[arg-type]
+    goal = np.array([3.0, -3.0])  # ahead on the right, beyond the blocked points
+    ctl = PoseController(PoseControllerConfig(latent_dim=D))
+    ctl.reset()
+    ctl.obstacles.novelty = lambda rgb, rows: novelty  # type: ignore[method-assign]
+    v, w, count = ctl._avoid(step, 0.0, -2.0, goal)
+    assert count > 0 and v > 0.0  # it drives: a turn on the spot would face the obstacle again
+    path = unicycle(np.array([[v, w]]), ctl.config.check_s, 10)[0][0]
+    blocked = ctl._blocked.update(ctl._t, np.empty((0, 2)), (0.0, 0.0, 0.0))
+    assert np.hypot(*(path[:, None, :] - blocked[None]).transpose(2, 0, 1)).min() >= ctl.config.clearance_m
+    assert np.hypot(*(goal - path[-1])) < np.hypot(*goal)  # and it gets nearer the target
+    free = PoseController(PoseControllerConfig(latent_dim=D))
+    free.reset()
+    free.obstacles.novelty = lambda rgb, rows: np.zeros((4, 8))  # type: ignore[method-assign]
+    assert free._avoid(step, 0.0, -2.0, goal)[:2] == (0.0, -2.0)

@@ -212,6 +212,17 @@ class OracleLocalizeNavigator(OracleGoalNavigator):
         value = float(self.localizer.values(z_t, np.array([node]))[0])
         return Localization(node, value, False, "truth")
 
+    @torch.no_grad()
+    def routable_node(self, z_t: torch.Tensor, loc: Localization) -> int:
+        """The method's choice (the true node, or a node V counts as here that has a route); where
+        neither has a route, the nearest node by the truth that has one, as oracle-drive's start is
+        chosen (so that a trial oracle-drive can route is not stopped for want of a route)."""
+        node = super().routable_node(z_t, loc)
+        assert self.field is not None
+        if self.field.reachable(node):
+            return node
+        return self.truth.start_node(self.world.pose(), np.isfinite(self.field.distance))
+
     def planned_route(self, rgb: np.ndarray, limit: int = 50) -> tuple[int, ...]:
         assert self.goal_node is not None, "call set_goal first"
         start = self.truth.nearest(self.world.pose())

@@ -110,6 +110,18 @@ def main() -> None:
     pose.reset()
     results["controller_step_ms"] = round(1e3 * statistics.median(block_seconds(lambda: pose.act(step), args.block)
                                                                    for _ in range(args.pairs)), 3)
+    # the same under lighting unlike the data's: the frame is normalized to the data's colours and
+    # encoded again before the network and the obstacle check read it (statistics set so that it is)
+    for name, value in (("rgb_mean", [230.0, 60.0, 60.0]), ("rgb_std", [50.0, 50.0, 50.0]),
+                        ("rgb_far", [0.1, 0.2, 0.3, 0.4])):
+        getattr(pose, name).copy_(torch.tensor(value))
+    assert pose.normalized(frame[0]) is not None
+    pose.reset()
+    results["controller_step_unseen_lighting_ms"] = round(1e3 * statistics.median(
+        block_seconds(lambda: pose.act(step), args.block) for _ in range(args.pairs)), 3)
+    results["navigation_step_unseen_lighting_ms"] = round(1e3 * statistics.median(
+        block_seconds(steps["bayes"], args.block) for _ in range(args.pairs)), 3)
+    pose.rgb_std.zero_()  # no statistics: never normalized, as before
     z = bundle.encode(frame)[0]
     results["encode_ms"] = round(1e3 * statistics.median(block_seconds(lambda: bundle.encode(frame), args.block)
                                                          for _ in range(args.pairs)), 3)

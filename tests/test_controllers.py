@@ -256,3 +256,18 @@ def test_beside_an_obstacle_a_turn_on_the_spot_gives_way_to_a_clear_command_towa
     free.reset()
     free.obstacles.novelty = lambda rgb, rows: np.zeros((4, 8))  # type: ignore[method-assign]
     assert free._avoid(step, 0.0, -2.0, goal)[:2] == (0.0, -2.0)
+
+
+def test_the_obstacle_reference_of_driven_ground_holds_only_driven_patches():
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, (6, 64, 64, 3), dtype=np.uint8)
+    rgb[:, 32:, :32] = (90, 90, 90)  # the left half of the near field: grey paving, driven over
+    rows = near_rows(64, None)
+    driven = np.zeros((6, len(rows), 8), bool)
+    driven[:, :, :4] = True
+    model = ObstacleModel(200)
+    model.fit(rgb, rows, np.random.default_rng(1), driven=driven)
+    novelty = model.novelty(rgb[0], rows)
+    assert (novelty[:, :4] < 1.5).all() and (novelty[:, 4:] > 1.5).all()  # the rest is blocked
+    with pytest.raises(ConfigError, match="driven ground"):
+        ObstacleModel(200).fit(rgb, rows, np.random.default_rng(1), driven=np.zeros_like(driven))

@@ -26,6 +26,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from scaleframe.data.format import DatasetError
+
 #: patch size (pixels) of the grid the frame is cut into
 PATCH = 8
 
@@ -152,8 +154,9 @@ class ObstacleModel(nn.Module):
         if driven is not None:
             feats = feats[torch.from_numpy(driven.reshape(-1))]
             if len(feats) < 2:
-                raise ValueError("the obstacle model needs driven ground in the frames: none of their patches "
-                                 "shows ground the robot drove over (check the odometry and the camera mounting)")
+                raise DatasetError("the obstacle model needs driven ground in the frames: none of their patches "
+                                   "shows ground the robot drove over; check the dataset's odometry and "
+                                   "controller.camera_*, or set controller.obstacle_ground=seen")
         n = len(self.reference)  # a small dataset repeats patches (the buffer's size is the config's)
         pick = rng.permutation(len(feats))[:n] if len(feats) >= n else rng.choice(len(feats), size=n)
         pick = torch.from_numpy(pick)

@@ -387,44 +387,45 @@ class PoseController(nn.Module):
         reach = cfg.check_s * max(v, cfg.avoid_speed_m_s) + cfg.clearance_m
         points = np.unique(points[np.hypot(points[:, 0], points[:, 1]) <= reach + 1e-9], axis=0)
         count = float(len(points))
-        if len(points) == 0:  # nothing in the way
+        command = self._clear_command(points, v, w, goal)
+        if command is not None:
             self._turn_side = 0.0
-            return v, w, count
-        if v <= 0.0:
-            # pursuit turns on the spot; beside an obstacle that would face it again (and the
-            # obstacle check turn it away again): a clear command that gets nearer the goal wins
-            window = self._window(points, goal)
-            if window is not None and window[2] < float(np.hypot(*goal)) - cfg.detour_gain_m:
-                self._turn_side = 0.0
-                return window[0], window[1], count
-            self._turn_side = 0.0
-            return v, w, count
-        v_max, w_max = cfg.action_limits
-        # the arc nearest pursuit's whose first check_s * v metres are clear, a little slower
-        curvatures = np.concatenate([[w / v], np.linspace(-cfg.max_curvature, cfg.max_curvature, 15)])
-        speed = min(v, cfg.avoid_speed_m_s)
-        arcs, _ = unicycle(np.stack([np.full_like(curvatures, speed), speed * curvatures], -1),
-                           cfg.check_s * v / speed, 10)
-        gap = _gaps(arcs, points)
-        clear = gap >= cfg.clearance_m
-        if clear[0]:
-            self._turn_side = 0.0
-            return v, w, count
-        if clear.any():
-            pick = int(np.argmin(np.where(clear, np.abs(curvatures - w / v), np.inf)))
-            self._turn_side = 0.0
-            return speed, float(np.clip(speed * curvatures[pick], -w_max, w_max)), count
-        # no clear arc: the clear command of the dynamic window that ends nearest the goal, facing it
-        window = self._window(points, goal)
-        if window is not None:
-            self._turn_side = 0.0
-            return window[0], window[1], count
+            return command[0], command[1], count
         # nothing clear: turn on the spot, the way it turned last (else to the freer side of the frame)
         if self._turn_side == 0.0:
             free = (novelty <= cfg.novel).all(axis=0)  # columns with nothing novel, the image's left first
             half = len(free) // 2
             self._turn_side = 1.0 if free[:half].sum() >= free[half:].sum() else -1.0  # image left: robot's left
-        return 0.0, self._turn_side * min(w_max, cfg.heading_gain), count
+        return 0.0, self._turn_side * min(cfg.action_limits[1], cfg.heading_gain), count
+
+    def _clear_command(self, points: np.ndarray, v: float, w: float, goal: np.ndarray) -> tuple[float, float] | None:
+        """Pursuit's command (v, w) when nothing is in the way or its check passes clear; else the
+        clear arc nearest it, a little slower; else the window's clear command; None when nothing
+        is clear. Pursuit's turn on the spot (``v <= 0``) is kept unless blocked points are near and
+        a clear command of the window gets nearer ``goal``: turning to face a node behind an
+        obstacle would face the obstacle again, and the obstacle check turn the robot away again."""
+        cfg = self.config
+        if len(points) == 0:
+            return v, w
+        if v <= 0.0:
+            window = self._window(points, goal)
+            if window is not None and window[2] < float(np.hypot(*goal)) - cfg.detour_gain_m:
+                return window[0], window[1]
+            return v, w
+        # the arc nearest pursuit's whose first check_s * v metres are clear, a little slower
+        curvatures = np.concatenate([[w / v], np.linspace(-cfg.max_curvature, cfg.max_curvature, 15)])
+        speed = min(v, cfg.avoid_speed_m_s)
+        arcs, _ = unicycle(np.stack([np.full_like(curvatures, speed), speed * curvatures], -1),
+                           cfg.check_s * v / speed, 10)
+        clear = _gaps(arcs, points) >= cfg.clearance_m
+        if clear[0]:
+            return v, w
+        if clear.any():
+            pick = int(np.argmin(np.where(clear, np.abs(curvatures - w / v), np.inf)))
+            return speed, float(np.clip(speed * curvatures[pick], -cfg.action_limits[1], cfg.action_limits[1]))
+        # no clear arc: the clear command of the dynamic window that ends nearest the goal, facing it
+        window = self._window(points, goal)
+        return None if window is None else (window[0], window[1])
 
     def _window(self, points: np.ndarray, goal: np.ndarray) -> tuple[float, float, float] | None:
         """The clear command of a small dynamic window (two slower speeds x eleven turn rates) that

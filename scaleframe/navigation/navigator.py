@@ -214,11 +214,12 @@ class Navigator:
         return Decision(np.asarray(out.action, np.float32), "navigate", loc, waypoint, route, recovered, None,
                         v_goal, replanned, failed, "route", out.info)
 
-    def _plan(self, z_t: torch.Tensor, loc: Localization) -> None:
-        """Commit to the route from where the robot is (a routable node of this place); a route that
-        does not reach the goal node does not replace one that does (the robot keeps to the one
-        it has, and plans again later)."""
-        route = self.route_from(self.routable_node(z_t, loc), limit=100_000)
+    def _plan(self, z_t: torch.Tensor, loc: Localization, start: int | None = None) -> None:
+        """Commit to the route from where the robot is (``start``, else a routable node of this
+        place); a route that does not reach the goal node does not replace one that does (the robot
+        keeps to the one it has, and plans again later)."""
+        start = self.routable_node(z_t, loc) if start is None else start
+        route = self.route_from(start, limit=100_000)
         if route[-1] != self.goal_node and self.route is not None and self.route[-1] == self.goal_node:
             self.off_route, self.on_route_odom = 0, self.odom
             return
@@ -227,19 +228,23 @@ class Navigator:
         self.on_route_odom = self.odom
         self.waypoint_since = (None, self.t)
 
-    def _committed_is_cheaper(self, z_t: torch.Tensor, loc: Localization) -> bool:
+    def _strayed_m(self) -> float | None:
+        """The odometry distance from where the robot was last on the route (None without odometry)."""
+        if self.odom is None or self.on_route_odom is None:
+            return None
+        return float(np.hypot(*(self.odom[:2] - self.on_route_odom[:2])))
+
+    def _committed_is_cheaper(self, start: int, strayed: float | None) -> bool:
         """Whether the robot, within ``keep_route_m`` (odometry) of where it was last on the committed
         route, does better to keep it: the committed route from the node it was last on, plus the
-        distance driven since, costs no more than the route from where it is localized now."""
+        distance ``strayed`` since, costs no more than the route from ``start``, where it is now."""
         assert self.field is not None and self.route is not None
-        if self.odom is None or self.on_route_odom is None or self.route[-1] != self.goal_node:
+        if strayed is None or self.route[-1] != self.goal_node:
             return False
-        strayed = float(np.hypot(*(self.odom[:2] - self.on_route_odom[:2])))
         if self.config.keep_route_m <= 0 or strayed > self.config.keep_route_m:
             return False
         committed = float(self.field.distance[self.route[self.position]]) + strayed
-        new = float(self.field.distance[self.routable_node(z_t, loc)])
-        return committed <= new
+        return committed <= float(self.field.distance[start])
 
     def _keep_or_replan(self, z_t: torch.Tensor, loc: Localization, recovered: bool
                         ) -> tuple[str | None, tuple[int, int] | None]:
@@ -267,13 +272,13 @@ class Navigator:
                 self.off_route += 1
                 # a robot turning on the spot sees another place's view, not another place: with
                 # odometry, it is off the route only once it also moved off_route_m from where it was on it
-                moved = (self.odom is None or self.on_route_odom is None
-                         or float(np.hypot(*(self.odom[:2] - self.on_route_odom[:2]))) >= cfg.off_route_m)
-                if self.off_route >= cfg.off_route_frames and moved:
-                    if self._committed_is_cheaper(z_t, loc):
+                strayed = self._strayed_m()
+                if self.off_route >= cfg.off_route_frames and (strayed is None or strayed >= cfg.off_route_m):
+                    start = self.routable_node(z_t, loc)
+                    if self._committed_is_cheaper(start, strayed):
                         self.off_route = 0  # and it counts off the route afresh from here
                         return None, None
-                    self._plan(z_t, loc)
+                    self._plan(z_t, loc, start)
                     return "off_route", None
         # a waypoint not reached within the budget: the edge toward it cannot be driven
         waypoint, since = self.waypoint_since

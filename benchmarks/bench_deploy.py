@@ -1,8 +1,9 @@
 """Deployment timings on one thread at 64 x 64 with the default network sizes (untrained weights:
 the arithmetic is the same): a navigation step (encode, localize on a 2,000-node map, the local
 controller: the pose controller, SCALE's default, against the value function's policy), the
-controller's own step, a recovery step (planner over the affordance, value and novelty), and localization on maps of 1k,
-10k and 100k nodes (synthetic latents). Also the official code's recovery sizes for comparison.
+controller's own step, a recovery step (planner over the affordance, value and novelty), localization on maps of 1k,
+10k and 100k nodes (synthetic latents), and place recognition (describing a frame, matching it among 1k, 10k
+and 100k nodes' descriptors). Also the official code's recovery sizes for comparison.
 
 Each pair of variants (belief / window navigation, global / belief localization, default / official
 recovery sizes) is timed in short interleaved blocks (``paired.py``): its ms figures are medians over
@@ -12,7 +13,7 @@ so a shared machine's changing load does not decide which variant looks faster.
     python benchmarks/bench_deploy.py [--pairs 20] [--block 5]
 
 Goals: navigation <= 5 ms (the controller's step within it), localization <= 10 ms at 100k nodes,
-recovery <= 50 ms.
+recovery <= 50 ms, describing a frame <= 2 ms and matching it among 100k nodes <= 5 ms.
 """
 
 from __future__ import annotations
@@ -66,7 +67,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     pm = load_plugins(autoload=False)
     config = load_config(pm, selections={"method": "scale"})
-    bundle = Bundle(config, {k: config.build(k) for k in ("encoder", "value", "affordance", "novelty")})
+    bundle = Bundle(config, {k: config.build(k) for k in ("encoder", "value", "affordance", "novelty", "place")})
     d = bundle.latent_dim
     frame = rng.integers(0, 256, (1, 64, 64, 3), dtype=np.uint8)
     results: dict[str, object] = {"threads": 1, "image_size": 64, "latent_dim": d, "pairs": args.pairs,
@@ -126,6 +127,17 @@ def main() -> None:
     results["encode_ms"] = round(1e3 * statistics.median(block_seconds(lambda: bundle.encode(frame), args.block)
                                                          for _ in range(args.pairs)), 3)
 
+    # place recognition: describe one frame (the default recognizer), and its best match among n
+    # nodes' descriptors (one matrix-vector product and an argmax)
+    results["describe_ms"] = round(1e3 * statistics.median(block_seconds(lambda: bundle.describe(frame), args.block)
+                                                           for _ in range(args.pairs)), 3)
+    query = bundle.describe(frame)[0]
+    for n in (1_000, 10_000, 100_000):
+        nodes = torch.nn.functional.normalize(torch.randn(n, len(query)), dim=1)
+        results[f"place_match_{n}_ms"] = round(1e3 * statistics.median(
+            block_seconds(lambda nodes=nodes: int(torch.argmax(nodes @ query)), args.block)
+            for _ in range(args.pairs)), 3)
+
     # localization alone, global search (the window fails), on growing maps, against the belief
     for n in (1_000, 10_000, 100_000):
         loc = Localizer(synthetic_map(n, d, rng), bundle, NavigationConfig())
@@ -147,7 +159,8 @@ def main() -> None:
             ("recovery_step_official_sizes_ms", recoveries["official_sizes"]), max(4, args.pairs // 2), 1)
     results["comparisons"] = comparisons
     results["goals_ms"] = {"navigation_step": 5, "controller_step": 5, "localize_global_100000": 10,
-                           "localize_belief_100000": 10, "recovery_step_default": 50}
+                           "localize_belief_100000": 10, "recovery_step_default": 50, "describe": 2,
+                           "place_match_100000": 5}
     results["machine"] = platform.machine()
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(results, indent=2))

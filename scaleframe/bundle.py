@@ -10,6 +10,7 @@ Layout::
     novelty.safetensors
     controller.safetensors  (stage 4; absent from a bundle trained before it: its controller is
                             added with ``scaleframe train --stage 4 --resume``)
+    place.safetensors       (stage 5, the place recognizer; likewise added with ``--stage 5 --resume``)
     metrics.json            training losses, timings and the held-out diagnostics
     reconstructions.png     stage-1 reconstructions, for a person to look at
     manifest.json           sha256 of every file above: a changed or missing file is refused
@@ -31,10 +32,11 @@ from scaleframe.boundary import calling, check_tensor
 from scaleframe.errors import ConfigError
 from scaleframe.interfaces import ValueSettings
 
-WEIGHTS = {kind: f"{kind}.safetensors" for kind in ("encoder", "value", "affordance", "novelty", "controller")}
+WEIGHTS = {kind: f"{kind}.safetensors" for kind in ("encoder", "value", "affordance", "novelty", "controller",
+                                                    "place")}
 MANIFEST = "manifest.json"
-#: a bundle trained before the controller existed (stage 4) has no controller.safetensors
-OPTIONAL = ("controller",)
+#: a bundle trained before the controller (stage 4) or the place recognizer (stage 5) existed lacks its file
+OPTIONAL = ("controller", "place")
 REQUIRED = ["config.toml", "dataset.json", *(f for k, f in WEIGHTS.items() if k not in OPTIONAL)]
 
 
@@ -112,6 +114,8 @@ class Bundle:
         self.novelty_estimator = components["novelty"]
         #: the trained local controller, or None (a bundle trained before stage 4)
         self.controller = components.get("controller")
+        #: the trained place recognizer, or None (a bundle trained before stage 5)
+        self.place = components.get("place")
         # who provides each component, so that a failing call names the plugin (scaleframe.boundary)
         self.infos: dict[str, Any] = {k: config[k].info for k in components if k in config}
         self.dataset_info = dataset_info or {}
@@ -172,6 +176,28 @@ class Bundle:
             with calling(info, "encode()"):
                 z = self.encoder.encode(batch)
             out.append(check_tensor(info, "encode()", "latents", z, {"B": len(batch), "D": d}))
+        return torch.cat(out) if out else torch.zeros(0, d)
+
+    @torch.no_grad()
+    def describe(self, rgb: np.ndarray | torch.Tensor, batch_size: int = 1024) -> torch.Tensor:
+        """Place descriptors: ``uint8 [B, H, W, 3]`` RGB -> ``float32 [B, D]``, rows of unit norm
+        (:class:`scaleframe.interfaces.PlaceRecognizer`); the dot product is the similarity."""
+        if self.place is None:
+            where = f" {self.path}" if self.path is not None else ""
+            raise BundleError(f"bundle{where} was trained before the place recognizer (stage 5); add it with "
+                              f"`scaleframe train --dataset DATA --out{where or ' BUNDLE'} --stage 5 --resume`")
+        rgb = torch.as_tensor(np.asarray(rgb) if not isinstance(rgb, torch.Tensor) else rgb)
+        if rgb.ndim != 4 or tuple(rgb.shape[1:]) != (self.image_size, self.image_size, 3) or \
+                rgb.dtype != torch.uint8:
+            raise BundleError(f"describe expects uint8 [B, {self.image_size}, {self.image_size}, 3] RGB, got "
+                              f"{rgb.dtype} {tuple(rgb.shape)}")
+        info, d = self.infos.get("place"), int(self.place.descriptor_dim)
+        out = []
+        for i in range(0, len(rgb), batch_size):
+            batch = rgb[i:i + batch_size]
+            with calling(info, "describe()"):
+                x = self.place.describe(batch)
+            out.append(check_tensor(info, "describe()", "descriptors", x, {"B": len(batch), "D": d}))
         return torch.cat(out) if out else torch.zeros(0, d)
 
     @torch.no_grad()

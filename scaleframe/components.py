@@ -14,7 +14,8 @@ from typing import Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict
 
-Kind = Literal["encoder", "value", "affordance", "novelty", "planner", "controller", "world", "method"]
+Kind = Literal["encoder", "value", "affordance", "novelty", "planner", "controller", "place", "world",
+               "method"]
 KINDS: tuple[str, ...] = get_args(Kind)
 
 

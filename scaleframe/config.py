@@ -59,10 +59,12 @@ DEFAULT_COMPONENTS: dict[str, str] = {
     "planner": "mppi",
     # a method that names no controller drives with its value function's own policy
     "controller": "policy",
+    # a method that names no place recognizer gets the one without weights (it trains nothing)
+    "place": "colour",
 }
 # The order in which kinds are resolved and written: the method first, since it picks the others.
 KIND_ORDER: tuple[str, ...] = ("method", "world", "encoder", "value", "affordance", "novelty",
-                               "planner", "controller")
+                               "planner", "controller", "place")
 assert set(KIND_ORDER) == set(KINDS)
 #: the top-level key that names a preset (``scaleframe/training/presets/NAME.toml``)
 PRESET_KEY = "preset"

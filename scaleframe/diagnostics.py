@@ -13,6 +13,11 @@
   the nearest node in latent space and in pixels, and the ceiling (a frame with no such node
   cannot be recognised).
   It tells whether a robot that localizes wrongly has V to blame or a world that looks alike.
+- place descriptors (a bundle with a place recognizer, a map and ground truth,
+  :func:`place_descriptor_recall`): recall@1 of the bundle's ``describe`` among the nodes of other
+  trajectories (the same 3 m and 0.6 rad): from 600 of the map's own nodes (target >= 0.9), from
+  frames of the held-out trajectories (>= 0.9), and from those against nodes recorded in another
+  lighting only (>= 0.85), each beside its ceiling.
 """
 
 from __future__ import annotations
@@ -24,7 +29,9 @@ import torch
 
 #: the targets each figure is judged against
 TARGETS = {"value_spearman": (">=", 0.9), "negatives_below_v_loc": (">=", 0.95),
-           "affordance_ratio": ("<=", 0.5), "novelty_auroc": (">=", 0.95)}
+           "affordance_ratio": ("<=", 0.5), "novelty_auroc": (">=", 0.95),
+           "place_nodes_recall": (">=", 0.9), "place_heldout_recall": (">=", 0.9),
+           "place_across_lighting_recall": (">=", 0.85)}
 
 
 def _ranks(x: np.ndarray) -> np.ndarray:
@@ -272,6 +279,53 @@ def place_recognition(bundle: Any, tmap: Any, dataset: Any, gt: np.ndarray, coun
            "place_recognition_ceiling": hits["ceiling"] / n}
     if pixels is not None:
         out["place_recognition_pixels"] = hits["pixels"] / n
+    return out
+
+
+@torch.no_grad()
+def place_descriptor_recall(bundle: Any, tmap: Any, dataset: Any, gt: np.ndarray, heldout: list[int] | None = None,
+                            count: int = 600, seed: int = 0, near_m: float = 3.0, max_turn: float = 0.6
+                            ) -> dict[str, float]:
+    """Recall@1 of ``bundle.describe`` against the map's nodes of other trajectories (see the module doc).
+
+    ``tmap`` must hold its node images and ground truth and be built from ``dataset`` (``gt``: its
+    poses [N, 3]); ``heldout``: the dataset's held-out trajectory ids (queries come from their
+    frames; None or empty: from every trajectory's). ``count`` queries of each kind."""
+    if tmap.gt_pose is None or tmap.rgb is None:
+        raise ValueError("the map holds no ground-truth poses or no node images; build it from a simulated "
+                         "dataset with its images")
+    nodes = bundle.describe(tmap.rgb)
+    lighting = np.array([str(t.lighting) for t in dataset.trajectories])
+    node_light = lighting[tmap.trajectory]
+    rng = np.random.default_rng([seed, 6])
+
+    def recall(query: torch.Tensor, pose: np.ndarray, traj: np.ndarray, other_light: bool) -> tuple[float, float]:
+        hits = ceiling = 0
+        sims = query @ nodes.T
+        for row in range(len(query)):
+            ok = tmap.trajectory != traj[row]
+            if other_light:
+                ok &= node_light != lighting[traj[row]]
+            if not ok.any():
+                continue
+            good = same_place(tmap.gt_pose, pose[row], near_m, max_turn) & ok
+            ceiling += bool(good.any())
+            best = int(torch.argmax(sims[row].masked_fill(torch.from_numpy(~ok), -9.0)))
+            hits += bool(good[best])
+        return hits / max(1, len(query)), ceiling / max(1, len(query))
+
+    out: dict[str, float] = {}
+    pick = np.sort(rng.choice(tmap.num_nodes, size=min(count, tmap.num_nodes), replace=False))
+    out["place_nodes_recall"], out["place_nodes_ceiling"] = recall(nodes[pick], tmap.gt_pose[pick],
+                                                                  tmap.trajectory[pick], False)
+    pool = np.flatnonzero(np.isin(dataset.traj_id, heldout)) if heldout else np.arange(dataset.num_frames)
+    frames = np.sort(rng.choice(pool, size=min(count, len(pool)), replace=False))
+    query = bundle.describe(dataset.rgb[frames])
+    traj = dataset.traj_id[frames]
+    out["place_heldout_recall"], out["place_heldout_ceiling"] = recall(query, gt[frames], traj, False)
+    if len(set(lighting)) > 1:
+        out["place_across_lighting_recall"], out["place_across_lighting_ceiling"] = recall(query, gt[frames],
+                                                                                          traj, True)
     return out
 
 

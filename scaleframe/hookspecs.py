@@ -20,9 +20,10 @@ and the protocols in :mod:`scaleframe.interfaces`). A user picks one component p
 gives the fields under that kind (``--set novelty.hidden=256``).
 
 **Training** needs no hook: the component is the plugin's object that knows how it learns. The
-driver (``scaleframe.training.driver``) runs the stages of Algorithm 1 (and the controller's); for each it asks
-the components that may own it (stage 1: the encoder; stage 2: the value function, then the
-encoder; stage 3: the novelty estimator; stage 4: the local controller) through one declared method,
+driver (``scaleframe.training.driver``) runs the stages of Algorithm 1 (and the controller's and the
+place recognizer's); for each it asks the components that may own it (stage 1: the encoder;
+stage 2: the value function, then the encoder; stage 3: the novelty estimator; stage 4: the local
+controller; stage 5: the place recognizer) through one declared method,
 ``train_stage(stage, run) -> metrics | None`` (:class:`scaleframe.interfaces.TrainsItself`), and
 runs the stage's default when none of them trains it. What the defaults ask of a component that
 does not train itself is declared there too (:class:`~scaleframe.interfaces.CodeCachingEncoder`,
@@ -90,8 +91,8 @@ def scaleframe_components() -> Sequence[Component]:
     registered plugin. Takes no arguments.
 
     Return a list of :class:`scaleframe.components.Component`, each with a ``kind`` (one of
-    ``encoder``, ``value``, ``affordance``, ``novelty``, ``planner``, ``controller``, ``world``,
-    ``method``), a
+    ``encoder``, ``value``, ``affordance``, ``novelty``, ``planner``, ``controller``, ``place``,
+    ``world``, ``method``), a
     ``name`` unique within its kind across all installed plugins, a pydantic ``config`` model
     (subclass :class:`scaleframe.components.ComponentConfig`; for methods,
     :class:`scaleframe.components.MethodConfig`) and a ``factory(config)`` that returns an object
@@ -107,12 +108,14 @@ def scaleframe_components() -> Sequence[Component]:
     planner       ``Planner``                             recovery (Algorithm 2, lines 2-8)
     controller    ``Controller``                          the navigator: the route into motion
                                                           (training stage 4 when it has weights)
+    place         ``PlaceRecognizer``                     place descriptors (``Bundle.describe``); training
+                                                          stage 5 when it has weights
     world         ``World`` (a gymnasium.Env)             collect, run, eval
     method        none: its ``MethodConfig`` defaults     config resolution
                   name one component per kind
     ============  =====================================  ========================================
 
-    A component of the first four kinds, and a controller, is trained into a bundle: it either
+    A component of the first four kinds, a controller and a place recognizer are trained into a bundle: it either
     implements ``TrainsItself`` for its stage or what that stage's default needs (the training
     protocols in :mod:`scaleframe.interfaces`), and its weights are saved from ``state_dict()``
     (tensors only).

@@ -237,6 +237,30 @@ class Controller(Protocol):
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> Any: ...
 
 
+@runtime_checkable
+class PlaceRecognizer(Protocol):
+    """Place recognition: a descriptor of the place a frame shows, for matching frames to map nodes.
+
+    ``describe`` maps ``uint8 [B, H, W, 3]`` RGB to ``float32 [B, descriptor_dim]``, each row of
+    unit L2 norm, so that the dot product of two descriptors is their similarity (1: the same
+    view). Frames of one place, seen from about the same heading, in any lighting, should be more
+    similar than frames of different places. A recognizer with weights is trained in stage 5 of
+    Algorithm 1 (:class:`TrainsItself`) from what a robot's log has (frames, odometry, time;
+    never ground truth) and its ``state_dict`` is saved in the bundle (``place.safetensors``); one
+    without weights has an empty ``state_dict``.
+    """
+
+    descriptor_dim: int
+
+    def describe(self, rgb: torch.Tensor) -> torch.Tensor:
+        """``uint8 [B, H, W, 3]`` RGB -> ``float32 [B, descriptor_dim]``, rows L2-normalised."""
+        ...
+
+    def state_dict(self) -> dict[str, torch.Tensor]: ...
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> Any: ...
+
+
 # --------------------------------------------------------------------------------------------
 # Deployment: the trained model as the navigator, localizer, map builder and recovery see it
 # --------------------------------------------------------------------------------------------
@@ -504,6 +528,8 @@ class TrainsItself(Protocol):
     3      novelty                     ``NoveltyEstimator.fit`` on the encoder's latents
     4      controller                  nothing, for a controller without weights (the value
                                        function's policy); one with weights trains itself
+    5      place                       nothing, for a place recognizer without weights; one
+                                       with weights trains itself
     =====  ==========================  ===================================================
 
     Built-in examples: the VQ-VAE's stage 1 (``plugins/encoders/vqvae.py``), the conv encoder's
@@ -512,13 +538,14 @@ class TrainsItself(Protocol):
     """
 
     def train_stage(self, stage: int, run: TrainingRun) -> dict[str, float] | None:
-        """Train ``stage`` (1, 2, 3 or 4) of ``run``, or return ``None`` to leave it to the next in line.
+        """Train ``stage`` (1 to 5) of ``run``, or return ``None`` to leave it to the next in line.
 
         ``run`` (:class:`scaleframe.training.run.TrainingRun`) carries everything a stage reads:
 
         - ``run.config``: the resolved config; ``run.config[kind].config`` is a component's own
           settings, ``run.train`` the ``[train]`` section (steps, batch size, lr, checkpoints);
-        - ``run.components``: the built ``encoder``, ``value``, ``affordance``, ``novelty`` and ``controller``,
+        - ``run.components``: the built ``encoder``, ``value``, ``affordance``, ``novelty``, ``controller``
+          and ``place``,
           trained in place (earlier stages' weights are already loaded);
         - ``run.train_data`` / ``run.heldout_data``: the data split (an ``OfflineDataset``:
           ``rgb`` uint8 ``[N, H, W, 3]``, ``actions``, ``collisions``, ``odom``, ``trajectories``;
@@ -534,8 +561,8 @@ class TrainsItself(Protocol):
         Return the stage's metrics (a dict of floats, keys prefixed ``stage{N}_``; possibly empty)
         when this component trained the stage: they go into the bundle's ``metrics.json``. After
         the stage the driver writes the weights of the kinds the stage produces (stage 1: encoder;
-        2: encoder, value, affordance; 3: novelty; 4: controller) from their ``state_dict``; leave the modules in
-        eval mode. The same config, seed and data must give the same weights.
+        2: encoder, value, affordance; 3: novelty; 4: controller; 5: place) from their
+        ``state_dict``; leave the modules in eval mode. The same config, seed and data must give the same weights.
         """
         ...
 

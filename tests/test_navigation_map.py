@@ -8,7 +8,7 @@ import torch
 from navigation_stubs import StubModel, frame_at
 
 from scaleframe.data import OfflineDataset
-from scaleframe.diagnostics import place_recognition
+from scaleframe.diagnostics import place_descriptor_recall, place_recognition
 from scaleframe.navigation.config import MapConfig, NavigationConfig
 from scaleframe.navigation.localization import BeliefTracker, Localizer, best_of, node_step_distance
 from scaleframe.navigation.routing import route_field
@@ -206,6 +206,29 @@ def test_place_recognition_counts_frames_fooled_by_an_alias():
     assert out["place_recognition_ceiling"] == pytest.approx(16 / 24)
     assert 14 / 24 <= out["place_recognition_v"] < out["place_recognition_ceiling"]
     assert 14 / 24 <= out["place_recognition_pixels"] < out["place_recognition_ceiling"]
+
+
+class _DescribingStub(StubModel):
+    """The stub with a place descriptor of where its frames are drawn (unit norm)."""
+
+    def describe(self, rgb) -> torch.Tensor:
+        z = self.encode(rgb)
+        d = torch.stack([torch.cos(z[:, 0] / 3), torch.sin(z[:, 0] / 3), torch.cos(z[:, 1] / 30),
+                         torch.sin(z[:, 1] / 30)], 1)
+        return torch.nn.functional.normalize(d, dim=1)
+
+
+def test_place_descriptor_recall_counts_frames_fooled_by_an_alias():
+    ds = aliased_dataset(bending=False)
+    gt = np.c_[ds.odom[:, 0], np.repeat([0.0, 20.0, 0.5], 8), np.zeros(24)].astype(np.float32)
+    tmap = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, candidates=6), gt_pose=gt)
+    out = place_descriptor_recall(_DescribingStub(), tmap, ds, gt, count=24)
+    assert out["place_heldout_ceiling"] == pytest.approx(16 / 24)
+    assert 14 / 24 <= out["place_heldout_recall"] < out["place_heldout_ceiling"]
+    assert out["place_nodes_recall"] < out["place_nodes_ceiling"]  # the alias node is matched wrongly
+    assert "place_across_lighting_recall" not in out  # the data has one lighting
+    held = place_descriptor_recall(_DescribingStub(), tmap, ds, gt, heldout=[1], count=24)
+    assert held["place_heldout_ceiling"] == 0.0  # the second trajectory's places are nowhere else
 
 
 def aliased_line_map() -> TopologicalMap:

@@ -68,7 +68,9 @@ def test_quick_preset_trains_a_bundle_that_loads_with_the_right_shapes(trained, 
     for name in ("config.toml", "dataset.json", "metrics.json", "manifest.json", "reconstructions.png",
                  "encoder.safetensors", "value.safetensors", "affordance.safetensors", "novelty.safetensors"):
         assert (out / name).is_file(), name
-    assert set(metrics["timings"]) == {"stage1", "stage2", "stage3", "stage4"}  # stage 4: the pose controller
+    # stage 4: the pose controller, stage 5: the place recognizer
+    assert set(metrics["timings"]) == {"stage1", "stage2", "stage3", "stage4", "stage5"}
+    assert (out / "place.safetensors").is_file() and metrics["stage5_closures"] >= 0
     assert "value_spearman" in metrics["diagnostics"]
     bundle = load_bundle(out, image_size=SIZE)
     z = bundle.encode(dataset.rgb[:6])
@@ -139,24 +141,29 @@ def test_a_dataset_of_another_image_size_is_refused_in_one_line(dataset, tmp_pat
 
 
 @pytest.mark.slow
-def test_a_bundle_trained_before_stage_4_gets_its_controller_by_resuming_stage_4(trained, dataset, tmp_path):
-    """A bundle whose record knows no controller (trained before stage 4 existed) gets one with
-    ``--stage 4 --resume``, the same weights a whole run gives; its other weights stay as they were."""
+def test_a_bundle_trained_before_stages_4_and_5_gets_them_by_resuming(trained, dataset, tmp_path):
+    """A bundle whose record knows no controller and no place recognizer (trained before stages 4
+    and 5 existed) gets them by resuming those stages, the same weights a whole run gives; its
+    other weights stay as they were."""
     import shutil
 
     old = tmp_path / "old"
     shutil.copytree(trained[0], old)
     state = json.loads((old / "state.json").read_text())
     state["completed"] = [1, 2, 3]
-    del state["config"]["controller"]
-    state["config"]["method"]["components"].pop("controller")
+    for kind in ("controller", "place"):
+        del state["config"][kind]
+        state["config"]["method"]["components"].pop(kind)
+        (old / f"{kind}.safetensors").unlink()
     (old / "state.json").write_text(json.dumps(state))
-    (old / "controller.safetensors").unlink()
     before = {n: (old / f"{n}.safetensors").read_bytes() for n in ("encoder", "value", "affordance", "novelty")}
     with pytest.raises(ConfigError, match="differs from this run's config"):  # not stage 2's settings, though
         train(quick_config("value.expectile=0.8"), dataset, old, stages=(4,), resume=True, show_progress=False)
     train(quick_config(), dataset, old, stages=(4,), resume=True, show_progress=False)
+    train(quick_config(), dataset, old, stages=(5,), resume=True, show_progress=False)
     assert all((old / f"{n}.safetensors").read_bytes() == b for n, b in before.items())
-    mine, reference = load_file(old / "controller.safetensors"), load_file(trained[0] / "controller.safetensors")
-    assert all(torch.equal(mine[k], reference[k]) for k in reference)
-    assert load_bundle(old, image_size=SIZE).controller is not None
+    for kind in ("controller", "place"):
+        mine, reference = load_file(old / f"{kind}.safetensors"), load_file(trained[0] / f"{kind}.safetensors")
+        assert all(torch.equal(mine[k], reference[k]) for k in reference), kind
+    bundle = load_bundle(old, image_size=SIZE)
+    assert bundle.controller is not None and bundle.describe(dataset.rgb[:3]).shape == (3, 64)

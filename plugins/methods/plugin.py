@@ -11,7 +11,8 @@ class ScaleMethodConfig(MethodConfig):
     along the route by the relative-pose controller (``scale-awr``: by the paper's AWR policy)."""
 
     components: dict[str, str] = {"encoder": "vqvae", "value": "iql", "affordance": "cvae-gru",
-                                  "novelty": "rnd", "planner": "mppi", "controller": "pose"}
+                                  "novelty": "rnd", "planner": "mppi", "controller": "pose",
+                                  "place": "contrastive"}
 
 
 class ScaleAwrMethodConfig(ScaleMethodConfig):

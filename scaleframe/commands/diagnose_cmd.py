@@ -91,8 +91,17 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
                                   "pass the dataset it was built from")
         if tmap.gt_pose is None:
             raise ScaleframeError(f"map {args.map} holds no ground-truth poses; place recognition needs them")
-        out.update(place_recognition(bundle, tmap, dataset, dataset.load_gt_pose(), count=args.anchors,
-                                      seed=args.seed))
+        gt = dataset.load_gt_pose()
+        out.update(place_recognition(bundle, tmap, dataset, gt, count=args.anchors, seed=args.seed))
+        if bundle.place is None:
+            report["place_skipped"] = "the bundle has no place recognizer (trained before stage 5)"
+        elif tmap.rgb is None:
+            report["place_skipped"] = f"map {args.map} holds no node images"
+        else:
+            from scaleframe.diagnostics import place_descriptor_recall
+
+            held_ids = ids if same and not args.all_trajectories else None
+            out.update(place_descriptor_recall(bundle, tmap, dataset, gt, held_ids, seed=args.seed))
         out.update({f"map_{k}": v for k, v in map_quality(tmap).items()})
     report.update({"metrics": out, "pass": verdicts(out)})
     print(json.dumps(report, indent=2))

@@ -12,7 +12,7 @@ from scaleframe.errors import ConfigError
 from scaleframe.plugins import ScaleframePluginManager
 
 #: kinds that have a ``--KIND NAME`` shorthand for ``--set KIND.name=NAME``
-SHORTHAND_KINDS = ("method", "world", "encoder", "value", "affordance", "novelty", "planner", "controller")
+SHORTHAND_KINDS = ("method", "world", "encoder", "value", "affordance", "novelty", "planner", "controller", "place")
 
 
 def add_config_options(parser: argparse.ArgumentParser, kinds: tuple[str, ...] = SHORTHAND_KINDS

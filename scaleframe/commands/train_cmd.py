@@ -1,4 +1,5 @@
-"""``scaleframe train``: the stages of Algorithm 1 (and the controller's, stage 4) on a dataset, into a bundle."""
+"""``scaleframe train``: the stages of Algorithm 1 (and the controller's, stage 4, and the place recognizer's,
+stage 5) on a dataset, into a bundle."""
 
 from __future__ import annotations
 
@@ -18,9 +19,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="HDF5 dataset from `scaleframe collect`")
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="bundle folder to write, e.g. bundles/garden")
-    parser.add_argument("--stage", default="all", choices=["1", "2", "3", "4", "all"],
+    parser.add_argument("--stage", default="all", choices=["1", "2", "3", "4", "5", "all"],
                         help="run one stage (its predecessors must be done in --out) or all; 4 is the local "
-                        "controller's (add it to a bundle trained before it with --stage 4 --resume)")
+                        "controller's, 5 the place recognizer's (add one to a bundle trained before it with "
+                        "--stage N --resume)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--force", action="store_true", help="start over in an --out that holds a run")
     parser.add_argument("--preset", choices=preset_names(),

@@ -30,14 +30,16 @@ from scaleframe.training.stage1 import train_stage1
 from scaleframe.training.stage2 import train_stage2
 from scaleframe.training.stage3 import train_stage3
 from scaleframe.training.stage4 import train_stage4
+from scaleframe.training.stage5 import train_stage5
 
-STAGES = (1, 2, 3, 4)
+STAGES = (1, 2, 3, 4, 5)
 #: the weight files each stage (re)writes
-STAGE_OUTPUTS = {1: ("encoder",), 2: ("encoder", "value", "affordance"), 3: ("novelty",), 4: ("controller",)}
+STAGE_OUTPUTS = {1: ("encoder",), 2: ("encoder", "value", "affordance"), 3: ("novelty",), 4: ("controller",),
+                 5: ("place",)}
 #: the kinds whose component may train a stage itself (``TrainsItself``), asked in this order
-STAGE_OWNERS = {1: ("encoder",), 2: ("value", "encoder"), 3: ("novelty",), 4: ("controller",)}
+STAGE_OWNERS = {1: ("encoder",), 2: ("value", "encoder"), 3: ("novelty",), 4: ("controller",), 5: ("place",)}
 #: what runs when no owner trains the stage
-DEFAULT_STAGES = {1: train_stage1, 2: train_stage2, 3: train_stage3, 4: train_stage4}
+DEFAULT_STAGES = {1: train_stage1, 2: train_stage2, 3: train_stage3, 4: train_stage4, 5: train_stage5}
 STATE = "state.json"
 
 
@@ -90,11 +92,17 @@ def run_stage(stage: int, run: TrainingRun) -> dict[str, float]:
 NOT_TRAINING = ("train", "collect", "map", "navigation", "recovery", "eval", "world", "planner")
 
 
-def _comparable(config: Config | dict[str, Any], without: tuple[str, ...] = ()) -> dict[str, Any]:
-    """The part of a config that must stay the same for a run to be resumed or re-run stage by stage."""
+def _comparable(config: Config | dict[str, Any], without: tuple[str, ...] = (),
+                runtime: dict[str, tuple[str, ...]] | None = None) -> dict[str, Any]:
+    """The part of a config that must stay the same for a run to be resumed or re-run stage by stage.
+    ``runtime``: per kind, the fields that only deployment reads (a component config's
+    ``runtime_fields``, such as how the pose controller drives); they may differ too."""
     out = dict(config.to_dict() if isinstance(config, Config) else config)
     for section in NOT_TRAINING + without:
         out.pop(section, None)
+    for kind, fields in (runtime or {}).items():
+        if isinstance(out.get(kind), dict):
+            out[kind] = {k: v for k, v in out[kind].items() if k not in fields}
     if without and isinstance(out.get("method"), dict):  # and what the method says of those kinds
         method = dict(out["method"])
         for key in ("components", "overrides"):
@@ -108,8 +116,8 @@ def _free_kinds(state: dict[str, Any], stages: tuple[int, ...], resume: bool) ->
     """Kinds whose settings may differ from the recorded run's. A stage run again from its start
     (``--stage N`` without ``--resume``) may change the kinds only it produces; a resumed run may
     configure only kinds the record does not know, of stages that have not run (a stage added since:
-    a bundle trained before the controller's stage 4). An interrupted stage continues with the
-    settings it began with."""
+    a bundle trained before the controller's stage 4 or the place recognizer's stage 5). An
+    interrupted stage continues with the settings it began with."""
     if not resume:
         done = set(state["completed"]) - set(stages)
         return tuple(kind for kind in WEIGHTS if not any(kind in STAGE_OUTPUTS[s] for s in done))
@@ -193,7 +201,9 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
             raise ConfigError(f"{out} was trained on another dataset (fingerprint {state['fingerprint']}, "
                               f"this one {fingerprint}); use another --out or --force")
         free = _free_kinds(state, stages, resume)
-        if _comparable(state["config"], free) != _comparable(config, free):
+        runtime = {kind: tuple(getattr(type(sel.config), "runtime_fields", ()))
+                   for kind, sel in config.components.items()}
+        if _comparable(state["config"], free, runtime) != _comparable(config, free, runtime):
             raise ConfigError(f"{out / 'config.toml'} differs from this run's config outside [train]; use "
                               "the same settings to resume, or another --out, or --force")
     out.mkdir(parents=True, exist_ok=True)

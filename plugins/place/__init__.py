@@ -1,0 +1,1 @@
+"""Place recognition components: a descriptor per frame, matched by dot product."""

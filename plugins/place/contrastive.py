@@ -1,0 +1,371 @@
+"""The ``contrastive`` place recognizer: a small CNN trained from the robot's own log (stage 5).
+
+What it reads: the top ``rows`` of the frame (the landmarks: the near ground changes with the path
+taken), through four convolutions, generalized-mean (GeM) pooling with a learned exponent and a
+linear head to a unit-norm descriptor; the dot product of two descriptors is their similarity.
+
+How it learns, from what a real robot's log has (frames, wheel odometry, trajectory order; never
+the simulator's ground truth):
+
+1. **Odometry positives** (``steps`` updates). A frame and another of the same trajectory within
+   ``positive_m`` metres and ``positive_rad`` radians of it by odometry are the same place; the
+   other pairs of the batch are negatives (InfoNCE, :func:`place_info_nce`), except frames of the
+   same trajectory within ``negative_m`` of arc length, which may show the same place. Both sides
+   are photometrically distorted (gain, tint, gamma) and shifted by up to ``shift_px`` pixels, so
+   the descriptor holds under lighting and small changes of pose.
+2. **Verified loop closures** (``closure_steps`` more updates). The descriptor of step 1 proposes,
+   for every ``closure_stride``-th training frame, its ``closure_top_k`` most similar frames of
+   *other* trajectories. A proposal is kept only when its sequences agree (:func:`mine_closures`):
+   at each of ``closure_offsets_m`` metres before and after along both trajectories, the relative
+   motion measured by odometry is the same on both sides and the two frames there are similar too
+   (a look-alike place seldom has look-alike neighbours in the same arrangement). Half of each
+   later batch are such cross-trajectory pairs, the place seen by another run, in another
+   lighting, which odometry alone can never pair.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from pydantic import Field
+from torch import nn
+
+from scaleframe.components import ComponentConfig
+from scaleframe.training.loop import stage_loop
+
+if TYPE_CHECKING:
+    from scaleframe.training.run import TrainingRun
+
+STAGE = 5
+
+
+class ContrastivePlaceConfig(ComponentConfig):
+    """Settings of the ``contrastive`` place recognizer: its network and its training (stage 5)."""
+
+    rows: int = Field(43, ge=8)  # the top rows of a 64-row frame it reads (scaled with the frame's height)
+    width: int = Field(16, ge=1)  # channels of the first convolution; doubled at each of the next
+    descriptor_dim: int = Field(256, ge=8)
+    # training: odometry positives, then verified loop closures
+    steps: int = Field(800, ge=0)
+    closure_steps: int = Field(400, ge=0)
+    batch_size: int = Field(128, ge=2)
+    lr: float = Field(1e-3, gt=0)
+    temperature: float = Field(0.07, gt=0)  # of the InfoNCE logits
+    positive_m: float = Field(2.0, gt=0)
+    positive_rad: float = Field(0.5, gt=0)
+    positive_frames: int = Field(40, ge=1)  # how far along its trajectory a positive is looked for
+    negative_m: float = Field(6.0, ge=0)  # same-trajectory frames within this arc length are never negatives
+    augment_gain: tuple[float, float] = (0.5, 1.6)
+    augment_tint: float = Field(0.15, ge=0)  # log of the largest per-channel gain
+    augment_gamma: float = Field(0.3, ge=0)  # log of the largest gamma
+    shift_px: int = Field(3, ge=0)
+    # before the network, each colour channel of the crop is divided by its mean ("gain"), or also
+    # brought to zero mean and unit spread ("standardize"), or left ("none"): a lighting that scales
+    # the channels (dusk's dim, red light) then changes the input little
+    normalize_colour: Literal["none", "gain", "standardize"] = "gain"
+    closure_stride: int = Field(2, ge=1)
+    closure_top_k: int = Field(5, ge=1)
+    closure_offsets_m: tuple[float, ...] = (1.0, 2.0, 3.0)
+    closure_arc_tolerance_m: float = Field(0.3, gt=0)  # a frame counts as at an offset within this
+    closure_odometry_m: float = Field(0.6, gt=0)  # the two sides' relative motion agrees within this ...
+    closure_odometry_rad: float = Field(0.35, gt=0)  # ... and this
+    closure_min_similarity: float = Field(0.0, ge=-1, le=1)  # of the proposal and of each offset pair
+    closure_share: float = Field(0.5, ge=0, le=1)  # of a batch, once closures are mined
+
+
+def place_info_nce(anchor: torch.Tensor, positive: torch.Tensor, temperature: float,
+                   masks: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+    """Symmetric InfoNCE: row ``r``'s positive is ``positive[r]``, the other rows are its
+    negatives, except where ``masks`` (``bool [B, B]``: anchor-to-positive, positive-to-anchor)
+    say a pair may show the same place."""
+    logits = anchor @ positive.T / temperature
+    labels = torch.arange(len(anchor))
+    eye = torch.eye(len(anchor), dtype=torch.bool)
+    forward = logits.masked_fill(masks[0] & ~eye, -1e4)
+    backward = logits.T.masked_fill(masks[1] & ~eye, -1e4)
+    return 0.5 * (F.cross_entropy(forward, labels) + F.cross_entropy(backward, labels))
+
+
+class PlaceNet(nn.Module):
+    """Four 3x3 convolutions (stride 2, 2, 2, 1) with batch norm, GeM pooling, a linear head."""
+
+    def __init__(self, width: int, dim: int) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        chans = [3, width, 2 * width, 4 * width, 8 * width]
+        for k, (a, b) in enumerate(zip(chans[:-1], chans[1:], strict=True)):
+            layers += [nn.Conv2d(a, b, 3, 2 if k < 3 else 1, 1), nn.BatchNorm2d(b), nn.ReLU()]
+        self.body = nn.Sequential(*layers)
+        self.gem_p = nn.Parameter(torch.tensor(3.0))
+        self.head = nn.Linear(chans[-1], dim)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        f = self.body(x).clamp(min=1e-6)
+        pooled = f.pow(self.gem_p).mean((2, 3)).pow(1.0 / self.gem_p)
+        return F.normalize(self.head(pooled), dim=-1)
+
+
+class Trajectories:
+    """Per-frame trajectory bookkeeping of a dataset: arc length by odometry, first and last frame."""
+
+    def __init__(self, data: Any) -> None:
+        self.odom = np.asarray(data.odom, dtype=np.float64)
+        self.traj = np.asarray(data.traj_id)
+        starts, lengths = np.asarray(data.traj_start), np.asarray(data.traj_length)
+        self.first = np.repeat(starts, lengths)
+        self.last = self.first + np.repeat(lengths, lengths) - 1
+        step = np.r_[0.0, np.linalg.norm(np.diff(self.odom[:, :2], axis=0), axis=1)]
+        step[starts] = 0.0
+        self.arc = np.zeros(len(self.odom))
+        for s, n in zip(starts, lengths, strict=True):
+            self.arc[s:s + n] = np.cumsum(step[s:s + n])
+        # one increasing key over the whole dataset: trajectory, then arc length
+        self.key = self.arc + self.traj * (self.arc.max(initial=0.0) + 1e3)
+
+    def relative(self, frm: np.ndarray, to: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Odometry pose of ``to`` seen from ``frm`` (both of one trajectory): (x, y) ``[N, 2]``, yaw ``[N]``."""
+        d = self.odom[to, :2] - self.odom[frm, :2]
+        c, s = np.cos(self.odom[frm, 2]), np.sin(self.odom[frm, 2])
+        xy = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], 1)
+        return xy, np.angle(np.exp(1j * (self.odom[to, 2] - self.odom[frm, 2])))
+
+    def at_arc(self, frames: np.ndarray, offset_m: float, tolerance_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """The frame ``offset_m`` of arc length after each of ``frames`` on its trajectory, and
+        whether one lies there (within ``tolerance_m``)."""
+        at = np.clip(np.searchsorted(self.key, self.key[frames] + offset_m), self.first[frames], self.last[frames])
+        return at, np.abs(self.arc[at] - self.arc[frames] - offset_m) <= tolerance_m
+
+    def near(self, a: np.ndarray, b: np.ndarray, within_m: float) -> np.ndarray:
+        """``bool [len(a), len(b)]``: same trajectory and within ``within_m`` of arc length."""
+        return (self.traj[a][:, None] == self.traj[b][None, :]) & \
+            (np.abs(self.arc[a][:, None] - self.arc[b][None, :]) < within_m)
+
+    def same_place(self, a: np.ndarray, b: np.ndarray, within_m: float, ends: np.ndarray) -> np.ndarray:
+        """``bool [len(a), len(b)]``: may show the same place, as far as the log knows: near on one
+        trajectory, or near the two ends of one loop closure. ``ends`` ``[M, 2]``: the closures both
+        ways round, sorted by the first end (:meth:`closure_ends`)."""
+        out = self.near(a, b, within_m)
+        if len(ends) == 0:
+            return out
+        keys = self.key[ends[:, 0]]
+        lo = np.searchsorted(keys, self.key[a] - within_m)
+        hi = np.searchsorted(keys, self.key[a] + within_m, side="right")
+        counts = hi - lo
+        if counts.sum() == 0:
+            return out
+        rows = np.repeat(np.arange(len(a)), counts)
+        offsets = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        hit = self.near(ends[np.repeat(lo, counts) + offsets, 1], b, within_m)
+        firsts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+        out[rows[firsts]] |= np.logical_or.reduceat(hit, firsts, axis=0)
+        return out
+
+    def closure_ends(self, closures: np.ndarray) -> np.ndarray:
+        """Closures ``[M, 2]`` both ways round, sorted by the first end, for :meth:`same_place`."""
+        ends = np.concatenate([closures, closures[:, ::-1]]).reshape(-1, 2)
+        return ends[np.argsort(self.key[ends[:, 0]], kind="stable")]
+
+
+class PairSampler:
+    """Training pairs: odometry positives, and mined closures once there are any; ``rng`` is checkpointed."""
+
+    def __init__(self, frames: Trajectories, config: ContrastivePlaceConfig, seed: int) -> None:
+        self.t, self.config = frames, config
+        self.rng = np.random.default_rng([seed, STAGE])
+
+    def odometry_pairs(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        cfg, t = self.config, self.t
+        got_i: list[np.ndarray] = []
+        got_j: list[np.ndarray] = []
+        for _ in range(100):
+            i = self.rng.integers(0, len(t.odom), 4 * n)
+            j = np.clip(i + self.rng.integers(-cfg.positive_frames, cfg.positive_frames + 1, 4 * n),
+                        t.first[i], t.last[i])
+            xy, yaw = t.relative(i, j)
+            ok = (np.linalg.norm(xy, axis=1) <= cfg.positive_m) & (np.abs(yaw) <= cfg.positive_rad) & (i != j)
+            got_i.append(i[ok])
+            got_j.append(j[ok])
+            if sum(map(len, got_i)) >= n:
+                break
+        i, j = np.concatenate(got_i)[:n], np.concatenate(got_j)[:n]
+        if len(i) < n:
+            raise ValueError("too few frame pairs within positive_m of each other by odometry; the robot "
+                             "must move between frames (or raise place.positive_m)")
+        return i, j
+
+    def pairs(self, n: int, closures: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        k = int(round(n * self.config.closure_share)) if len(closures) else 0
+        i, j = self.odometry_pairs(n - k)
+        if k:
+            pick = closures[self.rng.integers(0, len(closures), k)]
+            swap = self.rng.random(k) < 0.5  # either trajectory is the anchor
+            i = np.r_[i, np.where(swap, pick[:, 1], pick[:, 0])]
+            j = np.r_[j, np.where(swap, pick[:, 0], pick[:, 1])]
+        return i, j
+
+
+class ContrastivePlace(nn.Module):
+    """:class:`scaleframe.interfaces.PlaceRecognizer`, trained by itself in stage 5."""
+
+    def __init__(self, config: ContrastivePlaceConfig | None = None) -> None:
+        super().__init__()
+        self.config = config or ContrastivePlaceConfig()
+        self.descriptor_dim = self.config.descriptor_dim
+        self.net = PlaceNet(self.config.width, self.config.descriptor_dim)
+
+    def _crop(self, rgb: torch.Tensor) -> torch.Tensor:
+        """``uint8 [B, H, W, 3]`` -> the top rows as ``float [B, 3, rows, W]`` in [0, 1]."""
+        rows = max(8, round(self.config.rows * rgb.shape[1] / 64))
+        return rgb[:, :rows].permute(0, 3, 1, 2).float() / 255.0
+
+    def _normalized(self, x: torch.Tensor) -> torch.Tensor:
+        """The network's input from a crop in [0, 1]."""
+        mode = self.config.normalize_colour
+        if mode == "standardize":
+            return (x - x.mean((2, 3), keepdim=True)) / x.std((2, 3), keepdim=True).clamp(min=0.02)
+        if mode == "gain":
+            return (x / x.mean((2, 3), keepdim=True).clamp(min=0.02) - 1.0) / 0.5
+        return (x - 0.5) / 0.25
+
+    def _input(self, rgb: torch.Tensor) -> torch.Tensor:
+        return self._normalized(self._crop(rgb))
+
+    @torch.no_grad()
+    def describe(self, rgb: torch.Tensor) -> torch.Tensor:
+        was = self.training
+        self.eval()
+        out = self.net(self._input(torch.as_tensor(rgb)))
+        self.train(was)
+        return out
+
+    def describe_all(self, rgb: np.ndarray, chunk: int = 1024) -> torch.Tensor:
+        """Descriptors of many frames (``uint8 [N, H, W, 3]`` numpy), in chunks."""
+        if len(rgb) == 0:
+            return torch.zeros(0, self.descriptor_dim)
+        return torch.cat([self.describe(torch.from_numpy(np.ascontiguousarray(rgb[i:i + chunk])))
+                          for i in range(0, len(rgb), chunk)])
+
+    def augment(self, rgb: np.ndarray, rng: np.random.Generator) -> torch.Tensor:
+        """The network's input for training: photometric distortion and a small shift of each frame."""
+        cfg = self.config
+        x = self._crop(torch.from_numpy(rgb))
+        n = len(x)
+        lo, hi = cfg.augment_gain
+        gain = np.exp(rng.uniform(math.log(lo), math.log(hi), (n, 1, 1, 1)))
+        tint = np.exp(rng.uniform(-cfg.augment_tint, cfg.augment_tint, (n, 3, 1, 1)))
+        gamma = np.exp(rng.uniform(-cfg.augment_gamma, cfg.augment_gamma, (n, 1, 1, 1)))
+        x = (x.clamp(min=1e-4) ** torch.from_numpy(gamma).float() * torch.from_numpy(gain * tint).float()).clamp(0, 1)
+        s = cfg.shift_px
+        if s:
+            h, w = x.shape[2:]
+            padded = F.pad(x, (s, s, s, s), mode="replicate")
+            dy, dx = rng.integers(0, 2 * s + 1, (2, n))
+            x = torch.stack([padded[k, :, dy[k]:dy[k] + h, dx[k]:dx[k] + w] for k in range(n)])
+        return self._normalized(x)
+
+    # -- training (stage 5) ----------------------------------------------------------------------
+
+    def train_stage(self, stage: int, run: TrainingRun) -> dict[str, float] | None:
+        """Stage 5: InfoNCE on odometry positives, then on verified loop closures as well."""
+        if stage != STAGE:
+            return None
+        cfg = self.config
+        data = run.train_data
+        frames = Trajectories(data)
+        sampler = PairSampler(frames, cfg, run.config.core.seed)
+        capacity = max(1, math.ceil(len(frames.odom) / cfg.closure_stride) * cfg.closure_top_k)
+        extra = {"closures": torch.full((capacity, 2), -1, dtype=torch.int64),
+                 "closure_count": torch.zeros((), dtype=torch.int64)}
+        mined: dict[str, Any] = {}
+
+        def closures(step: int) -> np.ndarray:
+            if step < cfg.steps:
+                return np.zeros((0, 2), np.int64)
+            if "pairs" not in mined:
+                if int(extra["closure_count"]) == 0:  # mined once, at the end of the first phase
+                    began = time.perf_counter()
+                    found = mine_closures(self, data.rgb, frames, cfg)
+                    extra["closures"][:len(found)] = torch.from_numpy(found)
+                    extra["closure_count"].fill_(len(found))
+                    mined["seconds"] = time.perf_counter() - began
+                mined["pairs"] = extra["closures"][:int(extra["closure_count"])].numpy()
+                mined["ends"] = frames.closure_ends(mined["pairs"])
+            return mined["pairs"]
+
+        def loss(step: int) -> tuple[torch.Tensor, dict[str, float]]:
+            known = closures(step)
+            i, j = sampler.pairs(cfg.batch_size, known)
+            z = self.net(self.augment(np.concatenate([data.rgb[i], data.rgb[j]]), sampler.rng))
+            # never a negative: what may show the anchor's place, or its positive's
+            ij = np.concatenate([i, j])
+            same = torch.from_numpy(frames.same_place(ij, ij, cfg.negative_m, mined.get("ends", known)))
+            n = len(i)
+            masks = (same[:n, n:] | same[n:, n:], same[n:, :n] | same[:n, :n])
+            value = place_info_nce(z[:len(i)], z[len(i):], cfg.temperature, masks)
+            return value, {"info_nce": value.item()}
+
+        metrics = stage_loop(run, STAGE, cfg.steps + cfg.closure_steps, {"place": self}, self.parameters(), loss,
+                             run.generator(STAGE), sampler=sampler, extra=extra, lr=cfg.lr)
+        metrics[f"stage{STAGE}_closures"] = float(extra["closure_count"])
+        if "seconds" in mined:
+            metrics[f"stage{STAGE}_closure_mining_s"] = mined["seconds"]
+        if run.heldout_data is not None:
+            metrics.update(self.heldout_metrics(run.heldout_data, run.config.core.seed))
+        return metrics
+
+    @torch.no_grad()
+    def heldout_metrics(self, data: Any, seed: int, pairs: int = 512) -> dict[str, float]:
+        """On held-out trajectories, by odometry only: how often a frame's odometry positive is its
+        most similar among ``pairs`` others' (the frames of its own trajectory near it left out)."""
+        frames = Trajectories(data)
+        sampler = PairSampler(frames, self.config, seed + 1)
+        try:
+            i, j = sampler.odometry_pairs(pairs)
+        except ValueError:
+            return {}
+        sim = self.describe_all(data.rgb[i]) @ self.describe_all(data.rgb[j]).T
+        mask = torch.from_numpy(frames.near(i, j, self.config.negative_m)) & ~torch.eye(len(i), dtype=torch.bool)
+        best = sim.masked_fill(mask, -9.0).argmax(1)
+        return {f"stage{STAGE}_heldout_pair_top1": float((best == torch.arange(len(i))).float().mean())}
+
+
+def mine_closures(model: ContrastivePlace, rgb: np.ndarray, frames: Trajectories,
+                  config: ContrastivePlaceConfig) -> np.ndarray:
+    """Loop closures between trajectories, verified by their sequences (no ground truth): ``int64 [M, 2]``
+    frame pairs (see the module docstring)."""
+    model.eval()
+    desc = model.describe_all(rgb)
+    cand = np.arange(0, len(rgb), config.closure_stride)
+    traj = frames.traj
+    proposals = []
+    for s in range(0, len(cand), 2048):
+        rows = cand[s:s + 2048]
+        sim = desc[rows] @ desc[cand].T
+        sim[torch.from_numpy(traj[rows][:, None] == traj[cand][None, :])] = -9.0
+        k = min(config.closure_top_k, len(cand))
+        value, best = sim.topk(k, dim=1)
+        for c in range(k):
+            keep = (value[:, c] >= config.closure_min_similarity).numpy()
+            proposals.append(np.stack([rows[keep], cand[best[keep, c].numpy()]], 1))
+    model.train()
+    if not proposals:
+        return np.zeros((0, 2), np.int64)
+    pairs = np.concatenate(proposals)
+    i, j = pairs[:, 0], pairs[:, 1]
+    ok = traj[i] != traj[j]
+    for offset in config.closure_offsets_m:
+        for signed in (-offset, offset):
+            a, on_a = frames.at_arc(i, signed, config.closure_arc_tolerance_m)
+            b, on_b = frames.at_arc(j, signed, config.closure_arc_tolerance_m)
+            xy_a, yaw_a = frames.relative(i, a)
+            xy_b, yaw_b = frames.relative(j, b)
+            ok &= on_a & on_b
+            ok &= np.linalg.norm(xy_a - xy_b, axis=1) <= config.closure_odometry_m
+            ok &= np.abs(np.angle(np.exp(1j * (yaw_a - yaw_b)))) <= config.closure_odometry_rad
+            ok &= (desc[a] * desc[b]).sum(1).numpy() >= config.closure_min_similarity
+    return pairs[ok].astype(np.int64)

@@ -1,0 +1,235 @@
+"""Place recognition: a component kind like any other (by name, by a third party's entry point),
+refused in one line where a bundle lacks it, and the ``contrastive`` recognizer's stage 5 learning
+on a scaled-down garden to match places better than raw pixels do."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+from plugin_fixtures import activate, deactivate, make_distribution
+from scaleframe_plugins.place.colour import ColourPlace
+from scaleframe_plugins.place.contrastive import (
+    ContrastivePlace,
+    ContrastivePlaceConfig,
+    Trajectories,
+    mine_closures,
+    place_info_nce,
+)
+
+from scaleframe.bundle import Bundle, BundleError
+from scaleframe.config import load_config
+from scaleframe.interfaces import PlaceRecognizer
+from scaleframe.plugins import AUTOLOAD_ENV, EXPLICIT_ENV, get_plugin_manager, load_plugins
+
+MEAN_COLOUR = """
+import torch
+import torch.nn.functional as F
+from scaleframe import Component, hookimpl
+from scaleframe.components import ComponentConfig
+
+class MeanColourConfig(ComponentConfig):
+    cells: int = 4
+
+class MeanColour(torch.nn.Module):
+    def __init__(self, config):
+        super().__init__()
+        self.cells = config.cells
+        self.descriptor_dim = 3 * config.cells * config.cells
+
+    def describe(self, rgb):
+        x = F.adaptive_avg_pool2d(rgb.permute(0, 3, 1, 2).float(), self.cells)
+        return F.normalize(x.reshape(len(x), -1), dim=-1)
+
+@hookimpl
+def scaleframe_components():
+    return [Component("place", "mean-colour", MeanColourConfig, MeanColour, "mean colour of a grid")]
+"""
+
+
+@pytest.fixture
+def third_party(tmp_path, monkeypatch):
+    monkeypatch.delenv(AUTOLOAD_ENV, raising=False)
+    monkeypatch.delenv(EXPLICIT_ENV, raising=False)
+    make_distribution(tmp_path, "scaleframe-mean-colour", {"mean-colour": "mean_colour_place"},
+                      {"mean_colour_place": MEAN_COLOUR})
+    entries = activate(tmp_path)
+    yield tmp_path
+    deactivate(entries, ("mean_colour_place",))
+
+
+def test_methods_name_their_place_recognizer_and_a_third_party_one_swaps_in_by_name(third_party):
+    pm = load_plugins()
+    assert {"contrastive", "colour", "mean-colour"} <= set(pm.names("place"))
+    assert load_config(pm, selections={"method": "scale"})["place"].name == "contrastive"
+    assert load_config(pm, selections={"method": "scale-no-rnd"})["place"].name == "contrastive"
+    assert load_config(pm, selections={"method": "ving"})["place"].name == "colour"  # it trains none
+    config = load_config(pm, selections={"method": "scale", "place": "mean-colour"},
+                         overrides=["place.cells=2"])
+    place = config.build("place")
+    assert config["place"].info.plugin == "mean-colour" and isinstance(place, PlaceRecognizer)
+    d = place.describe(torch.zeros(3, 64, 64, 3, dtype=torch.uint8) + 100)
+    assert d.shape == (3, 12) and torch.allclose(d.norm(dim=1), torch.ones(3))
+    for built in (ContrastivePlace(), ColourPlace()):
+        assert isinstance(built, PlaceRecognizer)
+
+
+def test_a_bundle_without_a_place_recognizer_says_how_to_add_one():
+    old = Bundle.__new__(Bundle)
+    old.place, old.path = None, Path("bundles/old")
+    with pytest.raises(BundleError) as err:
+        old.describe(np.zeros((1, 64, 64, 3), np.uint8))
+    message = str(err.value)
+    assert "\n" not in message and "--stage 5 --resume" in message and "bundles/old" in message
+
+
+def test_the_colour_descriptor_is_unit_norm_and_ignores_overall_light():
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(20, 120, (4, 64, 64, 3), dtype=np.uint8)
+    place = ColourPlace()
+    d = place.describe(torch.from_numpy(rgb))
+    brighter = place.describe(torch.from_numpy((rgb * 2).astype(np.uint8)))
+    assert d.shape == (4, place.descriptor_dim) and torch.allclose(d.norm(dim=1), torch.ones(4))
+    assert torch.allclose(d, brighter, atol=1e-4)
+    assert (d @ d.T)[~torch.eye(4, dtype=torch.bool)].max() < 0.5  # other random frames are other places
+
+
+def test_info_nce_counts_a_masked_negative_as_no_negative():
+    a = torch.nn.functional.normalize(torch.tensor([[1.0, 0.0], [0.0, 1.0]]), dim=1)
+    p = torch.nn.functional.normalize(torch.tensor([[1.0, 0.1], [1.0, 0.0]]), dim=1)  # the second: off
+    none = torch.zeros(2, 2, dtype=torch.bool)
+    masked = torch.ones(2, 2, dtype=torch.bool)
+    assert place_info_nce(a, p, 0.1, (masked, masked)) < place_info_nce(a, p, 0.1, (none, none))
+
+
+# -- stage 5 on a scaled-down garden ------------------------------------------------------------
+
+
+def _runs(samples: np.ndarray, spacing: float, least: int) -> list[np.ndarray]:
+    """Consecutive path samples (one footpath, no jump) as poses ``[n, 3]``."""
+    gaps = np.hypot(*np.diff(samples[:, :2], axis=0).T) > 1.5 * spacing
+    cuts = np.flatnonzero(gaps) + 1
+    runs = [r for r in np.split(samples, cuts) if len(r) >= least]
+    return [np.stack([r[:, 0], r[:, 1], np.arctan2(r[:, 3], r[:, 2])], 1) for r in runs]
+
+
+@pytest.fixture(scope="module")
+def tiny_garden():
+    return tiny_garden_data()
+
+
+def tiny_garden_data(spacing: float = 0.4, paths: int = 4, side_m: float = 0.3, second: str = "afternoon"):
+    """Each footpath of a garden at 1/5 scale driven twice: in the morning on the path's centre, and
+    in the afternoon ``side_m`` to its left with the heading off by up to 0.1 rad. Odometry is the pose."""
+    from scaleframe_worlds.mujoco_scout.config import ScoutWorldConfig
+    from scaleframe_worlds.mujoco_scout.env import ScoutMiniEnv
+    from scaleframe_worlds.mujoco_scout.plugin import ScoutWorldFactory
+
+    from scaleframe.data.reader import OfflineDataset
+
+    samples = ScoutWorldFactory("garden").path_samples(ScoutWorldConfig(scale=0.2), spacing)
+    runs = _runs(samples, spacing, int(4.0 / spacing))[:paths]
+    env = ScoutMiniEnv("garden", scale=0.2, image_size=64, pedestrians=0)
+    rng = np.random.default_rng(3)
+    rgb, poses, lengths, lighting = [], [], [], []
+    try:
+        for light, side in (("morning", 0.0), (second, side_m)):
+            env.reset(seed=0, options={"lighting": light})
+            for run in runs:
+                pose = run.copy()
+                pose[:, 0] -= side * np.sin(run[:, 2])
+                pose[:, 1] += side * np.cos(run[:, 2])
+                pose[:, 2] += rng.uniform(-0.1, 0.1, len(run)) if side else 0.0
+                rgb += [env.render_at(tuple(p)) for p in pose]
+                poses.append(pose)
+                lengths.append(len(pose))
+                lighting.append(light)
+    finally:
+        env.close()
+    poses_all = np.concatenate(poses).astype(np.float32)
+    n = len(poses_all)
+    data = OfflineDataset.from_arrays(np.stack(rgb), lengths, np.zeros((n, 2), np.float32), np.zeros(n, bool),
+                                      poses_all, lighting)
+    return data, poses_all
+
+
+def _recall(desc: torch.Tensor, data, poses: np.ndarray, near_m: float = 1.0) -> float:
+    """Each afternoon frame matched to its most similar morning frame: within 1 m and 0.6 rad."""
+    light = np.array([data.trajectories[t].lighting for t in data.traj_id])
+    q, db = np.flatnonzero(light != "morning"), np.flatnonzero(light == "morning")
+    best = db[(desc[q] @ desc[db].T).argmax(1).numpy()]
+    near = np.hypot(*(poses[q, :2] - poses[best, :2]).T) <= near_m
+    turn = np.abs(np.angle(np.exp(1j * (poses[q, 2] - poses[best, 2])))) <= 0.6
+    return float((near & turn).mean())
+
+
+@pytest.mark.slow
+def test_stage_5_learns_places_across_lighting_better_than_raw_pixels(tiny_garden, tmp_path):
+    from scaleframe.training.run import TrainingRun
+
+    data, poses = tiny_garden
+    config = load_config(get_plugin_manager(), selections={"method": "scale"},
+                         overrides=["place.width=8", "place.descriptor_dim=64", "place.steps=150",
+                                    "place.closure_steps=100", "place.batch_size=32", "train.checkpoint_every=1000"])
+    torch.manual_seed(0)
+    place = config.build("place")
+    run = TrainingRun(config, {"place": place}, data, None, tmp_path, show_progress=False)
+    metrics = place.train_stage(5, run)
+    assert metrics is not None and metrics["stage5_closures"] > 0
+    learned = place.describe_all(data.rgb)
+    assert torch.allclose(learned.norm(dim=1), torch.ones(len(learned)), atol=1e-5)
+    pixels = torch.nn.functional.normalize(torch.from_numpy(data.rgb.reshape(len(data.rgb), -1)).float(), dim=1)
+    raw, ours = _recall(pixels, data, poses), _recall(learned, data, poses)
+    assert ours > raw + 0.15, (ours, raw)
+    # the closures it mined across the two lightings join frames of the same place
+    closures = mine_closures(place, data.rgb, Trajectories(data), ContrastivePlaceConfig(closure_stride=1))
+    assert len(closures) > 0
+    apart = np.hypot(*(poses[closures[:, 0], :2] - poses[closures[:, 1], :2]).T)
+    assert np.mean(apart <= 1.5) > 0.9
+
+
+def test_the_stage_is_resumable_to_the_same_weights(tiny_garden, tmp_path):
+    """Interrupted after the closures were mined, stage 5 continues to the weights of a run that was not."""
+    from scaleframe.training.run import TrainingRun
+
+    data, _ = tiny_garden
+    sets = ["place.width=4", "place.descriptor_dim=16", "place.steps=6", "place.closure_steps=6",
+            "place.batch_size=8", "train.checkpoint_every=4"]
+    config = load_config(get_plugin_manager(), selections={"method": "scale"}, overrides=sets)
+
+    def trained(out: Path, stop_at: int | None) -> dict[str, torch.Tensor]:
+        torch.manual_seed(0)
+        place = config.build("place")
+
+        def stop(stage: int, step: int, metrics: dict[str, float]) -> None:
+            if step == stop_at:
+                raise KeyboardInterrupt
+
+        run = TrainingRun(config, {"place": place}, data, None, out, show_progress=False, callback=stop)
+        try:
+            place.train_stage(5, run)
+        except KeyboardInterrupt:
+            torch.manual_seed(0)
+            place = config.build("place")
+            run = TrainingRun(config, {"place": place}, data, None, out, resume=True, show_progress=False)
+            place.train_stage(5, run)
+        return place.state_dict()
+
+    whole = trained(tmp_path / "whole", None)
+    resumed = trained(tmp_path / "resumed", 9)
+    assert all(torch.equal(whole[k], resumed[k]) for k in whole)
+
+
+def test_an_odometry_sampler_without_motion_says_what_to_change():
+    from scaleframe_plugins.place.contrastive import PairSampler
+
+    still = SimpleNamespace(odom=np.zeros((10, 3)) + [[0.0, 0.0, 0.0]], traj_id=np.zeros(10, int),
+                            traj_start=np.array([0]), traj_length=np.array([10]))
+    still.odom[:, 2] = np.linspace(0, 9 * math.pi, 10)  # turning on the spot: never the same heading twice
+    sampler = PairSampler(Trajectories(still), ContrastivePlaceConfig(positive_rad=0.1, positive_frames=1), 0)
+    with pytest.raises(ValueError, match="positive"):
+        sampler.odometry_pairs(8)

@@ -4,7 +4,9 @@ For every trial of an evaluation's ``trials_spec.json`` (one scenario), the goal
 as the evaluation renders it (the trial's own reset: lighting, obstacles) and localized once,
 globally, as ``Navigator.set_goal`` does: V picks the node among the k latent nearest nodes. The
 figure is the share of goals whose node is truly within ``--near`` m and 0.6 rad (ground truth), for
-each k of ``--k`` (256 is the localizer's default prefilter; 1 is the plain latent nearest node).
+each k of ``--k`` (256 is the localizer's default prefilter; 1 is the plain latent nearest node),
+and, for a bundle with a place recognizer, for the node whose descriptor is the most similar
+(``place``).
 
     python benchmarks/goal_localization.py --bundle bundles/garden-scale --map maps/garden-scale.h5 \\
         --spec results/table1/trials_spec.json --scenario garden
@@ -46,26 +48,34 @@ def main() -> None:
     navigator, bundle, tmap = build_navigator(config, Path(args.bundle), Path(args.map), pm)
     if tmap.gt_pose is None:
         parser.error(f"{args.map} holds no ground-truth poses; build it from a simulated dataset")
-    specs = [TrialSpec(**{**d, "start": tuple(d["start"]), "goal": tuple(d["goal"])})
-             for d in json.loads(args.spec.read_text()) if d["scenario"] == args.scenario]
+    raw = json.loads(args.spec.read_text())
+    raw = raw["trials"] if isinstance(raw, dict) else raw  # spec version 2 wraps the trials
+    specs = [TrialSpec.from_dict(d) for d in raw if d["scenario"] == args.scenario]
     if not specs:
         parser.error(f"{args.spec} holds no trial of scenario {args.scenario!r}")
     ks = [int(k) for k in args.k.split(",")]
+    places = None
+    if bundle.place is not None and tmap.rgb is not None:
+        places = bundle.describe(tmap.rgb)
     rows = []
     for spec in specs:
         world.reset(seed=spec.seed, options=spec.reset_options())
-        z = bundle.encode(world.render_at(spec.goal)[None])[0]
+        goal = world.render_at(spec.goal)[None]
+        z = bundle.encode(goal)[0]
         row = {"trial_id": spec.trial_id, "condition": spec.condition}
-        for k in ks:
-            node = navigator.localizer.localize(z, None, k).node
+        found = {f"k{k}": navigator.localizer.localize(z, None, k).node for k in ks}
+        if places is not None:
+            found["place"] = int(torch.argmax(places @ bundle.describe(goal)[0]))
+        for key, node in found.items():
             err = math.dist(tmap.gt_pose[node, :2], spec.goal[:2])
             right = bool(same_place(tmap.gt_pose[node], np.asarray(spec.goal), args.near))
-            row[f"k{k}"] = {"error_m": round(err, 2), "right": right}
+            row[key] = {"error_m": round(err, 2), "right": right}
         rows.append(row)
     world.close()
-    summary = {f"k{k}": {"right_share": round(float(np.mean([r[f"k{k}"]["right"] for r in rows])), 3),
-                         "median_error_m": round(float(np.median([r[f"k{k}"]["error_m"] for r in rows])), 1)}
-               for k in ks}
+    summary = {key: {"right_share": round(float(np.mean([r[key]["right"] for r in rows])), 3),
+                     "right": int(sum(r[key]["right"] for r in rows)), "of": len(rows),
+                     "median_error_m": round(float(np.median([r[key]["error_m"] for r in rows])), 1)}
+               for key in rows[0] if key not in ("trial_id", "condition")}
     print(json.dumps(summary))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"bundle": args.bundle, "map": args.map, "spec": str(args.spec),

@@ -38,6 +38,9 @@ class MethodConfig(ComponentConfig):
     # what the method takes away; each maps onto the one setting deployment reads (config.resolve):
     recovery: bool = True  # recover when lost (Algorithm 2); false sets recovery.enabled = false
     novelty_cost: bool = True  # the novelty term of the recovery cost; false sets recovery.weight_novelty = 0
+    # how the goal image is looked up on the map ("value": by V, as the paper; "place": by the place
+    # recognizer); sets navigation.goal_lookup unless the configuration sets it itself
+    goal_lookup: Literal["value", "place"] = "value"
 
 
 def method_composition(config: MethodConfig) -> MethodConfig:

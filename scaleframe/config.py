@@ -330,7 +330,13 @@ def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
                 if other not in KINDS or other == "method":
                     raise ConfigError(f"method {name!r} names a component of unknown kind {other!r}")
             method_cfg = config
-    return Config(_methods_take_away(core, method_cfg), components)
+    core = _methods_take_away(core, method_cfg)
+    navigation_raw = core_raw.get("navigation")
+    if method_cfg is not None and not (isinstance(navigation_raw, dict) and "goal_lookup" in navigation_raw) \
+            and "goal_lookup" not in (preset.core.get("navigation") or {}):
+        core = core.model_copy(update={"navigation": core.navigation.model_copy(
+            update={"goal_lookup": method_cfg.goal_lookup})})
+    return Config(core, components)
 
 
 class _Preset:

@@ -206,6 +206,6 @@ def test_scale_method_names_its_components():
     pm = load_plugins()
     cfg = pm.get("method", "scale").component.config()
     assert cfg.components == {"encoder": "vqvae", "value": "iql", "affordance": "cvae-gru", "novelty": "rnd",
-                              "planner": "mppi", "controller": "pose"}
+                              "planner": "mppi", "controller": "pose", "place": "contrastive"}
     for kind, name in cfg.components.items():
         assert name in pm.names(kind)

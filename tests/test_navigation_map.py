@@ -270,3 +270,34 @@ def test_the_latent_likelihood_tracks_the_driven_track_and_scales_by_the_node_st
     assert modes[3:] == list(range(3, 10))  # through the alias of node 5, as with V
     lost = tracker.localize(torch.tensor([3.0, 40.0]))  # "lost" is still V's word at the mode
     assert lost.lost and lost.value < -10.0
+
+
+def test_the_goal_image_is_looked_up_by_its_place_descriptor_when_asked():
+    from scaleframe.errors import ConfigError
+    from scaleframe.navigation.navigator import Navigator
+
+    ds = aliased_dataset(bending=False)
+    gt = np.c_[ds.odom[:, 0], np.repeat([0.0, 20.0, 0.5], 8), np.zeros(24)].astype(np.float32)
+    tmap = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, candidates=6), gt_pose=gt)
+
+    class BlindValue(_DescribingStub):
+        place = "a recognizer"  # what the navigator checks for; describe() is the stub's
+
+        def value(self, z, z_goal):  # V that cannot tell places apart: every node scores the same
+            return torch.zeros(len(z))
+
+    goal = frame_at(6 * 1.2, 20.0)  # the second trajectory's sixth place
+    nav = Navigator(BlindValue(), tmap, NavigationConfig(goal_lookup="place", goal_margin=0.0), None)
+    loc = nav.set_goal(goal)
+    assert loc.searched == "place" and tmap.trajectory[loc.node] == 1 and abs(gt[tmap.frames[loc.node], 0] - 7.2) < 0.1
+    assert nav.goal_node == loc.node
+    # near matches weighed: the one more of the map has a route to (the look-alike next to it, here)
+    weighed = Navigator(BlindValue(), tmap, NavigationConfig(goal_lookup="place", goal_margin=0.1), None)
+    node = weighed.set_goal(goal).node
+    reach = lambda n: int(np.isfinite(route_field(tmap, n).distance).sum())  # noqa: E731
+    assert tmap.trajectory[node] == 1 and reach(node) >= reach(loc.node)
+    by_value = Navigator(BlindValue(), tmap, NavigationConfig(goal_lookup="value"), None).set_goal(goal)
+    assert by_value.searched == "global"
+    with pytest.raises(ConfigError) as err:
+        Navigator(StubModel(), tmap, NavigationConfig(goal_lookup="place"), None).set_goal(goal)
+    assert "\n" not in str(err.value) and "--stage 5 --resume" in str(err.value)

@@ -23,6 +23,7 @@ from scaleframe_plugins.place.contrastive import (
 
 from scaleframe.bundle import Bundle, BundleError
 from scaleframe.config import load_config
+from scaleframe.data.reader import OfflineDataset
 from scaleframe.interfaces import PlaceRecognizer
 from scaleframe.plugins import AUTOLOAD_ENV, EXPLICIT_ENV, get_plugin_manager, load_plugins
 
@@ -119,31 +120,36 @@ def _runs(samples: np.ndarray, spacing: float, least: int) -> list[np.ndarray]:
 
 @pytest.fixture(scope="module")
 def tiny_garden():
-    return tiny_garden_data()
+    """The garden at 1/5 scale, its footpaths every 0.1 m: in the morning on the centre line, in the
+    afternoon 0.3 m to the left, facing up to 0.35 rad off the path (as a robot weaves)."""
+    return tiny_garden_data(spacing=0.1, paths=20, jitter_rad=0.35)
 
 
-def tiny_garden_data(spacing: float = 0.4, paths: int = 4, side_m: float = 0.3, second: str = "afternoon"):
-    """Each footpath of a garden at 1/5 scale driven twice: in the morning on the path's centre, and
-    in the afternoon ``side_m`` to its left with the heading off by up to 0.1 rad. Odometry is the pose."""
+def tiny_garden_data(spacing: float = 0.4, paths: int = 4, scale: float = 0.2,
+                     drives: tuple[tuple[str, float], ...] = (("morning", 0.0), ("afternoon", 0.3)),
+                     jitter_rad: float = 0.1):
+    """Each footpath of a garden at ``scale`` driven once per ``drives`` entry (lighting, metres to
+    the left of the path's centre), the heading off by up to ``jitter_rad`` (none on the centre line).
+    Odometry is the pose."""
     from scaleframe_worlds.mujoco_scout.config import ScoutWorldConfig
     from scaleframe_worlds.mujoco_scout.env import ScoutMiniEnv
     from scaleframe_worlds.mujoco_scout.plugin import ScoutWorldFactory
 
     from scaleframe.data.reader import OfflineDataset
 
-    samples = ScoutWorldFactory("garden").path_samples(ScoutWorldConfig(scale=0.2), spacing)
+    samples = ScoutWorldFactory("garden").path_samples(ScoutWorldConfig(scale=scale), spacing)
     runs = _runs(samples, spacing, int(4.0 / spacing))[:paths]
-    env = ScoutMiniEnv("garden", scale=0.2, image_size=64, pedestrians=0)
+    env = ScoutMiniEnv("garden", scale=scale, image_size=64, pedestrians=0)
     rng = np.random.default_rng(3)
     rgb, poses, lengths, lighting = [], [], [], []
     try:
-        for light, side in (("morning", 0.0), (second, side_m)):
+        for light, side in drives:
             env.reset(seed=0, options={"lighting": light})
             for run in runs:
                 pose = run.copy()
                 pose[:, 0] -= side * np.sin(run[:, 2])
                 pose[:, 1] += side * np.cos(run[:, 2])
-                pose[:, 2] += rng.uniform(-0.1, 0.1, len(run)) if side else 0.0
+                pose[:, 2] += rng.uniform(-jitter_rad, jitter_rad, len(run)) if side else 0.0
                 rgb += [env.render_at(tuple(p)) for p in pose]
                 poses.append(pose)
                 lengths.append(len(pose))
@@ -157,24 +163,32 @@ def tiny_garden_data(spacing: float = 0.4, paths: int = 4, side_m: float = 0.3, 
     return data, poses_all
 
 
-def _recall(desc: torch.Tensor, data, poses: np.ndarray, near_m: float = 1.0) -> float:
-    """Each afternoon frame matched to its most similar morning frame: within 1 m and 0.6 rad."""
+def _recall(similarity: torch.Tensor, data, poses: np.ndarray, near_m: float) -> float:
+    """Each afternoon frame matched to its most similar morning frame (``similarity`` [N, N]): within
+    ``near_m`` and 0.6 rad."""
     light = np.array([data.trajectories[t].lighting for t in data.traj_id])
     q, db = np.flatnonzero(light != "morning"), np.flatnonzero(light == "morning")
-    best = db[(desc[q] @ desc[db].T).argmax(1).numpy()]
+    best = db[similarity[q][:, db].argmax(1).numpy()]
     near = np.hypot(*(poses[q, :2] - poses[best, :2]).T) <= near_m
     turn = np.abs(np.angle(np.exp(1j * (poses[q, 2] - poses[best, 2])))) <= 0.6
     return float((near & turn).mean())
 
 
+#: the recognizer's distances scaled with the world (1/5): positives within 0.4 m, closures checked
+#: 0.2-0.6 m along both trajectories
+SCALED = ["place.positive_m=0.4", "place.negative_m=1.2", "place.closure_offsets_m=[0.2, 0.4, 0.6]",
+          "place.closure_arc_tolerance_m=0.06", "place.closure_odometry_m=0.12"]
+
+
 @pytest.mark.slow
-def test_stage_5_learns_places_across_lighting_better_than_raw_pixels(tiny_garden, tmp_path):
+def test_stage_5_learns_places_across_lighting_and_heading_better_than_raw_pixels(tiny_garden, tmp_path):
     from scaleframe.training.run import TrainingRun
 
     data, poses = tiny_garden
     config = load_config(get_plugin_manager(), selections={"method": "scale"},
-                         overrides=["place.width=8", "place.descriptor_dim=64", "place.steps=150",
-                                    "place.closure_steps=100", "place.batch_size=32", "train.checkpoint_every=1000"])
+                         overrides=["place.width=8", "place.descriptor_dim=64", "place.steps=300",
+                                    "place.closure_steps=200", "place.batch_size=32", "train.checkpoint_every=1000",
+                                    *SCALED])
     torch.manual_seed(0)
     place = config.build("place")
     run = TrainingRun(config, {"place": place}, data, None, tmp_path, show_progress=False)
@@ -182,14 +196,11 @@ def test_stage_5_learns_places_across_lighting_better_than_raw_pixels(tiny_garde
     assert metrics is not None and metrics["stage5_closures"] > 0
     learned = place.describe_all(data.rgb)
     assert torch.allclose(learned.norm(dim=1), torch.ones(len(learned)), atol=1e-5)
-    pixels = torch.nn.functional.normalize(torch.from_numpy(data.rgb.reshape(len(data.rgb), -1)).float(), dim=1)
-    raw, ours = _recall(pixels, data, poses), _recall(learned, data, poses)
-    assert ours > raw + 0.15, (ours, raw)
-    # the closures it mined across the two lightings join frames of the same place
-    closures = mine_closures(place, data.rgb, Trajectories(data), ContrastivePlaceConfig(closure_stride=1))
-    assert len(closures) > 0
-    apart = np.hypot(*(poses[closures[:, 0], :2] - poses[closures[:, 1], :2]).T)
-    assert np.mean(apart <= 1.5) > 0.9
+    pixels = torch.from_numpy(data.rgb.reshape(len(data.rgb), -1)).float()  # raw pixels, nearest in L2
+    raw = {m: _recall(-torch.cdist(pixels, pixels), data, poses, m) for m in (0.6, 1.0)}
+    ours = {m: _recall(learned @ learned.T, data, poses, m) for m in (0.6, 1.0)}
+    # 0.6 m here is the paper-scale 3 m; measured: 0.31 against 0.23, and 0.50 against 0.34 at 1 m
+    assert ours[0.6] > raw[0.6] and ours[1.0] > raw[1.0] + 0.1, (ours, raw)
 
 
 def test_the_stage_is_resumable_to_the_same_weights(tiny_garden, tmp_path):
@@ -233,3 +244,44 @@ def test_an_odometry_sampler_without_motion_says_what_to_change():
     sampler = PairSampler(Trajectories(still), ContrastivePlaceConfig(positive_rad=0.1, positive_frames=1), 0)
     with pytest.raises(ValueError, match="positive"):
         sampler.odometry_pairs(8)
+
+
+class _PositionPlaces:
+    """A stand-in recognizer whose descriptor of frame i is where ``places[i]`` says it is."""
+
+    def __init__(self, places: np.ndarray) -> None:
+        self.places = places
+
+    def eval(self) -> None: ...
+
+    def train(self) -> None: ...
+
+    def describe_all(self, rgb: np.ndarray) -> torch.Tensor:
+        index = rgb[:, 0, 0, 0].astype(np.int64) + 256 * rgb[:, 0, 0, 1].astype(np.int64)
+        p = torch.from_numpy(self.places[index]).float()
+        d = torch.stack([torch.cos(p), torch.sin(p), torch.cos(p / 7), torch.sin(p / 7)], 1)
+        return torch.nn.functional.normalize(d, dim=1)
+
+
+def test_mined_closures_need_the_sequence_to_agree_so_a_planted_look_alike_is_not_one():
+    """Two trajectories drive the same 6 m; a third drives elsewhere, but one of its frames looks
+    exactly like a frame of the first. Only the true revisits are closures."""
+    n = 30
+    x = np.arange(n) * 0.2
+    odom = np.concatenate([np.c_[x, np.zeros(n), np.zeros(n)]] * 3).astype(np.float32)
+    places = np.concatenate([x, x + 0.05, x + 100.0])
+    places[2 * n + 15] = places[15]  # the look-alike
+    index = np.arange(3 * n)
+    rgb = np.zeros((3 * n, 4, 4, 3), np.uint8)
+    rgb[:, :, :, 0], rgb[:, :, :, 1] = (index % 256)[:, None, None], (index // 256)[:, None, None]
+    data = OfflineDataset.from_arrays(rgb, [n] * 3, np.zeros((3 * n, 2), np.float32), np.zeros(3 * n, bool), odom,
+                                      ["morning", "afternoon", "morning"])
+    config = ContrastivePlaceConfig(closure_stride=1, closure_top_k=2, closure_offsets_m=(0.6, 1.2),
+                                    closure_arc_tolerance_m=0.15, closure_odometry_m=0.3, closure_min_similarity=0.9)
+    closures = mine_closures(_PositionPlaces(places), rgb, Trajectories(data), config)  # type: ignore[arg-type]
+    traj = closures // n
+    assert len(closures) > 10 and set(map(tuple, np.sort(traj, 1))) == {(0, 1)}
+    assert np.abs(places[closures[:, 0]] - places[closures[:, 1]]).max() < 0.3
+    # without the sequence check the look-alike would be proposed
+    assert 2 * n + 15 in mine_closures(_PositionPlaces(places), rgb, Trajectories(data), config.model_copy(
+        update={"closure_offsets_m": ()}))

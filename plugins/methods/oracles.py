@@ -31,6 +31,7 @@ class _OnScale(DiagnosticMethodConfig):
     """A diagnostic on SCALE's components (its bundle and map, unless others are given)."""
 
     components: dict[str, str] = dict(ScaleMethodConfig.model_fields["components"].default)
+    goal_lookup: Literal["value", "place"] = ScaleMethodConfig.model_fields["goal_lookup"].default
 
 
 class OracleDriveConfig(_OnScale):

@@ -2,17 +2,27 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from scaleframe.components import Component, MethodConfig, method_composition
 from scaleframe.hookspecs import hookimpl
 
 
 class ScaleMethodConfig(MethodConfig):
     """SCALE: VQ-VAE encoder, IQL, GRU affordance model, RND novelty and the MPPI planner, driven
-    along the route by the relative-pose controller (``scale-awr``: by the paper's AWR policy)."""
+    along the route by the relative-pose controller (``scale-awr``: by the paper's AWR policy); the
+    goal image looked up on the map by the contrastive place recognizer (``scale-vloc``: by V)."""
 
     components: dict[str, str] = {"encoder": "vqvae", "value": "iql", "affordance": "cvae-gru",
                                   "novelty": "rnd", "planner": "mppi", "controller": "pose",
                                   "place": "contrastive"}
+    goal_lookup: Literal["value", "place"] = "place"
+
+
+class ScaleVlocMethodConfig(ScaleMethodConfig):
+    """SCALE localizing as the paper does: the goal image by V (the place recognizer unused)."""
+
+    goal_lookup: Literal["value", "place"] = "value"
 
 
 class ScaleAwrMethodConfig(ScaleMethodConfig):
@@ -26,4 +36,6 @@ def scaleframe_components() -> list[Component]:
     return [Component("method", "scale", ScaleMethodConfig, method_composition,
                       "SCALE: vqvae + iql + cvae-gru + rnd + mppi, pose controller, with localization recovery"),
             Component("method", "scale-awr", ScaleAwrMethodConfig, method_composition,
-                      "SCALE driven by the paper's AWR policy (controller policy)")]
+                      "SCALE driven by the paper's AWR policy (controller policy)"),
+            Component("method", "scale-vloc", ScaleVlocMethodConfig, method_composition,
+                      "SCALE looking the goal image up by V, as the paper (not by the place recognizer)")]

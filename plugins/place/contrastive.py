@@ -63,6 +63,7 @@ class ContrastivePlaceConfig(ComponentConfig):
     augment_gain: tuple[float, float] = (0.5, 1.6)
     augment_tint: float = Field(0.15, ge=0)  # log of the largest per-channel gain
     augment_gamma: float = Field(0.3, ge=0)  # log of the largest gamma
+    augment_contrast: tuple[float, float] = (1.0, 1.0)  # each channel's spread about its mean scaled by
     shift_px: int = Field(3, ge=0)
     # before the network, each colour channel of the crop is divided by its mean ("gain"), or also
     # brought to zero mean and unit spread ("standardize"), or left ("none"): a lighting that scales
@@ -135,9 +136,12 @@ class Trajectories:
         return xy, np.angle(np.exp(1j * (self.odom[to, 2] - self.odom[frm, 2])))
 
     def at_arc(self, frames: np.ndarray, offset_m: float, tolerance_m: float) -> tuple[np.ndarray, np.ndarray]:
-        """The frame ``offset_m`` of arc length after each of ``frames`` on its trajectory, and
+        """The frame nearest ``offset_m`` of arc length after each of ``frames`` on its trajectory, and
         whether one lies there (within ``tolerance_m``)."""
-        at = np.clip(np.searchsorted(self.key, self.key[frames] + offset_m), self.first[frames], self.last[frames])
+        target = self.key[frames] + offset_m
+        after = np.clip(np.searchsorted(self.key, target), self.first[frames], self.last[frames])
+        before = np.clip(after - 1, self.first[frames], self.last[frames])
+        at = np.where(np.abs(self.key[before] - target) < np.abs(self.key[after] - target), before, after)
         return at, np.abs(self.arc[at] - self.arc[frames] - offset_m) <= tolerance_m
 
     def near(self, a: np.ndarray, b: np.ndarray, within_m: float) -> np.ndarray:
@@ -260,6 +264,11 @@ class ContrastivePlace(nn.Module):
         tint = np.exp(rng.uniform(-cfg.augment_tint, cfg.augment_tint, (n, 3, 1, 1)))
         gamma = np.exp(rng.uniform(-cfg.augment_gamma, cfg.augment_gamma, (n, 1, 1, 1)))
         x = (x.clamp(min=1e-4) ** torch.from_numpy(gamma).float() * torch.from_numpy(gain * tint).float()).clamp(0, 1)
+        lo_c, hi_c = cfg.augment_contrast
+        if (lo_c, hi_c) != (1.0, 1.0):
+            c = torch.from_numpy(rng.uniform(lo_c, hi_c, (n, 1, 1, 1))).float()
+            mean = x.mean((2, 3), keepdim=True)
+            x = (mean + (x - mean) * c).clamp(0, 1)
         s = cfg.shift_px
         if s:
             h, w = x.shape[2:]

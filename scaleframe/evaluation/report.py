@@ -11,7 +11,7 @@ import numpy as np
 from scaleframe.evaluation.metrics import wilson
 
 NAMES = {"ving": "ViNG", "revind": "ReViND", "scale-norecovery": "SCALE w/o recovery", "scale": "SCALE w/ recovery",
-         "scale-awr": "SCALE w/ recovery, AWR policy",
+         "scale-awr": "SCALE w/ recovery, AWR policy", "scale-vloc": "SCALE w/ recovery, goal looked up by V",
          "scale-no-affordance": "w/o affordance", "scale-no-rnn-rnd": "w/o RNN and RND", "scale-no-rnd": "w/o RND",
          "scale-no-rnn": "w/o RNN", "oracle-drive": "oracle-drive (diagnostic: the map)",
          "oracle-localize": "oracle-localize (diagnostic: the controller)",

@@ -75,6 +75,15 @@ class NavigationConfig(_Section):
     # "bayes": a belief over the nodes carried from frame to frame (BeliefTracker); "window": the
     # best node by V in a window around the last one, a global search when the window fails
     localization: str = Field("bayes", pattern="^(bayes|window)$")
+    # where the goal image is on the map: "value", the node V scores highest among the latent
+    # nearest (the paper), or "place", the node whose place descriptor (the bundle's place
+    # recognizer, on the map's node images) is the most similar
+    goal_lookup: str = Field("value", pattern="^(value|place)$")
+    # "place": the goal image's best matches within goal_margin of the best similarity (at most
+    # goal_candidates of them) are weighed, and the one the most map nodes have a route to is the
+    # goal node (a look-alike node at the end of one trajectory may have none)
+    goal_candidates: int = Field(8, ge=1)
+    goal_margin: float = Field(0.05, ge=0)
     belief_stay: float = Field(0.8, gt=0, le=1)  # chance of staying at a node from one frame to the next
     # chance of being anywhere (kidnapping, a wrong belief), and the likelihood's exp(V / temperature),
     # V in steps. On 6 held-out garden trajectories driven through the map without their own nodes,

@@ -29,7 +29,7 @@ class Localization:
     node: int  # best node (global id), also when lost
     value: float  # V(z_t, z_node)
     lost: bool
-    searched: str  # "window", "global" or "belief"
+    searched: str  # "window", "global", "belief", or "place" (the goal image, by its place descriptor)
     # the recent frames' mean novelty, when ``navigation.lost_novelty_quantile`` gates "lost" on it
     novelty: float | None = None
     novelty_threshold: float | None = None

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from scaleframe.errors import ConfigError
 from scaleframe.interfaces import ControlInput, Controller, DeployedModel
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import BeliefTracker, Localization, Localizer, best_of
@@ -78,6 +79,7 @@ class Navigator:
         self.novelty_threshold = novelty_threshold(model, tmap, config)
         self.recent_novelty: deque[float] = deque(maxlen=config.lost_novelty_frames)
         self.rate_hz = 5.0
+        self._place_nodes: torch.Tensor | None = None  # the map nodes' place descriptors, made once
         self._clear_route()
 
     def _clear_route(self) -> None:
@@ -110,13 +112,49 @@ class Navigator:
         """Localize the goal image on the map (globally) and route every node toward it;
         ``goal_node`` overrides the goal's localization (a diagnostic that knows the goal's node)."""
         self.z_goal = self.model.encode(goal_rgb[None])[0]
-        loc = self.localizer.localize(self.z_goal, None)
+        field = None
+        if self.config.goal_lookup == "place" and goal_node is None:
+            node, field = self._place_goal(goal_rgb)
+            loc = Localization(node, float(self.localizer.values(self.z_goal, np.array([node]))[0]), False, "place")
+        else:
+            loc = self.localizer.localize(self.z_goal, None)
         if goal_node is not None:
             value = float(self.localizer.values(self.z_goal, np.array([goal_node]))[0])
-            loc = Localization(int(goal_node), value, False, "given")
+            loc, field = Localization(int(goal_node), value, False, "given"), None
         self.goal_node = loc.node
-        self.field = route_field(self.map, loc.node)
+        self.field = field if field is not None else route_field(self.map, loc.node)
         return loc
+
+    def _place_goal(self, goal_rgb: np.ndarray) -> tuple[int, RouteField]:
+        """The goal node by the place descriptor: of the best matches within ``goal_margin`` of the
+        best (at most ``goal_candidates``), the one the most nodes have a route to; and its routes."""
+        cfg = self.config
+        sims = self.place_descriptors() @ self.model.describe(goal_rgb[None])[0]
+        top = torch.topk(sims, min(cfg.goal_candidates, len(sims)))
+        best: tuple[int, float, int, RouteField] | None = None
+        for sim, node in zip(top.values.tolist(), top.indices.tolist(), strict=True):
+            if sim < top.values[0].item() - cfg.goal_margin:
+                break
+            field = route_field(self.map, int(node))
+            reach = int(np.isfinite(field.distance).sum())
+            if best is None or reach > best[2]:
+                best = (int(node), sim, reach, field)
+        assert best is not None
+        return best[0], best[3]
+
+    def place_descriptors(self) -> torch.Tensor:
+        """The map nodes' place descriptors (the bundle's place recognizer on the node images),
+        described on first use; ConfigError (one line) when the bundle or the map cannot give them."""
+        if self._place_nodes is None:
+            if getattr(self.model, "place", None) is None:
+                raise ConfigError("navigation.goal_lookup = 'place' needs a bundle with a place recognizer; add "
+                                  "one with `scaleframe train --stage 5 --resume`, or set navigation.goal_lookup="
+                                  "value")
+            if self.map.rgb is None:
+                raise ConfigError("navigation.goal_lookup = 'place' needs a map with its node images; build the "
+                                  "map again with `scaleframe map`, or set navigation.goal_lookup=value")
+            self._place_nodes = self.model.describe(self.map.rgb)
+        return self._place_nodes
 
     def localize(self, z_t: torch.Tensor) -> Localization:
         """Where frame latent ``z_t`` is on the map (the belief's mode, or the window's best);

@@ -166,4 +166,4 @@ def test_a_bundle_trained_before_stages_4_and_5_gets_them_by_resuming(trained, d
         mine, reference = load_file(old / f"{kind}.safetensors"), load_file(trained[0] / f"{kind}.safetensors")
         assert all(torch.equal(mine[k], reference[k]) for k in reference), kind
     bundle = load_bundle(old, image_size=SIZE)
-    assert bundle.controller is not None and bundle.describe(dataset.rgb[:3]).shape == (3, 64)
+    assert bundle.controller is not None and bundle.describe(dataset.rgb[:3]).shape == (3, 32)

@@ -90,6 +90,8 @@ def run_stage(stage: int, run: TrainingRun) -> dict[str, float]:
 #: (``train``: step counts may grow; the rest only matter after training, or before it: the
 #: dataset's own fingerprint stands for how it was collected)
 NOT_TRAINING = ("train", "collect", "map", "navigation", "recovery", "eval", "world", "planner")
+#: a method's own fields that only deployment reads (``MethodConfig``)
+METHOD_DEPLOYMENT_FIELDS = ("recovery", "novelty_cost", "goal_lookup")
 
 
 def _comparable(config: Config | dict[str, Any], without: tuple[str, ...] = (),
@@ -100,6 +102,8 @@ def _comparable(config: Config | dict[str, Any], without: tuple[str, ...] = (),
     out = dict(config.to_dict() if isinstance(config, Config) else config)
     for section in NOT_TRAINING + without:
         out.pop(section, None)
+    if isinstance(out.get("method"), dict):
+        out["method"] = {k: v for k, v in out["method"].items() if k not in METHOD_DEPLOYMENT_FIELDS}
     for kind, fields in (runtime or {}).items():
         if isinstance(out.get(kind), dict):
             out[kind] = {k: v for k, v in out[kind].items() if k not in fields}

@@ -182,12 +182,22 @@ SCALED = ["place.positive_m=0.4", "place.negative_m=1.2", "place.closure_offsets
 
 @pytest.mark.slow
 def test_stage_5_learns_places_across_lighting_and_heading_better_than_raw_pixels(tiny_garden, tmp_path):
-    from scaleframe.training.run import TrainingRun
 
     data, poses = tiny_garden
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as training runs (train.threads): the same float sums on any machine
+    try:
+        _learn_and_compare(data, poses, tmp_path)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _learn_and_compare(data, poses: np.ndarray, tmp_path: Path) -> None:
+    from scaleframe.training.run import TrainingRun
+
     config = load_config(get_plugin_manager(), selections={"method": "scale"},
-                         overrides=["place.width=8", "place.descriptor_dim=64", "place.steps=300",
-                                    "place.closure_steps=200", "place.batch_size=32", "train.checkpoint_every=1000",
+                         overrides=["place.width=8", "place.descriptor_dim=64", "place.steps=600",
+                                    "place.closure_steps=300", "place.batch_size=32", "train.checkpoint_every=1000",
                                     *SCALED])
     torch.manual_seed(0)
     place = config.build("place")
@@ -199,8 +209,9 @@ def test_stage_5_learns_places_across_lighting_and_heading_better_than_raw_pixel
     pixels = torch.from_numpy(data.rgb.reshape(len(data.rgb), -1)).float()  # raw pixels, nearest in L2
     raw = {m: _recall(-torch.cdist(pixels, pixels), data, poses, m) for m in (0.6, 1.0)}
     ours = {m: _recall(learned @ learned.T, data, poses, m) for m in (0.6, 1.0)}
-    # 0.6 m here is the paper-scale 3 m; measured: 0.31 against 0.23, and 0.50 against 0.34 at 1 m
-    assert ours[0.6] > raw[0.6] and ours[1.0] > raw[1.0] + 0.1, (ours, raw)
+    # 0.6 m here is the paper-scale 3 m; measured on one thread: 0.38 against 0.23, and 0.58
+    # against 0.33 within 1 m (300 + 200 updates gave 0.22 and 0.36: too few for so small a net)
+    assert ours[0.6] > raw[0.6] + 0.05 and ours[1.0] > raw[1.0] + 0.1, (ours, raw)
 
 
 def test_the_stage_is_resumable_to_the_same_weights(tiny_garden, tmp_path):

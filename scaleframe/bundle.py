@@ -161,22 +161,29 @@ class Bundle:
         self.novelty_estimator = estimator
         self.infos["novelty"] = info
 
-    @torch.no_grad()
-    def encode(self, rgb: np.ndarray | torch.Tensor, batch_size: int = 256) -> torch.Tensor:
-        """``uint8 [B, H, W, 3]`` RGB -> ``float32 [B, D]``."""
+    def _per_frame(self, rgb: np.ndarray | torch.Tensor, kind: str, call: str, what: str, dim: int,
+                   fn: Any, batch_size: int) -> torch.Tensor:
+        """``fn`` (the ``kind`` component's ``call``) over checked ``uint8 [B, S, S, 3]`` frames in
+        batches, each result checked to be ``[batch, dim]``."""
         rgb = torch.as_tensor(np.asarray(rgb) if not isinstance(rgb, torch.Tensor) else rgb)
         if rgb.ndim != 4 or tuple(rgb.shape[1:]) != (self.image_size, self.image_size, 3) or \
                 rgb.dtype != torch.uint8:
-            raise BundleError(f"encode expects uint8 [B, {self.image_size}, {self.image_size}, 3] RGB, got "
-                              f"{rgb.dtype} {tuple(rgb.shape)}")
-        info, d = self.infos.get("encoder"), self.latent_dim
+            raise BundleError(f"{call.rstrip('()')} expects uint8 [B, {self.image_size}, {self.image_size}, 3] RGB, "
+                              f"got {rgb.dtype} {tuple(rgb.shape)}")
+        info = self.infos.get(kind)
         out = []
         for i in range(0, len(rgb), batch_size):
             batch = rgb[i:i + batch_size]
-            with calling(info, "encode()"):
-                z = self.encoder.encode(batch)
-            out.append(check_tensor(info, "encode()", "latents", z, {"B": len(batch), "D": d}))
-        return torch.cat(out) if out else torch.zeros(0, d)
+            with calling(info, call):
+                x = fn(batch)
+            out.append(check_tensor(info, call, what, x, {"B": len(batch), "D": dim}))
+        return torch.cat(out) if out else torch.zeros(0, dim)
+
+    @torch.no_grad()
+    def encode(self, rgb: np.ndarray | torch.Tensor, batch_size: int = 256) -> torch.Tensor:
+        """``uint8 [B, H, W, 3]`` RGB -> ``float32 [B, D]``."""
+        return self._per_frame(rgb, "encoder", "encode()", "latents", self.latent_dim, self.encoder.encode,
+                               batch_size)
 
     @torch.no_grad()
     def describe(self, rgb: np.ndarray | torch.Tensor, batch_size: int = 1024) -> torch.Tensor:
@@ -186,19 +193,8 @@ class Bundle:
             where = f" {self.path}" if self.path is not None else ""
             raise BundleError(f"bundle{where} was trained before the place recognizer (stage 5); add it with "
                               f"`scaleframe train --dataset DATA --out{where or ' BUNDLE'} --stage 5 --resume`")
-        rgb = torch.as_tensor(np.asarray(rgb) if not isinstance(rgb, torch.Tensor) else rgb)
-        if rgb.ndim != 4 or tuple(rgb.shape[1:]) != (self.image_size, self.image_size, 3) or \
-                rgb.dtype != torch.uint8:
-            raise BundleError(f"describe expects uint8 [B, {self.image_size}, {self.image_size}, 3] RGB, got "
-                              f"{rgb.dtype} {tuple(rgb.shape)}")
-        info, d = self.infos.get("place"), int(self.place.descriptor_dim)
-        out = []
-        for i in range(0, len(rgb), batch_size):
-            batch = rgb[i:i + batch_size]
-            with calling(info, "describe()"):
-                x = self.place.describe(batch)
-            out.append(check_tensor(info, "describe()", "descriptors", x, {"B": len(batch), "D": d}))
-        return torch.cat(out) if out else torch.zeros(0, d)
+        return self._per_frame(rgb, "place", "describe()", "descriptors", int(self.place.descriptor_dim),
+                               self.place.describe, batch_size)
 
     @torch.no_grad()
     def value(self, z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:

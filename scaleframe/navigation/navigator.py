@@ -131,16 +131,16 @@ class Navigator:
         cfg = self.config
         sims = self.place_descriptors() @ self.model.describe(goal_rgb[None])[0]
         top = torch.topk(sims, min(cfg.goal_candidates, len(sims)))
-        best: tuple[int, float, int, RouteField] | None = None
+        chosen, chosen_field, chosen_reach = -1, None, -1
         for sim, node in zip(top.values.tolist(), top.indices.tolist(), strict=True):
             if sim < top.values[0].item() - cfg.goal_margin:
                 break
             field = route_field(self.map, int(node))
             reach = int(np.isfinite(field.distance).sum())
-            if best is None or reach > best[2]:
-                best = (int(node), sim, reach, field)
-        assert best is not None
-        return best[0], best[3]
+            if reach > chosen_reach:
+                chosen, chosen_field, chosen_reach = int(node), field, reach
+        assert chosen_field is not None  # the best match itself is always weighed
+        return chosen, chosen_field
 
     def place_descriptors(self) -> torch.Tensor:
         """The map nodes' place descriptors (the bundle's place recognizer on the node images),

@@ -3,7 +3,8 @@ the arithmetic is the same): a navigation step (encode, localize on a 2,000-node
 controller: the pose controller, SCALE's default, against the value function's policy), the
 controller's own step, a recovery step (planner over the affordance, value and novelty), localization on maps of 1k,
 10k and 100k nodes (synthetic latents), and place recognition (describing a frame, matching it among 1k, 10k
-and 100k nodes' descriptors). Also the official code's recovery sizes for comparison.
+and 100k nodes' descriptors: the exact product against :class:`PlaceIndex`'s search, and the belief's
+whole step with the place likelihood). Also the official code's recovery sizes for comparison.
 
 Each pair of variants (belief / window navigation, global / belief localization, default / official
 recovery sizes) is timed in short interleaved blocks (``paired.py``): its ms figures are medians over
@@ -13,7 +14,8 @@ so a shared machine's changing load does not decide which variant looks faster.
     python benchmarks/bench_deploy.py [--pairs 20] [--block 5]
 
 Goals: navigation <= 5 ms (the controller's step within it), localization <= 10 ms at 100k nodes,
-recovery <= 50 ms, describing a frame <= 2 ms and matching it among 100k nodes <= 5 ms.
+recovery <= 50 ms, describing a frame <= 2 ms, matching it among 100k nodes <= 5 ms and the place
+belief's step on 100k nodes <= 5 ms.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from scaleframe.config import load_config
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import BeliefTracker, Localizer
 from scaleframe.navigation.navigator import Navigator
+from scaleframe.navigation.place_index import PlaceIndex
 from scaleframe.navigation.recovery import Recovery
 from scaleframe.navigation.topological_map import TopologicalMap
 from scaleframe.plugins import load_plugins
@@ -132,11 +135,19 @@ def main() -> None:
     results["describe_ms"] = round(1e3 * statistics.median(block_seconds(lambda: bundle.describe(frame), args.block)
                                                            for _ in range(args.pairs)), 3)
     query = bundle.describe(frame)[0]
+    place_cfg = NavigationConfig(belief_likelihood="place")
     for n in (1_000, 10_000, 100_000):
         nodes = torch.nn.functional.normalize(torch.randn(n, len(query)), dim=1)
-        results[f"place_match_{n}_ms"] = round(1e3 * statistics.median(
-            block_seconds(lambda nodes=nodes: int(torch.argmax(nodes @ query)), args.block)
-            for _ in range(args.pairs)), 3)
+        index = PlaceIndex(nodes, np.arange(n) // 500, place_cfg.exact_prefilter_below, place_cfg.prefilter_dims)
+        # the exact product against the index's search (from 20k nodes: in 32 principal components)
+        compare(results, comparisons,
+                (f"place_match_exact_{n}_ms", lambda nodes=nodes: int(torch.argmax(nodes @ query))),
+                (f"place_match_{n}_ms", lambda index=index: index.search(query, 1)), args.pairs, args.block)
+        # the belief's whole step with the place likelihood (its V at the mode included)
+        tracker = BeliefTracker(Localizer(synthetic_map(n, d, rng), bundle, place_cfg, index))
+        tracker.localize(z, query)
+        results[f"localize_place_{n}_ms"] = round(1e3 * statistics.median(
+            block_seconds(lambda t=tracker: t.localize(z, query), args.block) for _ in range(args.pairs)), 3)
 
     # localization alone, global search (the window fails), on growing maps, against the belief
     for n in (1_000, 10_000, 100_000):
@@ -160,7 +171,7 @@ def main() -> None:
     results["comparisons"] = comparisons
     results["goals_ms"] = {"navigation_step": 5, "controller_step": 5, "localize_global_100000": 10,
                            "localize_belief_100000": 10, "recovery_step_default": 50, "describe": 2,
-                           "place_match_100000": 5}
+                           "place_match_100000": 5, "localize_place_100000": 5}
     results["machine"] = platform.machine()
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(results, indent=2))

@@ -41,6 +41,10 @@ class MethodConfig(ComponentConfig):
     # how the goal image is looked up on the map ("value": by V, as the paper; "place": by the place
     # recognizer); sets navigation.goal_lookup unless the configuration sets it itself
     goal_lookup: Literal["value", "place"] = "value"
+    # what the localizer's belief weighs ("value": V, as the paper; "place": the place recognizer's
+    # similarity, lost by its calibrated threshold); sets navigation.belief_likelihood unless the
+    # configuration sets it itself
+    belief_likelihood: Literal["value", "latent", "place"] = "value"
 
 
 def method_composition(config: MethodConfig) -> MethodConfig:

@@ -68,6 +68,9 @@ KIND_ORDER: tuple[str, ...] = ("method", "world", "encoder", "value", "affordanc
 assert set(KIND_ORDER) == set(KINDS)
 #: the top-level key that names a preset (``scaleframe/training/presets/NAME.toml``)
 PRESET_KEY = "preset"
+#: navigation settings a method names (MethodConfig fields of the same names), for its variants
+#: (scale against scale-vloc) to differ in them
+METHOD_NAVIGATION_FIELDS = ("goal_lookup", "belief_likelihood")
 
 
 class CoreConfig(BaseModel):
@@ -332,10 +335,11 @@ def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
             method_cfg = config
     core = _methods_take_away(core, method_cfg)
     navigation_raw = core_raw.get("navigation")
-    if method_cfg is not None and not (isinstance(navigation_raw, dict) and "goal_lookup" in navigation_raw) \
-            and "goal_lookup" not in (preset.core.get("navigation") or {}):
-        core = core.model_copy(update={"navigation": core.navigation.model_copy(
-            update={"goal_lookup": method_cfg.goal_lookup})})
+    for field in METHOD_NAVIGATION_FIELDS:  # the method's word, unless the configuration has its own
+        if method_cfg is not None and not (isinstance(navigation_raw, dict) and field in navigation_raw) \
+                and field not in (preset.core.get("navigation") or {}):
+            core = core.model_copy(update={"navigation": core.navigation.model_copy(
+                update={field: getattr(method_cfg, field)})})
     return Config(core, components)
 
 

@@ -18,6 +18,16 @@
   trajectories (the same 3 m and 0.6 rad): from 600 of the map's own nodes (target >= 0.9), from
   frames of the held-out trajectories (>= 0.9), and from those against nodes recorded in another
   lighting only (>= 0.85), each beside its ceiling.
+- localization along held-out trajectories (a map with ground truth, :func:`localization_along`):
+  each trajectory is driven frame by frame through the navigation's localizer on the map less its
+  own nodes; the share of frames localized within 3 m and 0.6 rad (target >= 0.95), beside the
+  share that has such a node at all (the ceiling) and the share the robot counts as localized.
+- lost detection (a bundle with a place recognizer, a map with ground truth and its simulated
+  world, :func:`lost_detection`): the world renders frames 6 m or more from every node (facing
+  anywhere) and frames within 1 m and 0.3 rad of a node; the AUROC of the best place similarity
+  on the map telling them apart (target >= 0.95), the same with both rendered under the unseen
+  ``dusk`` lighting (>= 0.90), and how many of each the calibrated threshold of the place
+  likelihood (:meth:`scaleframe.navigation.place_index.PlaceIndex.lost_threshold`) calls lost.
 """
 
 from __future__ import annotations
@@ -31,7 +41,8 @@ import torch
 TARGETS = {"value_spearman": (">=", 0.9), "negatives_below_v_loc": (">=", 0.95),
            "affordance_ratio": ("<=", 0.5), "novelty_auroc": (">=", 0.95),
            "place_nodes_recall": (">=", 0.9), "place_heldout_recall": (">=", 0.9),
-           "place_across_lighting_recall": (">=", 0.85)}
+           "place_across_lighting_recall": (">=", 0.85), "lost_auroc": (">=", 0.95),
+           "lost_auroc_dusk": (">=", 0.90), "localization_share": (">=", 0.95)}
 
 
 def _ranks(x: np.ndarray) -> np.ndarray:
@@ -336,3 +347,129 @@ def verdicts(metrics: dict[str, float]) -> dict[str, bool]:
         if key in metrics:
             out[key] = metrics[key] >= target if op == ">=" else metrics[key] <= target
     return out
+
+
+def lost_detection_poses(tmap: Any, grid: Any, count: int, seed: int = 0, far_m: float = 6.0,
+                         near_m: float = 1.0, near_turn: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+    """(near, far) poses ``[N, 3]`` on ``grid``'s free cells: within ``near_m`` and ``near_turn``
+    of a random node of ``tmap`` (ground truth), and ``far_m`` or more from every node, facing
+    anywhere."""
+    rng = np.random.default_rng([seed, 8])
+    nodes = np.asarray(tmap.gt_pose, np.float64)
+    near: list[tuple[float, float, float]] = []
+    for _ in range(50 * count):
+        if len(near) == count:
+            break
+        x, y, yaw = nodes[int(rng.integers(len(nodes)))]
+        r, a = near_m * np.sqrt(rng.uniform()), rng.uniform(-np.pi, np.pi)
+        pose = (x + r * np.cos(a), y + r * np.sin(a), yaw + rng.uniform(-near_turn, near_turn))
+        if grid.is_free(pose[:2]):
+            near.append(pose)
+    rows, cols = np.nonzero(np.asarray(grid.free, bool))
+    xy = grid.to_world(rows, cols)
+    dist = np.full(len(xy), np.inf)
+    for chunk in np.array_split(np.arange(len(nodes)), max(1, len(nodes) // 256)):
+        d = np.linalg.norm(xy[:, None, :] - nodes[chunk][None, :, :2], axis=-1).min(1)
+        dist = np.minimum(dist, d)
+    far_cells = np.flatnonzero(dist >= far_m)
+    pick = rng.choice(far_cells, size=min(count, len(far_cells)), replace=False) if len(far_cells) else []
+    far = [(float(xy[i, 0]), float(xy[i, 1]), float(rng.uniform(-np.pi, np.pi))) for i in pick]
+    return np.asarray(near, np.float64).reshape(-1, 3), np.asarray(far, np.float64).reshape(-1, 3)
+
+
+@torch.no_grad()
+def lost_detection(bundle: Any, tmap: Any, world: Any, seen_lighting: list[str], count: int = 200, seed: int = 0,
+                   unseen_lighting: str = "dusk", quantile: float = 0.02) -> dict[str, float]:
+    """Lost detection by the best place similarity (see the module doc); ``world``: the map's
+    simulated world (:class:`scaleframe.interfaces.EvaluationWorld`, reset on the way),
+    ``seen_lighting``: the data's presets (each frame rendered in one at random), ``quantile``:
+    the place likelihood's ``navigation.lost_place_quantile``."""
+    from scaleframe.navigation.place_index import PlaceIndex
+
+    if tmap.gt_pose is None or tmap.rgb is None:
+        raise ValueError("the map holds no ground-truth poses or no node images; build it from a simulated "
+                         "dataset with its images")
+    index = PlaceIndex(bundle.describe(tmap.rgb), tmap.trajectory)
+    threshold = index.lost_threshold(quantile)
+    near, far = lost_detection_poses(tmap, world.grid, count, seed)
+    if len(near) == 0 or len(far) == 0:
+        raise ValueError(f"the world has {len(far)} free places 6 m or more from every node and {len(near)} "
+                         "within 1 m of one: lost detection cannot be measured on this map")
+    rng = np.random.default_rng([seed, 9])
+
+    def best(poses: np.ndarray, lighting: str | None) -> np.ndarray:
+        frames = []
+        for pose in poses:
+            light = lighting or seen_lighting[int(rng.integers(len(seen_lighting)))]
+            world.reset(seed=seed, options={"lighting": light})
+            frames.append(world.render_at(tuple(float(v) for v in pose)))
+        sims = bundle.describe(np.stack(frames)) @ index.descriptors.T
+        return sims.max(1).values.numpy()
+
+    out: dict[str, float] = {"lost_threshold": threshold, "lost_near_frames": float(len(near)),
+                             "lost_far_frames": float(len(far))}
+    for suffix, lighting in (("", None), ("_" + unseen_lighting, unseen_lighting)):
+        near_s, far_s = best(near, lighting), best(far, lighting)
+        out[f"lost_auroc{suffix}"] = auroc(-near_s, -far_s)  # lost: a lower best similarity
+        out[f"lost_far_called_lost{suffix}"] = float((far_s < threshold).mean())
+        out[f"lost_near_called_lost{suffix}"] = float((near_s < threshold).mean())
+    return out
+
+
+def without_trajectory(tmap: Any, traj: int) -> Any:
+    """The map less one trajectory's nodes (and the edges that touch them), renumbered."""
+    from dataclasses import replace
+
+    keep = tmap.trajectory != traj
+    new_id = np.cumsum(keep) - 1
+    ok = keep[tmap.edges[:, 0]] & keep[tmap.edges[:, 1]]
+    return replace(tmap, latents=tmap.latents[torch.from_numpy(keep)], frames=tmap.frames[keep],
+                   trajectory=tmap.trajectory[keep], odom=tmap.odom[keep],
+                   gt_pose=None if tmap.gt_pose is None else tmap.gt_pose[keep],
+                   edges=new_id[tmap.edges[ok]], weights=tmap.weights[ok],
+                   rgb=None if tmap.rgb is None else tmap.rgb[keep])
+
+
+@torch.no_grad()
+def localization_along(bundle: Any, tmap: Any, dataset: Any, gt: np.ndarray, trajectories: list[int],
+                       config: Any, near_m: float = 3.0, node_places: torch.Tensor | None = None
+                       ) -> dict[str, float]:
+    """Localization along recorded trajectories (see the module doc): ``trajectories``, ids of
+    ``dataset`` (built into ``tmap``, ``gt`` its poses), each driven through the localizer that
+    ``config`` (a :class:`scaleframe.navigation.config.NavigationConfig`) describes on the map
+    less that trajectory's nodes; ``node_places``: the map's place descriptors, if already made."""
+    from scaleframe.navigation.localization import BeliefTracker, Localizer
+    from scaleframe.navigation.place_index import PlaceIndex
+
+    uses_place = config.localization == "bayes" and config.belief_likelihood == "place"
+    if uses_place and node_places is None:
+        node_places = bundle.describe(tmap.rgb)
+    frames = right = covered = localized = 0
+    for t in trajectories:
+        sub = without_trajectory(tmap, t)
+        place = None
+        if uses_place:
+            assert node_places is not None
+            place = PlaceIndex(node_places[torch.from_numpy(tmap.trajectory != t)], sub.trajectory,
+                               config.exact_prefilter_below, config.prefilter_dims)
+        localizer = Localizer(sub, bundle, config, place)
+        tracker = BeliefTracker(localizer) if config.localization == "bayes" else None
+        info = dataset.trajectories[t]
+        rgb = dataset.rgb[info.start:info.start + info.length]
+        z_all = bundle.encode(rgb)
+        d_all = bundle.describe(rgb) if uses_place else None
+        last = None
+        for k in range(info.length):
+            if tracker is not None:
+                loc = tracker.localize(z_all[k], None if d_all is None else d_all[k])
+            else:
+                loc = localizer.localize(z_all[k], last)
+            last = loc.node
+            pose = gt[info.start + k]
+            right += bool(same_place(sub.gt_pose[loc.node], pose, near_m))
+            covered += bool(same_place(sub.gt_pose, pose, near_m).any())
+            localized += not loc.lost
+            frames += 1
+    n = max(1, frames)
+    return {"localization_share": right / n, "localization_ceiling": covered / n,
+            "localization_localized_share": localized / n, "localization_frames": float(frames)}

@@ -39,7 +39,7 @@ class FlickeringNavigator(Navigator):
     """Localizes every other frame on lane B's node of the place (as a belief torn between two
     trajectories of one place does)."""
 
-    def localize(self, z_t: torch.Tensor) -> Localization:
+    def localize(self, z_t: torch.Tensor, place: torch.Tensor | None = None) -> Localization:
         x = int(round(float(z_t[0])))
         return Localization(x + 10 * (x % 2), 0.0, False, "given")
 
@@ -112,7 +112,7 @@ def test_with_no_route_to_the_goal_the_robot_stops_instead_of_driving_at_the_goa
 class OffRouteNavigator(Navigator):
     """Localizes on lane B, beyond the route's window, from frame 3 on (as a robot that went astray)."""
 
-    def localize(self, z_t: torch.Tensor) -> Localization:
+    def localize(self, z_t: torch.Tensor, place: torch.Tensor | None = None) -> Localization:
         x = int(round(float(z_t[0])))
         return Localization(x if self.t < 3 else 19, 0.0, False, "given")
 
@@ -148,7 +148,7 @@ class TurningNavigator(Navigator):
     """On lane A at x = 3 until frame 2; from then on it sees lane W's node of its place (x = 3,
     facing west), as a robot that turned on the spot toward an obstacle does."""
 
-    def localize(self, z_t: torch.Tensor) -> Localization:
+    def localize(self, z_t: torch.Tensor, place: torch.Tensor | None = None) -> Localization:
         x = int(round(float(z_t[0])))
         return Localization(x if self.t < 2 else 19 - x, 0.0, False, "given")
 

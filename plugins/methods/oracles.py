@@ -32,6 +32,8 @@ class _OnScale(DiagnosticMethodConfig):
 
     components: dict[str, str] = dict(ScaleMethodConfig.model_fields["components"].default)
     goal_lookup: Literal["value", "place"] = ScaleMethodConfig.model_fields["goal_lookup"].default
+    belief_likelihood: Literal["value", "latent", "place"] = \
+        ScaleMethodConfig.model_fields["belief_likelihood"].default
 
 
 class OracleDriveConfig(_OnScale):

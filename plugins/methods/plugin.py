@@ -17,12 +17,15 @@ class ScaleMethodConfig(MethodConfig):
                                   "novelty": "rnd", "planner": "mppi", "controller": "pose",
                                   "place": "contrastive"}
     goal_lookup: Literal["value", "place"] = "place"
+    belief_likelihood: Literal["value", "latent", "place"] = "place"
 
 
 class ScaleVlocMethodConfig(ScaleMethodConfig):
-    """SCALE localizing as the paper does: the goal image by V (the place recognizer unused)."""
+    """SCALE localizing as the paper does: by V, the goal image and every frame (the place
+    recognizer unused)."""
 
     goal_lookup: Literal["value", "place"] = "value"
+    belief_likelihood: Literal["value", "latent", "place"] = "value"
 
 
 class ScaleAwrMethodConfig(ScaleMethodConfig):

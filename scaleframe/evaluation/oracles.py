@@ -207,7 +207,7 @@ class OracleLocalizeNavigator(OracleGoalNavigator):
         self.novelty_threshold = None  # the truth says where it is: no novelty gate makes it lost
 
     @torch.no_grad()
-    def localize(self, z_t: torch.Tensor) -> Localization:
+    def localize(self, z_t: torch.Tensor, place: torch.Tensor | None = None) -> Localization:
         node = self.truth.nearest(self.world.pose())
         value = float(self.localizer.values(z_t, np.array([node]))[0])
         return Localization(node, value, False, "truth")

@@ -56,6 +56,16 @@ class MapConfig(_Section):
     cross_cost_m: float = Field(1.0, ge=0)
     doubt_m_per_step: float = Field(0.25, ge=0)
     candidates: int = Field(48, ge=1)  # latent nearest neighbours per node scored by V for edges
+    # which node pairs are proposed as cross edges: each node's ``candidates`` nearest in latent
+    # space ("latent"), most similar by the place recognizer's descriptor (the bundle's, on the node
+    # images: "place"), or both
+    propose_by: str = Field("latent", pattern="^(latent|place|both)$")
+    # what verifies a proposed match and its sequences: V both ways (v_edge, v_sequence above), or
+    # the place similarity, a match at >= place_edge and its sequences at >= place_sequence
+    # (odometry and the rest of the map as above either way; V sets the doubt in the cost)
+    match_by: str = Field("value", pattern="^(value|place)$")
+    place_edge: float = Field(0.85, ge=-1, le=1)
+    place_sequence: float = Field(0.75, ge=-1, le=1)
     batch: int = Field(8192, ge=1)  # value evaluations per batch
     # format-1 maps pruned the trajectory steps V doubted both ways; a format-2 map keeps every
     # driven step, so this is no longer read (accepted so that configs and bundles written before load)
@@ -95,8 +105,17 @@ class NavigationConfig(_Section):
     # the belief's likelihood: "value", exp(V(z_t, z_n) / temperature) (the paper localizes by V), or
     # "latent", exp(-||z_t - z_n|| / (latent_scale * s)) with s the median latent distance between
     # consecutive nodes of a trajectory; "lost" is V's word at the belief's mode either way
-    belief_likelihood: str = Field("value", pattern="^(value|latent)$")
+    belief_likelihood: str = Field("value", pattern="^(value|latent|place)$")
     belief_latent_scale: float = Field(1.0, gt=0)
+    # "place": exp(s(x_t, x_n) / place_temperature), s the place descriptors' similarity (the
+    # bundle's place recognizer on the frame and on the map's node images), scored on the belief's
+    # support and the place_candidates most similar nodes; the robot is then lost when its best
+    # place match is below the lost_place_quantile of what the map's own nodes reach against the
+    # nodes of other trajectories (scaleframe.navigation.place_index), and V keeps its role along
+    # the route and in recovery
+    place_temperature: float = Field(0.02, gt=0)
+    place_candidates: int = Field(256, ge=1)
+    lost_place_quantile: float = Field(0.02, gt=0, lt=1)
     # the paper's "lost" is V alone, and V is overconfident away from the data: 6 m and more from
     # any garden node, facing anywhere, the best node's V is -4.3 (median), inside V_loc. When set,
     # the robot is also lost while the novelty of its frames (the mean over the last

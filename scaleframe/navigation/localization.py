@@ -21,6 +21,7 @@ import torch
 
 from scaleframe.interfaces import DeployedModel
 from scaleframe.navigation.config import NavigationConfig
+from scaleframe.navigation.place_index import PlaceIndex
 from scaleframe.navigation.topological_map import TopologicalMap
 
 
@@ -33,6 +34,10 @@ class Localization:
     # the recent frames' mean novelty, when ``navigation.lost_novelty_quantile`` gates "lost" on it
     novelty: float | None = None
     novelty_threshold: float | None = None
+    # the place likelihood's best match anywhere on the map, and the similarity below which the
+    # robot counts as lost (``navigation.belief_likelihood = "place"``)
+    place_similarity: float | None = None
+    place_threshold: float | None = None
 
     @property
     def novel(self) -> bool:
@@ -48,8 +53,12 @@ def best_of(values: torch.Tensor, candidates: np.ndarray) -> tuple[int, float]:
 
 
 class Localizer:
-    def __init__(self, tmap: TopologicalMap, model: DeployedModel, config: NavigationConfig) -> None:
-        self.map, self.model, self.config = tmap, model, config
+    """Latent and V search over a map's nodes; ``place``: the nodes' place descriptors, for the
+    ``place`` likelihood of :class:`BeliefTracker`."""
+
+    def __init__(self, tmap: TopologicalMap, model: DeployedModel, config: NavigationConfig,
+                 place: PlaceIndex | None = None) -> None:
+        self.map, self.model, self.config, self.place = tmap, model, config, place
         self.latents = tmap.latents.float().contiguous()
         self.neighbours = tmap.neighbours()
         # the prefilter's space: the latents themselves, or their leading principal components
@@ -122,8 +131,13 @@ class BeliefTracker:
     - update: b <- b * exp(V(z_t, z_n) / temperature), V evaluated in one batch on the nodes that
       hold the belief's mass (its ``support`` largest) and the latent prefilter's candidates;
       every other node gets the likelihood of V_min (it looks like nowhere in particular).
+      With the ``place`` likelihood, b <- b * exp(s(x_t, x_n) / place_temperature) instead, s the
+      place descriptors' similarity, on the support and the ``place_candidates`` most similar
+      nodes; every other node gets the least similar candidate's likelihood.
 
-    The localized node is the belief's mode; the robot is lost when V at that node is below V_loc.
+    The localized node is the belief's mode; the robot is lost when V at that node is below V_loc
+    (with the ``place`` likelihood: when the best place match on the whole map is below the
+    threshold :meth:`PlaceIndex.lost_threshold` calibrates on the map's own nodes).
     Candidates are global node ids throughout, as in :class:`Localizer`.
     """
 
@@ -142,13 +156,24 @@ class BeliefTracker:
         self.transition_t = (sp.diags(move) @ adj + sp.diags(stay)).T.tocsr()  # column-stochastic
         self.belief: np.ndarray | None = None
         self.latent_step = node_step_distance(localizer.map) if cfg.belief_likelihood == "latent" else 1.0
+        self.place_threshold: float | None = None
+        if cfg.belief_likelihood == "place":
+            if localizer.place is None:
+                raise ValueError("the place likelihood needs the map's place descriptors (Localizer.place)")
+            self.place_threshold = localizer.place.lost_threshold(cfg.lost_place_quantile)
 
     def reset(self) -> None:
         self.belief = None
 
     @torch.no_grad()
-    def localize(self, z: torch.Tensor) -> Localization:
+    def localize(self, z: torch.Tensor, place: torch.Tensor | None = None) -> Localization:
+        """The belief's mode after frame latent ``z`` (and, for the ``place`` likelihood, the
+        frame's place descriptor ``place [D]``)."""
         cfg = self.config
+        if cfg.belief_likelihood == "place":
+            if place is None:
+                raise ValueError("the place likelihood needs the frame's place descriptor")
+            return self._localize_place(z, place)
         if self.belief is None:
             prior = np.full(self.m, 1.0 / self.m)
         else:
@@ -175,3 +200,31 @@ class BeliefTracker:
         value = float(values[at]) if values is not None and at < len(cand) and cand[at] == node else \
             float(self.localizer.values(z, np.array([node]))[0])
         return Localization(node, value, value < cfg.v_loc, "belief")
+
+    def _prior(self) -> tuple[np.ndarray, np.ndarray]:
+        """The predicted belief and the ids of its ``support`` largest entries (none at the start)."""
+        cfg = self.config
+        if self.belief is None:
+            return np.full(self.m, 1.0 / self.m), np.zeros(0, np.int64)
+        prior = (1.0 - cfg.belief_eps) * (self.transition_t @ self.belief) + cfg.belief_eps / self.m
+        support = min(cfg.belief_support, self.m)
+        return prior, np.argpartition(-prior, support - 1)[:support]
+
+    def _localize_place(self, z: torch.Tensor, place: torch.Tensor) -> Localization:
+        cfg, index = self.config, self.localizer.place
+        assert index is not None and self.place_threshold is not None
+        prior, held = self._prior()
+        best_ids, best_sims = index.search(place, cfg.place_candidates)
+        cand = np.union1d(held, best_ids)
+        sims = index.similarities(place, cand).numpy().astype(np.float64)
+        log_like = np.full(self.m, float(sims.min()) / cfg.place_temperature)
+        log_like[cand] = sims / cfg.place_temperature
+        log_post = np.log(np.maximum(prior, 1e-300)) + log_like
+        log_post -= log_post.max()
+        post = np.exp(log_post)
+        self.belief = post / post.sum()
+        node = int(np.argmax(self.belief))
+        value = float(self.localizer.values(z, np.array([node]))[0])
+        best = float(best_sims[0])
+        return Localization(node, value, best < self.place_threshold, "belief", place_similarity=best,
+                            place_threshold=self.place_threshold)

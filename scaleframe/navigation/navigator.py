@@ -30,6 +30,7 @@ from scaleframe.errors import ConfigError
 from scaleframe.interfaces import ControlInput, Controller, DeployedModel
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import BeliefTracker, Localization, Localizer, best_of
+from scaleframe.navigation.place_index import PlaceIndex
 from scaleframe.navigation.recovery import Recovery, RecoveryStep
 from scaleframe.navigation.routing import RouteField, route_field
 from scaleframe.navigation.topological_map import TopologicalMap
@@ -68,7 +69,8 @@ class Navigator:
 
             controller = PolicyController()
         self.controller = controller
-        self.localizer = Localizer(tmap, model, config)
+        self._place: PlaceIndex | None = None  # the map nodes' place descriptors, made once
+        self.localizer = Localizer(tmap, model, config, self.place_index() if self.localizes_by_place else None)
         self.tracker = BeliefTracker(self.localizer) if config.localization == "bayes" else None
         self.history: deque[torch.Tensor] = deque(maxlen=max(1, int(model.history_len)))
         self.last_node: int | None = None
@@ -79,7 +81,6 @@ class Navigator:
         self.novelty_threshold = novelty_threshold(model, tmap, config)
         self.recent_novelty: deque[float] = deque(maxlen=config.lost_novelty_frames)
         self.rate_hz = 5.0
-        self._place_nodes: torch.Tensor | None = None  # the map nodes' place descriptors, made once
         self._clear_route()
 
     def _clear_route(self) -> None:
@@ -129,11 +130,10 @@ class Navigator:
         """The goal node by the place descriptor: of the best matches within ``goal_margin`` of the
         best (at most ``goal_candidates``), the one the most nodes have a route to; and its routes."""
         cfg = self.config
-        sims = self.place_descriptors() @ self.model.describe(goal_rgb[None])[0]
-        top = torch.topk(sims, min(cfg.goal_candidates, len(sims)))
+        nodes, sims = self.place_index().search(self.model.describe(goal_rgb[None])[0], cfg.goal_candidates)
         chosen, chosen_field, chosen_reach = -1, None, -1
-        for sim, node in zip(top.values.tolist(), top.indices.tolist(), strict=True):
-            if sim < top.values[0].item() - cfg.goal_margin:
+        for sim, node in zip(sims.tolist(), nodes.tolist(), strict=True):
+            if sim < sims[0].item() - cfg.goal_margin:
                 break
             field = route_field(self.map, int(node))
             reach = int(np.isfinite(field.distance).sum())
@@ -142,25 +142,40 @@ class Navigator:
         assert chosen_field is not None  # the best match itself is always weighed
         return chosen, chosen_field
 
-    def place_descriptors(self) -> torch.Tensor:
+    @property
+    def localizes_by_place(self) -> bool:
+        """Whether the belief weighs the frames' place descriptors (``belief_likelihood = "place"``)."""
+        return self.config.localization == "bayes" and self.config.belief_likelihood == "place"
+
+    def place_index(self) -> PlaceIndex:
         """The map nodes' place descriptors (the bundle's place recognizer on the node images),
         described on first use; ConfigError (one line) when the bundle or the map cannot give them."""
-        if self._place_nodes is None:
+        if self._place is None:
+            setting = "navigation.belief_likelihood = 'place'" if self.localizes_by_place else \
+                "navigation.goal_lookup = 'place'"
+            fallback = "navigation.belief_likelihood=value" if self.localizes_by_place else \
+                "navigation.goal_lookup=value"
             if getattr(self.model, "place", None) is None:
-                raise ConfigError("navigation.goal_lookup = 'place' needs a bundle with a place recognizer; add "
-                                  "one with `scaleframe train --stage 5 --resume`, or set navigation.goal_lookup="
-                                  "value")
+                raise ConfigError(f"{setting} needs a bundle with a place recognizer; add one with `scaleframe "
+                                  f"train --stage 5 --resume`, or set {fallback}")
             if self.map.rgb is None:
-                raise ConfigError("navigation.goal_lookup = 'place' needs a map with its node images; build the "
-                                  "map again with `scaleframe map`, or set navigation.goal_lookup=value")
-            self._place_nodes = self.model.describe(self.map.rgb)
-        return self._place_nodes
+                raise ConfigError(f"{setting} needs a map with its node images; build the map again with "
+                                  f"`scaleframe map`, or set {fallback}")
+            cfg = self.config
+            self._place = PlaceIndex(self.model.describe(self.map.rgb), self.map.trajectory,
+                                     cfg.exact_prefilter_below, cfg.prefilter_dims)
+        return self._place
 
-    def localize(self, z_t: torch.Tensor) -> Localization:
-        """Where frame latent ``z_t`` is on the map (the belief's mode, or the window's best);
-        a diagnostic that knows the robot's node overrides this."""
+    def place_descriptors(self) -> torch.Tensor:
+        """The map nodes' place descriptors ``[M, D]`` (see :meth:`place_index`)."""
+        return self.place_index().descriptors
+
+    def localize(self, z_t: torch.Tensor, place: torch.Tensor | None = None) -> Localization:
+        """Where frame latent ``z_t`` (place descriptor ``place``, for the place likelihood) is on
+        the map (the belief's mode, or the window's best); a diagnostic that knows the robot's node
+        overrides this."""
         if self.tracker is not None:
-            return self.tracker.localize(z_t)
+            return self.tracker.localize(z_t, place)
         return self.localizer.localize(z_t, self.last_node)
 
     def route_from(self, node: int, limit: int = 50) -> tuple[int, ...]:
@@ -196,7 +211,7 @@ class Navigator:
         assert self.field is not None and self.z_goal is not None, "call set_goal first"
         cfg = self.config
         z_t = self.model.encode(rgb[None])[0]
-        loc = self.localize(z_t)
+        loc = self.localize(z_t, self.model.describe(rgb[None])[0] if self.localizes_by_place else None)
         if self.novelty_threshold is not None:
             self.recent_novelty.append(float(self.model.novelty(z_t[None])[0]))
             novelty = sum(self.recent_novelty) / len(self.recent_novelty)

@@ -23,6 +23,10 @@ odometry since the last kept node. Edges are of two kinds (``kinds``):
 
 Costs are metres of driving, so a route is the shortest drive the data vouches for. Candidate pairs
 come from each node's nearest neighbours in latent space (O(M k) value evaluations, not O(M^2)).
+The place recognizer can propose pairs too (``propose_by``: each node's most similar nodes by
+place descriptor, instead of or beside the latent ones) and verify them (``match_by = "place"``:
+a match at similarity >= ``place_edge`` and its sequences at >= ``place_sequence``); V at the
+match still sets its doubt.
 
 Maps of format 1 (edges wherever V vouched, costs -V in steps) still load and route.
 """
@@ -184,12 +188,34 @@ def _relative(odom: np.ndarray, frm: np.ndarray, to: np.ndarray) -> tuple[np.nda
     return xy, np.angle(np.exp(1j * (odom[to, 2] - odom[frm, 2])))
 
 
+@torch.no_grad()
+def place_neighbours(descriptors: torch.Tensor, k: int, chunk: int = 2048) -> np.ndarray:
+    """``[M, k]`` indices of each node's k most similar other nodes by place descriptor (exact)."""
+    m = len(descriptors)
+    k = min(k, m - 1)
+    if k <= 0:
+        return np.zeros((m, 0), np.int64)
+    out = np.empty((m, k), np.int64)
+    for s in range(0, m, chunk):
+        sims = descriptors[s:s + chunk] @ descriptors.T
+        sims[torch.arange(len(sims)), torch.arange(s, s + len(sims))] = -float("inf")
+        out[s:s + chunk] = sims.topk(k).indices.numpy()
+    return out
+
+
+def pairwise_similarity(descriptors: torch.Tensor, pairs: np.ndarray) -> np.ndarray:
+    """The place similarity of each row (i, j) of ``pairs``."""
+    p = torch.from_numpy(np.asarray(pairs, np.int64))
+    return (descriptors[p[:, 0]] * descriptors[p[:, 1]]).sum(1).numpy()
+
+
 def verify_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray, odom: np.ndarray,
-                   pairs: np.ndarray, config: MapConfig) -> np.ndarray:
+                   pairs: np.ndarray, config: MapConfig, descriptors: torch.Tensor | None = None) -> np.ndarray:
     """Which place matches ``pairs`` [N, 2] (node i, node j) are verified by their sequences (see the
     module docstring): bool [N]. A side (the ``sequence`` nodes before, or after) counts only when
-    every offset stays on both nodes' trajectories, every pair matches by V, and the relative motion
-    agrees by odometry; ``sequence_sides`` says whether one side or both must count."""
+    every offset stays on both nodes' trajectories, every pair matches (by V, or with
+    ``descriptors`` by place similarity >= ``place_sequence``), and the relative motion agrees by
+    odometry; ``sequence_sides`` says whether one side or both must count."""
     m, s = len(latents), config.sequence
     sides = []
     for offsets in (range(-s, 0), range(1, s + 1)):
@@ -203,7 +229,9 @@ def verify_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray
             xy_b, yaw_b = _relative(odom, pairs[:, 1], b)
             ok &= np.linalg.norm(xy_a - xy_b, axis=1) <= config.odometry_tolerance_m
             ok &= np.abs(np.angle(np.exp(1j * (yaw_a - yaw_b)))) <= config.odometry_tolerance_rad
-            if ok.any():  # V only where the cheaper tests still pass
+            if ok.any() and descriptors is not None:
+                ok[ok] = pairwise_similarity(descriptors, np.stack([a[ok], b[ok]], 1)) >= config.place_sequence
+            elif ok.any():  # V only where the cheaper tests still pass
                 ok[ok] = pairwise_values(model, latents, np.stack([a[ok], b[ok]], 1), config.batch) >= config.v_sequence
         sides.append(ok)
     return (sides[0] & sides[1]) if config.sequence_sides == "both" else (sides[0] | sides[1])
@@ -266,18 +294,41 @@ def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, 
     steps = steps[~crossed] if len(crossed) else steps
     step_m = step_costs(dataset.odom.astype(np.float64), nodes, steps, config)
 
-    # cross edges: latent nearest neighbours that are not the same stretch of one trajectory ...
-    knn = latent_neighbours(latents, config.candidates)
+    # cross edges: nearest neighbours (in latent space, or by place descriptor) that are not the
+    # same stretch of one trajectory ...
+    descriptors = None
+    if config.match_by == "place" or config.propose_by != "latent":
+        if getattr(model, "place", None) is None:
+            raise MapError("map.match_by = 'place' and map.propose_by = 'place' or 'both' need a bundle with a "
+                           "place recognizer; add one with `scaleframe train --stage 5 --resume`, or set "
+                           "map.match_by=value and map.propose_by=latent")
+        descriptors = torch.cat([model.describe(dataset.rgb[nodes[s:s + 512]]) for s in range(0, len(nodes), 512)])
+    knns = []
+    if config.propose_by in ("latent", "both"):
+        knns.append(latent_neighbours(latents, config.candidates))
+    if config.propose_by in ("place", "both"):
+        assert descriptors is not None
+        knns.append(place_neighbours(descriptors, config.candidates))
+    knn = np.concatenate(knns, 1)
     near = np.stack([np.repeat(np.arange(len(nodes)), knn.shape[1]), knn.reshape(-1)], 1)
     near = np.unique(np.sort(near, 1), axis=0)
     near = near[(traj[near[:, 0]] != traj[near[:, 1]]) | (np.abs(near[:, 0] - near[:, 1]) > 2 * config.sequence)]
-    # ... whose place matches both ways ...
-    v_ij = pairwise_values(model, latents, near, config.batch)
-    v_ji = pairwise_values(model, latents, near[:, ::-1].copy(), config.batch)
-    place = (v_ij >= config.v_edge) & (v_ji >= config.v_edge)
-    near, v_place = near[place], np.minimum(v_ij, v_ji)[place]
+    # ... whose place matches (both ways by V, or by place similarity) ...
+    if config.match_by == "place":
+        assert descriptors is not None
+        near = near[pairwise_similarity(descriptors, near) >= config.place_edge]
+        v_ij = pairwise_values(model, latents, near, config.batch)
+        v_ji = pairwise_values(model, latents, near[:, ::-1].copy(), config.batch)
+        v_place = np.minimum(v_ij, v_ji)
+    else:
+        v_ij = pairwise_values(model, latents, near, config.batch)
+        v_ji = pairwise_values(model, latents, near[:, ::-1].copy(), config.batch)
+        place = (v_ij >= config.v_edge) & (v_ji >= config.v_edge)
+        near, v_place = near[place], np.minimum(v_ij, v_ji)[place]
     # ... and whose sequences and odometry agree
-    verified = verify_matches(model, latents, traj, odom, near, config) if len(near) else np.zeros(0, bool)
+    verified = verify_matches(model, latents, traj, odom, near, config,
+                              descriptors if config.match_by == "place" else None) if len(near) else \
+        np.zeros(0, bool)
     near, v_place = near[verified], v_place[verified]
     detour = np.zeros(len(near))
     agreed = consistent_with_the_rest(traj, steps, step_m, near, config, detour)

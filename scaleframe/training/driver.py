@@ -91,7 +91,7 @@ def run_stage(stage: int, run: TrainingRun) -> dict[str, float]:
 #: dataset's own fingerprint stands for how it was collected)
 NOT_TRAINING = ("train", "collect", "map", "navigation", "recovery", "eval", "world", "planner")
 #: a method's own fields that only deployment reads (``MethodConfig``)
-METHOD_DEPLOYMENT_FIELDS = ("recovery", "novelty_cost", "goal_lookup")
+METHOD_DEPLOYMENT_FIELDS = ("recovery", "novelty_cost", "goal_lookup", "belief_likelihood")
 
 
 def _comparable(config: Config | dict[str, Any], without: tuple[str, ...] = (),

@@ -124,7 +124,7 @@ def test_localization_along_a_trajectory_drives_it_through_the_map_less_its_own_
     ds = OfflineDataset.from_arrays(rgb, [8, 8, 8], np.zeros((24, 2), np.float32), np.zeros(24, bool), odom,
                                     ["morning", "afternoon", "morning"])
     gt = np.c_[odom[:, 0], np.repeat([0.0, 0.2, 0.4], 8), np.zeros(24)].astype(np.float32)
-    tmap = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, candidates=6), gt_pose=gt)
+    tmap = build_map(ds, StubModel(), MapConfig(propose_by="latent", v_edge=-3.0, candidates=6), gt_pose=gt)
     cfg = NavigationConfig(belief_likelihood="place", belief_stay=0.2)
     out = localization_along(PlaceStub(), tmap, ds, gt, [0, 1], cfg, near_m=1.0)
     assert out["localization_frames"] == 16 and out["localization_ceiling"] == 1.0
@@ -152,7 +152,7 @@ def test_place_proposals_keep_the_map_from_joining_look_alike_places():
             return descriptor_of(torch.stack([z[:, 0], y], 1))
 
     cfg = dict(v_edge=-3.0, v_sequence=-3.0, candidates=3, sequence=2, detour_max_m=0.0)  # no third trajectory to agree
-    by_latent = build_map(ds, Sees(), MapConfig(**cfg))
+    by_latent = build_map(ds, Sees(), MapConfig(**cfg, propose_by="latent"))
     by_place = build_map(ds, Sees(), MapConfig(**cfg, propose_by="place"))
     y = where_y[by_latent.frames]
 
@@ -196,3 +196,17 @@ def test_lost_detection_poses_lie_near_a_node_or_far_from_every_node():
     desc = descriptor_of(torch.from_numpy(nodes))
     best = lambda p: (descriptor_of(torch.from_numpy(p[:, :2]).float()) @ desc.T).max(1).values.numpy()  # noqa: E731
     assert auroc(-best(near), -best(far)) > 0.9
+
+
+def test_where_the_localized_node_has_no_route_the_robot_routes_from_a_place_match_that_has_one():
+    from scaleframe.navigation.navigator import Navigator
+
+    tmap = line_map(offset=0.3)  # no cross edges: trajectory 0's nodes have no route to trajectory 1's
+    tmap = TopologicalMap(tmap.latents, tmap.frames, tmap.trajectory, tmap.odom, None, tmap.edges, tmap.weights,
+                          rgb=np.stack([frame_at(float(x), float(y)) for x, y in tmap.latents.tolist()]))
+    cfg = NavigationConfig(belief_likelihood="place", belief_stay=0.2, lost_place_quantile=0.5)
+    nav = Navigator(PlaceStub(), tmap, cfg, None)
+    nav.set_goal(frame_at(9.0, 0.3), goal_node=19)
+    decision = nav.decide(frame_at(3.0, 0.1))  # the twin on trajectory 0 is the better match
+    assert tmap.trajectory[decision.localization.node] == 0
+    assert decision.route[0] == 13 and decision.route[-1] == 19 and decision.phase == "route"

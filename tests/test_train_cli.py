@@ -54,6 +54,17 @@ def test_train_then_diagnose_from_the_command_line(dataset_file, tmp_path, capsy
                  "--set", "navigation.v_loc=-1000"]) == 0
     strict = json.loads(capsys.readouterr().out)
     assert strict["v_loc"] == -1000 and strict["metrics"]["negatives_below_v_loc"] == 0.0
+    # with a map: place recognition, localization along the held-out trajectory, lost detection
+    tmap = tmp_path / "garden.h5"
+    assert main(["map", "--dataset", str(dataset_file), "--bundle", str(out), "--out", str(tmap)]) == 0
+    capsys.readouterr()
+    assert main(["diagnose", "--bundle", str(out), "--dataset", str(dataset_file), "--render-unseen", "4",
+                 "--map", str(tmap)]) == 0
+    placed = json.loads(capsys.readouterr().out)
+    figures = placed["metrics"]
+    assert {"place_nodes_recall", "lost_auroc", "lost_auroc_dusk", "lost_threshold"} <= set(figures)
+    assert figures["localization_frames"] == LENGTH and 0.0 <= figures["localization_share"] <= 1.0
+    assert placed["localization"].startswith("bayes, place likelihood") and "lost_auroc" in placed["pass"]
 
 
 def test_diagnose_refuses_a_missing_bundle_in_one_line(dataset_file, tmp_path, capsys):

@@ -102,6 +102,41 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
             held_ids = ids if same and not args.all_trajectories else None
             out.update(place_descriptor_recall(bundle, tmap, dataset, gt, held_ids, seed=args.seed))
+            lost_skipped = None
+            if args.render_unseen:
+                from scaleframe.diagnostics import lost_detection
+                from scaleframe.evaluation.world import dataset_world
+
+                try:
+                    world = dataset_world(dataset.attrs, bundle.image_size, pm)
+                except (ScaleframeError, ImportError, KeyError, ValueError) as exc:
+                    lost_skipped = f"{type(exc).__name__}: {exc}"
+                else:
+                    try:
+                        seen = sorted({str(t.lighting) for t in dataset.trajectories})
+                        out.update(lost_detection(bundle, tmap, world, seen, count=2 * args.render_unseen,
+                                                  seed=args.seed,
+                                                  quantile=config.core.navigation.lost_place_quantile))
+                    except ValueError as exc:
+                        lost_skipped = str(exc)
+                    finally:
+                        world.close()
+            else:
+                lost_skipped = "--render-unseen 0"
+            if lost_skipped:
+                report["lost_detection_skipped"] = lost_skipped
+        nav = config.core.navigation
+        by_place = nav.localization == "bayes" and nav.belief_likelihood == "place"
+        if not (same and ids and not args.all_trajectories):
+            report["localization_skipped"] = "no held-out trajectories of the bundle's dataset to drive"
+        elif by_place and (bundle.place is None or tmap.rgb is None):
+            report["localization_skipped"] = "the place likelihood needs the place recognizer and the node images"
+        else:
+            from scaleframe.diagnostics import localization_along
+
+            # each held-out trajectory driven through the navigation's localizer (the method's)
+            out.update(localization_along(bundle, tmap, dataset, gt, ids, nav))
+            report["localization"] = f"{nav.localization}, {nav.belief_likelihood} likelihood, {len(ids)} trajectories"
         out.update({f"map_{k}": v for k, v in map_quality(tmap).items()})
     report.update({"metrics": out, "pass": verdicts(out)})
     print(json.dumps(report, indent=2))

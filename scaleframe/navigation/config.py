@@ -58,8 +58,13 @@ class MapConfig(_Section):
     candidates: int = Field(48, ge=1)  # latent nearest neighbours per node scored by V for edges
     # which node pairs are proposed as cross edges: each node's ``candidates`` nearest in latent
     # space ("latent"), most similar by the place recognizer's descriptor (the bundle's, on the node
-    # images: "place"), or both
-    propose_by: str = Field("latent", pattern="^(latent|place|both)$")
+    # images: "place"), or both. Measured on the default garden collection and bundle (verified by V
+    # as above): "latent" routes 88.9 % of the pairs ground truth can drive with 0.69 % of its edges
+    # wormholes (> 5 m by ground truth) and 17 of the 30 trial routes of results/diagnostics hold a
+    # hop over 5 m; "place" 86.8 %, 0.04 % and 1 of 30 (96 candidates: 88.7 %, 0.06 %, 6 of 30);
+    # "both" is "latent"'s. Verified by place similarity instead (0.8 / 0.6): 54 % routed; (0.7 /
+    # 0.5): 89.7 % with 3.55 % wormholes
+    propose_by: str = Field("place", pattern="^(latent|place|both)$")
     # what verifies a proposed match and its sequences: V both ways (v_edge, v_sequence above), or
     # the place similarity, a match at >= place_edge and its sequences at >= place_sequence
     # (odometry and the rest of the map as above either way; V sets the doubt in the cost)

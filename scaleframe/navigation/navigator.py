@@ -70,6 +70,7 @@ class Navigator:
             controller = PolicyController()
         self.controller = controller
         self._place: PlaceIndex | None = None  # the map nodes' place descriptors, made once
+        self._frame_place: torch.Tensor | None = None  # this frame's place descriptor (place likelihood)
         self.localizer = Localizer(tmap, model, config, self.place_index() if self.localizes_by_place else None)
         self.tracker = BeliefTracker(self.localizer) if config.localization == "bayes" else None
         self.history: deque[torch.Tensor] = deque(maxlen=max(1, int(model.history_len)))
@@ -193,10 +194,23 @@ class Navigator:
         """The node to route from: the localized one, or, when no route leads from it to the goal,
         the best node V still counts as here (V >= V_loc) among the window and the latent
         neighbours that has a route (one trajectory's nodes may lead nowhere near the goal while
-        another trajectory's nodes of the same place do)."""
+        another trajectory's nodes of the same place do); with the place likelihood, the most
+        similar such node among the window and the frame's best place matches, if its similarity
+        is above the lost threshold."""
         assert self.field is not None
         if self.field.reachable(loc.node):
             return loc.node
+        if self.localizes_by_place and self._frame_place is not None:
+            # the place likelihood's word: the most similar node with a route that still counts as here
+            index, threshold = self.place_index(), self.tracker.place_threshold if self.tracker else None
+            cand = np.union1d(self.localizer.window(loc.node), index.search(self._frame_place,
+                                                                            self.config.place_candidates)[0])
+            cand = cand[np.isfinite(self.field.distance[cand])]
+            if len(cand) == 0:
+                return loc.node
+            sims = index.similarities(self._frame_place, cand)
+            best = int(torch.argmax(sims))
+            return int(cand[best]) if threshold is None or float(sims[best]) >= threshold else loc.node
         cand = np.union1d(self.localizer.window(loc.node), self.localizer.nearest(z_t, self.config.prefilter))
         cand = cand[np.isfinite(self.field.distance[cand])]
         if len(cand) == 0:
@@ -211,7 +225,8 @@ class Navigator:
         assert self.field is not None and self.z_goal is not None, "call set_goal first"
         cfg = self.config
         z_t = self.model.encode(rgb[None])[0]
-        loc = self.localize(z_t, self.model.describe(rgb[None])[0] if self.localizes_by_place else None)
+        self._frame_place = self.model.describe(rgb[None])[0] if self.localizes_by_place else None
+        loc = self.localize(z_t, self._frame_place)
         if self.novelty_threshold is not None:
             self.recent_novelty.append(float(self.model.novelty(z_t[None])[0]))
             novelty = sum(self.recent_novelty) / len(self.recent_novelty)

@@ -210,3 +210,21 @@ def test_where_the_localized_node_has_no_route_the_robot_routes_from_a_place_mat
     decision = nav.decide(frame_at(3.0, 0.1))  # the twin on trajectory 0 is the better match
     assert tmap.trajectory[decision.localization.node] == 0
     assert decision.route[0] == 13 and decision.route[-1] == 19 and decision.phase == "route"
+
+
+def test_a_robot_localized_on_another_trajectorys_node_of_its_route_place_keeps_its_route():
+    from scaleframe.navigation.navigator import Navigator
+
+    tmap = line_map(offset=0.3)
+    tmap = TopologicalMap(tmap.latents, tmap.frames, tmap.trajectory, tmap.odom, None, tmap.edges, tmap.weights,
+                          rgb=np.stack([frame_at(float(x), float(y)) for x, y in tmap.latents.tolist()]))
+    cfg = NavigationConfig(belief_likelihood="place", belief_stay=0.2, lost_place_quantile=0.5, off_route_frames=2)
+    nav = Navigator(PlaceStub(), tmap, cfg, None)
+    nav.set_goal(frame_at(9.0, 0.3), goal_node=19)
+    decisions = [nav.decide(frame_at(float(x), 0.1)) for x in (2, 3, 4, 5, 6)]
+    assert all(tmap.trajectory[d.localization.node] == 0 for d in decisions)  # the twins are the better match
+    assert [d.replanned for d in decisions] == ["start", None, None, None, None]
+    assert [d.route[0] for d in decisions] == [12, 13, 14, 15, 16]  # where on the route: trajectory 1's node
+    strict = Navigator(PlaceStub(), tmap, cfg.model_copy(update={"route_place_margin": 0.0}), None)
+    strict.set_goal(frame_at(9.0, 0.3), goal_node=19)
+    assert "off_route" in [strict.decide(frame_at(float(x), 0.1)).replanned for x in (2, 3, 4, 5, 6)]

@@ -119,6 +119,9 @@ class NavigationConfig(_Section):
     # nodes of other trajectories (scaleframe.navigation.place_index), and V keeps its role along
     # the route and in recovery
     place_temperature: float = Field(0.02, gt=0)
+    # ... and the robot is still on its route where a node of the route's stretch ahead is within
+    # this much of the frame's best place match (its node may be another trajectory's of the place)
+    route_place_margin: float = Field(0.1, ge=0)
     place_candidates: int = Field(256, ge=1)
     lost_place_quantile: float = Field(0.02, gt=0, lt=1)
     # the paper's "lost" is V alone, and V is overconfident away from the data: 6 m and more from

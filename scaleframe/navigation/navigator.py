@@ -332,6 +332,13 @@ class Navigator:
             self.on_route_odom = self.odom
         else:
             near = stretch[np.isin(stretch, self.localizer.window(loc.node))]
+            if not len(near) and self.localizes_by_place and self._frame_place is not None \
+                    and loc.place_similarity is not None:
+                # the place likelihood's word: a route node about as similar as the best match is
+                # this place too (the belief's mode may sit on another trajectory's node of it)
+                sims = self.place_index().similarities(self._frame_place, stretch)
+                if float(sims.max()) >= loc.place_similarity - cfg.route_place_margin:
+                    near = stretch[int(torch.argmax(sims)):][:1]
             if len(near):
                 node, _ = best_of(self.localizer.values(z_t, near), near)
                 self.position, self.off_route = lo + self.route[lo:hi].index(node), 0

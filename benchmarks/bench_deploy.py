@@ -53,11 +53,13 @@ def compare(results: dict[str, object], comparisons: dict[str, object], a: tuple
     comparisons[f"{b[0]} / {a[0]}"] = timing.ratio_summary()
 
 
-def synthetic_map(n: int, d: int, rng: np.random.Generator) -> TopologicalMap:
+def synthetic_map(n: int, d: int, rng: np.random.Generator, rgb: bool = False) -> TopologicalMap:
+    """A chain of n nodes with random latents (and random node images, for the place recognizer)."""
     lat = torch.from_numpy(rng.standard_normal((n, d)).astype(np.float32))
     edges = np.stack([np.arange(n - 1), np.arange(1, n)], 1)
-    return TopologicalMap(lat, np.arange(n), np.zeros(n, np.int64), np.zeros((n, 3), np.float32), None,
-                          edges, np.ones(n - 1, np.float32))
+    images = rng.integers(0, 256, (n, 64, 64, 3), dtype=np.uint8) if rgb else None
+    return TopologicalMap(lat, np.arange(n), np.arange(n) // 200, np.zeros((n, 3), np.float32), None,
+                          edges, np.ones(n - 1, np.float32), rgb=images)
 
 
 def main() -> None:
@@ -81,12 +83,15 @@ def main() -> None:
     # the window (then global search when the window fails)
     from scaleframe.navigation.routing import route_field
 
-    tmap = synthetic_map(2000, d, rng)
+    tmap = synthetic_map(2000, d, rng, rgb=True)
     pose = config.build("controller")  # the pose controller, untrained: the same arithmetic
     pose.eval()
     steps = {}
-    for mode in ("bayes", "window"):
-        nav = Navigator(bundle, tmap, config.core.navigation.model_copy(update={"localization": mode}), None, pose)
+    # scale's default (the belief weighing place similarity) against V's belief (scale-vloc) and the window
+    variants = {"bayes": {"localization": "bayes"}, "value": {"localization": "bayes", "belief_likelihood": "value"},
+                "window": {"localization": "window"}}
+    for mode, update in variants.items():
+        nav = Navigator(bundle, tmap, config.core.navigation.model_copy(update=update), None, pose)
         nav.z_goal = tmap.latents[1999]
         nav.field, nav.goal_node = route_field(tmap, 1999), 1999
         nav.last_node = 1000
@@ -94,10 +99,12 @@ def main() -> None:
         steps[mode] = lambda nav=nav: nav.decide(frame[0])
     compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),
             ("navigation_step_window_ms", steps["window"]), args.pairs, args.block)
+    compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),
+            ("navigation_step_value_belief_ms", steps["value"]), args.pairs, args.block)
     # the same step with the paper's controller (the AWR policy toward a waypoint V picks)
     from scaleframe_plugins.controllers.policy import PolicyController
 
-    nav = Navigator(bundle, tmap, config.core.navigation, None, PolicyController())
+    nav = Navigator(bundle, tmap, config.core.navigation, None, PolicyController())  # place belief
     nav.z_goal = tmap.latents[1999]
     nav.field, nav.goal_node = route_field(tmap, 1999), 1999
     nav.decide(frame[0])

@@ -124,6 +124,9 @@ class NavigationConfig(_Section):
     route_place_margin: float = Field(0.1, ge=0)
     place_candidates: int = Field(256, ge=1)
     lost_place_quantile: float = Field(0.02, gt=0, lt=1)
+    # ... the best match averaged over this many recent frames (an obstacle in view or a turn past a
+    # blank wall dims one frame's match without the robot being anywhere else)
+    lost_place_frames: int = Field(1, ge=1)
     # the paper's "lost" is V alone, and V is overconfident away from the data: 6 m and more from
     # any garden node, facing anywhere, the best node's V is -4.3 (median), inside V_loc. When set,
     # the robot is also lost while the novelty of its frames (the mean over the last

@@ -13,6 +13,7 @@ in topological navigation code).
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -157,6 +158,7 @@ class BeliefTracker:
         self.belief: np.ndarray | None = None
         self.latent_step = node_step_distance(localizer.map) if cfg.belief_likelihood == "latent" else 1.0
         self.place_threshold: float | None = None
+        self.recent_best: deque[float] = deque(maxlen=cfg.lost_place_frames)  # the place likelihood's best matches
         if cfg.belief_likelihood == "place":
             if localizer.place is None:
                 raise ValueError("the place likelihood needs the map's place descriptors (Localizer.place)")
@@ -164,6 +166,7 @@ class BeliefTracker:
 
     def reset(self) -> None:
         self.belief = None
+        self.recent_best.clear()
 
     @torch.no_grad()
     def localize(self, z: torch.Tensor, place: torch.Tensor | None = None) -> Localization:
@@ -217,14 +220,17 @@ class BeliefTracker:
         best_ids, best_sims = index.search(place, cfg.place_candidates)
         cand = np.union1d(held, best_ids)
         sims = index.similarities(place, cand).numpy().astype(np.float64)
-        log_like = np.full(self.m, float(sims.min()) / cfg.place_temperature)
-        log_like[cand] = sims / cfg.place_temperature
-        log_post = np.log(np.maximum(prior, 1e-300)) + log_like
-        log_post -= log_post.max()
-        post = np.exp(log_post)
-        self.belief = post / post.sum()
+        # the likelihood relative to its largest value: exp((s - s_max) / T) on the candidates, the
+        # least similar candidate's everywhere else (one scale of the prior, no log or exp over M)
+        rel = np.exp((sims - sims.max()) / cfg.place_temperature)
+        post = prior * rel.min()
+        post[cand] = prior[cand] * rel
+        total = post.sum()
+        self.belief = post / total if total > 0 else np.full(self.m, 1.0 / self.m)
         node = int(np.argmax(self.belief))
         value = float(self.localizer.values(z, np.array([node]))[0])
         best = float(best_sims[0])
-        return Localization(node, value, best < self.place_threshold, "belief", place_similarity=best,
+        self.recent_best.append(best)
+        recent = sum(self.recent_best) / len(self.recent_best)
+        return Localization(node, value, recent < self.place_threshold, "belief", place_similarity=best,
                             place_threshold=self.place_threshold)

@@ -71,12 +71,10 @@ class PlaceIndex:
     def lost_threshold(self, quantile: float, sample: int = 2000, seed: int = 0) -> float:
         """The ``quantile`` of a sample of nodes' best similarity to the nodes of other trajectories
         (see the module doc); -1 (never lost) when the map has one trajectory only."""
-        others = [i for i in range(self.num_nodes) if (self.trajectory != self.trajectory[i]).any()] \
-            if len(np.unique(self.trajectory)) > 1 else []
-        if not others:
+        if len(np.unique(self.trajectory)) < 2:  # with two or more, every node has other trajectories'
             return -1.0
         rng = np.random.default_rng([seed, 7])
-        pick = np.sort(rng.choice(others, size=min(sample, len(others)), replace=False))
+        pick = np.sort(rng.choice(self.num_nodes, size=min(sample, self.num_nodes), replace=False))
         best = []
         for chunk in np.array_split(pick, max(1, len(pick) // 512)):
             sims = self.descriptors[torch.from_numpy(chunk)] @ self.descriptors.T

@@ -164,20 +164,24 @@ def pairwise_values(model: DeployedModel, latents: torch.Tensor, pairs: np.ndarr
     return out
 
 
-@torch.no_grad()
-def latent_neighbours(latents: torch.Tensor, k: int, chunk: int = 2048) -> np.ndarray:
-    """``[M, k]`` indices of each node's k nearest other nodes in latent space (exact)."""
-    m = len(latents)
+def _nearest_others(scores: Any, m: int, k: int, chunk: int = 2048) -> np.ndarray:
+    """``[M, k]`` indices of each node's k best other nodes; ``scores(s, e)``: rows s..e of an
+    ``[M, M]`` score (higher is nearer)."""
     k = min(k, m - 1)
     if k <= 0:
         return np.zeros((m, 0), np.int64)
     out = np.empty((m, k), np.int64)
     for s in range(0, m, chunk):
-        d = torch.cdist(latents[s:s + chunk], latents)
-        d[torch.arange(len(d)), torch.arange(s, s + len(d))] = float("inf")
-        out[s:s + chunk] = d.topk(k, largest=False).indices.numpy()
+        score = scores(s, min(s + chunk, m))
+        score[torch.arange(len(score)), torch.arange(s, s + len(score))] = -float("inf")
+        out[s:s + chunk] = score.topk(k).indices.numpy()
     return out
 
+
+@torch.no_grad()
+def latent_neighbours(latents: torch.Tensor, k: int, chunk: int = 2048) -> np.ndarray:
+    """``[M, k]`` indices of each node's k nearest other nodes in latent space (exact)."""
+    return _nearest_others(lambda s, e: -torch.cdist(latents[s:e], latents), len(latents), k, chunk)
 
 
 def _relative(odom: np.ndarray, frm: np.ndarray, to: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -191,16 +195,7 @@ def _relative(odom: np.ndarray, frm: np.ndarray, to: np.ndarray) -> tuple[np.nda
 @torch.no_grad()
 def place_neighbours(descriptors: torch.Tensor, k: int, chunk: int = 2048) -> np.ndarray:
     """``[M, k]`` indices of each node's k most similar other nodes by place descriptor (exact)."""
-    m = len(descriptors)
-    k = min(k, m - 1)
-    if k <= 0:
-        return np.zeros((m, 0), np.int64)
-    out = np.empty((m, k), np.int64)
-    for s in range(0, m, chunk):
-        sims = descriptors[s:s + chunk] @ descriptors.T
-        sims[torch.arange(len(sims)), torch.arange(s, s + len(sims))] = -float("inf")
-        out[s:s + chunk] = sims.topk(k).indices.numpy()
-    return out
+    return _nearest_others(lambda s, e: descriptors[s:e] @ descriptors.T, len(descriptors), k, chunk)
 
 
 def pairwise_similarity(descriptors: torch.Tensor, pairs: np.ndarray) -> np.ndarray:

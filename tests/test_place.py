@@ -11,6 +11,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 from plugin_fixtures import activate, deactivate, make_distribution
 from scaleframe_plugins.place.colour import ColourPlace
 from scaleframe_plugins.place.contrastive import (
@@ -97,6 +98,36 @@ def test_the_colour_descriptor_is_unit_norm_and_ignores_overall_light():
     assert d.shape == (4, place.descriptor_dim) and torch.allclose(d.norm(dim=1), torch.ones(4))
     assert torch.allclose(d, brighter, atol=1e-4)
     assert (d @ d.T)[~torch.eye(4, dtype=torch.bool)].max() < 0.5  # other random frames are other places
+
+
+def test_local_normalization_removes_light_that_changes_slowly_across_the_frame():
+    # dusk's light is not one gain per channel: it is dimmer and redder towards one side
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(40, 200, (2, 64, 64, 3)).astype(np.float32)
+    ramp = np.linspace(0.45, 1.0, 64, dtype=np.float32)[None, None, :, None] * np.float32([1.0, 0.7, 0.5])
+    lit = torch.from_numpy((rgb * ramp).round().astype(np.uint8))
+    rgb = torch.from_numpy(rgb.astype(np.uint8))
+    place = ContrastivePlace()
+
+    def change(mode: str) -> float:
+        a, b = (place._normalized(place._crop(x), mode) for x in (rgb, lit))
+        return float((a - b).norm() / a.norm())
+
+    assert change("local") < 0.05 and change("gain") > 0.5
+
+
+def test_branches_join_into_one_unit_descriptor_and_one_normalization_is_one_branch():
+    rgb = torch.from_numpy(np.random.default_rng(1).integers(0, 255, (3, 64, 64, 3), dtype=np.uint8))
+    both = ContrastivePlace(ContrastivePlaceConfig(normalize_colour=("gain", "local"), descriptor_dim=32))
+    d = both.describe(rgb)
+    assert d.shape == (3, 64) == (3, both.descriptor_dim) and torch.allclose(d.norm(dim=1), torch.ones(3))
+    # the joined similarity is the mean of the branches' similarities
+    parts = [F.normalize(p, dim=1) for p in (d[:, :32], d[:, 32:])]
+    assert torch.allclose(d @ d.T, 0.5 * sum(p @ p.T for p in parts), atol=1e-5)
+    one = ContrastivePlace(ContrastivePlaceConfig(normalize_colour="gain", descriptor_dim=32))
+    assert one.descriptor_dim == 32 and not list(one.other_nets.parameters())  # a bundle's older weights load
+    with pytest.raises(ValueError, match="at least one normalization"):
+        ContrastivePlaceConfig(normalize_colour=())
 
 
 def test_info_nce_counts_a_masked_negative_as_no_negative():
@@ -215,12 +246,13 @@ def _learn_and_compare(data, poses: np.ndarray, tmp_path: Path) -> None:
 
 
 def test_the_stage_is_resumable_to_the_same_weights(tiny_garden, tmp_path):
-    """Interrupted after the closures were mined, stage 5 continues to the weights of a run that was not."""
+    """Interrupted after the closures were mined, stage 5 continues to the weights of a run that was
+    not (with two branches, so that each branch's weights are checkpointed)."""
     from scaleframe.training.run import TrainingRun
 
     data, _ = tiny_garden
     sets = ["place.width=4", "place.descriptor_dim=16", "place.steps=6", "place.closure_steps=6",
-            "place.batch_size=8", "train.checkpoint_every=4"]
+            "place.batch_size=8", "train.checkpoint_every=4", 'place.normalize_colour=["gain", "local"]']
     config = load_config(get_plugin_manager(), selections={"method": "scale"}, overrides=sets)
 
     def trained(out: Path, stop_at: int | None) -> dict[str, torch.Tensor]:
@@ -243,6 +275,7 @@ def test_the_stage_is_resumable_to_the_same_weights(tiny_garden, tmp_path):
 
     whole = trained(tmp_path / "whole", None)
     resumed = trained(tmp_path / "resumed", 9)
+    assert any(k.startswith("other_nets.0.") for k in whole)
     assert all(torch.equal(whole[k], resumed[k]) for k in whole)
 
 

@@ -1,15 +1,22 @@
 """The ``contrastive`` place recognizer: a small CNN trained from the robot's own log (stage 5).
 
 What it reads: the top ``rows`` of the frame (the landmarks: the near ground changes with the path
-taken), through four convolutions, generalized-mean (GeM) pooling with a learned exponent and a
-linear head to a unit-norm descriptor; the dot product of two descriptors is their similarity.
+taken), normalized in one or more ways (``normalize_colour``), each through its own branch: four
+convolutions, generalized-mean (GeM) pooling with a learned exponent and a linear head to a
+unit-norm descriptor. The descriptor joins the branches' (scaled by 1/sqrt of their number), so the
+dot product of two descriptors, their similarity, is the mean of the branches' similarities. The
+default has one, which reads colour divided by each channel's mean (the colour of a surface is
+kept: it tells look-alike places apart across the recorded lightings); a second reading each pixel
+against its neighbourhood (``"local"``: light that changes across the frame, as dusk's, is
+removed) is an option.
 
 How it learns, from what a real robot's log has (frames, wheel odometry, trajectory order; never
 the simulator's ground truth):
 
 1. **Odometry positives** (``steps`` updates). A frame and another of the same trajectory within
    ``positive_m`` metres and ``positive_rad`` radians of it by odometry are the same place; the
-   other pairs of the batch are negatives (InfoNCE, :func:`place_info_nce`), except frames of the
+   other pairs of the batch are negatives (InfoNCE, :func:`place_info_nce`, for each branch by
+   itself: the loss is the mean of the branches'), except frames of the
    same trajectory within ``negative_m`` of arc length, which may show the same place. Both sides
    are photometrically distorted (gain, tint, gamma) and shifted by up to ``shift_px`` pixels, so
    the descriptor holds under lighting and small changes of pose.
@@ -32,7 +39,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import torch
 import torch.nn.functional as F
-from pydantic import Field
+from pydantic import Field, field_validator
 from torch import nn
 
 from scaleframe.components import ComponentConfig
@@ -44,12 +51,15 @@ if TYPE_CHECKING:
 STAGE = 5
 
 
+NormalizeMode = Literal["none", "gain", "standardize", "local"]
+
+
 class ContrastivePlaceConfig(ComponentConfig):
     """Settings of the ``contrastive`` place recognizer: its network and its training (stage 5)."""
 
     rows: int = Field(43, ge=8)  # the top rows of a 64-row frame it reads (scaled with the frame's height)
-    width: int = Field(16, ge=1)  # channels of the first convolution; doubled at each of the next
-    descriptor_dim: int = Field(256, ge=8)
+    width: int = Field(16, ge=1)  # channels of each branch's first convolution; doubled at each of the next
+    descriptor_dim: int = Field(256, ge=8)  # of each branch
     # training: odometry positives, then verified loop closures
     steps: int = Field(800, ge=0)
     closure_steps: int = Field(400, ge=0)
@@ -65,10 +75,29 @@ class ContrastivePlaceConfig(ComponentConfig):
     augment_gamma: float = Field(0.3, ge=0)  # log of the largest gamma
     augment_contrast: tuple[float, float] = (1.0, 1.0)  # each channel's spread about its mean scaled by
     shift_px: int = Field(3, ge=0)
-    # before the network, each colour channel of the crop is divided by its mean ("gain"), or also
-    # brought to zero mean and unit spread ("standardize"), or left ("none"): a lighting that scales
-    # the channels (dusk's dim, red light) then changes the input little
-    normalize_colour: Literal["none", "gain", "standardize"] = "gain"
+    # how the crop is normalized before a network reads it: each colour channel divided by its mean
+    # ("gain": a lighting that scales the channels changes the input little), also brought to zero
+    # mean and unit spread ("standardize"), each pixel brought to zero mean and unit spread over the
+    # ``local_px`` square about it ("local", the patch normalization of SeqSLAM: light that changes
+    # slowly across the frame, as dusk's does, is removed too, and so is the flat colour of a
+    # surface), or left ("none"). Several: one network (a branch) for each, trained side by side on
+    # the same pairs, and the descriptor joins theirs (["gain", "local"] with width 8: better recall
+    # across lighting and at dusk, fewer successes in the closed loop; results/README.md)
+    normalize_colour: tuple[NormalizeMode, ...] = ("gain",)
+    local_px: int = Field(7, ge=3)  # odd; the "local" normalization's window
+
+    @field_validator("normalize_colour", mode="before")
+    @classmethod
+    def _one_or_several(cls, value: Any) -> Any:
+        return (value,) if isinstance(value, str) else value
+
+    @field_validator("normalize_colour")
+    @classmethod
+    def _at_least_one(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        if not value:
+            raise ValueError("name at least one normalization, e.g. [\"gain\", \"local\"]")
+        return value
+
     closure_stride: int = Field(2, ge=1)
     closure_top_k: int = Field(5, ge=1)
     closure_offsets_m: tuple[float, ...] = (1.0, 2.0, 3.0)
@@ -92,13 +121,27 @@ def place_info_nce(anchor: torch.Tensor, positive: torch.Tensor, temperature: fl
     return 0.5 * (F.cross_entropy(forward, labels) + F.cross_entropy(backward, labels))
 
 
+def box_mean(x: torch.Tensor, k: int) -> torch.Tensor:
+    """The mean of each ``k`` x ``k`` square (``k`` odd) about every pixel of ``x [B, C, H, W]``,
+    over the pixels of the square inside the image, from one integral image."""
+    r = k // 2
+    h, w = x.shape[2:]
+    c = F.pad(x, (r + 1, r, r + 1, r)).cumsum(2).cumsum(3)
+    total = c[:, :, k:, k:] - c[:, :, :-k, k:] - c[:, :, k:, :-k] + c[:, :, :-k, :-k]
+    rows = torch.arange(h)
+    cols = torch.arange(w)
+    count_h = (rows + r).clamp(max=h - 1) - (rows - r).clamp(min=0) + 1
+    count_w = (cols + r).clamp(max=w - 1) - (cols - r).clamp(min=0) + 1
+    return total / (count_h[:, None] * count_w[None, :]).to(x.dtype)
+
+
 class PlaceNet(nn.Module):
     """Four 3x3 convolutions (stride 2, 2, 2, 1) with batch norm, GeM pooling, a linear head."""
 
-    def __init__(self, width: int, dim: int) -> None:
+    def __init__(self, width: int, dim: int, in_channels: int = 3) -> None:
         super().__init__()
         layers: list[nn.Module] = []
-        chans = [3, width, 2 * width, 4 * width, 8 * width]
+        chans = [in_channels, width, 2 * width, 4 * width, 8 * width]
         for k, (a, b) in enumerate(zip(chans[:-1], chans[1:], strict=True)):
             layers += [nn.Conv2d(a, b, 3, 2 if k < 3 else 1, 1), nn.BatchNorm2d(b), nn.ReLU()]
         self.body = nn.Sequential(*layers)
@@ -219,31 +262,54 @@ class ContrastivePlace(nn.Module):
     def __init__(self, config: ContrastivePlaceConfig | None = None) -> None:
         super().__init__()
         self.config = config or ContrastivePlaceConfig()
-        self.descriptor_dim = self.config.descriptor_dim
+        modes = self.config.normalize_colour
+        self.descriptor_dim = self.config.descriptor_dim * len(modes)
+        # the first branch keeps the name a one-branch recognizer's weights have always had
         self.net = PlaceNet(self.config.width, self.config.descriptor_dim)
+        self.other_nets = nn.ModuleList(PlaceNet(self.config.width, self.config.descriptor_dim) for _ in modes[1:])
+
+    @property
+    def branches(self) -> list[tuple[str, PlaceNet]]:
+        """(normalization, network) of each branch."""
+        return list(zip(self.config.normalize_colour, [self.net, *self.other_nets], strict=True))
 
     def _crop(self, rgb: torch.Tensor) -> torch.Tensor:
         """``uint8 [B, H, W, 3]`` -> the top rows as ``float [B, 3, rows, W]`` in [0, 1]."""
         rows = max(8, round(self.config.rows * rgb.shape[1] / 64))
         return rgb[:, :rows].permute(0, 3, 1, 2).float() / 255.0
 
-    def _normalized(self, x: torch.Tensor) -> torch.Tensor:
-        """The network's input from a crop in [0, 1]."""
-        mode = self.config.normalize_colour
+    def _normalized(self, x: torch.Tensor, mode: str) -> torch.Tensor:
+        """A branch's input from a crop in [0, 1]."""
         if mode == "standardize":
             return (x - x.mean((2, 3), keepdim=True)) / x.std((2, 3), keepdim=True).clamp(min=0.02)
+        if mode == "local":
+            return self._local(x)
         if mode == "gain":
-            return (x / x.mean((2, 3), keepdim=True).clamp(min=0.02) - 1.0) / 0.5
+            return self._gain(x)
         return (x - 0.5) / 0.25
 
-    def _input(self, rgb: torch.Tensor) -> torch.Tensor:
-        return self._normalized(self._crop(rgb))
+    def _descriptors(self, crop: torch.Tensor) -> list[torch.Tensor]:
+        """Each branch's unit-norm descriptor of a crop in [0, 1]."""
+        return [net(self._normalized(crop, mode)) for mode, net in self.branches]
+
+    def _joined(self, parts: list[torch.Tensor]) -> torch.Tensor:
+        return parts[0] if len(parts) == 1 else torch.cat(parts, 1) / math.sqrt(len(parts))
+
+    @staticmethod
+    def _gain(x: torch.Tensor) -> torch.Tensor:
+        return (x / x.mean((2, 3), keepdim=True).clamp(min=0.02) - 1.0) / 0.5
+
+    def _local(self, x: torch.Tensor) -> torch.Tensor:
+        """Each pixel less the mean of the ``local_px`` square about it (clipped at the border),
+        over that square's spread."""
+        mean, mean_sq = box_mean(torch.cat([x, x * x], 1), self.config.local_px | 1).chunk(2, 1)
+        return (x - mean) / (mean_sq - mean * mean).clamp(min=0).add(1e-4).sqrt().clamp(min=0.02)
 
     @torch.no_grad()
     def describe(self, rgb: torch.Tensor) -> torch.Tensor:
         was = self.training
         self.eval()
-        out = self.net(self._input(torch.as_tensor(rgb)))
+        out = self._joined(self._descriptors(self._crop(torch.as_tensor(rgb))))
         self.train(was)
         return out
 
@@ -255,7 +321,8 @@ class ContrastivePlace(nn.Module):
                           for i in range(0, len(rgb), chunk)])
 
     def augment(self, rgb: np.ndarray, rng: np.random.Generator) -> torch.Tensor:
-        """The network's input for training: photometric distortion and a small shift of each frame."""
+        """The crop for training, in [0, 1] before any branch's normalization: photometric
+        distortion and a small shift of each frame."""
         cfg = self.config
         x = self._crop(torch.from_numpy(rgb))
         n = len(x)
@@ -275,7 +342,7 @@ class ContrastivePlace(nn.Module):
             padded = F.pad(x, (s, s, s, s), mode="replicate")
             dy, dx = rng.integers(0, 2 * s + 1, (2, n))
             x = torch.stack([padded[k, :, dy[k]:dy[k] + h, dx[k]:dx[k] + w] for k in range(n)])
-        return self._normalized(x)
+        return x
 
     # -- training (stage 5) ----------------------------------------------------------------------
 
@@ -309,13 +376,15 @@ class ContrastivePlace(nn.Module):
         def loss(step: int) -> tuple[torch.Tensor, dict[str, float]]:
             known = closures(step)
             i, j = sampler.pairs(cfg.batch_size, known)
-            z = self.net(self.augment(np.concatenate([data.rgb[i], data.rgb[j]]), sampler.rng))
+            crops = self.augment(np.concatenate([data.rgb[i], data.rgb[j]]), sampler.rng)
             # never a negative: what may show the anchor's place, or its positive's
             ij = np.concatenate([i, j])
             same = torch.from_numpy(frames.same_place(ij, ij, cfg.negative_m, mined.get("ends", known)))
             n = len(i)
             masks = (same[:n, n:] | same[n:, n:], same[n:, :n] | same[:n, :n])
-            value = place_info_nce(z[:len(i)], z[len(i):], cfg.temperature, masks)
+            # each branch learns by itself, on the same pairs: the mean of their losses
+            losses = [place_info_nce(z[:n], z[n:], cfg.temperature, masks) for z in self._descriptors(crops)]
+            value = torch.stack(losses).mean()
             return value, {"info_nce": value.item()}
 
         metrics = stage_loop(run, STAGE, cfg.steps + cfg.closure_steps, {"place": self}, self.parameters(), loss,

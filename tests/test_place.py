@@ -128,6 +128,8 @@ def test_branches_join_into_one_unit_descriptor_and_one_normalization_is_one_bra
     assert one.descriptor_dim == 32 and not list(one.other_nets.parameters())  # a bundle's older weights load
     with pytest.raises(ValueError, match="at least one normalization"):
         ContrastivePlaceConfig(normalize_colour=())
+    with pytest.raises(ValueError, match="must be odd.*use 9"):
+        ContrastivePlaceConfig(local_px=8)
 
 
 def test_info_nce_counts_a_masked_negative_as_no_negative():

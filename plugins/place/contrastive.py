@@ -91,6 +91,13 @@ class ContrastivePlaceConfig(ComponentConfig):
     def _one_or_several(cls, value: Any) -> Any:
         return (value,) if isinstance(value, str) else value
 
+    @field_validator("local_px")
+    @classmethod
+    def _odd(cls, value: int) -> int:
+        if value % 2 == 0:
+            raise ValueError(f"the window must be odd, so that it centres on its pixel; use {value + 1}")
+        return value
+
     @field_validator("normalize_colour")
     @classmethod
     def _at_least_one(cls, value: tuple[str, ...]) -> tuple[str, ...]:
@@ -138,10 +145,10 @@ def box_mean(x: torch.Tensor, k: int) -> torch.Tensor:
 class PlaceNet(nn.Module):
     """Four 3x3 convolutions (stride 2, 2, 2, 1) with batch norm, GeM pooling, a linear head."""
 
-    def __init__(self, width: int, dim: int, in_channels: int = 3) -> None:
+    def __init__(self, width: int, dim: int) -> None:
         super().__init__()
         layers: list[nn.Module] = []
-        chans = [in_channels, width, 2 * width, 4 * width, 8 * width]
+        chans = [3, width, 2 * width, 4 * width, 8 * width]
         for k, (a, b) in enumerate(zip(chans[:-1], chans[1:], strict=True)):
             layers += [nn.Conv2d(a, b, 3, 2 if k < 3 else 1, 1), nn.BatchNorm2d(b), nn.ReLU()]
         self.body = nn.Sequential(*layers)
@@ -302,7 +309,7 @@ class ContrastivePlace(nn.Module):
     def _local(self, x: torch.Tensor) -> torch.Tensor:
         """Each pixel less the mean of the ``local_px`` square about it (clipped at the border),
         over that square's spread."""
-        mean, mean_sq = box_mean(torch.cat([x, x * x], 1), self.config.local_px | 1).chunk(2, 1)
+        mean, mean_sq = box_mean(torch.cat([x, x * x], 1), self.config.local_px).chunk(2, 1)
         return (x - mean) / (mean_sq - mean * mean).clamp(min=0).add(1e-4).sqrt().clamp(min=0.02)
 
     @torch.no_grad()

@@ -98,9 +98,11 @@ def test_cross_edges_need_verified_sequences_so_planted_look_alikes_make_no_worm
     gt = ds.odom.copy()
     gt[8:16, 1] = 20.0
     gt[24:, 1] += 10.0
-    # the sequence and odometry tests alone (the rest of the map's word is tested below)
+    # the sequence and odometry tests alone (the rest of the map's word is tested below, the pose
+    # graph's in test_pose_graph.py)
     tmap = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2,
-                                                sequence_sides="both", detour_max_m=0, propose_by="latent"), gt_pose=gt)
+                                                sequence_sides="both", detour_max_m=0, propose_by="latent",
+                                                metric_gate_m=0), gt_pose=gt)
     assert crossing(tmap, 0, 1) == set()  # the alias's neighbours do not match
     assert crossing(tmap, 0, 3) == set() and crossing(tmap, 2, 3) == set()  # alike, but it bends: odometry disagrees
     real = crossing(tmap, 0, 2)
@@ -111,7 +113,8 @@ def test_cross_edges_need_verified_sequences_so_planted_look_alikes_make_no_worm
     assert quality["wormhole_share"] == 0 and quality["routable_of_truth_connected"] < 1.0
     # with one side's sequence enough, the place match at the retrace's ends still holds
     either = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2,
-                                                  sequence_sides="either", detour_max_m=0, propose_by="latent"),
+                                                  sequence_sides="either", detour_max_m=0, propose_by="latent",
+                                                  metric_gate_m=0),
                        gt_pose=gt)
     assert (0, 16) in crossing(either, 0, 2) and crossing(either, 0, 1) == set()
     # cross edges cost their base plus their doubt in metres: V = 0 at the retrace (identical frames)
@@ -119,7 +122,7 @@ def test_cross_edges_need_verified_sequences_so_planted_look_alikes_make_no_worm
     assert w[(3, 19)] == pytest.approx(1.0, abs=1e-4)
     doubtful = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2,
                                                     doubt_m_per_step=0.5, cross_cost_m=2.0, sequence_sides="both",
-                                                    detour_max_m=0, propose_by="latent"), gt_pose=gt)
+                                                    detour_max_m=0, propose_by="latent", metric_gate_m=0), gt_pose=gt)
     w = dict(zip(map(tuple, doubtful.edges.tolist()), doubtful.weights.tolist(), strict=True))
     assert w[(3, 19)] == pytest.approx(2.0, abs=1e-4)
 

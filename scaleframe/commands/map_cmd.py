@@ -15,6 +15,9 @@ from scaleframe.errors import ConfigError
 from scaleframe.navigation.topological_map import CROSS, FAR_M, TopologicalMap, build_map, map_quality
 from scaleframe.plugins import ScaleframePluginManager
 
+#: a trial route longer than this many times the shortest drive ground truth knows is stretched
+STRETCHED = 1.25
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser("map", help="build a topological map from a dataset and a bundle (map info: inspect one)",
@@ -83,7 +86,8 @@ def map_info(tmap: TopologicalMap, trials: list[dict[str, Any]] | None = None) -
         routes = trial_routes(tmap, trials)
         out["trials"] = {"count": len(routes), "far_hop": sum(r["far_hop"] for r in routes),
                          "unroutable": sum(not r["routable"] for r in routes),
-                         "goal_node_over_1m": sum(r["goal_node_m"] > 1.0 for r in routes), "routes": routes}
+                         "goal_node_over_1m": sum(r["goal_node_m"] > 1.0 for r in routes),
+                         "stretched": sum((r.get("stretch") or 0.0) > STRETCHED for r in routes), "routes": routes}
     return out
 
 
@@ -102,6 +106,8 @@ def info_lines(info: dict[str, Any]) -> list[str]:
         t = info["trials"]
         lines.append(f"trial routes: {t['far_hop']} of {t['count']} with a hop over {FAR_M:g} m, {t['unroutable']} "
                      f"without a route, {t['goal_node_over_1m']} whose goal node is over 1 m from the goal")
+        lines.append(f"trial routes over {STRETCHED:g} times the shortest drive ground truth knows between their "
+                     f"nodes: {t['stretched']} of {t['count']}")
     return lines
 
 

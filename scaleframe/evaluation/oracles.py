@@ -31,7 +31,7 @@ from typing import Any
 import cv2
 import numpy as np
 import torch
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from scaleframe.errors import ConfigError
@@ -42,7 +42,7 @@ from scaleframe.navigation.localization import Localization
 from scaleframe.navigation.navigator import Decision, Navigator
 from scaleframe.navigation.recovery import Recovery
 from scaleframe.navigation.routing import RouteField, route_field
-from scaleframe.navigation.topological_map import FAR_M, TopologicalMap, route_hops
+from scaleframe.navigation.topological_map import FAR_M, TopologicalMap, route_hops, truth_graph
 
 Pose = tuple[float, float, float]
 #: penalty (times the distance) of a free cell within the margin of something blocked
@@ -504,11 +504,18 @@ def oracle_navigator(settings: DiagnosticMethodConfig, method: str, model: Deplo
 def trial_routes(tmap: TopologicalMap, trials: list[dict[str, Any]], far_m: float = FAR_M) -> list[dict[str, Any]]:
     """For each trial (``start``, ``goal`` poses), the map's route between its true start and goal
     nodes as the oracle rows choose them (:class:`NodeTruth`, default settings): hops, longest hop
-    (m, ground truth), and whether any hop is over ``far_m`` (``scaleframe map info --trials``)."""
+    (m, ground truth), whether any hop is over ``far_m``, the route's length by ground truth and
+    its ``stretch``: that length over the shortest drive between the same nodes that ground truth
+    knows (:func:`truth_graph`; a route the map makes long leads the robot away from its goal,
+    which the routed share does not show) (``scaleframe map info --trials``)."""
     defaults = DiagnosticMethodConfig(diagnostic="drive")
     if tmap.gt_pose is None:
         raise ConfigError("trial routes need a map with ground-truth node poses (built from a simulated dataset)")
-    truth = NodeTruth(np.asarray(tmap.gt_pose, np.float64), defaults.heading_tolerance_rad, defaults.heading_slack_m)
+    gt = np.asarray(tmap.gt_pose, np.float64)
+    truth = NodeTruth(gt, defaults.heading_tolerance_rad, defaults.heading_slack_m)
+    known = truth_graph(tmap).tocoo()
+    known = csr_matrix((np.hypot(*(gt[known.row, :2] - gt[known.col, :2]).T) + 1e-3, (known.row, known.col)),
+                          shape=known.shape)
     out = []
     for t in trials:
         goal, field = truth.goal_node(t["goal"], t["start"], tmap)
@@ -520,6 +527,10 @@ def trial_routes(tmap: TopologicalMap, trials: list[dict[str, Any]], far_m: floa
             continue
         hops = route_hops(tmap, field.route(start))
         longest = float(hops.max()) if len(hops) else 0.0
+        shortest = float(dijkstra(known, indices=start)[goal])
+        length = float(hops.sum())
         out.append({**row, "routable": True, "hops": int(len(hops)), "longest_hop_m": round(longest, 2),
-                    "far_hop": longest > far_m, "cost": round(float(field.distance[start]), 2)})
+                    "far_hop": longest > far_m, "cost": round(float(field.distance[start]), 2),
+                    "length_m": round(length, 2),
+                    "stretch": round(length / max(shortest, 1.0), 3) if np.isfinite(shortest) else None})
     return out

@@ -3,6 +3,8 @@ and ``[recovery]`` sections of the config. Defaults from the paper and its offic
 
 from __future__ import annotations
 
+import math
+
 from pydantic import BaseModel, ConfigDict, Field
 
 
@@ -71,6 +73,21 @@ class MapConfig(_Section):
     match_by: str = Field("value", pattern="^(value|place)$")
     place_edge: float = Field(0.85, ge=-1, le=1)
     place_sequence: float = Field(0.75, ge=-1, le=1)
+    # the pose graph (scaleframe.navigation.pose_graph): every node placed in one metric frame from
+    # the trajectories' odometry and the verified matches; then a verified match whose two nodes it
+    # puts farther apart than metric_reject_m is dropped (a look-alike the sequences let through),
+    # and node pairs it puts within metric_gate_m of each other, facing within metric_heading_rad,
+    # are matched from one frame: place similarity >= metric_place (V both ways >= v_edge without a
+    # place recognizer). These are the matches no sequence can verify: a robot turning on the spot,
+    # a junction where two trajectories meet and part. Measured on the default garden collection
+    # and bundle (results/README.md): the map routes 99.7 % of the node pairs ground truth can
+    # drive (86.8 % without), no edge over 5 m, and 2 of the 30 trial routes of results/diagnostics
+    # are over 1.25 times the shortest drive ground truth knows of the same nodes (16 without).
+    # metric_gate_m = 0 turns the pose graph off
+    metric_gate_m: float = Field(2.5, ge=0)
+    metric_heading_rad: float = Field(0.6, gt=0, le=math.pi)
+    metric_place: float = Field(0.6, ge=-1, le=1)
+    metric_reject_m: float = Field(5.0, gt=0)
     batch: int = Field(8192, ge=1)  # value evaluations per batch
     # format-1 maps pruned the trajectory steps V doubted both ways; a format-2 map keeps every
     # driven step, so this is no longer read (accepted so that configs and bundles written before load)

@@ -20,6 +20,15 @@ odometry since the last kept node. Edges are of two kinds (``kinds``):
   odometry tests too, but they join places tens of metres apart, which the rest of the map does
   not. Cost: ``cross_cost_m`` plus ``doubt_m_per_step`` for every step of -V at the place match,
   plus ``detour_weight`` times that way round (a match saves a route at most what its doubt allows).
+- **the pose graph's** (``metric_gate_m`` > 0, the default): the nodes are placed in one metric
+  frame by a pose graph of the odometry and the verified matches
+  (:mod:`scaleframe.navigation.pose_graph`); a verified match whose nodes it puts more than
+  ``metric_reject_m`` apart is dropped, and nodes it puts within ``metric_gate_m`` of each other,
+  facing within ``metric_heading_rad``, are matched from one frame (place similarity >=
+  ``metric_place``). No sequence verifies a robot that turned on the spot (its neighbours are the
+  same place at other headings) or two trajectories that meet at a junction and part, and without
+  these a route must drive on to where some trajectory happened to pass the same way. Cost as
+  above.
 
 Costs are metres of driving, so a route is the shortest drive the data vouches for. Candidate pairs
 come from each node's nearest neighbours in latent space (O(M k) value evaluations, not O(M^2)).
@@ -262,6 +271,42 @@ def consistent_with_the_rest(traj: np.ndarray, steps: np.ndarray, step_m: np.nda
     return ok
 
 
+def metric_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray, odom: np.ndarray,
+                   steps: np.ndarray, matches: np.ndarray, v_place: np.ndarray, detour: np.ndarray,
+                   config: MapConfig, descriptors: torch.Tensor | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The verified ``matches`` [N, 2] (with their ``v_place`` and ``detour``) that the pose graph
+    agrees with, and the single-frame matches it confirms (see ``MapConfig.metric_gate_m``)."""
+    from scipy.spatial import cKDTree
+
+    from scaleframe.navigation.pose_graph import embed
+
+    pose, component = embed(odom, steps, matches)
+    apart = np.linalg.norm(pose[matches[:, 0], :2] - pose[matches[:, 1], :2], axis=1)
+    keep = apart <= config.metric_reject_m
+    matches, v_place, detour = matches[keep], v_place[keep], detour[keep]
+    near = cKDTree(pose[:, :2]).query_pairs(config.metric_gate_m, output_type="ndarray").reshape(-1, 2)
+    near = np.sort(near, 1)
+    near = near[(component[near[:, 0]] == component[near[:, 1]])
+                & (np.abs(np.angle(np.exp(1j * (pose[near[:, 0], 2] - pose[near[:, 1], 2]))))
+                   <= config.metric_heading_rad)
+                & ((traj[near[:, 0]] != traj[near[:, 1]]) | (np.abs(near[:, 0] - near[:, 1]) > 2 * config.sequence))]
+    if len(matches) and len(near):  # the verified ones are in already
+        m = len(traj)
+        near = near[~np.isin(near[:, 0] * m + near[:, 1], np.sort(matches, 1)[:, 0] * m + np.sort(matches, 1)[:, 1])]
+    if descriptors is not None and len(near):
+        near = near[pairwise_similarity(descriptors, near) >= config.metric_place]
+    v_new = np.zeros(0)
+    if len(near):
+        v_ij = pairwise_values(model, latents, near, config.batch)
+        v_ji = pairwise_values(model, latents, near[:, ::-1].copy(), config.batch)
+        v_new = np.minimum(v_ij, v_ji)
+        if descriptors is None:
+            near, v_new = near[v_new >= config.v_edge], v_new[v_new >= config.v_edge]
+    return (np.concatenate([matches, near]).astype(np.int64).reshape(-1, 2), np.concatenate([v_place, v_new]),
+            np.concatenate([detour, np.zeros(len(near))]))
+
+
 def step_costs(odom_frames: np.ndarray, nodes: np.ndarray, steps: np.ndarray, config: MapConfig) -> np.ndarray:
     """Metres of driving of each trajectory step (node i -> i + 1): the odometry path length over
     its frames plus ``turn_cost_m_per_rad`` per radian turned."""
@@ -328,6 +373,10 @@ def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, 
     detour = np.zeros(len(near))
     agreed = consistent_with_the_rest(traj, steps, step_m, near, config, detour)
     near, v_place, detour = near[agreed], v_place[agreed], detour[agreed]
+    # ... and, with the pose graph, the matches it agrees with and the single-frame ones it confirms
+    if config.metric_gate_m > 0 and len(near):
+        near, v_place, detour = metric_matches(model, latents, traj, odom, steps, near, v_place, detour, config,
+                                               descriptors)
     # doubt: how far V is from sure at the place, and how long the way round the rest of the map knows
     cross_m = (config.cross_cost_m + config.doubt_m_per_step * np.maximum(-v_place, 0.0)
                + config.detour_weight * detour).astype(np.float32)
@@ -335,6 +384,8 @@ def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, 
     edges = np.concatenate([steps, near, near[:, ::-1]]).astype(np.int64).reshape(-1, 2)
     weights = np.concatenate([step_m, cross_m, cross_m]).astype(np.float32)
     kinds = np.r_[np.full(len(steps), STEP), np.full(2 * len(near), CROSS)].astype(np.uint8)
+    order = np.lexsort((edges[:, 1], edges[:, 0]))  # by node: the file's edges compress 2.3 times better
+    edges, weights, kinds = edges[order], weights[order], kinds[order]
     return TopologicalMap(
         latents=latents, frames=nodes, trajectory=traj.astype(np.int64), odom=dataset.odom[nodes],
         gt_pose=None if gt_pose is None else gt_pose[nodes].astype(np.float32), edges=edges,

@@ -176,6 +176,8 @@ class ControlInput:
     model:    the bundle (:class:`DeployedModel`): V, the policy, the encoder.
     v_reached, lookahead: the navigation settings of a waypoint counted as reached by V and of the
               nodes ahead a waypoint may be (``[navigation]``), for a controller that uses them.
+    ahead_pose: ``float [K, 3]``, the nodes' poses in the map's metric frame (its pose graph,
+              across cross edges too), or None for a map without one and on the final approach.
     """
 
     rgb: np.ndarray
@@ -191,6 +193,7 @@ class ControlInput:
     model: DeployedModel
     v_reached: float
     lookahead: int
+    ahead_pose: np.ndarray | None = None
 
     def at_goal_node(self, k: int) -> bool:
         """Whether ``ahead[k]`` is the goal node (the goal image is then the better target)."""

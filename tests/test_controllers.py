@@ -271,3 +271,33 @@ def test_the_obstacle_reference_of_driven_ground_holds_only_driven_patches():
     assert (novelty[:, :4] < 1.5).all() and (novelty[:, 4:] > 1.5).all()  # the rest is blocked
     with pytest.raises(ConfigError, match="driven ground"):
         ObstacleModel(200).fit(rgb, rows, np.random.default_rng(1), driven=np.zeros_like(driven))
+
+
+class _PresetPose(PoseController):
+    """The pose controller with its network replaced by a preset: each target latent holds the
+    estimate of its (dx, dy) in its first two entries, whatever the frame."""
+
+    def forward(self, z: torch.Tensor, z_node: torch.Tensor) -> torch.Tensor:
+        n = len(z_node)
+        return torch.cat([z_node[:, :2], torch.zeros(n, 1), torch.ones(n, 1)], -1)
+
+
+def test_chain_places_the_node_after_a_cross_edge_by_the_map_pose_graph():
+    # node 0 is seen 1 m ahead; node 1, on another trajectory, is where the route turns right, 2 m
+    # to the side, and its view (not the current one) fools the network into 5 m straight ahead
+    ctl = _PresetPose(PoseControllerConfig(latent_dim=D, estimate="chain", fuse=1.0, avoid_obstacles=False))
+    targets = _targets([(1.0, 0.0), (5.0, 0.0)])
+    ids = np.array([0, 1])
+
+    def step(ahead_pose: np.ndarray | None) -> ControlInput:
+        return ControlInput(np.zeros((64, 64, 3), np.uint8), torch.zeros(D), (0.0, 0.0, 0.0), targets, ids,
+                            np.zeros((2, 3)), np.array([0, 1]), None, None, False, None, -3.0, 3,  # type: ignore[arg-type]
+                            ahead_pose)
+
+    ctl.reset()
+    by_map = ctl.act(step(np.array([[10.0, 10.0, 0.0], [11.0, 8.0, -math.pi / 2]])))  # node 1 1 m on, 2 m right
+    assert by_map.info["target_dx"] == pytest.approx(2.0) and by_map.info["target_dy"] == pytest.approx(-2.0)
+    assert by_map.action[1] < 0  # it turns right
+    ctl.reset()
+    by_network = ctl.act(step(None))  # without the map's poses, the network across the cross edge
+    assert by_network.info["target_dy"] == pytest.approx(0.0) and by_network.info["target_dx"] > 5.0  # straight on

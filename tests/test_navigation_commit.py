@@ -169,3 +169,36 @@ def test_a_robot_that_turned_on_the_spot_keeps_its_route_and_plans_again_once_it
     assert "off_route" in [d.replanned for d in moved] and moved[-1].route[0] == 16
     off = run(0.0, 0.0)  # keep_route_m 0: always the new route, as before
     assert "off_route" in [d.replanned for d in off] and off[-1].route[0] == 16
+
+
+class BesideNavigator(Navigator):
+    """Localizes every frame on lane B's node of the place the frame's x (its red channel) names,
+    while the frame itself looks like lane A's node one place behind (V prefers that one)."""
+
+    def localize(self, z_t: torch.Tensor, place: torch.Tensor | None = None) -> Localization:
+        return Localization(10 + int(round(float(z_t[0]))) + 1, 0.0, False, "given")
+
+
+def test_on_a_map_with_metric_poses_the_robot_is_at_the_route_node_nearest_its_localized_node():
+    tmap = two_lane_map()
+    # the pose graph's poses: lane B 0.4 m beside lane A; cross edges to the places either side too,
+    # as a dense map has them
+    tmap.metric_pose = np.array([[i, 0.0, 0.0] for i in range(10)] + [[i, 0.4, 0.0] for i in range(10)], np.float32)
+    extra = [[10 + i, j] for i in range(10) for j in (i - 1, i + 1) if 0 <= j < 10]
+    tmap.edges = np.concatenate([tmap.edges, np.array(extra)])
+    tmap.weights = np.concatenate([tmap.weights, np.full(len(extra), 0.5, np.float32)])
+    tmap.kinds = np.concatenate([tmap.kinds, np.full(len(extra), CROSS, np.uint8)])
+    positions = {}
+    for near_m in (2.0, 0.0):
+        nav = BesideNavigator(StubModel(), tmap, NavigationConfig(localization="window", window=1, v_reached=-1.0,
+                                                                   route_near_m=near_m), None)
+        nav.reset(rate_hz=5.0)
+        nav.set_goal(frame_at(9, 0))
+        nav.decide(frame_at(0, 0))  # localized on B's node 11: the route starts there
+        positions[near_m] = []
+        for x in (1, 2, 3, 4):  # localized on B's node of place x + 1, the frame looking like place x
+            nav.decide(frame_at(x, 0))
+            positions[near_m].append(nav.route[nav.position])
+    # by the poses: A's node beside the localized one; by the window and V: the place behind it
+    assert positions[2.0] == [2, 3, 4, 5]
+    assert [node % 10 for node in positions[0.0]] == [1, 2, 3, 4]

@@ -52,11 +52,12 @@ def test_edges_are_the_driven_steps_forward_costed_in_metres_and_routes_take_the
     assert edges == {(0, 1), (1, 2), (2, 3), (4, 5), (5, 6)}
     assert set(tmap.kinds.tolist()) == {STEP}
     weights = dict(zip(map(tuple, tmap.edges.tolist()), tmap.weights.tolist(), strict=True))
-    assert weights[(0, 1)] == pytest.approx(1.2, abs=1e-5)  # 4 frames of 0.3 m by odometry
-    assert weights[(4, 5)] == pytest.approx(0.5 * 0.6, abs=1e-5)  # turned 0.6 rad on the spot, 0.5 m/rad
+    # costs are kept to float16's precision (about 1e-3 of the cost)
+    assert weights[(0, 1)] == pytest.approx(1.2, rel=1e-3)  # 4 frames of 0.3 m by odometry
+    assert weights[(4, 5)] == pytest.approx(0.5 * 0.6, rel=1e-3)  # turned 0.6 rad on the spot, 0.5 m/rad
 
     field = route_field(tmap, goal=3)
-    assert field.route(0) == [0, 1, 2, 3] and field.distance[0] == pytest.approx(3.6, abs=1e-4)
+    assert field.route(0) == [0, 1, 2, 3] and field.distance[0] == pytest.approx(3.6, rel=1e-3)
     assert not field.reachable(5) and route_field(tmap, goal=0).route(3) == [3]  # no way back
     assert route_field(tmap, goal=3, exclude={(1, 2)}).reachable(0) is False  # a failed edge is left out
 

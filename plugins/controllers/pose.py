@@ -59,8 +59,9 @@ class PoseControllerConfig(ComponentConfig):
 
     runtime_fields: ClassVar[tuple[str, ...]] = (
         "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate",
-        "consensus_m", "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s", "max_curvature",
-        "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile", "detour_gain_m")
+        "consensus_m", "facing_rad", "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s",
+        "max_curvature", "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile",
+        "detour_gain_m")
 
     latent_dim: int = Field(128, ge=1, description="D, must equal encoder.latent_dim")
     hidden: int = Field(256, ge=1)
@@ -91,6 +92,8 @@ class PoseControllerConfig(ComponentConfig):
     # behind the robot is placed as well as the one in front; "direct": each node's own estimate
     estimate: str = Field("direct", pattern="^(chain|direct)$")
     consensus_m: float = Field(1.0, gt=0, description="chain: estimates of the robot's pose this near agree")
+    facing_rad: float = Field(0.6, gt=0, description="chain, with the map's poses: only the nodes facing "
+                              "within this of the first place the robot")
     arrive_m: float = Field(0.0, ge=0, description="arrived when the goal image is estimated this near "
                             "(0: only V says arrived)")
     fuse: float = Field(0.5, gt=0, le=1, description="weight of this frame's estimate of a node "
@@ -226,6 +229,13 @@ def _poses(pred: torch.Tensor) -> np.ndarray:
     return np.stack([p[:, 0], p[:, 1], np.arctan2(p[:, 2], p[:, 3])], -1)
 
 
+def _poses_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pose ``b`` (x, y, yaw) seen from pose ``a``, both in one frame."""
+    c, s = math.cos(float(a[2])), math.sin(float(a[2]))
+    dx, dy = float(b[0] - a[0]), float(b[1] - a[1])
+    return np.array([c * dx + s * dy, -s * dx + c * dy, math.remainder(float(b[2] - a[2]), 2 * math.pi)])
+
+
 def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Pose ``b`` given in the frame of pose ``a`` -> in ``a``'s parent frame."""
     c, s = math.cos(a[2]), math.sin(a[2])
@@ -338,7 +348,9 @@ class PoseController(nn.Module):
         k_map = len(step.ahead_ids)
         steps = np.zeros((len(ids), 3))
         for k in range(1, len(ids)):
-            if k < k_map and step.ahead_trajectory[k] == step.ahead_trajectory[k - 1]:
+            if k < k_map and step.ahead_pose is not None:  # the map's pose graph, across cross edges too
+                steps[k] = _poses_between(step.ahead_pose[k - 1], step.ahead_pose[k])
+            elif k < k_map and step.ahead_trajectory[k] == step.ahead_trajectory[k - 1]:
                 steps[k] = relative_pose(step.ahead_odom[k - 1:k], step.ahead_odom[k:k + 1])[0].double().numpy()
             else:  # a cross edge, or the goal image after the goal node: the network on two clean frames
                 steps[k] = _poses(self(targets[k - 1:k], targets[k:k + 1]).double())[0]
@@ -349,6 +361,12 @@ class PoseController(nn.Module):
         dist = np.hypot(measured[:, 0], measured[:, 1])
         bearing = np.abs(np.arctan2(measured[:, 1], measured[:, 0]))
         weight = np.exp(-dist / 2.0) * np.where(bearing < 0.6, 1.0, 0.3)
+        if step.ahead_pose is not None:
+            # a node facing another way than the one the robot is at (a turn on the spot, a junction)
+            # shows a view the frame does not: its estimate places nothing, the map places it
+            facing = np.abs(np.remainder(nodes[:, 2] + math.pi, 2 * math.pi) - math.pi) <= cfg.facing_rad
+            weight = weight * np.where(facing, 1.0, 0.0)
+            weight[0] = max(weight[0], 1e-6)
         near = np.hypot(*(robot[:, None, :2] - robot[None, :, :2]).transpose(2, 0, 1)) <= cfg.consensus_m
         best = int(np.argmax(near.astype(float) @ weight))
         w = weight * near[best]

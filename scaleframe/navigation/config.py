@@ -88,6 +88,11 @@ class MapConfig(_Section):
     metric_heading_rad: float = Field(0.6, gt=0, le=math.pi)
     metric_place: float = Field(0.6, ge=-1, le=1)
     metric_reject_m: float = Field(5.0, gt=0)
+    # a cross edge can also cost this many times the drive between its nodes by the pose graph
+    # (their distance, and their turn at turn_cost_m_per_rad), so that a route hops less between the
+    # nodes of one place. Measured on the 30 trial routes of results/diagnostics: 1 takes the
+    # trajectory switches from 238 to 207 at the same stretch; not measured in the closed loop, off
+    metric_cost: float = Field(0.0, ge=0)
     batch: int = Field(8192, ge=1)  # value evaluations per batch
     # format-1 maps pruned the trajectory steps V doubted both ways; a format-2 map keeps every
     # driven step, so this is no longer read (accepted so that configs and bundles written before load)
@@ -139,6 +144,13 @@ class NavigationConfig(_Section):
     # ... and the robot is still on its route where a node of the route's stretch ahead is within
     # this much of the frame's best place match (its node may be another trajectory's of the place)
     route_place_margin: float = Field(0.1, ge=0)
+    # on a map with the pose graph's node poses (MapConfig.metric_gate_m), where the robot is on its
+    # route is the route node of the stretch ahead whose pose is nearest the localized node's, within
+    # route_near_m and route_near_rad; a map whose places have a dozen nodes on as many trajectories
+    # (the pose graph joins them all) otherwise puts the robot on a node behind it as often as ahead,
+    # and the waypoint with it. 0 keeps the graph's window and V
+    route_near_m: float = Field(2.0, ge=0)
+    route_near_rad: float = Field(0.8, gt=0)
     place_candidates: int = Field(256, ge=1)
     lost_place_quantile: float = Field(0.02, gt=0, lt=1)
     # ... the best match averaged over this many recent frames (an obstacle in view or a turn past a

@@ -70,6 +70,7 @@ class Navigator:
             controller = PolicyController()
         self.controller = controller
         self._place: PlaceIndex | None = None  # the map nodes' place descriptors, made once
+        self._component: np.ndarray | None = None  # the map's connected parts (its pose graph's frames)
         self._frame_place: torch.Tensor | None = None  # this frame's place descriptor (place likelihood)
         self.localizer = Localizer(tmap, model, config, self.place_index() if self.localizes_by_place else None)
         self.tracker = BeliefTracker(self.localizer) if config.localization == "bayes" else None
@@ -261,14 +262,15 @@ class Navigator:
                                 replanned, failed, "no_route")
             self.final = True  # at the goal node: drive on the goal image from here
         if self.final:
-            ahead, ids, ahead_odom, ahead_traj = self.z_goal[None], np.array([-1]), None, None
+            ahead, ids, ahead_odom, ahead_traj, ahead_pose = self.z_goal[None], np.array([-1]), None, None, None
         else:
             ids = np.asarray(route[:max(2, self.controller.horizon)], np.int64)
             ahead = self.map.latents[torch.from_numpy(ids)]
             ahead_odom, ahead_traj = self.map.odom[ids], self.map.trajectory[ids]
+            ahead_pose = None if self.map.metric_pose is None else self.map.metric_pose[ids]
         step = ControlInput(rgb, z_t, None if odom is None else tuple(float(v) for v in odom), ahead, ids,
                             ahead_odom, ahead_traj, self.z_goal, self.goal_node, self.final, self.model,
-                            cfg.v_reached, cfg.lookahead)
+                            cfg.v_reached, cfg.lookahead, ahead_pose)
         out = self.controller.act(step)
         if out.at_goal:
             return Decision(np.zeros(2, np.float32), "arrived", loc, None, route, recovered, None, v_goal,
@@ -314,6 +316,22 @@ class Navigator:
         committed = float(self.field.distance[self.route[self.position]]) + strayed
         return committed <= float(self.field.distance[start])
 
+    def _metrically_near(self, node: int, stretch: np.ndarray) -> np.ndarray:
+        """The nodes of ``stretch`` within ``route_near_m`` and ``route_near_rad`` of ``node`` by the
+        map's pose-graph poses, nearest first (a turn counted at 0.5 m per rad)."""
+        assert self.map.metric_pose is not None
+        pose = self.map.metric_pose
+        d = np.hypot(*(pose[stretch, :2] - pose[node, :2]).T)
+        turn = np.abs(np.angle(np.exp(1j * (pose[stretch, 2] - pose[node, 2]))))
+        ok = (d <= self.config.route_near_m) & (turn <= self.config.route_near_rad)
+        if self._component is None:
+            from scipy.sparse.csgraph import connected_components
+
+            self._component = connected_components(self.map.graph(), directed=False)[1]
+        ok &= self._component[stretch] == self._component[node]
+        order = np.argsort(d + 0.5 * turn)
+        return stretch[order[ok[order]]]
+
     def _keep_or_replan(self, z_t: torch.Tensor, loc: Localization, recovered: bool
                         ) -> tuple[str | None, tuple[int, int] | None]:
         """Follow the committed route, or plan it again (and why); the edge marked failed, if any."""
@@ -327,11 +345,15 @@ class Navigator:
         # where on the route the robot is: its node, or the route node V prefers among those near it
         lo, hi = max(0, self.position - 2), min(len(self.route), self.position + cfg.lookahead + cfg.window + 1)
         stretch = np.asarray(self.route[lo:hi])
+        metric = self.map.metric_pose is not None and cfg.route_near_m > 0
         if loc.node in self.route[lo:hi]:
             self.position, self.off_route = lo + self.route[lo:hi].index(loc.node), 0
             self.on_route_odom = self.odom
+        elif metric and len(nearest := self._metrically_near(loc.node, stretch)):
+            self.position, self.off_route = lo + self.route[lo:hi].index(int(nearest[0])), 0
+            self.on_route_odom = self.odom
         else:
-            near = stretch[np.isin(stretch, self.localizer.window(loc.node))]
+            near = stretch[np.isin(stretch, self.localizer.window(loc.node))] if not metric else stretch[:0]
             if not len(near) and self.localizes_by_place and self._frame_place is not None \
                     and loc.place_similarity is not None:
                 # the place likelihood's word: a route node about as similar as the best match is

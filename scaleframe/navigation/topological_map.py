@@ -97,6 +97,9 @@ class TopologicalMap:
     rgb: np.ndarray | None = None  # uint8 [M, H, W, 3], node images (visualizer, goal lookup)
     attrs: dict[str, Any] = field(default_factory=dict)
     kinds: np.ndarray | None = None  # uint8 [E], STEP or CROSS (None: a format-1 map)
+    # float32 [M, 3], the pose graph's poses of the nodes in one metric frame per connected part
+    # (scaleframe.navigation.pose_graph; None: a map built without it)
+    metric_pose: np.ndarray | None = None
 
     @property
     def num_nodes(self) -> int:
@@ -125,8 +128,10 @@ class TopologicalMap:
             for key, value in self.attrs.items():
                 f.attrs[key] = value
             arrays = {"latents": self.latents.numpy(), "frames": self.frames, "trajectory": self.trajectory,
-                      "odom": self.odom, "edges": self.edges, "weights": self.weights, "kinds": self.kinds,
-                      "gt_pose": self.gt_pose}
+                      "odom": self.odom, "edges": self.edges, "kinds": self.kinds,
+                      # costs in float16 where that loses nothing a map built by this version holds
+                      "weights": self.weights.astype(np.float16) if _exact_in_half(self.weights) else self.weights,
+                      "gt_pose": self.gt_pose, "metric_pose": self.metric_pose}
             for key, value in arrays.items():
                 if value is not None and len(value):
                     # byte shuffle + gzip: the edges and indices shrink tenfold, the latents by 14 %
@@ -157,10 +162,18 @@ class TopologicalMap:
                 attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
                 return cls(torch.from_numpy(f["latents"][()]), f["frames"][()], f["trajectory"][()],
                            f["odom"][()], f["gt_pose"][()] if "gt_pose" in f else None, f["edges"][()],
-                           f["weights"][()], f["rgb"][()] if "rgb" in f else None, attrs,
-                           f["kinds"][()] if "kinds" in f else None)
+                           f["weights"][()].astype(np.float32), f["rgb"][()] if "rgb" in f else None, attrs,
+                           f["kinds"][()] if "kinds" in f else None,
+                           f["metric_pose"][()] if "metric_pose" in f else None)
         except OSError as exc:
             raise MapError(f"map {path} cannot be read ({exc}); build it again") from None
+
+
+def _exact_in_half(values: np.ndarray) -> bool:
+    """Whether float16 holds ``values`` exactly (finite and within its range)."""
+    v = np.asarray(values)
+    with np.errstate(over="ignore"):
+        return bool(np.all(np.isfinite(v)) and np.array_equal(v.astype(np.float16).astype(v.dtype), v))
 
 
 @torch.no_grad()
@@ -274,9 +287,10 @@ def consistent_with_the_rest(traj: np.ndarray, steps: np.ndarray, step_m: np.nda
 def metric_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray, odom: np.ndarray,
                    steps: np.ndarray, matches: np.ndarray, v_place: np.ndarray, detour: np.ndarray,
                    config: MapConfig, descriptors: torch.Tensor | None = None
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The verified ``matches`` [N, 2] (with their ``v_place`` and ``detour``) that the pose graph
-    agrees with, and the single-frame matches it confirms (see ``MapConfig.metric_gate_m``)."""
+    agrees with, and the single-frame matches it confirms (see ``MapConfig.metric_gate_m``); and
+    the nodes' poses, the pose graph solved again with all of them ``[M, 3]``."""
     from scipy.spatial import cKDTree
 
     from scaleframe.navigation.pose_graph import embed
@@ -303,8 +317,9 @@ def metric_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray
         v_new = np.minimum(v_ij, v_ji)
         if descriptors is None:
             near, v_new = near[v_new >= config.v_edge], v_new[v_new >= config.v_edge]
-    return (np.concatenate([matches, near]).astype(np.int64).reshape(-1, 2), np.concatenate([v_place, v_new]),
-            np.concatenate([detour, np.zeros(len(near))]))
+    matches = np.concatenate([matches, near]).astype(np.int64).reshape(-1, 2)
+    pose, _ = embed(odom, steps, matches)
+    return matches, np.concatenate([v_place, v_new]), np.concatenate([detour, np.zeros(len(near))]), pose
 
 
 def step_costs(odom_frames: np.ndarray, nodes: np.ndarray, steps: np.ndarray, config: MapConfig) -> np.ndarray:
@@ -374,22 +389,31 @@ def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, 
     agreed = consistent_with_the_rest(traj, steps, step_m, near, config, detour)
     near, v_place, detour = near[agreed], v_place[agreed], detour[agreed]
     # ... and, with the pose graph, the matches it agrees with and the single-frame ones it confirms
+    metric_pose = None
     if config.metric_gate_m > 0 and len(near):
-        near, v_place, detour = metric_matches(model, latents, traj, odom, steps, near, v_place, detour, config,
-                                               descriptors)
+        near, v_place, detour, metric_pose = metric_matches(model, latents, traj, odom, steps, near, v_place,
+                                                            detour, config, descriptors)
     # doubt: how far V is from sure at the place, and how long the way round the rest of the map knows
     cross_m = (config.cross_cost_m + config.doubt_m_per_step * np.maximum(-v_place, 0.0)
                + config.detour_weight * detour).astype(np.float32)
+    if metric_pose is not None and len(near):
+        # and, with the pose graph, the drive between its two nodes: the metres apart it puts them
+        # and the turn at turn_cost_m_per_rad (a match joins places up to metric_gate_m apart)
+        apart = np.linalg.norm(metric_pose[near[:, 0], :2] - metric_pose[near[:, 1], :2], axis=1)
+        turn = np.abs(np.angle(np.exp(1j * (metric_pose[near[:, 0], 2] - metric_pose[near[:, 1], 2]))))
+        cross_m = cross_m + (config.metric_cost * (apart + config.turn_cost_m_per_rad * turn)).astype(np.float32)
 
     edges = np.concatenate([steps, near, near[:, ::-1]]).astype(np.int64).reshape(-1, 2)
     weights = np.concatenate([step_m, cross_m, cross_m]).astype(np.float32)
     kinds = np.r_[np.full(len(steps), STEP), np.full(2 * len(near), CROSS)].astype(np.uint8)
     order = np.lexsort((edges[:, 1], edges[:, 0]))  # by node: the file's edges compress 2.3 times better
-    edges, weights, kinds = edges[order], weights[order], kinds[order]
+    # costs to float16's precision (3 significant digits: a millimetre on a metre), as the file keeps them
+    edges, weights, kinds = edges[order], weights[order].astype(np.float16).astype(np.float32), kinds[order]
     return TopologicalMap(
         latents=latents, frames=nodes, trajectory=traj.astype(np.int64), odom=dataset.odom[nodes],
         gt_pose=None if gt_pose is None else gt_pose[nodes].astype(np.float32), edges=edges,
         weights=weights, rgb=dataset.rgb[nodes] if with_rgb else None, kinds=kinds,
+        metric_pose=None if metric_pose is None else metric_pose.astype(np.float32),
         attrs={**(attrs or {}), "dataset_fingerprint": dataset.fingerprint(), "v_edge": config.v_edge,
                "nodes": len(nodes), "edges": len(edges), "cost_unit": "m"})
 

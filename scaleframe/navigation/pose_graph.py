@@ -87,9 +87,11 @@ def embed(odom: np.ndarray, steps: np.ndarray, matches: np.ndarray,
 
 def _initial(m: int, a: np.ndarray, b: np.ndarray, z: np.ndarray) -> np.ndarray:
     """Poses chained along a breadth-first tree of the constraints (each component from its first node)."""
-    graph = sp.coo_matrix((np.arange(1, len(a) + 1, dtype=np.float64), (a, b)), shape=(m, m)).tocsr()
-    both = (graph + graph.T).tocsr()
-    forward = graph.tocsr()
+    which = {}  # (from, to) -> the first constraint joining them
+    for k, key in enumerate(zip(a.tolist(), b.tolist(), strict=True)):
+        which.setdefault(key, k)
+    both = sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m)).tocsr()
+    both = (both + both.T).tocsr()
     pose = np.zeros((m, 3))
     seen = np.zeros(m, bool)
     for root in range(m):
@@ -97,13 +99,10 @@ def _initial(m: int, a: np.ndarray, b: np.ndarray, z: np.ndarray) -> np.ndarray:
             continue
         order, pred = breadth_first_order(both, root, directed=False, return_predecessors=True)
         seen[order] = True
-        for node in order[1:]:
-            parent = pred[node]
-            k = int(forward[parent, node]) - 1
-            if k >= 0:  # the constraint runs parent -> node
-                rel = z[k]
-            else:  # node -> parent: invert it
-                rel = _invert(z[int(forward[node, parent]) - 1])
+        for node in order[1:].tolist():
+            parent = int(pred[node])
+            k = which.get((parent, node))
+            rel = z[k] if k is not None else _invert(z[which[(node, parent)]])  # the constraint, or its inverse
             c, s = np.cos(pose[parent, 2]), np.sin(pose[parent, 2])
             pose[node] = [pose[parent, 0] + c * rel[0] - s * rel[1], pose[parent, 1] + s * rel[0] + c * rel[1],
                           _wrap(pose[parent, 2] + rel[2])]

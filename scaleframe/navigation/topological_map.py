@@ -290,7 +290,7 @@ def metric_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The verified ``matches`` [N, 2] (with their ``v_place`` and ``detour``) that the pose graph
     agrees with, and the single-frame matches it confirms (see ``MapConfig.metric_gate_m``); and
-    the nodes' poses, the pose graph solved again with all of them ``[M, 3]``."""
+    the nodes' poses ``[M, 3]``, the pose graph of the verified matches it agrees with."""
     from scipy.spatial import cKDTree
 
     from scaleframe.navigation.pose_graph import embed
@@ -299,6 +299,8 @@ def metric_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray
     apart = np.linalg.norm(pose[matches[:, 0], :2] - pose[matches[:, 1], :2], axis=1)
     keep = apart <= config.metric_reject_m
     matches, v_place, detour = matches[keep], v_place[keep], detour[keep]
+    if not keep.all():  # solved again without them
+        pose, component = embed(odom, steps, matches)
     near = cKDTree(pose[:, :2]).query_pairs(config.metric_gate_m, output_type="ndarray").reshape(-1, 2)
     near = np.sort(near, 1)
     near = near[(component[near[:, 0]] == component[near[:, 1]])
@@ -317,8 +319,10 @@ def metric_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray
         v_new = np.minimum(v_ij, v_ji)
         if descriptors is None:
             near, v_new = near[v_new >= config.v_edge], v_new[v_new >= config.v_edge]
+    # the poses stay those of the verified matches: a single-frame match joins nodes up to
+    # metric_gate_m apart, and tens of thousands of them taken as "the same place" would pull the
+    # frame together (a median error of 10 m instead of 2 on the garden)
     matches = np.concatenate([matches, near]).astype(np.int64).reshape(-1, 2)
-    pose, _ = embed(odom, steps, matches)
     return matches, np.concatenate([v_place, v_new]), np.concatenate([detour, np.zeros(len(near))]), pose
 
 

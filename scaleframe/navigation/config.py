@@ -83,7 +83,9 @@ class MapConfig(_Section):
     # and bundle (results/README.md): the map routes 99.7 % of the node pairs ground truth can
     # drive (86.8 % without), no edge over 5 m, and 2 of the 30 trial routes of results/diagnostics
     # are over 1.25 times the shortest drive ground truth knows of the same nodes (16 without).
-    # metric_gate_m = 0 turns the pose graph off
+    # The pose graph needs verified matches that are mostly right: in the office park, where 17 % of
+    # them are look-alikes, it folds the map onto them (21 % of the edges over 5 m against 4.3 %
+    # without); metric_gate_m = 0 turns it off
     metric_gate_m: float = Field(2.5, ge=0)
     metric_heading_rad: float = Field(0.6, gt=0, le=math.pi)
     metric_place: float = Field(0.6, ge=-1, le=1)

@@ -47,6 +47,7 @@ from torch import nn
 
 from scaleframe.components import ComponentConfig
 from scaleframe.interfaces import ControlInput, ControlOutput
+from scaleframe.navigation.pose_graph import relative_pose as pose_between
 from scaleframe.training.loop import stage_loop
 
 if TYPE_CHECKING:
@@ -229,13 +230,6 @@ def _poses(pred: torch.Tensor) -> np.ndarray:
     return np.stack([p[:, 0], p[:, 1], np.arctan2(p[:, 2], p[:, 3])], -1)
 
 
-def _poses_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Pose ``b`` (x, y, yaw) seen from pose ``a``, both in one frame."""
-    c, s = math.cos(float(a[2])), math.sin(float(a[2]))
-    dx, dy = float(b[0] - a[0]), float(b[1] - a[1])
-    return np.array([c * dx + s * dy, -s * dx + c * dy, math.remainder(float(b[2] - a[2]), 2 * math.pi)])
-
-
 def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Pose ``b`` given in the frame of pose ``a`` -> in ``a``'s parent frame."""
     c, s = math.cos(a[2]), math.sin(a[2])
@@ -349,7 +343,7 @@ class PoseController(nn.Module):
         steps = np.zeros((len(ids), 3))
         for k in range(1, len(ids)):
             if k < k_map and step.ahead_pose is not None:  # the map's pose graph, across cross edges too
-                steps[k] = _poses_between(step.ahead_pose[k - 1], step.ahead_pose[k])
+                steps[k] = pose_between(np.asarray(step.ahead_pose, np.float64), np.array([k - 1]), np.array([k]))[0]
             elif k < k_map and step.ahead_trajectory[k] == step.ahead_trajectory[k - 1]:
                 steps[k] = relative_pose(step.ahead_odom[k - 1:k], step.ahead_odom[k:k + 1])[0].double().numpy()
             else:  # a cross edge, or the goal image after the goal node: the network on two clean frames

@@ -308,8 +308,8 @@ def metric_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray
                    <= config.metric_heading_rad)
                 & ((traj[near[:, 0]] != traj[near[:, 1]]) | (np.abs(near[:, 0] - near[:, 1]) > 2 * config.sequence))]
     if len(matches) and len(near):  # the verified ones are in already
-        m = len(traj)
-        near = near[~np.isin(near[:, 0] * m + near[:, 1], np.sort(matches, 1)[:, 0] * m + np.sort(matches, 1)[:, 1])]
+        m, verified = len(traj), np.sort(matches, 1)
+        near = near[~np.isin(near[:, 0] * m + near[:, 1], verified[:, 0] * m + verified[:, 1])]
     if descriptors is not None and len(near):
         near = near[pairwise_similarity(descriptors, near) >= config.metric_place]
     v_new = np.zeros(0)

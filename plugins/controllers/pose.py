@@ -41,6 +41,7 @@ from scaleframe_plugins.controllers.obstacles import (
     to_robot,
     unicycle,
 )
+from scaleframe_plugins.controllers.tracking import MapPoseTracker, TrackerSettings
 from scaleframe_plugins.nets import mlp
 from scaleframe_plugins.values.ving import relative_pose
 from torch import nn
@@ -60,6 +61,7 @@ class PoseControllerConfig(ComponentConfig):
 
     runtime_fields: ClassVar[tuple[str, ...]] = (
         "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate",
+        "track_gain", "track_gate_m", "track_reset_frames", "track_range_m",
         "consensus_m", "facing_rad", "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s",
         "max_curvature", "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile",
         "detour_gain_m")
@@ -91,7 +93,16 @@ class PoseControllerConfig(ComponentConfig):
     # front weigh most), the nodes placed by the map's odometry between consecutive nodes of one
     # trajectory (by the network between two nodes' clean frames across a cross edge), so a node
     # behind the robot is placed as well as the one in front; "direct": each node's own estimate
-    estimate: str = Field("direct", pattern="^(chain|direct)$")
+    # "track": the robot's pose in the map's pose-graph frame, measured by the nodes its frame sees
+    # and carried by odometry between (scaleframe_plugins.controllers.tracking), and every node
+    # where the map puts it; "direct" where the map has no poses or no node has measured it yet
+    estimate: str = Field("direct", pattern="^(chain|direct|track)$")
+    track_gain: float = Field(0.3, gt=0, le=1, description="track: the share of the way to a frame's "
+                              "measurement the held pose moves")
+    track_gate_m: float = Field(2.0, gt=0, description="track: measurements farther from the held pose disagree")
+    track_reset_frames: int = Field(8, ge=1, description="track: frames of only disagreeing measurements "
+                                    "that replace the held pose")
+    track_range_m: float = Field(5.0, gt=0, description="track: nodes estimated farther measure nothing")
     consensus_m: float = Field(1.0, gt=0, description="chain: estimates of the robot's pose this near agree")
     facing_rad: float = Field(0.6, gt=0, description="chain, with the map's poses: only the nodes facing "
                               "within this of the first place the robot")
@@ -137,6 +148,10 @@ class PoseControllerConfig(ComponentConfig):
     camera_pitch_deg: float = 5.0
     # |v| m/s, |w| rad/s: training sets them from the dataset's robot limits (the world's action space)
     action_limits: tuple[float, float] = (3.0, 2.52)
+
+
+#: a step between consecutive route nodes longer than this leaves the pose graph's frame (m)
+FRAME_JUMP_M = 5.0
 
 
 def augment_frames(rgb: np.ndarray, rng: np.random.Generator, config: PoseControllerConfig) -> np.ndarray:
@@ -270,6 +285,10 @@ class PoseController(nn.Module):
         self._camera: Camera | None = None
         self._turn_side = 0.0  # the way it turns on the spot while nothing ahead is clear
         self._t = 0
+        self._tracker = MapPoseTracker(TrackerSettings(
+            gain=cfg.track_gain, gate_m=cfg.track_gate_m, reset_frames=cfg.track_reset_frames,
+            range_m=cfg.track_range_m, facing_rad=cfg.facing_rad, consensus_m=cfg.consensus_m))
+        self._goal_pose: np.ndarray | None = None  # track: the goal image's pose in the map's frame
 
     # -- the network -------------------------------------------------------------------------------
 
@@ -284,6 +303,8 @@ class PoseController(nn.Module):
         self._blocked.clear()
         self._turn_side = 0.0
         self._t = 0
+        self._tracker.reset()
+        self._goal_pose = None
 
     def normalized(self, rgb: np.ndarray) -> np.ndarray | None:
         """``uint8 [S, S, 3]`` brought to the data's colour statistics (each channel's mean and
@@ -311,11 +332,14 @@ class PoseController(nn.Module):
         if not step.final and step.goal_latent is not None and step.at_goal_node(len(ids) - 1):
             targets, ids = torch.cat([targets, step.goal_latent[None]]), ids + [-1]  # then the goal image
         pred = self(step.z[None].expand(len(targets), -1), targets).double()
-        if cfg.estimate == "chain" and len(ids) > 1 and step.ahead_odom is not None:
+        tracked = self._tracked(pred, targets, ids, step) if cfg.estimate == "track" else None
+        if tracked is not None:
+            xy = tracked
+        elif cfg.estimate == "chain" and len(ids) > 1 and step.ahead_odom is not None:
             xy = self._chain(pred, targets, ids, step)
         else:
             xy = pred[:, :2].numpy()
-        if step.odom is not None and cfg.fuse < 1.0:
+        if tracked is None and step.odom is not None and cfg.fuse < 1.0:
             xy = self._fused(xy, ids, step.odom)
         self._t += 1
         dist = np.hypot(xy[:, 0], xy[:, 1])
@@ -333,6 +357,35 @@ class PoseController(nn.Module):
         # the goal image is here by this estimate: on the final approach, or the route's end in sight
         at_goal = (step.final or ids[-1] == -1) and float(dist[-1]) <= cfg.arrive_m
         return ControlOutput(np.array([v, w], np.float32), min(k, len(step.ahead) - 1), info, at_goal)
+
+    def _tracked(self, pred: torch.Tensor, targets: torch.Tensor, ids: list[int],
+                 step: ControlInput) -> np.ndarray | None:
+        """The nodes in the robot's frame by the map's poses seen from the tracked robot pose
+        (:class:`MapPoseTracker`), or None while it has none (the map has no poses, or no node has
+        measured the robot yet)."""
+        if step.ahead_pose is not None:
+            poses = np.asarray(step.ahead_pose, np.float64).copy()
+            # a hop longer than any edge: the route left the pose graph's frame, the rest places nothing
+            jump = np.flatnonzero(np.hypot(*np.diff(poses[:, :2], axis=0).T) > FRAME_JUMP_M)
+            if len(jump):
+                poses[jump[0] + 1:] = np.nan
+            if ids[-1] == -1:  # the goal image, placed from the goal node by the network on two clean frames
+                g = len(ids) - 2
+                self._goal_pose = None if not np.isfinite(poses[g]).all() else \
+                    _compose(poses[g], _poses(self(targets[g:g + 1], targets[g + 1:g + 2]).double())[0])
+                poses = np.vstack([poses, np.full(3, np.nan) if self._goal_pose is None else self._goal_pose])
+        elif step.final and self._goal_pose is not None:
+            poses = self._goal_pose[None]
+        else:
+            self._tracker.reset()
+            return None
+        self._tracker.predict(step.odom)
+        if not self._tracker.update(poses, _poses(pred)):
+            return None
+        xy = self._tracker.in_robot_frame(np.nan_to_num(poses, nan=0.0))[:, :2]
+        lost = ~np.isfinite(poses).all(-1)  # nodes beyond a frame jump: the network's own estimate
+        xy[lost] = pred[lost, :2].numpy()
+        return xy
 
     def _chain(self, pred: torch.Tensor, targets: torch.Tensor, ids: list[int], step: ControlInput) -> np.ndarray:
         """The nodes in the robot's frame, placed by the chain of the route and the robot's pose among them."""

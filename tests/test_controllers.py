@@ -23,7 +23,7 @@ from scaleframe_plugins.controllers.pose import PoseController, PoseControllerCo
 from scaleframe.config import load_config
 from scaleframe.deployment import deployed_controller
 from scaleframe.errors import ConfigError
-from scaleframe.interfaces import ControlInput, Controller
+from scaleframe.interfaces import ControlInput, ControlOutput, Controller
 from scaleframe.plugins import get_plugin_manager
 
 D = 8  # latent size of the stand-in
@@ -301,3 +301,29 @@ def test_chain_places_the_node_after_a_cross_edge_by_the_map_pose_graph():
     ctl.reset()
     by_network = ctl.act(step(None))  # without the map's poses, the network across the cross edge
     assert by_network.info["target_dy"] == pytest.approx(0.0) and by_network.info["target_dx"] > 5.0  # straight on
+
+
+def test_track_turns_on_the_spot_toward_a_node_behind_that_the_network_cannot_see():
+    # the route turns around where the robot stands: nodes 0 and 1 (0.5 m and 1 m ahead, facing
+    # the robot's way) place it; nodes 2-4 face back and the network, which cannot see their
+    # views, puts them 3-4 m straight ahead; the map puts node 3 1.5 m behind
+    poses = np.array([[0.5, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.0, math.pi], [-1.5, 0.0, math.pi],
+                      [-2.5, 0.0, math.pi]])
+    targets = _targets([(0.5, 0.0), (1.0, 0.0), (3.0, 0.0), (3.5, 0.0), (4.0, 0.0)])
+    ids = np.arange(5)
+
+    def drive(estimate: str) -> ControlOutput:
+        ctl = _PresetPose(PoseControllerConfig(latent_dim=D, estimate=estimate, fuse=1.0, avoid_obstacles=False))
+        ctl.reset()
+        for _ in range(3):  # a pose is taken up once the nodes agree on it three frames in a row
+            out = ctl.act(ControlInput(np.zeros((64, 64, 3), np.uint8), torch.zeros(D), (0.0, 0.0, 0.0), targets,
+                                       ids, np.zeros((5, 3)), ids, None, None, False, None, -3.0, 3,  # type: ignore[arg-type]
+                                       poses))
+        return out
+
+    tracked = drive("track")
+    assert tracked.info["tracked"] == 1.0
+    assert tracked.info["target_dx"] == pytest.approx(-1.5) and tracked.info["target_dy"] == pytest.approx(0.0)
+    assert tracked.action[0] == 0.0 and abs(tracked.action[1]) > 1.0  # it turns on the spot
+    direct = drive("direct")
+    assert direct.action[0] > 0.5  # the network alone drives on, away from the route

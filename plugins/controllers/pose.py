@@ -41,7 +41,7 @@ from scaleframe_plugins.controllers.obstacles import (
     to_robot,
     unicycle,
 )
-from scaleframe_plugins.controllers.tracking import MapPoseTracker, TrackerSettings
+from scaleframe_plugins.controllers.tracking import MapPoseTracker, TrackerSettings, compose, inverse
 from scaleframe_plugins.nets import mlp
 from scaleframe_plugins.values.ving import relative_pose
 from torch import nn
@@ -61,7 +61,8 @@ class PoseControllerConfig(ComponentConfig):
 
     runtime_fields: ClassVar[tuple[str, ...]] = (
         "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate",
-        "track_gain", "track_gate_m", "track_reset_frames", "track_range_m",
+        "track_gain", "track_gate_m", "track_reset_frames", "track_range_m", "track_search_frames",
+        "track_search_rad_s",
         "consensus_m", "facing_rad", "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s",
         "max_curvature", "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile",
         "detour_gain_m")
@@ -103,6 +104,9 @@ class PoseControllerConfig(ComponentConfig):
     track_reset_frames: int = Field(8, ge=1, description="track: frames of only disagreeing measurements "
                                     "that replace the held pose")
     track_range_m: float = Field(5.0, gt=0, description="track: nodes estimated farther measure nothing")
+    track_search_frames: int = Field(32, ge=0, description="track: while no node has placed the robot, it "
+                                     "turns on the spot for up to this many frames of a trial (then: direct)")
+    track_search_rad_s: float = Field(1.0, gt=0, description="track: the turn rate of that search")
     consensus_m: float = Field(1.0, gt=0, description="chain: estimates of the robot's pose this near agree")
     facing_rad: float = Field(0.6, gt=0, description="chain, with the map's poses: only the nodes facing "
                               "within this of the first place the robot")
@@ -152,6 +156,8 @@ class PoseControllerConfig(ComponentConfig):
 
 #: a step between consecutive route nodes longer than this leaves the pose graph's frame (m)
 FRAME_JUMP_M = 5.0
+#: track: the goal image is placed from the goal node by the network up to this far (m)
+GOAL_OFFSET_M = 1.5
 
 
 def augment_frames(rgb: np.ndarray, rng: np.random.Generator, config: PoseControllerConfig) -> np.ndarray:
@@ -289,6 +295,8 @@ class PoseController(nn.Module):
             gain=cfg.track_gain, gate_m=cfg.track_gate_m, reset_frames=cfg.track_reset_frames,
             range_m=cfg.track_range_m, facing_rad=cfg.facing_rad, consensus_m=cfg.consensus_m))
         self._goal_pose: np.ndarray | None = None  # track: the goal image's pose in the map's frame
+        self._searched = 0  # track: frames turned on the spot looking for a node that places the robot
+        self._last_nodes: tuple[torch.Tensor, np.ndarray] | None = None  # track: the route's last nodes seen
 
     # -- the network -------------------------------------------------------------------------------
 
@@ -305,6 +313,8 @@ class PoseController(nn.Module):
         self._t = 0
         self._tracker.reset()
         self._goal_pose = None
+        self._searched = 0
+        self._last_nodes = None
 
     def normalized(self, rgb: np.ndarray) -> np.ndarray | None:
         """``uint8 [S, S, 3]`` brought to the data's colour statistics (each channel's mean and
@@ -333,6 +343,14 @@ class PoseController(nn.Module):
             targets, ids = torch.cat([targets, step.goal_latent[None]]), ids + [-1]  # then the goal image
         pred = self(step.z[None].expand(len(targets), -1), targets).double()
         tracked = self._tracked(pred, targets, ids, step) if cfg.estimate == "track" else None
+        if tracked is None and cfg.estimate == "track" and step.ahead_pose is not None \
+                and self._searched < cfg.track_search_frames:
+            # no node has placed the robot yet: turn on the spot to look for one the frame sees
+            self._searched += 1
+            self._t += 1
+            w = min(cfg.track_search_rad_s, cfg.action_limits[1])
+            return ControlOutput(np.array([0.0, w], np.float32), min(1, len(step.ahead) - 1),
+                                 {"tracked": -1.0, "searching": 1.0})
         if tracked is not None:
             xy = tracked
         elif cfg.estimate == "chain" and len(ids) > 1 and step.ahead_odom is not None:
@@ -351,6 +369,8 @@ class PoseController(nn.Module):
         v, w = self._pursue(float(xy[k, 0]), float(xy[k, 1]), to_end)
         info = {"target_dx": round(float(xy[k, 0]), 3), "target_dy": round(float(xy[k, 1]), 3),
                 "normalized": float(rgb is not None)}
+        if cfg.estimate == "track":  # 1: by the held map pose, 0: by a pose not yet confirmed, -1: direct
+            info["tracked"] = 1.0 if self._tracker.pose is not None else (0.0 if tracked is not None else -1.0)
         if cfg.avoid_obstacles:
             far = next((i for i in range(k, len(xy)) if dist[i] >= cfg.avoid_goal_m), len(xy) - 1)
             v, w, info["blocked_points"] = self._avoid(step, v, w, xy[far])
@@ -369,23 +389,51 @@ class PoseController(nn.Module):
             jump = np.flatnonzero(np.hypot(*np.diff(poses[:, :2], axis=0).T) > FRAME_JUMP_M)
             if len(jump):
                 poses[jump[0] + 1:] = np.nan
-            if ids[-1] == -1:  # the goal image, placed from the goal node by the network on two clean frames
-                g = len(ids) - 2
-                self._goal_pose = None if not np.isfinite(poses[g]).all() else \
-                    _compose(poses[g], _poses(self(targets[g:g + 1], targets[g + 1:g + 2]).double())[0])
+            if ids[-1] == -1:  # the goal image, placed from the goal node
+                self._goal_pose = self._goal_from_node(poses[len(ids) - 2], targets[-2:])
                 poses = np.vstack([poses, np.full(3, np.nan) if self._goal_pose is None else self._goal_pose])
+            self._last_nodes = (step.ahead, poses[:len(step.ahead)])
+            measure_poses, measured = poses, _poses(pred)
         elif step.final and self._goal_pose is not None:
+            # the final approach: the goal image, and the route's last nodes still measure the robot
             poses = self._goal_pose[None]
+            measure_poses, measured = poses, _poses(pred)
+            if self._last_nodes is not None:
+                latents, node_poses = self._last_nodes
+                seen = _poses(self(step.z[None].expand(len(latents), -1), latents).double())
+                measure_poses, measured = np.vstack([node_poses, poses]), np.vstack([seen, measured])
         else:
             self._tracker.reset()
             return None
         self._tracker.predict(step.odom)
-        if not self._tracker.update(poses, _poses(pred)):
-            return None
-        xy = self._tracker.in_robot_frame(np.nan_to_num(poses, nan=0.0))[:, :2]
+        if self._tracker.update(measure_poses, measured):
+            robot = self._tracker.pose
+        else:
+            robot = self._tracker.candidate  # the nodes agree on it, not yet frame after frame
+            if robot is None:
+                return None
+        assert robot is not None
+        xy = compose(inverse(robot), np.nan_to_num(poses, nan=0.0))[:, :2]
         lost = ~np.isfinite(poses).all(-1)  # nodes beyond a frame jump: the network's own estimate
         xy[lost] = pred[lost, :2].numpy()
+        if ids[-1] == -1 and self._goal_pose is not None:
+            # the goal image in view: its own estimate (the map's poses of two trajectories' nodes
+            # can be a metre or two apart at one place; the goal's view is the goal)
+            seen = _poses(pred[-1:])
+            if len(self._tracker.measurements(self._goal_pose[None], seen)[0]):
+                xy[-1] = seen[0, :2]
         return xy
+
+    def _goal_from_node(self, node_pose: np.ndarray, pair: torch.Tensor) -> np.ndarray | None:
+        """The goal image's map pose from the goal node's (``pair``: their latents): by the network
+        on the two clean frames where it puts the goal near and facing the node's way (the views
+        overlap), else the goal node's own pose (the map's nearest node to the goal)."""
+        if not np.isfinite(node_pose).all():
+            return None
+        offset = _poses(self(pair[:1], pair[1:]).double())[0]
+        if math.hypot(offset[0], offset[1]) <= GOAL_OFFSET_M and abs(offset[2]) <= self.config.facing_rad:
+            return _compose(node_pose, offset)
+        return node_pose.copy()
 
     def _chain(self, pred: torch.Tensor, targets: torch.Tensor, ids: list[int], step: ControlInput) -> np.ndarray:
         """The nodes in the robot's frame, placed by the chain of the route and the robot's pose among them."""

@@ -7,9 +7,12 @@ the robot where it is in that frame: the node's map pose composed with the inver
 network's estimate of the node. Wheel odometry carries that pose from frame to frame, so where no
 node's view overlaps the frame (a turn on the spot, a junction, a detour around an obstacle) the
 robot still knows where the route's nodes are: the map's poses seen from its own. Each frame's
-agreeing measurements (:func:`consensus`) pull the held pose by ``gain``; measurements that
-disagree with it for ``reset_frames`` frames in a row replace it (the robot was carried off by
-slip, or the map's frame changed under it).
+agreeing measurements (:func:`consensus`) pull the held pose by ``gain``. A pose is taken up
+afresh only where ``min_agree`` nodes agree on it, one pose frame after frame (the first of them
+carried by odometry): at the start for ``confirm_frames`` frames, later for ``reset_frames``
+frames in a row that put the robot at one other pose than the held one (it was carried off by
+slip, or the map's frame changed under it). During a turn on the spot the network
+says nonsense about views it does not see, but not the same nonsense frame after frame.
 
 Poses are ``(x, y, yaw)`` arrays; ``compose(a, b)`` is ``b`` given in ``a``'s frame expressed in
 ``a``'s parent frame.
@@ -73,6 +76,8 @@ class TrackerSettings:
     bearing_rad: float = 0.7  # nor one farther off the heading than this, unless within near_m
     near_m: float = 1.0
     consensus_m: float = 1.0  # measurements this near (and within gate_rad) agree
+    min_agree: int = 2  # a pose is taken up afresh (none held, or the held one disagreed) when this many agree
+    confirm_frames: int = 3  # and, with none held, on the same pose this many frames in a row
 
 
 class MapPoseTracker:
@@ -85,7 +90,8 @@ class MapPoseTracker:
     def reset(self) -> None:
         self.pose: np.ndarray | None = None  # in the map's frame
         self.odom: np.ndarray | None = None  # the odometry the pose was last carried to
-        self.disagreed = 0  # frames in a row whose measurements all disagreed with the pose
+        self.disagreed = 0  # frames in a row whose agreeing nodes put the robot at another pose, the same one
+        self.elsewhere: np.ndarray | None = None  # that pose (carried by odometry as the held one is)
         self.measured = 0  # frames since the last measurement was taken in
 
     def predict(self, odom: tuple[float, float, float] | None) -> None:
@@ -93,37 +99,55 @@ class MapPoseTracker:
         if odom is None:
             return
         now = np.asarray(odom, np.float64)
-        if self.pose is not None and self.odom is not None:
-            self.pose = compose(self.pose, compose(inverse(self.odom), now))
+        if self.odom is not None:
+            motion = compose(inverse(self.odom), now)
+            if self.pose is not None:
+                self.pose = compose(self.pose, motion)
+            if self.elsewhere is not None:
+                self.elsewhere = compose(self.elsewhere, motion)
         self.odom = now
 
-    def measurements(self, node_pose: np.ndarray, measured: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def measurements(self, node_pose: np.ndarray, measured: np.ndarray,
+                     by_network: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Map poses ``[K, 3]`` of nodes and the network's ``[K, 3]`` estimates of them in the robot's
-        frame -> the robot's map pose by each node that can say (``[M, 3]``) and their weights."""
+        frame -> the robot's map pose by each node that can say (``[M, 3]``) and their weights. A
+        node says when it is near, in front and faces the robot's way: by the held pose, or by the
+        network's own heading estimate (``by_network``, or while there is no held pose), which is
+        least reliable where the views do not overlap."""
         s = self.settings
         dist = np.hypot(measured[:, 0], measured[:, 1])
         bearing = np.abs(np.arctan2(measured[:, 1], measured[:, 0]))
-        # facing the robot's way: by the held pose where there is one (the network's own heading
-        # estimate is least reliable where the views do not overlap), else by the network
-        turn = np.abs(wrap(node_pose[:, 2] - self.pose[2])) if self.pose is not None else np.abs(wrap(measured[:, 2]))
+        if self.pose is None or by_network:
+            turn = np.abs(wrap(measured[:, 2]))
+        else:
+            turn = np.abs(wrap(node_pose[:, 2] - self.pose[2]))
         ok = np.isfinite(node_pose).all(-1) & (dist <= s.range_m) & (turn <= s.facing_rad) \
             & ((bearing <= s.bearing_rad) | (dist <= s.near_m))
         robot = np.stack([compose(node_pose[k], inverse(measured[k])) for k in np.flatnonzero(ok)]) \
             if ok.any() else np.zeros((0, 3))
         return robot, np.exp(-dist[ok] / 2.0)
 
+    def _agreed(self, node_pose: np.ndarray, measured: np.ndarray) -> np.ndarray | None:
+        """The pose at least ``min_agree`` nodes facing the robot's way by the network agree on, or None."""
+        s = self.settings
+        robot, weight = self.measurements(node_pose, measured, by_network=True)
+        group = consensus(robot, weight, s.consensus_m, s.gate_rad)
+        if group is None:
+            return None
+        near = (np.hypot(*(robot[:, :2] - group[0][:2]).T) <= s.consensus_m) \
+            & (np.abs(wrap(robot[:, 2] - group[0][2])) <= s.gate_rad)
+        return group[0] if int(near.sum()) >= s.min_agree else None
+
     def update(self, node_pose: np.ndarray, measured: np.ndarray) -> bool:
         """Take in this frame's measurements; True when the held pose is set."""
         s = self.settings
-        robot, weight = self.measurements(node_pose, measured)
         self.measured += 1
-        if len(robot) == 0:
-            return self.pose is not None
         if self.pose is None:
-            group = consensus(robot, weight, s.consensus_m, s.gate_rad)
-            if group is not None:
-                self.pose, self.disagreed, self.measured = group[0], 0, 0
+            agreed = self._agreed(node_pose, measured)
+            if self._again(agreed) >= s.confirm_frames:
+                self.pose, self.disagreed, self.measured, self.elsewhere = agreed, 0, 0, None
             return self.pose is not None
+        robot, weight = self.measurements(node_pose, measured)
         agree = (np.hypot(*(robot[:, :2] - self.pose[:2]).T) <= s.gate_m) \
             & (np.abs(wrap(robot[:, 2] - self.pose[2])) <= s.gate_rad)
         if agree.any():
@@ -135,12 +159,30 @@ class MapPoseTracker:
             self.pose[2] = wrap(self.pose[2])
             self.disagreed, self.measured = 0, 0
             return True
-        self.disagreed += 1
-        if self.disagreed >= s.reset_frames:
-            group = consensus(robot, weight, s.consensus_m, s.gate_rad)
-            if group is not None:
-                self.pose, self.disagreed, self.measured = group[0], 0, 0
+        agreed = self._agreed(node_pose, measured)  # nodes agree on another pose than the held one
+        if self._again(agreed) >= s.reset_frames:
+            self.pose, self.disagreed, self.measured, self.elsewhere = agreed, 0, 0, None
         return True
+
+    def _again(self, agreed: np.ndarray | None) -> int:
+        """Frames in a row the nodes agreed on one pose other than the held one, this one included."""
+        s = self.settings
+        if agreed is None:
+            self.disagreed, self.elsewhere = 0, None
+            return 0
+        again = self.elsewhere is not None and self.disagreed > 0 \
+            and math.dist(agreed[:2], self.elsewhere[:2]) <= s.gate_m \
+            and abs(float(wrap(agreed[2] - self.elsewhere[2]))) <= s.gate_rad
+        if again:  # measured against the streak's first pose, carried by odometry: nonsense drifts off it
+            self.disagreed += 1
+        else:
+            self.disagreed, self.elsewhere = 1, agreed
+        return self.disagreed
+
+    @property
+    def candidate(self) -> np.ndarray | None:
+        """The pose nodes agree on while none is held (not yet confirmed), or None."""
+        return self.elsewhere if self.pose is None else None
 
     def in_robot_frame(self, node_pose: np.ndarray) -> np.ndarray:
         """Map poses ``[K, 3]`` -> ``[K, 3]`` in the robot's frame (the held pose must be set)."""

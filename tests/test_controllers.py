@@ -23,7 +23,7 @@ from scaleframe_plugins.controllers.pose import PoseController, PoseControllerCo
 from scaleframe.config import load_config
 from scaleframe.deployment import deployed_controller
 from scaleframe.errors import ConfigError
-from scaleframe.interfaces import ControlInput, ControlOutput, Controller
+from scaleframe.interfaces import ControlInput, Controller, ControlOutput
 from scaleframe.plugins import get_plugin_manager
 
 D = 8  # latent size of the stand-in

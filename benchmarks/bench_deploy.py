@@ -21,6 +21,7 @@ belief's step on 100k nodes <= 5 ms.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import platform
 import statistics
@@ -121,6 +122,15 @@ def main() -> None:
     pose.reset()
     results["controller_step_ms"] = round(1e3 * statistics.median(block_seconds(lambda: pose.act(step), args.block)
                                                                    for _ in range(args.pairs)), 3)
+    # the same with the track estimate: the robot's pose in the map's frame, every node placed by the
+    # map's poses (here the nodes' odometry stands in for the pose graph's)
+    track = type(pose)(pose.config.model_copy(update={"estimate": "track"}))
+    track.load_state_dict(pose.state_dict())
+    track.eval()
+    track.reset()
+    tracked = dataclasses.replace(step, ahead_pose=tmap.odom[ids].astype(np.float64))
+    compare(results, comparisons, ("controller_step_ms", lambda: pose.act(step)),
+            ("controller_step_track_ms", lambda: track.act(tracked)), args.pairs, args.block)
     # the same under lighting unlike the data's: the frame is normalized to the data's colours and
     # encoded again before the network and the obstacle check read it (statistics set so that it is)
     for name, value in (("rgb_mean", [230.0, 60.0, 60.0]), ("rgb_std", [50.0, 50.0, 50.0]),

@@ -371,6 +371,8 @@ class PoseController(nn.Module):
                 "normalized": float(rgb is not None)}
         if cfg.estimate == "track":  # 1: by the held map pose, 0: by a pose not yet confirmed, -1: direct
             info["tracked"] = 1.0 if self._tracker.pose is not None else (0.0 if tracked is not None else -1.0)
+            if self._tracker.pose is not None:  # where it holds the robot, in the map's pose-graph frame
+                info.update(zip(("track_x", "track_y", "track_yaw"), (round(float(v), 3) for v in self._tracker.pose)))
         if cfg.avoid_obstacles:
             far = next((i for i in range(k, len(xy)) if dist[i] >= cfg.avoid_goal_m), len(xy) - 1)
             v, w, info["blocked_points"] = self._avoid(step, v, w, xy[far])

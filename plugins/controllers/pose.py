@@ -62,7 +62,7 @@ class PoseControllerConfig(ComponentConfig):
     runtime_fields: ClassVar[tuple[str, ...]] = (
         "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate",
         "track_gain", "track_gate_m", "track_reset_frames", "track_range_m", "track_search_frames",
-        "track_search_rad_s",
+        "track_search_rad_s", "track_near_m",
         "consensus_m", "facing_rad", "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s",
         "max_curvature", "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile",
         "detour_gain_m")
@@ -104,7 +104,9 @@ class PoseControllerConfig(ComponentConfig):
     track_reset_frames: int = Field(8, ge=1, description="track: frames of only disagreeing measurements "
                                     "that replace the held pose")
     track_range_m: float = Field(5.0, gt=0, description="track: nodes estimated farther measure nothing")
-    track_search_frames: int = Field(32, ge=0, description="track: while no node has placed the robot, it "
+    track_near_m: float = Field(4.0, gt=0, description="track: a held pose farther than this from the node "
+                                "the robot is localized at is dropped")
+    track_search_frames: int = Field(0, ge=0, description="track: while no node has placed the robot, it "
                                      "turns on the spot for up to this many frames of a trial (then: direct)")
     track_search_rad_s: float = Field(1.0, gt=0, description="track: the turn rate of that search")
     consensus_m: float = Field(1.0, gt=0, description="chain: estimates of the robot's pose this near agree")
@@ -372,7 +374,8 @@ class PoseController(nn.Module):
         if cfg.estimate == "track":  # 1: by the held map pose, 0: by a pose not yet confirmed, -1: direct
             info["tracked"] = 1.0 if self._tracker.pose is not None else (0.0 if tracked is not None else -1.0)
             if self._tracker.pose is not None:  # where it holds the robot, in the map's pose-graph frame
-                info.update(zip(("track_x", "track_y", "track_yaw"), (round(float(v), 3) for v in self._tracker.pose)))
+                x, y, yaw = (round(float(v), 3) for v in self._tracker.pose)
+                info.update(track_x=x, track_y=y, track_yaw=yaw)
         if cfg.avoid_obstacles:
             far = next((i for i in range(k, len(xy)) if dist[i] >= cfg.avoid_goal_m), len(xy) - 1)
             v, w, info["blocked_points"] = self._avoid(step, v, w, xy[far])
@@ -385,6 +388,7 @@ class PoseController(nn.Module):
         """The nodes in the robot's frame by the map's poses seen from the tracked robot pose
         (:class:`MapPoseTracker`), or None while it has none (the map has no poses, or no node has
         measured the robot yet)."""
+        cfg = self.config
         if step.ahead_pose is not None:
             poses = np.asarray(step.ahead_pose, np.float64).copy()
             # a hop longer than any edge: the route left the pose graph's frame, the rest places nothing
@@ -408,6 +412,11 @@ class PoseController(nn.Module):
             self._tracker.reset()
             return None
         self._tracker.predict(step.odom)
+        if step.ahead_pose is not None and self._tracker.pose is not None and np.isfinite(poses[0]).all() \
+                and math.dist(self._tracker.pose[:2], poses[0, :2]) > cfg.track_near_m:
+            # localization puts the robot at a node the held pose is far from: one of them is wrong,
+            # and the map's poses seen from a wrong pose would steer blind; take up a pose afresh
+            self._tracker.drop()
         if self._tracker.update(measure_poses, measured):
             robot = self._tracker.pose
         else:

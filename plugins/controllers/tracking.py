@@ -94,6 +94,10 @@ class MapPoseTracker:
         self.elsewhere: np.ndarray | None = None  # that pose (carried by odometry as the held one is)
         self.measured = 0  # frames since the last measurement was taken in
 
+    def drop(self) -> None:
+        """Forget the held pose (the odometry it was carried to is kept)."""
+        self.pose, self.disagreed, self.elsewhere = None, 0, None
+
     def predict(self, odom: tuple[float, float, float] | None) -> None:
         """Carry the held pose by the odometry's motion since the last frame."""
         if odom is None:

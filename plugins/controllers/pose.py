@@ -105,7 +105,8 @@ class PoseControllerConfig(ComponentConfig):
                                     "that replace the held pose")
     track_range_m: float = Field(5.0, gt=0, description="track: nodes estimated farther measure nothing")
     track_near_m: float = Field(4.0, gt=0, description="track: a held pose farther than this from the node "
-                                "the robot is localized at is dropped")
+                                "the robot is localized at steers nothing (direct), and is dropped after "
+                                "track_reset_frames such frames in a row")
     track_search_frames: int = Field(0, ge=0, description="track: while no node has placed the robot, it "
                                      "turns on the spot for up to this many frames of a trial (then: direct)")
     track_search_rad_s: float = Field(1.0, gt=0, description="track: the turn rate of that search")
@@ -298,6 +299,7 @@ class PoseController(nn.Module):
             range_m=cfg.track_range_m, facing_rad=cfg.facing_rad, consensus_m=cfg.consensus_m))
         self._goal_pose: np.ndarray | None = None  # track: the goal image's pose in the map's frame
         self._searched = 0  # track: frames turned on the spot looking for a node that places the robot
+        self._far = 0  # track: frames in a row localization put the robot far from the held pose
         self._last_nodes: tuple[torch.Tensor, np.ndarray] | None = None  # track: the route's last nodes seen
 
     # -- the network -------------------------------------------------------------------------------
@@ -317,6 +319,7 @@ class PoseController(nn.Module):
         self._goal_pose = None
         self._searched = 0
         self._last_nodes = None
+        self._far = 0
 
     def normalized(self, rgb: np.ndarray) -> np.ndarray | None:
         """``uint8 [S, S, 3]`` brought to the data's colour statistics (each channel's mean and
@@ -346,7 +349,7 @@ class PoseController(nn.Module):
         pred = self(step.z[None].expand(len(targets), -1), targets).double()
         tracked = self._tracked(pred, targets, ids, step) if cfg.estimate == "track" else None
         if tracked is None and cfg.estimate == "track" and step.ahead_pose is not None \
-                and self._searched < cfg.track_search_frames:
+                and self._tracker.pose is None and self._searched < cfg.track_search_frames:
             # no node has placed the robot yet: turn on the spot to look for one the frame sees
             self._searched += 1
             self._t += 1
@@ -415,8 +418,13 @@ class PoseController(nn.Module):
         if step.ahead_pose is not None and self._tracker.pose is not None and np.isfinite(poses[0]).all() \
                 and math.dist(self._tracker.pose[:2], poses[0, :2]) > cfg.track_near_m:
             # localization puts the robot at a node the held pose is far from: one of them is wrong,
-            # and the map's poses seen from a wrong pose would steer blind; take up a pose afresh
+            # and the map's poses seen from a wrong pose would steer blind. This frame drives on
+            # the network's own estimates; localization that stays there drops the held pose
+            self._far += 1
+            if self._far < cfg.track_reset_frames:
+                return None
             self._tracker.drop()
+        self._far = 0
         if self._tracker.update(measure_poses, measured):
             robot = self._tracker.pose
         else:

@@ -62,7 +62,7 @@ class PoseControllerConfig(ComponentConfig):
     runtime_fields: ClassVar[tuple[str, ...]] = (
         "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate",
         "track_gain", "track_gate_m", "track_reset_frames", "track_range_m", "track_search_frames",
-        "track_search_rad_s", "track_near_m",
+        "track_search_rad_s", "track_near_m", "track_far_frames",
         "consensus_m", "facing_rad", "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s",
         "max_curvature", "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile",
         "detour_gain_m")
@@ -106,7 +106,9 @@ class PoseControllerConfig(ComponentConfig):
     track_range_m: float = Field(5.0, gt=0, description="track: nodes estimated farther measure nothing")
     track_near_m: float = Field(4.0, gt=0, description="track: a held pose farther than this from the node "
                                 "the robot is localized at steers nothing (direct), and is dropped after "
-                                "track_reset_frames such frames in a row")
+                                "track_far_frames such frames in a row")
+    track_far_frames: int = Field(1, ge=1, description="track: 1 drops it at once (measured best on true "
+                                  "localization: 59 of 90 against 53 with 8)")
     track_search_frames: int = Field(0, ge=0, description="track: while no node has placed the robot, it "
                                      "turns on the spot for up to this many frames of a trial (then: direct)")
     track_search_rad_s: float = Field(1.0, gt=0, description="track: the turn rate of that search")
@@ -418,10 +420,11 @@ class PoseController(nn.Module):
         if step.ahead_pose is not None and self._tracker.pose is not None and np.isfinite(poses[0]).all() \
                 and math.dist(self._tracker.pose[:2], poses[0, :2]) > cfg.track_near_m:
             # localization puts the robot at a node the held pose is far from: one of them is wrong,
-            # and the map's poses seen from a wrong pose would steer blind. This frame drives on
-            # the network's own estimates; localization that stays there drops the held pose
+            # and the map's poses seen from a wrong pose would steer blind. Such a frame drives on
+            # the network's own estimates; localization that stays there track_far_frames drops
+            # the held pose
             self._far += 1
-            if self._far < cfg.track_reset_frames:
+            if self._far < cfg.track_far_frames:
                 return None
             self._tracker.drop()
         self._far = 0

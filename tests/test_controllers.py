@@ -312,18 +312,29 @@ def test_track_turns_on_the_spot_toward_a_node_behind_that_the_network_cannot_se
     targets = _targets([(0.5, 0.0), (1.0, 0.0), (3.0, 0.0), (3.5, 0.0), (4.0, 0.0)])
     ids = np.arange(5)
 
-    def drive(estimate: str) -> ControlOutput:
-        ctl = _PresetPose(PoseControllerConfig(latent_dim=D, estimate=estimate, fuse=1.0, avoid_obstacles=False))
+    def step(ahead_pose: np.ndarray) -> ControlInput:
+        return ControlInput(np.zeros((64, 64, 3), np.uint8), torch.zeros(D), (0.0, 0.0, 0.0), targets, ids,
+                            np.zeros((5, 3)), ids, None, None, False, None, -3.0, 3, ahead_pose)  # type: ignore[arg-type]
+
+    def drive(estimate: str, **settings: float) -> tuple[PoseController, ControlOutput]:
+        ctl = _PresetPose(PoseControllerConfig(latent_dim=D, estimate=estimate, fuse=1.0, avoid_obstacles=False,
+                                               **settings))
         ctl.reset()
         for _ in range(3):  # a pose is taken up once the nodes agree on it three frames in a row
-            out = ctl.act(ControlInput(np.zeros((64, 64, 3), np.uint8), torch.zeros(D), (0.0, 0.0, 0.0), targets,
-                                       ids, np.zeros((5, 3)), ids, None, None, False, None, -3.0, 3,  # type: ignore[arg-type]
-                                       poses))
-        return out
+            out = ctl.act(step(poses))
+        return ctl, out
 
-    tracked = drive("track")
+    ctl, tracked = drive("track")
     assert tracked.info["tracked"] == 1.0
     assert tracked.info["target_dx"] == pytest.approx(-1.5) and tracked.info["target_dy"] == pytest.approx(0.0)
     assert tracked.action[0] == 0.0 and abs(tracked.action[1]) > 1.0  # it turns on the spot
-    direct = drive("direct")
+    _, direct = drive("direct")
     assert direct.action[0] > 0.5  # the network alone drives on, away from the route
+    # localization jumps 10 m: the held pose is dropped, and the nodes there agree on a pose that
+    # steers (not yet confirmed)
+    jumped = poses + np.array([10.0, 0.0, 0.0])
+    assert ctl.act(step(jumped)).info["tracked"] == 0.0 and ctl._tracker.pose is None
+    ctl, _ = drive("track", track_far_frames=3)  # kept two such frames (the network drives), dropped at the third
+    for tracked, held in ((-1.0, True), (-1.0, True), (0.0, False)):
+        out = ctl.act(step(jumped))
+        assert out.info["tracked"] == tracked and (ctl._tracker.pose is not None) == held

@@ -377,7 +377,7 @@ class PoseController(nn.Module):
         info = {"target_dx": round(float(xy[k, 0]), 3), "target_dy": round(float(xy[k, 1]), 3),
                 "normalized": float(rgb is not None)}
         if cfg.estimate == "track":  # 1: by the held map pose, 0: by a pose not yet confirmed, -1: direct
-            info["tracked"] = 1.0 if self._tracker.pose is not None else (0.0 if tracked is not None else -1.0)
+            info["tracked"] = -1.0 if tracked is None else (1.0 if self._tracker.pose is not None else 0.0)
             if self._tracker.pose is not None:  # where it holds the robot, in the map's pose-graph frame
                 x, y, yaw = (round(float(v), 3) for v in self._tracker.pose)
                 info.update(track_x=x, track_y=y, track_yaw=yaw)

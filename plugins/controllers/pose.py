@@ -256,17 +256,6 @@ def _poses(pred: torch.Tensor) -> np.ndarray:
     return np.stack([p[:, 0], p[:, 1], np.arctan2(p[:, 2], p[:, 3])], -1)
 
 
-def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Pose ``b`` given in the frame of pose ``a`` -> in ``a``'s parent frame."""
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], a[2] + b[2]])
-
-
-def _inverse(a: np.ndarray) -> np.ndarray:
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return np.array([-c * a[0] - s * a[1], s * a[0] - c * a[1], -a[2]])
-
-
 def bearing_errors(pred: torch.Tensor, pose: torch.Tensor) -> np.ndarray:
     """|bearing of the predicted (dx, dy) - true bearing| in rad."""
     d = torch.atan2(pred[:, 1], pred[:, 0]) - torch.atan2(pose[:, 1], pose[:, 0])
@@ -454,7 +443,7 @@ class PoseController(nn.Module):
             return None
         offset = _poses(self(pair[:1], pair[1:]).double())[0]
         if math.hypot(offset[0], offset[1]) <= GOAL_OFFSET_M and abs(offset[2]) <= self.config.facing_rad:
-            return _compose(node_pose, offset)
+            return compose(node_pose, offset)
         return node_pose.copy()
 
     def _chain(self, pred: torch.Tensor, targets: torch.Tensor, ids: list[int], step: ControlInput) -> np.ndarray:
@@ -473,8 +462,8 @@ class PoseController(nn.Module):
                 steps[k] = _poses(self(targets[k - 1:k], targets[k:k + 1]).double())[0]
         nodes = np.zeros((len(ids), 3))  # node k in node 0's frame
         for k in range(1, len(ids)):
-            nodes[k] = _compose(nodes[k - 1], steps[k])
-        robot = np.stack([_compose(nodes[k], _inverse(measured[k])) for k in range(len(ids))])  # in node 0's frame
+            nodes[k] = compose(nodes[k - 1], steps[k])
+        robot = np.stack([compose(nodes[k], inverse(measured[k])) for k in range(len(ids))])  # in node 0's frame
         dist = np.hypot(measured[:, 0], measured[:, 1])
         bearing = np.abs(np.arctan2(measured[:, 1], measured[:, 0]))
         weight = np.exp(-dist / 2.0) * np.where(bearing < 0.6, 1.0, 0.3)
@@ -490,8 +479,8 @@ class PoseController(nn.Module):
         c = np.average(np.cos(robot[:, 2]), weights=w), np.average(np.sin(robot[:, 2]), weights=w)
         pose = np.array([np.average(robot[:, 0], weights=w), np.average(robot[:, 1], weights=w),
                          math.atan2(c[1], c[0])])
-        inv = _inverse(pose)
-        return np.stack([_compose(inv, nodes[k])[:2] for k in range(len(ids))])
+        inv = inverse(pose)
+        return np.stack([compose(inv, nodes[k])[:2] for k in range(len(ids))])
 
     def _fused(self, xy: np.ndarray, ids: list[int], odom: tuple[float, float, float]) -> np.ndarray:
         """Each node's estimate averaged over frames in the odometry frame, back in the robot's."""

@@ -227,6 +227,11 @@ class Controller(Protocol):
     A controller with weights is trained in stage 4 of Algorithm 1 (:class:`TrainsItself`) and its
     ``state_dict`` is saved in the bundle (``controller.safetensors``); one without (the value
     function's own policy) has an empty ``state_dict``.
+
+    A controller may also offer ``map_pose() -> float [3] | None``: where it holds the robot in the
+    map's pose-graph frame (``TopologicalMap.metric_pose``), or None while it holds nothing. The
+    navigator then takes it as a prior against localization that jumps far from it
+    (``navigation.held_prior_m``).
     """
 
     horizon: int

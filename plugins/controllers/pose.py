@@ -312,6 +312,11 @@ class PoseController(nn.Module):
         self._last_nodes = None
         self._far = 0
 
+    def map_pose(self) -> np.ndarray | None:
+        """``track``: where it holds the robot in the map's pose-graph frame; else None."""
+        pose = self._tracker.pose if self.config.estimate == "track" else None
+        return None if pose is None else pose.copy()
+
     def normalized(self, rgb: np.ndarray) -> np.ndarray | None:
         """``uint8 [S, S, 3]`` brought to the data's colour statistics (each channel's mean and
         spread), or None when its colour is as near the data's as ``normalize_quantile`` of the

@@ -212,6 +212,9 @@ class OracleLocalizeNavigator(OracleGoalNavigator):
         value = float(self.localizer.values(z_t, np.array([node]))[0])
         return Localization(node, value, False, "truth")
 
+    def _held_prior(self, loc: Localization) -> Localization:
+        return loc  # the truth needs no prior
+
     @torch.no_grad()
     def routable_node(self, z_t: torch.Tensor, loc: Localization) -> int:
         """The method's choice (the true node, or a node V counts as here that has a route); where

@@ -153,6 +153,12 @@ class NavigationConfig(_Section):
     # and the waypoint with it. 0 keeps the graph's window and V
     route_near_m: float = Field(2.0, ge=0)
     route_near_rad: float = Field(0.8, gt=0)
+    # where the controller holds the robot's pose in the map's pose-graph frame (Controller.map_pose,
+    # the pose controller's track estimate), a frame localized more than held_prior_m from it is
+    # taken at the node nearest that pose instead, unless localization stays there for
+    # held_prior_frames frames in a row (then it is believed). 0: localization alone
+    held_prior_m: float = Field(0.0, ge=0)
+    held_prior_frames: int = Field(10, ge=1)
     place_candidates: int = Field(256, ge=1)
     lost_place_quantile: float = Field(0.02, gt=0, lt=1)
     # ... the best match averaged over this many recent frames (an obstacle in view or a turn past a

@@ -20,8 +20,10 @@ goal node, a final approach drives on the goal image until V says the goal is he
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -71,6 +73,8 @@ class Navigator:
         self.controller = controller
         self._place: PlaceIndex | None = None  # the map nodes' place descriptors, made once
         self._component: np.ndarray | None = None  # the map's connected parts (its pose graph's frames)
+        self._held_tree: Any = None  # a KD-tree of the map's node poses (held_prior_m)
+        self._held_far = 0  # frames in a row localized far from the controller's held pose
         self._frame_place: torch.Tensor | None = None  # this frame's place descriptor (place likelihood)
         self.localizer = Localizer(tmap, model, config, self.place_index() if self.localizes_by_place else None)
         self.tracker = BeliefTracker(self.localizer) if config.localization == "bayes" else None
@@ -104,6 +108,7 @@ class Navigator:
         self.history.clear()
         self.recent_novelty.clear()
         self.last_node, self.lost = None, False
+        self._held_far = 0
         self.controller.reset()
         if self.tracker is not None:
             self.tracker.reset()
@@ -228,6 +233,7 @@ class Navigator:
         z_t = self.model.encode(rgb[None])[0]
         self._frame_place = self.model.describe(rgb[None])[0] if self.localizes_by_place else None
         loc = self.localize(z_t, self._frame_place)
+        loc = self._held_prior(loc)
         if self.novelty_threshold is not None:
             self.recent_novelty.append(float(self.model.novelty(z_t[None])[0]))
             novelty = sum(self.recent_novelty) / len(self.recent_novelty)
@@ -315,6 +321,34 @@ class Navigator:
             return False
         committed = float(self.field.distance[self.route[self.position]]) + strayed
         return committed <= float(self.field.distance[start])
+
+    def _held_prior(self, loc: Localization) -> Localization:
+        """``loc``, or where it is far from the pose the controller holds in the map's frame (and
+        has not stayed far ``held_prior_frames`` frames), the same at the node nearest that pose."""
+        cfg = self.config
+        held = getattr(self.controller, "map_pose", None)
+        pose = held() if cfg.held_prior_m > 0 and callable(held) and self.map.metric_pose is not None else None
+        if pose is None or loc.lost:
+            self._held_far = 0
+            return loc
+        metric = self.map.metric_pose
+        if math.dist(metric[loc.node, :2], pose[:2]) <= cfg.held_prior_m:
+            self._held_far = 0
+            return loc
+        self._held_far += 1
+        if self._held_far >= cfg.held_prior_frames:
+            return loc  # localization stayed there: believed (the controller drops its pose)
+        if self._held_tree is None:
+            from scipy.spatial import cKDTree
+
+            self._held_tree = cKDTree(metric[:, :2])
+        near = np.asarray(self._held_tree.query_ball_point(pose[:2], cfg.route_near_m), np.int64)
+        if len(near) == 0:
+            return loc
+        d = np.hypot(*(metric[near, :2] - pose[:2]).T)
+        turn = np.abs(np.angle(np.exp(1j * (metric[near, 2] - pose[2]))))
+        node = int(near[np.argmin(d + 0.5 * turn)])
+        return dataclasses.replace(loc, node=node, searched=f"{loc.searched}+held")
 
     def _metrically_near(self, node: int, stretch: np.ndarray) -> np.ndarray:
         """The nodes of ``stretch`` within ``route_near_m`` and ``route_near_rad`` of ``node`` by the

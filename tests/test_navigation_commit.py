@@ -202,3 +202,36 @@ def test_on_a_map_with_metric_poses_the_robot_is_at_the_route_node_nearest_its_l
     # by the poses: A's node beside the localized one; by the window and V: the place behind it
     assert positions[2.0] == [2, 3, 4, 5]
     assert [node % 10 for node in positions[0.0]] == [1, 2, 3, 4]
+
+
+class JumpingNavigator(Navigator):
+    """Localizes at the frame's place, except on frames ``jump``: there at place 9 (a look-alike 7 m on)."""
+
+    jump: set[int] = set()
+
+    def localize(self, z_t: torch.Tensor, place: torch.Tensor | None = None) -> Localization:
+        x = 9 if self.t in self.jump else int(round(float(z_t[0])))
+        return Localization(x, 0.0, False, "given")
+
+
+def test_localization_far_from_the_controllers_held_pose_is_taken_where_the_pose_is():
+    from scaleframe_plugins.controllers.policy import PolicyController
+
+    class Holding(PolicyController):
+        def map_pose(self) -> np.ndarray:
+            return np.array([2.1, 0.0, 0.0])  # the controller holds the robot at place 2
+
+    tmap = two_lane_map()
+    tmap.metric_pose = np.array([[i, 0.0, 0.0] for i in range(10)] + [[i, 0.4, 0.0] for i in range(10)], np.float32)
+    nodes = {}
+    for prior_m in (3.0, 0.0):
+        nav = JumpingNavigator(StubModel(), tmap, NavigationConfig(localization="window", window=1, v_reached=-1.0,
+                                                                    held_prior_m=prior_m, held_prior_frames=3),
+                               None, Holding())
+        nav.jump = {1, 2, 3, 4}
+        nav.reset(rate_hz=5.0)
+        nav.set_goal(frame_at(9, 0))
+        nodes[prior_m] = [nav.decide(frame_at(2, 0)).localization.node for _ in range(6)]
+    # the jump is taken at the held pose's node for two frames; the third frame it stays, it is believed
+    assert nodes[3.0] == [2, 2, 2, 9, 9, 2]
+    assert nodes[0.0] == [2, 9, 9, 9, 9, 2]

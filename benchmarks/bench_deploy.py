@@ -120,10 +120,8 @@ def main() -> None:
                         tmap.trajectory[ids], tmap.latents[1999], 1999, False, bundle, -3.0, 3)
     pose.obstacles.scale.fill_(1e-3)  # untrained: every patch novel, the worst case for the search
     pose.reset()
-    results["controller_step_ms"] = round(1e3 * statistics.median(block_seconds(lambda: pose.act(step), args.block)
-                                                                   for _ in range(args.pairs)), 3)
-    # the same with the track estimate: the robot's pose in the map's frame, every node placed by the
-    # map's poses (here the nodes' odometry stands in for the pose graph's)
+    # against the same with the track estimate: the robot's pose in the map's frame, every node
+    # placed by the map's poses (here the nodes' odometry stands in for the pose graph's)
     track = type(pose)(pose.config.model_copy(update={"estimate": "track"}))
     track.load_state_dict(pose.state_dict())
     track.eval()

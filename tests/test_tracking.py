@@ -4,7 +4,9 @@ import math
 
 import numpy as np
 import pytest
-from scaleframe_plugins.controllers.tracking import MapPoseTracker, TrackerSettings, compose, consensus, inverse
+from scaleframe_plugins.controllers.tracking import MapPoseTracker, TrackerSettings, consensus
+
+from scaleframe.navigation.pose_graph import compose, inverse
 
 
 def _seen(robot: np.ndarray, nodes: np.ndarray) -> np.ndarray:

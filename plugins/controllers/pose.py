@@ -41,13 +41,14 @@ from scaleframe_plugins.controllers.obstacles import (
     to_robot,
     unicycle,
 )
-from scaleframe_plugins.controllers.tracking import MapPoseTracker, TrackerSettings, compose, inverse
+from scaleframe_plugins.controllers.tracking import MapPoseTracker, TrackerSettings
 from scaleframe_plugins.nets import mlp
 from scaleframe_plugins.values.ving import relative_pose
 from torch import nn
 
 from scaleframe.components import ComponentConfig
 from scaleframe.interfaces import ControlInput, ControlOutput
+from scaleframe.navigation.pose_graph import compose, inverse
 from scaleframe.navigation.pose_graph import relative_pose as pose_between
 from scaleframe.training.loop import stage_loop
 
@@ -61,8 +62,8 @@ class PoseControllerConfig(ComponentConfig):
 
     runtime_fields: ClassVar[tuple[str, ...]] = (
         "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate",
-        "track_gain", "track_gate_m", "track_reset_frames", "track_range_m", "track_search_frames",
-        "track_search_rad_s", "track_near_m", "track_far_frames",
+        "track_gain", "track_gate_m", "track_reset_frames", "track_range_m", "track_near_m",
+        "track_far_frames",
         "consensus_m", "facing_rad", "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s",
         "max_curvature", "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile",
         "detour_gain_m")
@@ -109,9 +110,6 @@ class PoseControllerConfig(ComponentConfig):
                                 "track_far_frames such frames in a row")
     track_far_frames: int = Field(1, ge=1, description="track: 1 drops it at once (measured best on true "
                                   "localization: 59 of 90 against 53 with 8)")
-    track_search_frames: int = Field(0, ge=0, description="track: while no node has placed the robot, it "
-                                     "turns on the spot for up to this many frames of a trial (then: direct)")
-    track_search_rad_s: float = Field(1.0, gt=0, description="track: the turn rate of that search")
     consensus_m: float = Field(1.0, gt=0, description="chain: estimates of the robot's pose this near agree")
     facing_rad: float = Field(0.6, gt=0, description="chain, with the map's poses: only the nodes facing "
                               "within this of the first place the robot")
@@ -289,7 +287,6 @@ class PoseController(nn.Module):
             gain=cfg.track_gain, gate_m=cfg.track_gate_m, reset_frames=cfg.track_reset_frames,
             range_m=cfg.track_range_m, facing_rad=cfg.facing_rad, consensus_m=cfg.consensus_m))
         self._goal_pose: np.ndarray | None = None  # track: the goal image's pose in the map's frame
-        self._searched = 0  # track: frames turned on the spot looking for a node that places the robot
         self._far = 0  # track: frames in a row localization put the robot far from the held pose
         self._last_nodes: tuple[torch.Tensor, np.ndarray] | None = None  # track: the route's last nodes seen
 
@@ -308,7 +305,6 @@ class PoseController(nn.Module):
         self._t = 0
         self._tracker.reset()
         self._goal_pose = None
-        self._searched = 0
         self._last_nodes = None
         self._far = 0
 
@@ -344,14 +340,6 @@ class PoseController(nn.Module):
             targets, ids = torch.cat([targets, step.goal_latent[None]]), ids + [-1]  # then the goal image
         pred = self(step.z[None].expand(len(targets), -1), targets).double()
         tracked = self._tracked(pred, targets, ids, step) if cfg.estimate == "track" else None
-        if tracked is None and cfg.estimate == "track" and step.ahead_pose is not None \
-                and self._tracker.pose is None and self._searched < cfg.track_search_frames:
-            # no node has placed the robot yet: turn on the spot to look for one the frame sees
-            self._searched += 1
-            self._t += 1
-            w = min(cfg.track_search_rad_s, cfg.action_limits[1])
-            return ControlOutput(np.array([0.0, w], np.float32), min(1, len(step.ahead) - 1),
-                                 {"tracked": -1.0, "searching": 1.0})
         if tracked is not None:
             xy = tracked
         elif cfg.estimate == "chain" and len(ids) > 1 and step.ahead_odom is not None:
@@ -422,14 +410,12 @@ class PoseController(nn.Module):
                 return None
             self._tracker.drop()
         self._far = 0
-        if self._tracker.update(measure_poses, measured):
-            robot = self._tracker.pose
-        else:
-            robot = self._tracker.candidate  # the nodes agree on it, not yet frame after frame
-            if robot is None:
-                return None
-        assert robot is not None
-        xy = compose(inverse(robot), np.nan_to_num(poses, nan=0.0))[:, :2]
+        self._tracker.update(measure_poses, measured)
+        # seen from the held pose, or from the one the nodes agree on (not yet frame after frame)
+        placed = self._tracker.in_robot_frame(np.nan_to_num(poses, nan=0.0))
+        if placed is None:
+            return None
+        xy = placed[:, :2]
         lost = ~np.isfinite(poses).all(-1)  # nodes beyond a frame jump: the network's own estimate
         xy[lost] = pred[lost, :2].numpy()
         if ids[-1] == -1 and self._goal_pose is not None:

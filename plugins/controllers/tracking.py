@@ -14,8 +14,8 @@ frames in a row that put the robot at one other pose than the held one (it was c
 slip, or the map's frame changed under it). During a turn on the spot the network
 says nonsense about views it does not see, but not the same nonsense frame after frame.
 
-Poses are ``(x, y, yaw)`` arrays; ``compose(a, b)`` is ``b`` given in ``a``'s frame expressed in
-``a``'s parent frame.
+Poses are ``(x, y, yaw)`` arrays, composed with :mod:`scaleframe.navigation.pose_graph`'s
+``compose`` and ``inverse``.
 """
 
 from __future__ import annotations
@@ -25,25 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
-def wrap(angle: np.ndarray | float) -> np.ndarray | float:
-    """Angles to [-pi, pi)."""
-    return np.remainder(np.asarray(angle) + math.pi, 2 * math.pi) - math.pi
-
-
-def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Poses ``b`` (``[3]`` or ``[N, 3]``) given in the frame of pose ``a`` -> in ``a``'s parent frame."""
-    b = np.asarray(b, np.float64)
-    c, s = math.cos(a[2]), math.sin(a[2])
-    x = a[0] + c * b[..., 0] - s * b[..., 1]
-    y = a[1] + s * b[..., 0] + c * b[..., 1]
-    return np.stack([x, y, wrap(a[2] + b[..., 2])], -1)
-
-
-def inverse(a: np.ndarray) -> np.ndarray:
-    """The pose whose composition with ``a`` is the identity."""
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return np.array([-c * a[0] - s * a[1], s * a[0] - c * a[1], -a[2]])
+from scaleframe.navigation.pose_graph import compose, inverse, wrap
 
 
 def consensus(poses: np.ndarray, weights: np.ndarray, near_m: float,
@@ -92,7 +74,6 @@ class MapPoseTracker:
         self.odom: np.ndarray | None = None  # the odometry the pose was last carried to
         self.disagreed = 0  # frames in a row whose agreeing nodes put the robot at another pose, the same one
         self.elsewhere: np.ndarray | None = None  # that pose (carried by odometry as the held one is)
-        self.measured = 0  # frames since the last measurement was taken in
 
     def drop(self) -> None:
         """Forget the held pose (the odometry it was carried to is kept)."""
@@ -145,11 +126,10 @@ class MapPoseTracker:
     def update(self, node_pose: np.ndarray, measured: np.ndarray) -> bool:
         """Take in this frame's measurements; True when the held pose is set."""
         s = self.settings
-        self.measured += 1
         if self.pose is None:
             agreed = self._agreed(node_pose, measured)
             if self._again(agreed) >= s.confirm_frames:
-                self.pose, self.disagreed, self.measured, self.elsewhere = agreed, 0, 0, None
+                self.pose, self.disagreed, self.elsewhere = agreed, 0, None
             return self.pose is not None
         robot, weight = self.measurements(node_pose, measured)
         agree = (np.hypot(*(robot[:, :2] - self.pose[:2]).T) <= s.gate_m) \
@@ -161,11 +141,11 @@ class MapPoseTracker:
             step = np.array([*(target[:2] - self.pose[:2]), wrap(target[2] - self.pose[2])])
             self.pose = self.pose + s.gain * step
             self.pose[2] = wrap(self.pose[2])
-            self.disagreed, self.measured = 0, 0
+            self.disagreed = 0
             return True
         agreed = self._agreed(node_pose, measured)  # nodes agree on another pose than the held one
         if self._again(agreed) >= s.reset_frames:
-            self.pose, self.disagreed, self.measured, self.elsewhere = agreed, 0, 0, None
+            self.pose, self.disagreed, self.elsewhere = agreed, 0, None
         return True
 
     def _again(self, agreed: np.ndarray | None) -> int:
@@ -188,7 +168,8 @@ class MapPoseTracker:
         """The pose nodes agree on while none is held (not yet confirmed), or None."""
         return self.elsewhere if self.pose is None else None
 
-    def in_robot_frame(self, node_pose: np.ndarray) -> np.ndarray:
-        """Map poses ``[K, 3]`` -> ``[K, 3]`` in the robot's frame (the held pose must be set)."""
-        assert self.pose is not None
-        return compose(inverse(self.pose), node_pose)
+    def in_robot_frame(self, node_pose: np.ndarray) -> np.ndarray | None:
+        """Map poses ``[K, 3]`` -> ``[K, 3]`` in the robot's frame, seen from the held pose (else the
+        candidate nodes agree on); None without either."""
+        robot = self.pose if self.pose is not None else self.candidate
+        return None if robot is None else compose(inverse(robot), node_pose)

@@ -20,15 +20,30 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components
 from scipy.sparse.linalg import spsolve
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+def wrap(angle: np.ndarray | float) -> np.ndarray:
+    """Angles to [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Poses ``b`` (``[3]`` or ``[N, 3]``) given in the frame of pose ``a`` -> in ``a``'s parent frame."""
+    b = np.asarray(b, np.float64)
+    c, s = np.cos(a[2]), np.sin(a[2])
+    return np.stack([a[0] + c * b[..., 0] - s * b[..., 1], a[1] + s * b[..., 0] + c * b[..., 1],
+                     wrap(a[2] + b[..., 2])], -1)
+
+
+def inverse(a: np.ndarray) -> np.ndarray:
+    """The pose whose composition with ``a`` is the identity."""
+    c, s = np.cos(a[2]), np.sin(a[2])
+    return np.array([-(c * a[0] + s * a[1]), -(-s * a[0] + c * a[1]), -a[2]])
 
 
 def relative_pose(pose: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Pose of node ``b`` seen from node ``a`` (``pose`` [M, 3] x, y, yaw): ``[N, 3]``."""
     d = pose[b, :2] - pose[a, :2]
     c, s = np.cos(pose[a, 2]), np.sin(pose[a, 2])
-    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], _wrap(pose[b, 2] - pose[a, 2])], 1)
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], wrap(pose[b, 2] - pose[a, 2])], 1)
 
 
 @dataclass(frozen=True)
@@ -79,7 +94,7 @@ def embed(odom: np.ndarray, steps: np.ndarray, matches: np.ndarray,
         g = jac.T @ (w * r.reshape(-1))
         delta = spsolve(h, -g).reshape(m, 3)
         pose[:, :2] += delta[:, :2]
-        pose[:, 2] = _wrap(pose[:, 2] + delta[:, 2])
+        pose[:, 2] = wrap(pose[:, 2] + delta[:, 2])
         if np.abs(delta).max() < 1e-3:
             break
     return pose, component
@@ -102,21 +117,14 @@ def _initial(m: int, a: np.ndarray, b: np.ndarray, z: np.ndarray) -> np.ndarray:
         for node in order[1:].tolist():
             parent = int(pred[node])
             k = which.get((parent, node))
-            rel = z[k] if k is not None else _invert(z[which[(node, parent)]])  # the constraint, or its inverse
-            c, s = np.cos(pose[parent, 2]), np.sin(pose[parent, 2])
-            pose[node] = [pose[parent, 0] + c * rel[0] - s * rel[1], pose[parent, 1] + s * rel[0] + c * rel[1],
-                          _wrap(pose[parent, 2] + rel[2])]
+            rel = z[k] if k is not None else inverse(z[which[(node, parent)]])  # the constraint, or its inverse
+            pose[node] = compose(pose[parent], rel)
     return pose
-
-
-def _invert(rel: np.ndarray) -> np.ndarray:
-    c, s = np.cos(rel[2]), np.sin(rel[2])
-    return np.array([-(c * rel[0] + s * rel[1]), -(-s * rel[0] + c * rel[1]), -rel[2]])
 
 
 def _residual(pose: np.ndarray, a: np.ndarray, b: np.ndarray, z: np.ndarray) -> np.ndarray:
     rel = relative_pose(pose, a, b)
-    return np.concatenate([rel[:, :2] - z[:, :2], _wrap(rel[:, 2:] - z[:, 2:])], 1)
+    return np.concatenate([rel[:, :2] - z[:, :2], wrap(rel[:, 2:] - z[:, 2:])], 1)
 
 
 def _jacobian(pose: np.ndarray, a: np.ndarray, b: np.ndarray, m: int) -> sp.csr_matrix:

@@ -16,7 +16,16 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
-from scaleframe_plugins.controllers.obstacles import Camera, ObstacleModel, driven_patches, unicycle
+from scaleframe_plugins.controllers.obstacles import (
+    Camera,
+    NavigationField,
+    ObstacleMemory,
+    ObstacleModel,
+    blocked_points,
+    driven_patches,
+    familiar_points,
+    unicycle,
+)
 from scaleframe_plugins.controllers.policy import PolicyController
 from scaleframe_plugins.controllers.pose import PoseController, PoseControllerConfig, colour_statistics, near_rows
 
@@ -237,13 +246,14 @@ def test_a_frame_under_unseen_lighting_is_brought_to_the_data_colours(small_gard
 def test_beside_an_obstacle_a_turn_on_the_spot_gives_way_to_a_clear_command_toward_the_target():
     """The target lies beyond an obstacle on the right (pursuit would turn on the spot to face it,
     and the obstacle check turn it away again): the controller drives on, clear of the obstacle;
-    with nothing in the way it turns on the spot as pursuit says."""
+    with nothing in the way it turns on the spot as pursuit says. (The ``arcs`` planner's rule; the
+    ``field`` planner's own way round is tested below.)"""
     novelty = np.zeros((4, 8))
     novelty[1, 4:] = 10.0  # the right half of the frame blocked, about 1.1 m ahead
     step = ControlInput(np.zeros((64, 64, 3), np.uint8), torch.zeros(D), (0.0, 0.0, 0.0), torch.zeros(1, D),
                         np.zeros(1, np.int64), None, None, None, None, False, None, -3.0, 3)  # type: ignore[arg-type]
     goal = np.array([3.0, -3.0])  # ahead on the right, beyond the blocked points
-    ctl = PoseController(PoseControllerConfig(latent_dim=D))
+    ctl = PoseController(PoseControllerConfig(latent_dim=D, avoid_planner="arcs"))
     ctl.reset()
     ctl.obstacles.novelty = lambda rgb, rows: novelty  # type: ignore[method-assign]
     v, w, count = ctl._avoid(step, 0.0, -2.0, goal)
@@ -252,7 +262,7 @@ def test_beside_an_obstacle_a_turn_on_the_spot_gives_way_to_a_clear_command_towa
     blocked = ctl._blocked.update(ctl._t, np.empty((0, 2)), (0.0, 0.0, 0.0))
     assert np.hypot(*(path[:, None, :] - blocked[None]).transpose(2, 0, 1)).min() >= ctl.config.clearance_m
     assert np.hypot(*(goal - path[-1])) < np.hypot(*goal)  # and it gets nearer the target
-    free = PoseController(PoseControllerConfig(latent_dim=D))
+    free = PoseController(PoseControllerConfig(latent_dim=D, avoid_planner="arcs"))
     free.reset()
     free.obstacles.novelty = lambda rgb, rows: np.zeros((4, 8))  # type: ignore[method-assign]
     assert free._avoid(step, 0.0, -2.0, goal)[:2] == (0.0, -2.0)
@@ -338,3 +348,102 @@ def test_track_turns_on_the_spot_toward_a_node_behind_that_the_network_cannot_se
     for tracked, held in ((-1.0, True), (-1.0, True), (0.0, False)):
         out = ctl.act(step(jumped))
         assert out.info["tracked"] == tracked and (ctl._tracker.pose is not None) == held
+
+
+def _drive_past_a_car(planner: str, car: tuple[float, float, float, float], steps: int = 150):
+    """A kinematic robot on a straight route (nodes every metre to 8 m on) with a box ``car``
+    (centre x, y; size along the route, across it) in the way, seen by a stand-in for the patch
+    novelty: a patch is novel where its ray to the ground meets the box. Returns how it ended
+    ("goal", "collision", "timeout"), the steps, and how often it reversed a turn on the spot."""
+    cx, cy, sx, sy = car
+    ctl = PoseController(PoseControllerConfig(latent_dim=D, avoid_planner=planner))
+    ctl.reset()
+    cam, rows = Camera(64, 69.0, 0.4, 0.2, 5.0), near_rows(64, None)
+    pose = np.zeros(3)
+
+    def inside(p: np.ndarray) -> np.ndarray:
+        return (np.abs(p[..., 0] - cx) <= sx / 2) & (np.abs(p[..., 1] - cy) <= sy / 2)
+
+    def novelty(rgb: np.ndarray, rows_: range) -> np.ndarray:
+        r, c = np.meshgrid(np.arange(len(rows)), np.arange(8), indexing="ij")
+        gx, gy = cam.ground((rows.start + r + 0.5) * 8.0, (c + 0.5) * 8.0)
+        s = np.linspace(0.0, 1.0, 40)
+        ch, sh = math.cos(pose[2]), math.sin(pose[2])
+        gx = np.minimum(gx, 30.0)[..., None] * s
+        gy = gy[..., None] * s
+        ray = np.stack([pose[0] + ch * gx - sh * gy, pose[1] + sh * gx + ch * gy], -1)
+        return np.where(inside(ray).any(-1), 10.0, 0.0)
+
+    ctl.obstacles.novelty = novelty  # type: ignore[method-assign]
+    route = np.stack([np.arange(1.0, 8.01), np.zeros(8)], -1)
+    reversals, last_turn = 0, 0.0
+    for t in range(steps):
+        ch, sh = math.cos(pose[2]), math.sin(pose[2])
+        d = route - pose[:2]
+        xy = np.stack([ch * d[:, 0] + sh * d[:, 1], -sh * d[:, 0] + ch * d[:, 1]], -1)
+        dist = np.hypot(*xy.T)
+        passed = int(np.argmin(dist))
+        k = next((i for i in range(passed, 8) if dist[i] >= ctl.config.lookahead_m), 7)
+        far = next((i for i in range(k, 8) if dist[i] >= ctl.config.avoid_goal_m), 7)
+        v, w = ctl._pursue(float(xy[k, 0]), float(xy[k, 1]), float(dist[-1]))
+        step = ControlInput(np.zeros((64, 64, 3), np.uint8), torch.zeros(D), tuple(pose), torch.zeros(1, D),
+                            np.zeros(1, np.int64), None, None, None, None, False, None, -3.0, 3)  # type: ignore[arg-type]
+        v, w, _ = ctl._avoid(step, v, w, xy[far], xy[k:far + 1])
+        ctl._t += 1
+        if v == 0.0 and w * last_turn < 0.0:
+            reversals += 1
+        last_turn = w if v == 0.0 else 0.0
+        (path,), (turn,) = unicycle(np.array([[v, w]]), 0.2, 1)
+        pose = np.array([pose[0] + ch * path[-1, 0] - sh * path[-1, 1], pose[1] + sh * path[-1, 0] + ch * path[-1, 1],
+                         math.remainder(pose[2] + turn, 2 * math.pi)])
+        rim = np.linspace(0.0, 2 * math.pi, 16)
+        if inside(pose[:2] + 0.3 * np.stack([np.cos(rim), np.sin(rim)], -1)).any():
+            return "collision", t, reversals
+        if math.dist(pose[:2], route[-1]) < 0.5:
+            return "goal", t, reversals
+    return "timeout", steps, reversals
+
+
+@pytest.mark.parametrize("car", [(3.0, 0.3, 1.8, 4.2), (3.0, -0.8, 1.8, 4.2), (3.0, 0.0, 0.3, 2.0)])
+def test_the_field_planner_goes_round_a_car_across_the_route_where_the_arcs_turn_back_and_forth(car):
+    """A parked car (or a barrier) across the route, wider than the clear arcs can see past: the
+    field's way round leads past it to the route's end without reversing a turn on the spot; the
+    arcs alone, checking two seconds ahead, turn back and forth before it."""
+    ended, steps, reversals = _drive_past_a_car("field", car)
+    assert ended == "goal" and reversals == 0, (ended, steps, reversals)
+    ended, _, reversals = _drive_past_a_car("arcs", car)
+    assert ended != "goal" and reversals > 10, (ended, reversals)
+
+
+def test_the_navigation_field_leads_round_a_wall_and_keeps_to_the_route():
+    wall = np.stack([np.full(31, 2.0), np.linspace(-1.5, 1.5, 31)], -1)  # 3 m across, 2 m ahead
+    goal = np.array([4.0, 0.0])
+    field = NavigationField(wall, goal, 6.0, 0.2, 0.45, 0.4)
+    assert field.at(np.zeros(2)) > 4.0 + 2.0  # the way round is over 2 m longer than the straight line
+    first = field.descend(1.0)
+    assert first is not None and abs(first[1]) > 0.5  # it leads sideways, round an end of the wall
+    assert not np.isfinite(field.at(np.array([2.0, 0.0])))  # the wall itself
+    # the route's corridor: with the route bending left, the way round on the left costs less
+    bend = np.array([[0.0, 0.0], [2.0, 2.5], [4.0, 0.0]])
+    routed = NavigationField(wall, goal, 6.0, 0.2, 0.45, 0.4, route=bend, corridor_m=1.0)
+    assert routed.descend(1.0)[1] > 0.0
+    # a side taken: the other side costs more, so a field that would go either way keeps to it
+    for side in (1.0, -1.0):
+        kept = NavigationField(wall, goal, 6.0, 0.2, 0.45, 0.4, side=side)
+        assert np.sign(kept.descend(1.0)[1]) == side
+
+
+def test_a_remembered_blocked_point_is_forgotten_where_a_frame_shows_familiar_ground():
+    cam, rows = Camera(64, 69.0, 0.4, 0.2, 5.0), near_rows(64, None)
+    novelty = np.zeros((4, 8))
+    novelty[1, 3:5] = 10.0  # the middle columns blocked a little way ahead
+    free = familiar_points(novelty, rows, cam, 1.5, 6.0)
+    blocked = blocked_points(novelty, rows, cam, 1.5)
+    assert len(free) and len(blocked)
+    # nothing beyond a blocked patch counts as free: it is hidden behind what is there
+    middle = np.abs(free[:, 1]) < np.abs(blocked[:, 1]).max()
+    assert (free[middle, 0] < blocked[:, 0].min()).all()
+    memory = ObstacleMemory(50)
+    memory.update(0, np.array([[1.0, 0.0], [3.0, 2.0]]), (0.0, 0.0, 0.0))
+    kept = memory.update(1, np.zeros((0, 2)), (0.0, 0.0, 0.0), free=np.array([[1.05, 0.05]]))
+    assert kept.tolist() == [[3.0, 2.0]]  # the point on familiar ground is gone, the other kept

@@ -20,10 +20,13 @@ spot, the way it turned last.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, ClassVar
 
+import cv2
 import numpy as np
 import torch
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 from torch import nn
 
 from scaleframe.data.format import DatasetError
@@ -199,6 +202,159 @@ def blocked_points(novelty: np.ndarray, rows: range, camera: Camera, threshold: 
     return np.asarray(points, np.float64).reshape(-1, 2)
 
 
+def familiar_points(novelty: np.ndarray, rows: range, camera: Camera, threshold: float,
+                    within_m: float) -> np.ndarray:
+    """``[P, 2]`` ground points (robot frame) the frame shows as familiar ground: the centres of the
+    patches nearer than each column's lowest novel patch (all of a column with none), within
+    ``within_m`` metres. What lies beyond a novel patch is hidden behind it, and says nothing."""
+    r_idx, c_idx = np.meshgrid(np.arange(novelty.shape[0]), np.arange(novelty.shape[1]), indexing="ij")
+    novel = novelty > threshold
+    lowest = np.where(novel.any(axis=0), novel.shape[0] - 1 - np.argmax(novel[::-1], axis=0), -1)
+    free = r_idx > lowest[None, :]
+    x, y = camera.ground((rows.start + r_idx[free] + 0.5) * PATCH, (c_idx[free] + 0.5) * PATCH)
+    keep = np.isfinite(x) & (np.hypot(x, y) <= within_m)
+    return np.stack([x[keep], y[keep]], -1).reshape(-1, 2)
+
+
+class NavigationField:
+    """The cost to go (m) to a goal around what is blocked, over a square window ``2 radius_m``
+    across centred on the robot (its frame), on cells of ``resolution_m``: the shortest
+    8-connected path's length (Dijkstra from the goal), each cell's length weighted by how near it
+    lies to a blocked point: within ``wall_m`` it is a wall, within ``inflate_m`` it costs
+    ``inflate_cost`` times its length, within ``margin_m`` beyond that ``margin_cost`` times. A
+    command is then judged by the cost where it leads, so a robot before a parked car goes round
+    it rather than turning back and forth in front of it (the navigation function of the global
+    dynamic window approach), and a robot already too near something is led away from it. A goal
+    beyond the window is taken where the ray to it leaves the window; a goal in a wall, at the
+    nearest free cell."""
+
+    _edges: ClassVar[dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+
+    def __init__(self, points: np.ndarray, goal: np.ndarray, radius_m: float, resolution_m: float,
+                 inflate_m: float, margin_m: float = 0.0, wall_m: float = 0.3, inflate_cost: float = 12.0,
+                 margin_cost: float = 4.0, route: np.ndarray | None = None, corridor_m: float = math.inf,
+                 off_route_cost: float = 4.0, side: float = 0.0, other_side_cost: float = 2.0) -> None:
+        n = max(3, int(round(2 * radius_m / resolution_m)))
+        self.n, self.res, self.radius = n, resolution_m, n * resolution_m / 2
+        seen = np.zeros((n, n), np.uint8)
+        ij = self.cells(points)
+        inside = ((ij >= 0) & (ij < n)).all(-1)
+        seen[ij[inside, 0], ij[inside, 1]] = 1
+        self.blocked = _dilated(seen, wall_m / resolution_m).astype(bool)
+        self.blocked[self._disc(0.25)] = False  # where the robot stands is not a wall, whatever was seen
+        weight = np.ones((n, n))
+        centres = (np.arange(n) + 0.5) * resolution_m - self.radius
+        cx, cy = np.meshgrid(centres, centres, indexing="ij")
+        if side != 0.0:
+            # the way round on the other side of the line to the goal than the one taken costs more
+            # (a robot that sees more of a car as it turns must not turn back and forth)
+            g0 = np.asarray(goal, np.float64)
+            weight[np.sign(g0[0] * cy - g0[1] * cx) == -np.sign(side)] = other_side_cost
+        if route is not None and len(route) and math.isfinite(corridor_m):
+            # off the route's corridor (what the route's nodes say is where the data drove) costs more
+            weight[_polyline_distance(np.stack([cx.ravel(), cy.ravel()], -1), route).reshape(n, n)
+                   > corridor_m] *= off_route_cost
+        if margin_m > 0:
+            weight[_dilated(seen, (inflate_m + margin_m) / resolution_m).astype(bool)] *= margin_cost
+        weight[_dilated(seen, inflate_m / resolution_m).astype(bool)] *= inflate_cost / (margin_cost if margin_m > 0
+                                                                                          else 1.0)
+        g = np.asarray(goal, np.float64)
+        reach = self.radius - resolution_m
+        if float(np.abs(g).max()) > reach:
+            g = g * reach / float(np.abs(g).max())  # where the ray to it leaves the window
+        gi = np.clip(self.cells(g[None])[0], 0, n - 1)
+        if self.blocked[gi[0], gi[1]]:
+            free = np.argwhere(~self.blocked)
+            if len(free) == 0:
+                self.cost = np.full((n, n), np.inf)
+                return
+            gi = free[int(np.argmin(np.hypot(*(free - gi).T)))]
+        src, dst, length = self._grid_edges(n)
+        flat = self.blocked.ravel()
+        keep = ~(flat[src] | flat[dst])
+        length = length * weight.ravel()[dst]
+        graph = csr_matrix((length[keep], (src[keep], dst[keep])), shape=(n * n, n * n))
+        self.cost = dijkstra(graph, indices=int(gi[0] * n + gi[1])).reshape(n, n) * resolution_m
+
+    def _disc(self, radius_m: float) -> np.ndarray:
+        """``bool [n, n]``: the cells whose centres lie within ``radius_m`` of the robot."""
+        centres = (np.arange(self.n) + 0.5) * self.res - self.radius
+        return np.hypot(centres[:, None], centres[None, :]) <= radius_m
+
+    def descend(self, length_m: float) -> np.ndarray | None:
+        """The point (robot frame) ``length_m`` along the way down the field from the robot (to the
+        lowest neighbour, cell after cell), or None where no way leads down to the goal."""
+        n = self.n
+        i, j = (int(v) for v in np.clip(self.cells(np.zeros((1, 2)))[0], 0, n - 1))
+        if not math.isfinite(self.cost[i, j]):
+            return None
+        walked = 0.0
+        while walked < length_m:
+            best, step = self.cost[i, j], None
+            for di in (-1, 0, 1):
+                for dj in (-1, 0, 1):
+                    a, b = i + di, j + dj
+                    if (di or dj) and 0 <= a < n and 0 <= b < n and self.cost[a, b] < best:
+                        best, step = self.cost[a, b], (a, b)
+            if step is None:  # the goal
+                break
+            walked += self.res * math.hypot(step[0] - i, step[1] - j)
+            i, j = step
+        return (np.array([i, j], np.float64) + 0.5) * self.res - self.radius
+
+    def cells(self, xy: np.ndarray) -> np.ndarray:
+        """``[N, 2]`` robot-frame points -> ``int [N, 2]`` (row, column) cells (may lie outside)."""
+        xy = np.asarray(xy, np.float64).reshape(-1, 2)
+        return np.floor((xy + self.radius) / self.res).astype(np.int64)
+
+    def at(self, xy: np.ndarray) -> np.ndarray:
+        """``[..., 2]`` robot-frame points -> the cost to go there (inf in a wall or off the window)."""
+        xy = np.asarray(xy, np.float64)
+        ij = self.cells(xy.reshape(-1, 2))
+        inside = ((ij >= 0) & (ij < self.n)).all(-1)
+        out = np.full(len(ij), np.inf)
+        out[inside] = self.cost[ij[inside, 0], ij[inside, 1]]
+        return out.reshape(xy.shape[:-1])
+
+    @classmethod
+    def _grid_edges(cls, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        cached = cls._edges.get(n)
+        if cached is None:
+            idx = np.arange(n * n).reshape(n, n)
+            src, dst, length = [], [], []
+            for di, dj in ((0, 1), (1, 0), (1, 1), (1, -1)):
+                a = idx[max(0, -di):n - max(0, di), max(0, -dj):n - max(0, dj)]
+                b = idx[max(0, di):n - max(0, -di) or None, max(0, dj):n - max(0, -dj) or None]
+                a, b = a.ravel(), b.ravel()
+                w = math.hypot(di, dj)
+                src += [a, b]
+                dst += [b, a]
+                length += [np.full(len(a), w), np.full(len(a), w)]
+            cached = (np.concatenate(src), np.concatenate(dst), np.concatenate(length))
+            cls._edges[n] = cached
+        return cached
+
+
+def _polyline_distance(xy: np.ndarray, line: np.ndarray) -> np.ndarray:
+    """``[N, 2]`` points -> ``[N]``: the distance to the polyline through ``[K, 2]`` points."""
+    line = np.asarray(line, np.float64).reshape(-1, 2)
+    if len(line) == 1:
+        return np.hypot(*(xy - line[0]).T)
+    a, b = line[:-1], line[1:]
+    ab = b - a
+    t = np.clip(((xy[:, None] - a[None]) * ab[None]).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12)[None], 0, 1)
+    d = xy[:, None] - (a[None] + t[..., None] * ab[None])
+    return np.sqrt((d * d).sum(-1)).min(-1)
+
+
+def _dilated(mask: np.ndarray, radius_cells: float) -> np.ndarray:
+    """``uint8`` mask grown by a disc of ``radius_cells`` (rounded up)."""
+    k = int(math.ceil(radius_cells - 1e-9))
+    if k <= 0:
+        return mask
+    return cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1)))
+
+
 def unicycle(commands: np.ndarray, seconds: float, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Where constant commands ``[C, 2]`` (v, w) take the robot from the origin: ``[C, n, 2]``
     points over ``seconds`` and the heading at the end ``[C]`` (exact arcs of a unicycle)."""
@@ -221,11 +377,19 @@ class ObstacleMemory:
     def clear(self) -> None:
         self.points.clear()
 
-    def update(self, t: int, points: np.ndarray, odom: Any | None) -> np.ndarray:
-        """Add this frame's points (robot frame); all remembered points, in the robot frame."""
+    def update(self, t: int, points: np.ndarray, odom: Any | None, free: np.ndarray | None = None,
+               free_cell_m: float = 0.25) -> np.ndarray:
+        """Add this frame's points (robot frame); all remembered points, in the robot frame.
+        ``free``: ground points (robot frame) this frame shows familiar: remembered points in their
+        cells (``free_cell_m`` squares) are forgotten (a walker who left, a patch misjudged once)."""
         if odom is None:
             return points
-        self.points = [(when, p) for when, p in self.points if t - when <= self.frames] + [(t, to_odom(points, odom))]
+        kept = [(when, p) for when, p in self.points if t - when <= self.frames]
+        if free is not None and len(free) and kept:
+            seen = {tuple(c) for c in np.floor(to_odom(free, odom) / free_cell_m).astype(np.int64)}
+            kept = [(when, p[[tuple(c) not in seen for c in np.floor(p / free_cell_m).astype(np.int64)]])
+                    for when, p in kept]
+        self.points = [(when, p) for when, p in kept if len(p)] + [(t, to_odom(points, odom))]
         return to_robot(np.concatenate([p for _, p in self.points]), odom)
 
 

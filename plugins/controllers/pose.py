@@ -33,10 +33,12 @@ from pydantic import Field
 from scaleframe_plugins.controllers.obstacles import (
     PATCH,
     Camera,
+    NavigationField,
     ObstacleMemory,
     ObstacleModel,
     blocked_points,
     driven_patches,
+    familiar_points,
     to_odom,
     to_robot,
     unicycle,
@@ -66,7 +68,8 @@ class PoseControllerConfig(ComponentConfig):
         "track_far_frames",
         "consensus_m", "facing_rad", "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s",
         "max_curvature", "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile",
-        "detour_gain_m")
+        "detour_gain_m", "avoid_planner", "field_radius_m", "field_resolution_m", "forget_free",
+        "field_margin_m", "corridor_m", "field_lookahead_m")
 
     latent_dim: int = Field(128, ge=1, description="D, must equal encoder.latent_dim")
     hidden: int = Field(256, ge=1)
@@ -143,6 +146,20 @@ class PoseControllerConfig(ComponentConfig):
     detour_gain_m: float = Field(0.1, ge=0, description="instead of turning on the spot beside a blocked "
                                  "point, a clear command of the window that ends this much nearer the goal")
     memory_frames: int = Field(50, ge=0, description="blocked points are remembered this long (odometry)")
+    forget_free: bool = Field(True, description="a remembered blocked point is forgotten where a frame "
+                              "shows familiar ground")
+    # how the way round is found: "field", the cost to go to the node avoid_goal_m on around the
+    # remembered blocked points (NavigationField), and the window's command that leads lowest on it
+    # while the field asks for a detour; "arcs", the clear arc nearest pursuit's, else the window's
+    # command ending nearest that node, else a turn on the spot
+    avoid_planner: str = Field("field", pattern="^(field|arcs)$")
+    field_radius_m: float = Field(6.0, gt=0, description="field: half the width of its window")
+    field_resolution_m: float = Field(0.2, gt=0, description="field: its cells")
+    field_margin_m: float = Field(0.4, ge=0, description="field: cells this far beyond clearance_m of a "
+                                  "blocked point cost four times their length (the way round keeps its distance)")
+    field_lookahead_m: float = Field(1.0, gt=0, description="field: pursuit's point this far down the field")
+    corridor_m: float = Field(1.5, gt=0, description="field: cells farther than this from the line of "
+                              "the route's nodes (from the robot on) cost four times their length")
     # lighting unlike the data's (a frame whose mean colour is farther from the data's, as the
     # largest log ratio of a channel, than the normalize_quantile of the data's own frames are) is
     # brought to the data's colour statistics before the pose network and the obstacle check read it
@@ -157,6 +174,9 @@ class PoseControllerConfig(ComponentConfig):
     action_limits: tuple[float, float] = (3.0, 2.52)
 
 
+#: ``control.avoid`` of the record: pursuit's own command, the field's, the arcs' or window's, a turn
+#: on the spot with nothing clear
+AVOID_NONE, AVOID_FIELD, AVOID_ARCS, AVOID_TURN = 0.0, 1.0, 2.0, 3.0
 #: a step between consecutive route nodes longer than this leaves the pose graph's frame (m)
 FRAME_JUMP_M = 5.0
 #: track: the goal image is placed from the goal node by the network up to this far (m)
@@ -282,6 +302,8 @@ class PoseController(nn.Module):
         self._blocked = ObstacleMemory(cfg.memory_frames)
         self._camera: Camera | None = None
         self._turn_side = 0.0  # the way it turns on the spot while nothing ahead is clear
+        self._avoided = AVOID_NONE
+        self._side = 0.0  # field: the side of the line to the goal it goes round by (1 left, -1 right)
         self._t = 0
         self._tracker = MapPoseTracker(TrackerSettings(
             gain=cfg.track_gain, gate_m=cfg.track_gate_m, reset_frames=cfg.track_reset_frames,
@@ -302,6 +324,7 @@ class PoseController(nn.Module):
         self._memory.clear()
         self._blocked.clear()
         self._turn_side = 0.0
+        self._side = 0.0
         self._t = 0
         self._tracker.reset()
         self._goal_pose = None
@@ -365,7 +388,8 @@ class PoseController(nn.Module):
                 info.update(track_x=x, track_y=y, track_yaw=yaw)
         if cfg.avoid_obstacles:
             far = next((i for i in range(k, len(xy)) if dist[i] >= cfg.avoid_goal_m), len(xy) - 1)
-            v, w, info["blocked_points"] = self._avoid(step, v, w, xy[far])
+            v, w, info["blocked_points"] = self._avoid(step, v, w, xy[far], xy[:far + 1])
+            info["avoid"] = self._avoided
         # the goal image is here by this estimate: on the final approach, or the route's end in sight
         at_goal = (step.final or ids[-1] == -1) and float(dist[-1]) <= cfg.arrive_m
         return ControlOutput(np.array([v, w], np.float32), min(k, len(step.ahead) - 1), info, at_goal)
@@ -484,7 +508,8 @@ class PoseController(nn.Module):
             self._memory[node] = (world[n].copy(), self._t)
         return to_robot(world, odom)
 
-    def _avoid(self, step: ControlInput, v: float, w: float, goal: np.ndarray) -> tuple[float, float, float]:
+    def _avoid(self, step: ControlInput, v: float, w: float, goal: np.ndarray,
+               route: np.ndarray | None = None) -> tuple[float, float, float]:
         """Pursuit's command if its next ``check_s`` seconds pass clear of what the frame shows
         blocked (and what was); else the clear command of a small dynamic window (speeds x turn
         rates) that ends nearest ``goal`` (a node a few metres on, robot frame) and faces it.
@@ -496,13 +521,20 @@ class PoseController(nn.Module):
                                   cfg.camera_pitch_deg)
         rows = near_rows(size, cfg.near_rows_from)
         novelty = self.obstacles.novelty(step.rgb, rows)
-        points = self._blocked.update(self._t, blocked_points(novelty, rows, self._camera, cfg.novel), step.odom)
+        free = familiar_points(novelty, rows, self._camera, cfg.novel, cfg.field_radius_m) if cfg.forget_free else None
+        remembered = self._blocked.update(self._t, blocked_points(novelty, rows, self._camera, cfg.novel), step.odom,
+                                          free)
         # only points a checked command can come within clearance_m of matter, each once (a robot
         # standing still remembers the same points every frame)
         reach = cfg.check_s * max(v, cfg.avoid_speed_m_s) + cfg.clearance_m
-        points = np.unique(points[np.hypot(points[:, 0], points[:, 1]) <= reach + 1e-9], axis=0)
+        points = np.unique(remembered[np.hypot(remembered[:, 0], remembered[:, 1]) <= reach + 1e-9], axis=0)
         count = float(len(points))
-        command = self._clear_command(points, v, w, goal)
+        command = self._field_command(remembered, points, v, w, goal, route) if cfg.avoid_planner == "field" \
+            else None
+        self._avoided = AVOID_FIELD if command is not None and command != (v, w) else AVOID_NONE
+        if command is None:
+            command = self._clear_command(points, v, w, goal)
+            self._avoided = AVOID_NONE if command == (v, w) else AVOID_ARCS
         if command is not None:
             self._turn_side = 0.0
             return command[0], command[1], count
@@ -511,7 +543,52 @@ class PoseController(nn.Module):
             free = (novelty <= cfg.novel).all(axis=0)  # columns with nothing novel, the image's left first
             half = len(free) // 2
             self._turn_side = 1.0 if free[:half].sum() >= free[half:].sum() else -1.0  # image left: robot's left
+        self._avoided = AVOID_TURN
         return 0.0, self._turn_side * min(cfg.action_limits[1], cfg.heading_gain), count
+
+    def _field_command(self, remembered: np.ndarray, points: np.ndarray, v: float, w: float,
+                       goal: np.ndarray, route: np.ndarray | None = None) -> tuple[float, float] | None:
+        """The ``field`` planner: pursuit's command while the way to ``goal`` round the remembered
+        blocked points is about the straight line and pursuit's check passes clear; else the
+        command of the window (turns on the spot, two slower speeds; eleven turn rates each) that
+        passes clear and ends lowest on the cost to go, looking half a metre ahead along its end
+        heading. None without blocked points in the field's window, or where no command is clear
+        (the ``arcs`` logic then decides)."""
+        cfg = self.config
+        r = cfg.field_radius_m
+        near = remembered[(np.abs(remembered) < r).all(-1)]
+        if len(near) == 0:
+            self._side = 0.0
+            return None
+        field = NavigationField(np.unique(np.round(near, 2), axis=0), goal, r, cfg.field_resolution_m,
+                                cfg.clearance_m, cfg.field_margin_m,
+                                route=None if route is None else np.vstack([np.zeros((1, 2)), route]),
+                                corridor_m=cfg.corridor_m, side=self._side)
+        # pursuit of the point field_lookahead_m down the field (slower within field_margin_m of a
+        # blocked point) when it passes clear; else the window's clear command that leads lowest
+        nearest = float(np.hypot(points[:, 0], points[:, 1]).min()) if len(points) else math.inf
+        need = min(cfg.clearance_m, nearest)  # a robot already nearer a point must not get nearer still
+        target = field.descend(cfg.field_lookahead_m)
+        if target is not None:
+            across = float(goal[0] * target[1] - goal[1] * target[0]) / max(float(np.hypot(*goal)), 1e-9)
+            if abs(across) > 2 * cfg.field_resolution_m:
+                self._side = math.copysign(1.0, across)  # the side of the line to the goal it goes round by
+        w_max = cfg.action_limits[1]
+        if target is not None and float(np.hypot(*target)) > 1e-6:
+            pv, pw = self._pursue(float(target[0]), float(target[1]), math.inf)
+            gap = float(_gaps(unicycle(np.array([[pv, pw]]), cfg.check_s, 10)[0], points)[0])
+            if pv <= 0.0 or gap >= need:
+                return (min(pv, cfg.avoid_speed_m_s) if gap < cfg.clearance_m + cfg.field_margin_m else pv), pw
+        turns = np.linspace(-1.0, 1.0, 11) * min(w_max, cfg.heading_gain)
+        speeds = np.array([cfg.avoid_speed_m_s / 2, cfg.avoid_speed_m_s])
+        commands = np.array([[a, b] for a in speeds for b in turns])
+        paths, heading = unicycle(commands, cfg.check_s, 10)
+        clear = _gaps(paths, points) >= need
+        score = np.where(clear, field.at(paths[:, -1]), np.inf)
+        if not np.isfinite(score).any():
+            return None
+        pick = int(np.argmin(score))
+        return float(commands[pick, 0]), float(np.clip(commands[pick, 1], -w_max, w_max))
 
     def _clear_command(self, points: np.ndarray, v: float, w: float, goal: np.ndarray) -> tuple[float, float] | None:
         """Pursuit's command (v, w) when nothing is in the way or its check passes clear; else the

@@ -232,6 +232,12 @@ class Controller(Protocol):
     map's pose-graph frame (``TopologicalMap.metric_pose``), or None while it holds nothing. The
     navigator then takes it as a prior against localization that jumps far from it
     (``navigation.held_prior_m``).
+
+    A controller that estimates where its targets are may offer ``use_pose_source(source)``: from
+    then on it drives on ``source(ids) -> float [K, 3]``, the targets' (dx, dy, dyaw) in the
+    robot's frame (ids as ``ControlInput.ahead_ids``, -1 the goal image), instead of its own
+    estimates; ``None`` restores them. Only the ``oracle-pose`` diagnostic calls it, with the
+    simulator's truth, to measure the controller's driving apart from its estimates.
     """
 
     horizon: int

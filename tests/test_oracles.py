@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 import torch
 from navigation_stubs import StubModel, StubWorld, frame_at
-from scaleframe_plugins.methods.oracles import OracleDriveConfig, OracleGoalConfig, OracleLocalizeConfig
+from scaleframe_plugins.controllers.pose import PoseController, PoseControllerConfig
+from scaleframe_plugins.methods.oracles import (
+    OracleDriveConfig,
+    OracleGoalConfig,
+    OracleLocalizeConfig,
+    OraclePoseConfig,
+)
 
 from scaleframe.cli import main
 from scaleframe.commands.eval_cmd import _per_method, parse_methods
@@ -151,6 +157,28 @@ def test_oracle_localize_and_oracle_goal_put_in_only_their_truth():
     result = run_trial(world, truth, load_plugins(autoload=False).hook, {"start": (2.0, 0.0, 0.0),
                                                                          "goal": (9.0, 0.0, 0.0)}, 0)
     assert result.success and result.recoveries == 0
+
+
+def test_oracle_pose_drives_the_pose_controller_on_the_true_target_poses_and_refuses_others():
+    world = StubWorld()
+    world.reset(options={"start": (2.0, 0.0, 0.0), "goal": (9.0, 0.0, 0.0)})
+    tmap = chain_map(np.array([[float(i), 0.0] for i in range(10)]))
+    controller = PoseController(PoseControllerConfig(latent_dim=2, avoid_obstacles=False))
+    nav = oracle_navigator(OraclePoseConfig(), "oracle-pose", StubModel(), tmap, NavigationConfig(), None, world,
+                           "stub", "m", controller=controller)
+    assert np.allclose(nav.true_relative_poses([4, -1]), [[2.0, 0.0, 0.0], [7.0, 0.0, 0.0]])
+    nav.reset()
+    nav.set_goal(frame_at(3.0, 0.0))
+    decision = nav.decide(frame_at(7.0, 0.0))  # the frame looks like node 7: the controller never reads it
+    assert decision.control is not None and decision.control["target_dy"] == pytest.approx(0.0, abs=1e-9)
+    assert decision.control["target_dx"] == pytest.approx(float(tmap.gt_pose[decision.waypoint, 0]) - 2.0)
+    result = run_trial(world, nav, load_plugins(autoload=False).hook, {"start": (2.0, 0.0, 0.0),
+                                                                       "goal": (9.0, 0.0, 0.0)}, 0)
+    assert result.success
+    with pytest.raises(ConfigError, match="oracle-pose needs a controller that estimates") as err:
+        oracle_navigator(OraclePoseConfig(), "oracle-pose", StubModel(), tmap, NavigationConfig(), None, world,
+                         "stub", "m")  # the value function's own policy estimates nothing
+    assert "\n" not in str(err.value)
 
 
 # -- the geometric driver ---------------------------------------------------------------------------------

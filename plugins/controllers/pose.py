@@ -65,7 +65,7 @@ class PoseControllerConfig(ComponentConfig):
     runtime_fields: ClassVar[tuple[str, ...]] = (
         "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate",
         "track_gain", "track_gate_m", "track_reset_frames", "track_range_m", "track_near_m",
-        "track_far_frames",
+        "track_far_frames", "track_anchor_m",
         "consensus_m", "facing_rad", "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s",
         "max_curvature", "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile",
         "detour_gain_m", "avoid_planner", "field_radius_m", "field_resolution_m", "forget_free",
@@ -111,6 +111,8 @@ class PoseControllerConfig(ComponentConfig):
     track_near_m: float = Field(4.0, gt=0, description="track: a held pose farther than this from the node "
                                 "the robot is localized at steers nothing (direct), and is dropped after "
                                 "track_far_frames such frames in a row")
+    track_anchor_m: float = Field(0.0, ge=0, description="track: the node localization put the robot at "
+                                  "takes a pose up alone where the network puts it this near, facing (0: never)")
     track_far_frames: int = Field(1, ge=1, description="track: 1 drops it at once (measured best on true "
                                   "localization: 59 of 90 against 53 with 8)")
     consensus_m: float = Field(1.0, gt=0, description="chain: estimates of the robot's pose this near agree")
@@ -305,9 +307,11 @@ class PoseController(nn.Module):
         self._avoided = AVOID_NONE
         self._side = 0.0  # field: the side of the line to the goal it goes round by (1 left, -1 right)
         self._t = 0
+        self._pose_source: Any | None = None  # oracle-pose: the targets' true relative poses
         self._tracker = MapPoseTracker(TrackerSettings(
             gain=cfg.track_gain, gate_m=cfg.track_gate_m, reset_frames=cfg.track_reset_frames,
-            range_m=cfg.track_range_m, facing_rad=cfg.facing_rad, consensus_m=cfg.consensus_m))
+            range_m=cfg.track_range_m, facing_rad=cfg.facing_rad, consensus_m=cfg.consensus_m,
+            anchor_m=cfg.track_anchor_m))
         self._goal_pose: np.ndarray | None = None  # track: the goal image's pose in the map's frame
         self._far = 0  # track: frames in a row localization put the robot far from the held pose
         self._last_nodes: tuple[torch.Tensor, np.ndarray] | None = None  # track: the route's last nodes seen
@@ -330,6 +334,12 @@ class PoseController(nn.Module):
         self._goal_pose = None
         self._last_nodes = None
         self._far = 0
+
+    def use_pose_source(self, source: Any | None) -> None:
+        """Drive on ``source(ids) -> float [K, 3]`` (the targets' dx, dy, dyaw in the robot's frame)
+        instead of the network's estimates, neither tracked nor fused (the ``oracle-pose``
+        diagnostic); None: the network's again."""
+        self._pose_source = source
 
     def map_pose(self) -> np.ndarray | None:
         """``track``: where it holds the robot in the map's pose-graph frame; else None."""
@@ -361,15 +371,22 @@ class PoseController(nn.Module):
         targets, ids = step.ahead, [int(i) for i in step.ahead_ids]
         if not step.final and step.goal_latent is not None and step.at_goal_node(len(ids) - 1):
             targets, ids = torch.cat([targets, step.goal_latent[None]]), ids + [-1]  # then the goal image
-        pred = self(step.z[None].expand(len(targets), -1), targets).double()
-        tracked = self._tracked(pred, targets, ids, step) if cfg.estimate == "track" else None
-        if tracked is not None:
+        if self._pose_source is not None:
+            truth = np.asarray(self._pose_source(ids), np.float64)
+            pred = torch.from_numpy(np.stack([truth[:, 0], truth[:, 1], np.sin(truth[:, 2]), np.cos(truth[:, 2])], -1))
+        else:
+            pred = self(step.z[None].expand(len(targets), -1), targets).double()
+        tracked = self._tracked(pred, targets, ids, step) if cfg.estimate == "track" and self._pose_source is None \
+            else None
+        if self._pose_source is not None:
+            xy = pred[:, :2].numpy()
+        elif tracked is not None:
             xy = tracked
         elif cfg.estimate == "chain" and len(ids) > 1 and step.ahead_odom is not None:
             xy = self._chain(pred, targets, ids, step)
         else:
             xy = pred[:, :2].numpy()
-        if tracked is None and step.odom is not None and cfg.fuse < 1.0:
+        if tracked is None and self._pose_source is None and step.odom is not None and cfg.fuse < 1.0:
             xy = self._fused(xy, ids, step.odom)
         self._t += 1
         dist = np.hypot(xy[:, 0], xy[:, 1])
@@ -381,7 +398,8 @@ class PoseController(nn.Module):
         v, w = self._pursue(float(xy[k, 0]), float(xy[k, 1]), to_end)
         info = {"target_dx": round(float(xy[k, 0]), 3), "target_dy": round(float(xy[k, 1]), 3),
                 "normalized": float(rgb is not None)}
-        if cfg.estimate == "track":  # 1: by the held map pose, 0: by a pose not yet confirmed, -1: direct
+        if cfg.estimate == "track" and self._pose_source is None:
+            # 1: by the held map pose, 0: by a pose not yet confirmed, -1: direct
             info["tracked"] = -1.0 if tracked is None else (1.0 if self._tracker.pose is not None else 0.0)
             if self._tracker.pose is not None:  # where it holds the robot, in the map's pose-graph frame
                 x, y, yaw = (round(float(v), 3) for v in self._tracker.pose)

@@ -1,4 +1,5 @@
-"""The diagnostic rows of an evaluation as methods: ``oracle-drive``, ``oracle-localize``, ``oracle-goal``.
+"""The diagnostic rows of an evaluation as methods: ``oracle-drive``, ``oracle-pose``, ``oracle-localize``,
+``oracle-goal``.
 
 Each takes a method's bundle and map (SCALE's by default: the same components, so an evaluation
 that makes its assets shares SCALE's bundle and map) and replaces one part with the simulator's
@@ -8,6 +9,9 @@ ground truth, to measure where success is lost (read a table from the bottom up)
   route node by node. It measures the map.
 - ``oracle-localize``: true localization and goal node, the method's own controller. It
   measures the controller (``oracle-localize-awr``: the paper's, SCALE's AWR policy).
+- ``oracle-pose``: that, and the controller drives on the true relative poses of its targets. It
+  splits the controller's misses into its estimates (oracle-localize against oracle-pose) and its
+  driving (oracle-pose against oracle-drive).
 - ``oracle-goal``: the true goal node, the method's own localization and controller. It measures
   goal localization.
 
@@ -55,6 +59,12 @@ class OracleLocalizeAwrConfig(OracleLocalizeConfig):
     components: dict[str, str] = {**_OnScale.model_fields["components"].default, "controller": "policy"}
 
 
+class OraclePoseConfig(_OnScale):
+    """oracle-pose: oracle-localize, the controller driving on its targets' true relative poses."""
+
+    diagnostic: Literal["pose"] = "pose"
+
+
 class OracleGoalConfig(_OnScale):
     """oracle-goal: the ground-truth goal node, everything else the method's own."""
 
@@ -70,6 +80,8 @@ def scaleframe_components() -> list[Component]:
                   "diagnostic (simulator's ground truth): true localization and goal node, the method's controller"),
         Component("method", "oracle-localize-awr", OracleLocalizeAwrConfig, method_composition,
                   "diagnostic (simulator's ground truth): true localization and goal node, the AWR policy"),
+        Component("method", "oracle-pose", OraclePoseConfig, method_composition,
+                  "diagnostic (simulator's ground truth): oracle-localize, the controller on true target poses"),
         Component("method", "oracle-goal", OracleGoalConfig, method_composition,
                   "diagnostic (simulator's ground truth): true goal node, the method's localization"),
     ]

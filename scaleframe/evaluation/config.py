@@ -40,6 +40,8 @@ DIAGNOSTICS: dict[str, tuple[str, frozenset[str]]] = {
     "drive": ("true localization and goal node, a geometric driver on the map's route",
               frozenset({"pose", "occupancy"})),
     "localize": ("true localization and goal node, the method's own controller", frozenset({"pose"})),
+    "pose": ("true localization and goal node, the method's controller driving on the true relative poses of "
+             "its targets", frozenset({"pose"})),
     "goal": ("true goal node, the method's own localization and controller", frozenset({"pose"})),
 }
 
@@ -58,7 +60,7 @@ class DiagnosticMethodConfig(MethodConfig):
     the leg goes around them within ``detour_m`` of the segment.
     """
 
-    diagnostic: Literal["drive", "localize", "goal"]
+    diagnostic: Literal["drive", "localize", "pose", "goal"]
     heading_tolerance_rad: float = Field(0.7, gt=0, le=math.pi)
     heading_slack_m: float = Field(1.0, ge=0)
     corridor_m: float = Field(3.0, gt=0)

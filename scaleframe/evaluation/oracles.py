@@ -10,6 +10,9 @@ the recorder, the judge and the events treat it as any other:
 - ``localize`` (:class:`OracleLocalizeNavigator`): that, and every frame's node is the node nearest
   the robot's pose (``localize`` returns ``Localization(node, V(z_t, z_node), lost=False,
   searched="truth")``); the method's controller drives. Never lost, so it never recovers.
+- ``pose`` (:class:`OraclePoseNavigator`): that, and the controller drives on the true relative
+  poses of its targets (``use_pose_source``, see :class:`scaleframe.interfaces.Controller`)
+  instead of its own estimates.
 - ``drive`` (:class:`OracleDriveNavigator`): true start and goal nodes, the route planned once on
   the map's graph with the map's own costs, and a geometric driver (pure pursuit) that follows the
   true positions of the route's nodes in order. Between consecutive nodes it plans on the
@@ -230,6 +233,32 @@ class OracleLocalizeNavigator(OracleGoalNavigator):
         assert self.goal_node is not None, "call set_goal first"
         start = self.truth.nearest(self.world.pose())
         return tuple(route_field(self.map, self.goal_node).route(start, limit))
+
+
+class OraclePoseNavigator(OracleLocalizeNavigator):
+    """oracle-localize, and the controller drives on the true relative poses of its targets (the
+    route nodes by ``gt_pose``, the goal image at the episode's goal): what is left of its misses
+    is its driving (pursuit, turning, the obstacle check), not its estimates."""
+
+    def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
+                 recovery: Recovery | None, world: EvaluationWorld, settings: DiagnosticMethodConfig,
+                 gt_pose: np.ndarray, controller: Controller | None = None) -> None:
+        super().__init__(model, tmap, config, recovery, world, settings, gt_pose, controller)
+        use = getattr(self.controller, "use_pose_source", None)
+        if use is None:
+            raise ConfigError(f"oracle-pose needs a controller that estimates where its targets are (the pose "
+                              f"controller); {type(self.controller).__name__} does not: use oracle-localize")
+        self._gt = np.asarray(gt_pose, np.float64)
+        use(self.true_relative_poses)
+
+    def true_relative_poses(self, ids: Any) -> np.ndarray:
+        """``[K, 3]``: map nodes ``ids`` (-1: the goal) in the robot's frame, by ground truth."""
+        x, y, yaw = self.world.pose()
+        goal = np.asarray(self.true_goal(), np.float64)
+        poses = np.stack([goal if int(i) == -1 else self._gt[int(i)] for i in ids])
+        c, s = math.cos(yaw), math.sin(yaw)
+        dx, dy = poses[:, 0] - x, poses[:, 1] - y
+        return np.stack([c * dx + s * dy, -s * dx + c * dy, _wrap(poses[:, 2] - yaw)], -1)
 
 
 # -- the geometric driver ----------------------------------------------------------------------------------
@@ -490,7 +519,7 @@ class OracleDriveNavigator(OracleGoalNavigator):
 
 
 ORACLES: dict[str, type[Navigator]] = {"drive": OracleDriveNavigator, "localize": OracleLocalizeNavigator,
-                                       "goal": OracleGoalNavigator}
+                                       "pose": OraclePoseNavigator, "goal": OracleGoalNavigator}
 
 
 def oracle_navigator(settings: DiagnosticMethodConfig, method: str, model: DeployedModel, tmap: TopologicalMap,

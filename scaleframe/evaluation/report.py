@@ -16,15 +16,17 @@ NAMES = {"ving": "ViNG", "revind": "ReViND", "scale-norecovery": "SCALE w/o reco
          "scale-no-rnn": "w/o RNN", "oracle-drive": "oracle-drive (diagnostic: the map)",
          "oracle-localize": "oracle-localize (diagnostic: the controller)",
          "oracle-localize-awr": "oracle-localize (diagnostic: the controller), AWR policy",
+         "oracle-pose": "oracle-pose (diagnostic: the controller's driving, on true target poses)",
          "oracle-goal": "oracle-goal (diagnostic: goal localization)"}
 
 #: what heads the block of diagnostic rows in every table that has them
 DIAGNOSTICS_TITLE = "Diagnostics: uses the simulator's ground truth; not a method"
 DIAGNOSTICS_NOTE = ("Each replaces one part of a method with the simulator's ground truth; never averaged or paired "
                     "with the methods. Read from the bottom up: if oracle-drive (true localization, a geometric "
-                    "driver on the map's route) fails, the map is the problem; if oracle-localize (true "
-                    "localization, the method's controller) fails, the controller; if oracle-goal (the true goal "
-                    "node) fails, localization.")
+                    "driver on the map's route) fails, the map is the problem; if oracle-pose (the method's "
+                    "controller on the true poses of its targets) fails, the controller's driving; if "
+                    "oracle-localize (true localization, the method's controller) fails, the controller's "
+                    "estimates; if oracle-goal (the true goal node) fails, localization.")
 
 
 def display_name(method: str, summary: dict[str, Any] | None = None) -> str:

@@ -111,8 +111,8 @@ def main() -> None:
     nav.decide(frame[0])
     compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),
             ("navigation_step_policy_controller_ms", lambda: nav.decide(frame[0])), args.pairs, args.block)
-    # the pose controller's own step: 8 route nodes, the patch novelty of the frame and the arcs
-    # (a blocked point in front, so the arcs and the window are searched as well)
+    # the pose controller's own step: 8 route nodes, the patch novelty of the frame and the way round
+    # (blocked points in front, so the field, the arcs and the window are searched as well)
     from scaleframe.interfaces import ControlInput
 
     ids = np.arange(1000, 1008)
@@ -129,6 +129,14 @@ def main() -> None:
     tracked = dataclasses.replace(step, ahead_pose=tmap.odom[ids].astype(np.float64))
     compare(results, comparisons, ("controller_step_ms", lambda: pose.act(step)),
             ("controller_step_track_ms", lambda: track.act(tracked)), args.pairs, args.block)
+    # the way round by the field (the default: a Dijkstra over the window every frame here) against
+    # the arcs alone
+    arcs = type(pose)(pose.config.model_copy(update={"avoid_planner": "arcs"}))
+    arcs.load_state_dict(pose.state_dict())
+    arcs.eval()
+    arcs.reset()
+    compare(results, comparisons, ("controller_step_ms", lambda: pose.act(step)),
+            ("controller_step_arcs_ms", lambda: arcs.act(step)), args.pairs, args.block)
     # the same under lighting unlike the data's: the frame is normalized to the data's colours and
     # encoded again before the network and the obstacle check read it (statistics set so that it is)
     for name, value in (("rgb_mean", [230.0, 60.0, 60.0]), ("rgb_std", [50.0, 50.0, 50.0]),

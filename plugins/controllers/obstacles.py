@@ -10,11 +10,18 @@ such patch in its column outward (a column of the image is a bearing, a row a di
 ground plane). This is SCALE's anti-novelty at the scale of patches, and learns from what a robot's
 log has (frames; the camera's mounting). The blocked points are kept in the odometry frame for
 ``memory_frames`` frames, so that an obstacle the robot turned away from is still avoided as it
-passes it. The controller keeps pure pursuit's command while its next ``check_s`` seconds pass
-``clearance_m`` clear of every blocked point; otherwise the clear arc nearest it, a little slower;
-otherwise the clear command of a small dynamic window (two slower speeds, eleven turn rates) that
-ends nearest a route node a few metres on, facing it; and when nothing is clear it turns on the
-spot, the way it turned last.
+passes it; a remembered point is forgotten where a later frame shows familiar ground in its place.
+
+How the controller gets round (``avoid_planner``): with ``field`` (the default), while blocked
+points lie within a few metres it follows the :class:`NavigationField`, the cost to go to a route
+node a few metres on around them (Dijkstra on a grid about the robot; the route's corridor costs
+less than the ground off it, and the side of the obstacle it took less than the other, so that it
+does not turn back and forth as it sees more of a car), pursuing the point a metre down it. With
+``arcs`` (and where the field finds nothing clear) it keeps pure pursuit's command while its next
+``check_s`` seconds pass ``clearance_m`` clear of every blocked point; otherwise the clear arc
+nearest it, a little slower; otherwise the clear command of a small dynamic window (two slower
+speeds, eleven turn rates) that ends nearest a route node a few metres on, facing it; and when
+nothing is clear it turns on the spot, the way it turned last.
 """
 
 from __future__ import annotations
@@ -386,11 +393,16 @@ class ObstacleMemory:
             return points
         kept = [(when, p) for when, p in self.points if t - when <= self.frames]
         if free is not None and len(free) and kept:
-            seen = {tuple(c) for c in np.floor(to_odom(free, odom) / free_cell_m).astype(np.int64)}
-            kept = [(when, p[[tuple(c) not in seen for c in np.floor(p / free_cell_m).astype(np.int64)]])
-                    for when, p in kept]
+            seen = _cell_keys(to_odom(free, odom), free_cell_m)
+            kept = [(when, p[~np.isin(_cell_keys(p, free_cell_m), seen)]) for when, p in kept]
         self.points = [(when, p) for when, p in kept if len(p)] + [(t, to_odom(points, odom))]
         return to_robot(np.concatenate([p for _, p in self.points]), odom)
+
+
+def _cell_keys(xy: np.ndarray, cell_m: float) -> np.ndarray:
+    """``[N, 2]`` points -> ``int64 [N]``: one key per ``cell_m`` square they fall in."""
+    ij = np.floor(xy / cell_m).astype(np.int64)
+    return ij[:, 0] * 1_000_003 + ij[:, 1]
 
 
 def to_odom(xy: np.ndarray, odom: Any) -> np.ndarray:

@@ -65,7 +65,7 @@ class PoseControllerConfig(ComponentConfig):
     runtime_fields: ClassVar[tuple[str, ...]] = (
         "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate",
         "track_gain", "track_gate_m", "track_reset_frames", "track_range_m", "track_near_m",
-        "track_far_frames", "track_anchor_m",
+        "track_far_frames",
         "consensus_m", "facing_rad", "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s",
         "max_curvature", "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile",
         "detour_gain_m", "avoid_planner", "field_radius_m", "field_resolution_m", "forget_free",
@@ -111,8 +111,6 @@ class PoseControllerConfig(ComponentConfig):
     track_near_m: float = Field(4.0, gt=0, description="track: a held pose farther than this from the node "
                                 "the robot is localized at steers nothing (direct), and is dropped after "
                                 "track_far_frames such frames in a row")
-    track_anchor_m: float = Field(0.0, ge=0, description="track: the node localization put the robot at "
-                                  "takes a pose up alone where the network puts it this near, facing (0: never)")
     track_far_frames: int = Field(1, ge=1, description="track: 1 drops it at once (measured best on true "
                                   "localization: 59 of 90 against 53 with 8)")
     consensus_m: float = Field(1.0, gt=0, description="chain: estimates of the robot's pose this near agree")
@@ -151,9 +149,9 @@ class PoseControllerConfig(ComponentConfig):
     forget_free: bool = Field(True, description="a remembered blocked point is forgotten where a frame "
                               "shows familiar ground")
     # how the way round is found: "field", the cost to go to the node avoid_goal_m on around the
-    # remembered blocked points (NavigationField), and the window's command that leads lowest on it
-    # while the field asks for a detour; "arcs", the clear arc nearest pursuit's, else the window's
-    # command ending nearest that node, else a turn on the spot
+    # remembered blocked points (NavigationField), pursued field_lookahead_m down, while blocked
+    # points lie within field_radius_m; "arcs", pursuit's command where it passes clear, else the
+    # clear arc nearest it, else the window's command ending nearest that node, else a turn on the spot
     avoid_planner: str = Field("field", pattern="^(field|arcs)$")
     field_radius_m: float = Field(6.0, gt=0, description="field: half the width of its window")
     field_resolution_m: float = Field(0.2, gt=0, description="field: its cells")
@@ -310,8 +308,7 @@ class PoseController(nn.Module):
         self._pose_source: Any | None = None  # oracle-pose: the targets' true relative poses
         self._tracker = MapPoseTracker(TrackerSettings(
             gain=cfg.track_gain, gate_m=cfg.track_gate_m, reset_frames=cfg.track_reset_frames,
-            range_m=cfg.track_range_m, facing_rad=cfg.facing_rad, consensus_m=cfg.consensus_m,
-            anchor_m=cfg.track_anchor_m))
+            range_m=cfg.track_range_m, facing_rad=cfg.facing_rad, consensus_m=cfg.consensus_m))
         self._goal_pose: np.ndarray | None = None  # track: the goal image's pose in the map's frame
         self._far = 0  # track: frames in a row localization put the robot far from the held pose
         self._last_nodes: tuple[torch.Tensor, np.ndarray] | None = None  # track: the route's last nodes seen
@@ -528,10 +525,11 @@ class PoseController(nn.Module):
 
     def _avoid(self, step: ControlInput, v: float, w: float, goal: np.ndarray,
                route: np.ndarray | None = None) -> tuple[float, float, float]:
-        """Pursuit's command if its next ``check_s`` seconds pass clear of what the frame shows
-        blocked (and what was); else the clear command of a small dynamic window (speeds x turn
-        rates) that ends nearest ``goal`` (a node a few metres on, robot frame) and faces it.
-        Returns (v, w, how many blocked points a checked command could reach)."""
+        """Pursuit's command ``(v, w)``, or the way round what the frame shows blocked (and what
+        was): the ``field`` planner's toward ``goal`` (a node a few metres on, robot frame; ``route``
+        the nodes up to it), else the ``arcs`` logic's, else a turn on the spot (see the module
+        :mod:`scaleframe_plugins.controllers.obstacles`). Returns (v, w, how many blocked points a
+        checked command could reach)."""
         cfg = self.config
         size = int(step.rgb.shape[0])
         if self._camera is None or self._camera.size != size:
@@ -547,7 +545,7 @@ class PoseController(nn.Module):
         reach = cfg.check_s * max(v, cfg.avoid_speed_m_s) + cfg.clearance_m
         points = np.unique(remembered[np.hypot(remembered[:, 0], remembered[:, 1]) <= reach + 1e-9], axis=0)
         count = float(len(points))
-        command = self._field_command(remembered, points, v, w, goal, route) if cfg.avoid_planner == "field" \
+        command = self._field_command(remembered, points, goal, route) if cfg.avoid_planner == "field" \
             else None
         self._avoided = AVOID_FIELD if command is not None and command != (v, w) else AVOID_NONE
         if command is None:
@@ -564,14 +562,14 @@ class PoseController(nn.Module):
         self._avoided = AVOID_TURN
         return 0.0, self._turn_side * min(cfg.action_limits[1], cfg.heading_gain), count
 
-    def _field_command(self, remembered: np.ndarray, points: np.ndarray, v: float, w: float,
-                       goal: np.ndarray, route: np.ndarray | None = None) -> tuple[float, float] | None:
-        """The ``field`` planner: pursuit's command while the way to ``goal`` round the remembered
-        blocked points is about the straight line and pursuit's check passes clear; else the
-        command of the window (turns on the spot, two slower speeds; eleven turn rates each) that
-        passes clear and ends lowest on the cost to go, looking half a metre ahead along its end
-        heading. None without blocked points in the field's window, or where no command is clear
-        (the ``arcs`` logic then decides)."""
+    def _field_command(self, remembered: np.ndarray, points: np.ndarray, goal: np.ndarray,
+                       route: np.ndarray | None = None) -> tuple[float, float] | None:
+        """The ``field`` planner: the cost to go to ``goal`` (robot frame) round the remembered
+        blocked points, off ``route``'s corridor costing more; pursuit of the point
+        ``field_lookahead_m`` down it (slower near a blocked point) where that command passes
+        clear, else the clear command of the window (two slower speeds, eleven turn rates) that
+        ends lowest on it. None without blocked points in the field's window, or where no command
+        is clear (the ``arcs`` logic then decides)."""
         cfg = self.config
         r = cfg.field_radius_m
         near = remembered[(np.abs(remembered) < r).all(-1)]

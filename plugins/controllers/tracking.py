@@ -60,9 +60,6 @@ class TrackerSettings:
     consensus_m: float = 1.0  # measurements this near (and within gate_rad) agree
     min_agree: int = 2  # a pose is taken up afresh (none held, or the held one disagreed) when this many agree
     confirm_frames: int = 3  # and, with none held, on the same pose this many frames in a row
-    # the first node (the one localization put the robot at) alone takes a pose up where the
-    # network puts it this near and facing the robot's way (0: never; it needs min_agree like any)
-    anchor_m: float = 0.0
 
 
 class MapPoseTracker:
@@ -77,7 +74,6 @@ class MapPoseTracker:
         self.odom: np.ndarray | None = None  # the odometry the pose was last carried to
         self.disagreed = 0  # frames in a row whose agreeing nodes put the robot at another pose, the same one
         self.elsewhere: np.ndarray | None = None  # that pose (carried by odometry as the held one is)
-        self._said = np.zeros(0, np.int64)
 
     def drop(self) -> None:
         """Forget the held pose (the odometry it was carried to is kept)."""
@@ -114,7 +110,6 @@ class MapPoseTracker:
             & ((bearing <= s.bearing_rad) | (dist <= s.near_m))
         robot = np.stack([compose(node_pose[k], inverse(measured[k])) for k in np.flatnonzero(ok)]) \
             if ok.any() else np.zeros((0, 3))
-        self._said = np.flatnonzero(ok)  # which nodes said (the last call's)
         return robot, np.exp(-dist[ok] / 2.0)
 
     def _agreed(self, node_pose: np.ndarray, measured: np.ndarray) -> np.ndarray | None:
@@ -126,11 +121,7 @@ class MapPoseTracker:
             return None
         near = (np.hypot(*(robot[:, :2] - group[0][:2]).T) <= s.consensus_m) \
             & (np.abs(wrap(robot[:, 2] - group[0][2])) <= s.gate_rad)
-        votes = int(near.sum())
-        if s.anchor_m > 0 and len(self._said) and self._said[0] == 0 and near[0] \
-                and math.hypot(*measured[0, :2]) <= s.anchor_m:
-            votes += s.min_agree - 1  # the node localization put the robot at, near and facing: it counts for all
-        return group[0] if votes >= s.min_agree else None
+        return group[0] if int(near.sum()) >= s.min_agree else None
 
     def update(self, node_pose: np.ndarray, measured: np.ndarray) -> bool:
         """Take in this frame's measurements; True when the held pose is set."""

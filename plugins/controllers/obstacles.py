@@ -259,7 +259,7 @@ class NavigationField:
             weight[np.sign(g0[0] * cy - g0[1] * cx) == -np.sign(side)] = other_side_cost
         if route is not None and len(route) and math.isfinite(corridor_m):
             # off the route's corridor (what the route's nodes say is where the data drove) costs more
-            weight[_polyline_distance(np.stack([cx.ravel(), cy.ravel()], -1), route).reshape(n, n)
+            weight[polyline_distance(np.stack([cx.ravel(), cy.ravel()], -1), route).reshape(n, n)
                    > corridor_m] *= off_route_cost
         if margin_m > 0:
             weight[_dilated(seen, (inflate_m + margin_m) / resolution_m).astype(bool)] *= margin_cost
@@ -342,7 +342,7 @@ class NavigationField:
         return cached
 
 
-def _polyline_distance(xy: np.ndarray, line: np.ndarray) -> np.ndarray:
+def polyline_distance(xy: np.ndarray, line: np.ndarray) -> np.ndarray:
     """``[N, 2]`` points -> ``[N]``: the distance to the polyline through ``[K, 2]`` points."""
     line = np.asarray(line, np.float64).reshape(-1, 2)
     if len(line) == 1:

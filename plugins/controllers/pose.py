@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
@@ -39,6 +40,7 @@ from scaleframe_plugins.controllers.obstacles import (
     blocked_points,
     driven_patches,
     familiar_points,
+    polyline_distance,
     to_odom,
     to_robot,
     unicycle,
@@ -305,7 +307,7 @@ class PoseController(nn.Module):
         self._avoided = AVOID_NONE
         self._side = 0.0  # field: the side of the line to the goal it goes round by (1 left, -1 right)
         self._t = 0
-        self._pose_source: Any | None = None  # oracle-pose: the targets' true relative poses
+        self._pose_source: Callable[[list[int]], np.ndarray] | None = None  # oracle-pose: true target poses
         self._tracker = MapPoseTracker(TrackerSettings(
             gain=cfg.track_gain, gate_m=cfg.track_gate_m, reset_frames=cfg.track_reset_frames,
             range_m=cfg.track_range_m, facing_rad=cfg.facing_rad, consensus_m=cfg.consensus_m))
@@ -332,7 +334,7 @@ class PoseController(nn.Module):
         self._last_nodes = None
         self._far = 0
 
-    def use_pose_source(self, source: Any | None) -> None:
+    def use_pose_source(self, source: Callable[[list[int]], np.ndarray] | None) -> None:
         """Drive on ``source(ids) -> float [K, 3]`` (the targets' dx, dy, dyaw in the robot's frame)
         instead of the network's estimates, neither tracked nor fused (the ``oracle-pose``
         diagnostic); None: the network's again."""
@@ -403,7 +405,7 @@ class PoseController(nn.Module):
                 info.update(track_x=x, track_y=y, track_yaw=yaw)
         if cfg.avoid_obstacles:
             far = next((i for i in range(k, len(xy)) if dist[i] >= cfg.avoid_goal_m), len(xy) - 1)
-            v, w, info["blocked_points"] = self._avoid(step, v, w, xy[far], xy[:far + 1])
+            v, w, info["blocked_points"] = self._avoid(step, v, w, xy[far], xy[k:far + 1])
             info["avoid"] = self._avoided
         # the goal image is here by this estimate: on the final approach, or the route's end in sight
         at_goal = (step.final or ids[-1] == -1) and float(dist[-1]) <= cfg.arrive_m
@@ -568,18 +570,21 @@ class PoseController(nn.Module):
         blocked points, off ``route``'s corridor costing more; pursuit of the point
         ``field_lookahead_m`` down it (slower near a blocked point) where that command passes
         clear, else the clear command of the window (two slower speeds, eleven turn rates) that
-        ends lowest on it. None without blocked points in the field's window, or where no command
-        is clear (the ``arcs`` logic then decides)."""
+        ends lowest on it. None (the ``arcs`` logic then decides) where no remembered blocked point
+        lies within ``clearance_m + field_margin_m`` of the way ahead (the line through ``route``, the
+        nodes from pursuit's target to ``goal``), or where no command is clear."""
         cfg = self.config
         r = cfg.field_radius_m
         near = remembered[(np.abs(remembered) < r).all(-1)]
         if len(near) == 0:
             self._side = 0.0
             return None
+        line = np.vstack([np.zeros((1, 2)), goal[None] if route is None else route])
+        if float(polyline_distance(near, line).min()) > cfg.clearance_m + cfg.field_margin_m:
+            return None  # nothing near the way ahead: pursuit drives (the arcs still check it)
         field = NavigationField(np.unique(np.round(near, 2), axis=0), goal, r, cfg.field_resolution_m,
-                                cfg.clearance_m, cfg.field_margin_m,
-                                route=None if route is None else np.vstack([np.zeros((1, 2)), route]),
-                                corridor_m=cfg.corridor_m, side=self._side)
+                                cfg.clearance_m, cfg.field_margin_m, route=line, corridor_m=cfg.corridor_m,
+                                side=self._side)
         # pursuit of the point field_lookahead_m down the field (slower within field_margin_m of a
         # blocked point) when it passes clear; else the window's clear command that leads lowest
         nearest = float(np.hypot(points[:, 0], points[:, 1]).min()) if len(points) else math.inf

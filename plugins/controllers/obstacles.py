@@ -231,9 +231,11 @@ class NavigationField:
     ``inflate_cost`` times its length, within ``margin_m`` beyond that ``margin_cost`` times. A
     command is then judged by the cost where it leads, so a robot before a parked car goes round
     it rather than turning back and forth in front of it (the navigation function of the global
-    dynamic window approach), and a robot already too near something is led away from it. A goal
-    beyond the window is taken where the ray to it leaves the window; a goal in a wall, at the
-    nearest free cell."""
+    dynamic window approach), and a robot already too near something is led away from it. Cells
+    farther than ``corridor_m`` from the polyline ``route`` cost ``off_route_cost`` times more, and
+    with a ``side`` taken (1: left of the line to the goal, -1: right) the other side's cells
+    ``other_side_cost`` times more. A goal beyond the window is taken where the ray to it leaves
+    the window; a goal in a wall, at the nearest free cell."""
 
     _edges: ClassVar[dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
 
@@ -256,15 +258,14 @@ class NavigationField:
             # the way round on the other side of the line to the goal than the one taken costs more
             # (a robot that sees more of a car as it turns must not turn back and forth)
             g0 = np.asarray(goal, np.float64)
-            weight[np.sign(g0[0] * cy - g0[1] * cx) == -np.sign(side)] = other_side_cost
+            weight[np.sign(g0[0] * cy - g0[1] * cx) == -np.sign(side)] *= other_side_cost
         if route is not None and len(route) and math.isfinite(corridor_m):
             # off the route's corridor (what the route's nodes say is where the data drove) costs more
             weight[polyline_distance(np.stack([cx.ravel(), cy.ravel()], -1), route).reshape(n, n)
                    > corridor_m] *= off_route_cost
-        if margin_m > 0:
-            weight[_dilated(seen, (inflate_m + margin_m) / resolution_m).astype(bool)] *= margin_cost
-        weight[_dilated(seen, inflate_m / resolution_m).astype(bool)] *= inflate_cost / (margin_cost if margin_m > 0
-                                                                                          else 1.0)
+        inflated = _dilated(seen, inflate_m / resolution_m).astype(bool)
+        margin = _dilated(seen, (inflate_m + margin_m) / resolution_m).astype(bool) & ~inflated
+        weight *= np.where(inflated, inflate_cost, np.where(margin, margin_cost, 1.0))
         g = np.asarray(goal, np.float64)
         reach = self.radius - resolution_m
         if float(np.abs(g).max()) > reach:

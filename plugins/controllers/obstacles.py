@@ -261,8 +261,12 @@ class NavigationField:
             weight[np.sign(g0[0] * cy - g0[1] * cx) == -np.sign(side)] *= other_side_cost
         if route is not None and len(route) and math.isfinite(corridor_m):
             # off the route's corridor (what the route's nodes say is where the data drove) costs more
-            weight[polyline_distance(np.stack([cx.ravel(), cy.ravel()], -1), route).reshape(n, n)
-                   > corridor_m] *= off_route_cost
+            corridor = np.zeros((n, n), np.uint8)
+            line = np.round(((np.asarray(route, np.float64).reshape(-1, 2) + self.radius) / resolution_m - 0.5)
+                            * 16).astype(np.int32)[:, ::-1]  # (column, row), 4 fractional bits
+            cv2.polylines(corridor, [line.reshape(-1, 1, 2)], False, 1, thickness=max(1, round(2 * corridor_m /
+                          resolution_m)), lineType=cv2.LINE_8, shift=4)
+            weight[corridor == 0] *= off_route_cost
         inflated = _dilated(seen, inflate_m / resolution_m).astype(bool)
         margin = _dilated(seen, (inflate_m + margin_m) / resolution_m).astype(bool) & ~inflated
         weight *= np.where(inflated, inflate_cost, np.where(margin, margin_cost, 1.0))

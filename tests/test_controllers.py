@@ -24,6 +24,8 @@ from scaleframe_plugins.controllers.obstacles import (
     blocked_points,
     driven_patches,
     familiar_points,
+    to_odom,
+    to_robot,
     unicycle,
 )
 from scaleframe_plugins.controllers.policy import PolicyController
@@ -33,6 +35,7 @@ from scaleframe.config import load_config
 from scaleframe.deployment import deployed_controller
 from scaleframe.errors import ConfigError
 from scaleframe.interfaces import ControlInput, Controller, ControlOutput
+from scaleframe.navigation.pose_graph import compose
 from scaleframe.plugins import get_plugin_manager
 
 D = 8  # latent size of the stand-in
@@ -367,20 +370,15 @@ def _drive_past_a_car(planner: str, car: tuple[float, float, float, float], step
     def novelty(rgb: np.ndarray, rows_: range) -> np.ndarray:
         r, c = np.meshgrid(np.arange(len(rows)), np.arange(8), indexing="ij")
         gx, gy = cam.ground((rows.start + r + 0.5) * 8.0, (c + 0.5) * 8.0)
-        s = np.linspace(0.0, 1.0, 40)
-        ch, sh = math.cos(pose[2]), math.sin(pose[2])
-        gx = np.minimum(gx, 30.0)[..., None] * s
-        gy = gy[..., None] * s
-        ray = np.stack([pose[0] + ch * gx - sh * gy, pose[1] + sh * gx + ch * gy], -1)
-        return np.where(inside(ray).any(-1), 10.0, 0.0)
+        along = np.linspace(0.0, 1.0, 40)  # 40 points along each patch's ray to the ground
+        ray = np.stack([np.minimum(gx, 30.0)[..., None] * along, gy[..., None] * along], -1)
+        return np.where(inside(to_odom(ray.reshape(-1, 2), pose).reshape(ray.shape)).any(-1), 10.0, 0.0)
 
     ctl.obstacles.novelty = novelty  # type: ignore[method-assign]
     route = np.stack([np.arange(1.0, 8.01), np.zeros(8)], -1)
     reversals, last_turn = 0, 0.0
     for t in range(steps):
-        ch, sh = math.cos(pose[2]), math.sin(pose[2])
-        d = route - pose[:2]
-        xy = np.stack([ch * d[:, 0] + sh * d[:, 1], -sh * d[:, 0] + ch * d[:, 1]], -1)
+        xy = to_robot(route, pose)
         dist = np.hypot(*xy.T)
         passed = int(np.argmin(dist))
         k = next((i for i in range(passed, 8) if dist[i] >= ctl.config.lookahead_m), 7)
@@ -394,8 +392,7 @@ def _drive_past_a_car(planner: str, car: tuple[float, float, float, float], step
             reversals += 1
         last_turn = w if v == 0.0 else 0.0
         (path,), (turn,) = unicycle(np.array([[v, w]]), 0.2, 1)
-        pose = np.array([pose[0] + ch * path[-1, 0] - sh * path[-1, 1], pose[1] + sh * path[-1, 0] + ch * path[-1, 1],
-                         math.remainder(pose[2] + turn, 2 * math.pi)])
+        pose = compose(pose, np.array([*path[-1], turn]))
         rim = np.linspace(0.0, 2 * math.pi, 16)
         if inside(pose[:2] + 0.3 * np.stack([np.cos(rim), np.sin(rim)], -1)).any():
             return "collision", t, reversals
@@ -423,10 +420,12 @@ def test_the_navigation_field_leads_round_a_wall_and_keeps_to_the_route():
     first = field.descend(1.0)
     assert first is not None and abs(first[1]) > 0.5  # it leads sideways, round an end of the wall
     assert not np.isfinite(field.at(np.array([2.0, 0.0])))  # the wall itself
-    # the route's corridor: with the route bending left, the way round on the left costs less
-    bend = np.array([[0.0, 0.0], [2.0, 2.5], [4.0, 0.0]])
+    # the route's corridor: with the route bending right, the way round on the right costs less
+    # (without a route the field goes round the left end)
+    assert first[1] > 0.0
+    bend = np.array([[0.0, 0.0], [2.0, -2.5], [4.0, 0.0]])
     routed = NavigationField(wall, goal, 6.0, 0.2, 0.45, 0.4, route=bend, corridor_m=1.0)
-    assert routed.descend(1.0)[1] > 0.0
+    assert routed.descend(1.0)[1] < 0.0
     # a side taken: the other side costs more, so a field that would go either way keeps to it
     for side in (1.0, -1.0):
         kept = NavigationField(wall, goal, 6.0, 0.2, 0.45, 0.4, side=side)

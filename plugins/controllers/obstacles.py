@@ -249,11 +249,11 @@ class NavigationField:
         ij = self.cells(points)
         inside = ((ij >= 0) & (ij < n)).all(-1)
         seen[ij[inside, 0], ij[inside, 1]] = 1
-        self.blocked = _dilated(seen, wall_m / resolution_m).astype(bool)
-        self.blocked[self._disc(0.25)] = False  # where the robot stands is not a wall, whatever was seen
-        weight = np.ones((n, n))
         centres = (np.arange(n) + 0.5) * resolution_m - self.radius
         cx, cy = np.meshgrid(centres, centres, indexing="ij")
+        self.blocked = _dilated(seen, wall_m / resolution_m).astype(bool)
+        self.blocked[np.hypot(cx, cy) <= 0.25] = False  # where the robot stands is not a wall, whatever was seen
+        weight = np.ones((n, n))
         if side != 0.0:
             # the way round on the other side of the line to the goal than the one taken costs more
             # (a robot that sees more of a car as it turns must not turn back and forth)
@@ -287,11 +287,6 @@ class NavigationField:
         length = length * weight.ravel()[dst]
         graph = csr_matrix((length[keep], (src[keep], dst[keep])), shape=(n * n, n * n))
         self.cost = dijkstra(graph, indices=int(gi[0] * n + gi[1])).reshape(n, n) * resolution_m
-
-    def _disc(self, radius_m: float) -> np.ndarray:
-        """``bool [n, n]``: the cells whose centres lie within ``radius_m`` of the robot."""
-        centres = (np.arange(self.n) + 0.5) * self.res - self.radius
-        return np.hypot(centres[:, None], centres[None, :]) <= radius_m
 
     def descend(self, length_m: float) -> np.ndarray | None:
         """The point (robot frame) ``length_m`` along the way down the field from the robot (to the

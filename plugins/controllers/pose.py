@@ -370,23 +370,20 @@ class PoseController(nn.Module):
         targets, ids = step.ahead, [int(i) for i in step.ahead_ids]
         if not step.final and step.goal_latent is not None and step.at_goal_node(len(ids) - 1):
             targets, ids = torch.cat([targets, step.goal_latent[None]]), ids + [-1]  # then the goal image
-        if self._pose_source is not None:
-            truth = np.asarray(self._pose_source(ids), np.float64)
-            pred = torch.from_numpy(np.stack([truth[:, 0], truth[:, 1], np.sin(truth[:, 2]), np.cos(truth[:, 2])], -1))
+        tracked = None
+        if self._pose_source is not None:  # oracle-pose: the truth, neither tracked nor fused
+            xy = np.asarray(self._pose_source(ids), np.float64)[:, :2]
         else:
             pred = self(step.z[None].expand(len(targets), -1), targets).double()
-        tracked = self._tracked(pred, targets, ids, step) if cfg.estimate == "track" and self._pose_source is None \
-            else None
-        if self._pose_source is not None:
-            xy = pred[:, :2].numpy()
-        elif tracked is not None:
-            xy = tracked
-        elif cfg.estimate == "chain" and len(ids) > 1 and step.ahead_odom is not None:
-            xy = self._chain(pred, targets, ids, step)
-        else:
-            xy = pred[:, :2].numpy()
-        if tracked is None and self._pose_source is None and step.odom is not None and cfg.fuse < 1.0:
-            xy = self._fused(xy, ids, step.odom)
+            tracked = self._tracked(pred, targets, ids, step) if cfg.estimate == "track" else None
+            if tracked is not None:
+                xy = tracked
+            elif cfg.estimate == "chain" and len(ids) > 1 and step.ahead_odom is not None:
+                xy = self._chain(pred, targets, ids, step)
+            else:
+                xy = pred[:, :2].numpy()
+            if tracked is None and step.odom is not None and cfg.fuse < 1.0:
+                xy = self._fused(xy, ids, step.odom)
         self._t += 1
         dist = np.hypot(xy[:, 0], xy[:, 1])
         if step.final:
@@ -539,7 +536,9 @@ class PoseController(nn.Module):
                                   cfg.camera_pitch_deg)
         rows = near_rows(size, cfg.near_rows_from)
         novelty = self.obstacles.novelty(step.rgb, rows)
-        free = familiar_points(novelty, rows, self._camera, cfg.novel, cfg.field_radius_m) if cfg.forget_free else None
+        # familiar ground can only forget what is remembered
+        free = familiar_points(novelty, rows, self._camera, cfg.novel, cfg.field_radius_m) \
+            if cfg.forget_free and self._blocked.points else None
         remembered = self._blocked.update(self._t, blocked_points(novelty, rows, self._camera, cfg.novel), step.odom,
                                           free)
         # only points a checked command can come within clearance_m of matter, each once (a robot
@@ -600,10 +599,7 @@ class PoseController(nn.Module):
             gap = float(_gaps(unicycle(np.array([[pv, pw]]), cfg.check_s, 10)[0], points)[0])
             if pv <= 0.0 or gap >= need:
                 return (min(pv, cfg.avoid_speed_m_s) if gap < cfg.clearance_m + cfg.field_margin_m else pv), pw
-        turns = np.linspace(-1.0, 1.0, 11) * min(w_max, cfg.heading_gain)
-        speeds = np.array([cfg.avoid_speed_m_s / 2, cfg.avoid_speed_m_s])
-        commands = np.array([[a, b] for a in speeds for b in turns])
-        paths, heading = unicycle(commands, cfg.check_s, 10)
+        commands, paths, _ = self._window_commands()
         clear = _gaps(paths, points) >= need
         score = np.where(clear, field.at(paths[:, -1]), np.inf)
         if not np.isfinite(score).any():
@@ -640,16 +636,23 @@ class PoseController(nn.Module):
         window = self._window(points, goal)
         return None if window is None else (window[0], window[1])
 
+    def _window_commands(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The small dynamic window: ``[C, 2]`` commands (two slower speeds x eleven turn rates),
+        where their next ``check_s`` seconds take the robot ``[C, n, 2]`` and its heading then ``[C]``."""
+        cfg = self.config
+        turns = np.linspace(-1.0, 1.0, 11) * min(cfg.action_limits[1], cfg.heading_gain)
+        speeds = np.array([cfg.avoid_speed_m_s / 2, cfg.avoid_speed_m_s])
+        commands = np.array([[a, b] for a in speeds for b in turns])
+        paths, heading = unicycle(commands, cfg.check_s, 10)
+        return commands, paths, heading
+
     def _window(self, points: np.ndarray, goal: np.ndarray) -> tuple[float, float, float] | None:
         """The clear command of a small dynamic window (two slower speeds x eleven turn rates) that
         ends nearest ``goal`` (robot frame) and faces it: (v, w, its end's distance to the goal),
         or None when none is clear."""
         cfg = self.config
         w_max = cfg.action_limits[1]
-        turns = np.linspace(-1.0, 1.0, 11) * min(w_max, cfg.heading_gain)
-        speeds = np.array([cfg.avoid_speed_m_s / 2, cfg.avoid_speed_m_s])
-        commands = np.array([[a, b] for a in speeds for b in turns])
-        paths, heading = unicycle(commands, cfg.check_s, 10)  # [C, n, 2], [C]
+        commands, paths, heading = self._window_commands()
         clear = _gaps(paths, points) >= cfg.clearance_m
         if not clear.any():
             return None

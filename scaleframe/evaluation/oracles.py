@@ -43,6 +43,7 @@ from scaleframe.interfaces import Controller, DeployedModel, EvaluationWorld, Pa
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import Localization
 from scaleframe.navigation.navigator import Decision, Navigator
+from scaleframe.navigation.pose_graph import compose, inverse, wrap
 from scaleframe.navigation.recovery import Recovery
 from scaleframe.navigation.routing import RouteField, route_field
 from scaleframe.navigation.topological_map import FAR_M, TopologicalMap, route_hops, truth_graph
@@ -109,10 +110,6 @@ def check_map(tmap: TopologicalMap, method: str, map_name: str) -> np.ndarray:
 # -- true nodes -------------------------------------------------------------------------------------------
 
 
-def _wrap(a: np.ndarray | float) -> Any:
-    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
-
-
 class NodeTruth:
     """Map nodes by ground truth: the node nearest a pose, preferring one facing its way.
 
@@ -131,7 +128,7 @@ class NodeTruth:
         dist = np.hypot(self.xy[:, 0] - p[0], self.xy[:, 1] - p[1])
         if len(p) < 3:
             return dist
-        off = np.abs(_wrap(self.yaw - p[2])) > self.tolerance
+        off = np.abs(wrap(self.yaw - p[2])) > self.tolerance
         return dist + self.slack * off
 
     def nearest(self, pose: Any) -> int:
@@ -253,12 +250,9 @@ class OraclePoseNavigator(OracleLocalizeNavigator):
 
     def true_relative_poses(self, ids: Any) -> np.ndarray:
         """``[K, 3]``: map nodes ``ids`` (-1: the goal) in the robot's frame, by ground truth."""
-        x, y, yaw = self.world.pose()
         goal = np.asarray(self.true_goal(), np.float64)
         poses = np.stack([goal if int(i) == -1 else self._gt[int(i)] for i in ids])
-        c, s = math.cos(yaw), math.sin(yaw)
-        dx, dy = poses[:, 0] - x, poses[:, 1] - y
-        return np.stack([c * dx + s * dy, -s * dx + c * dy, _wrap(poses[:, 2] - yaw)], -1)
+        return compose(inverse(np.asarray(self.world.pose(), np.float64)), poses)
 
 
 # -- the geometric driver ----------------------------------------------------------------------------------
@@ -511,7 +505,7 @@ class OracleDriveNavigator(OracleGoalNavigator):
         """Pure pursuit: steer by the heading error, slow in bends, turn on the spot when facing
         away, slow down toward the end of the path."""
         s = self.settings
-        error = float(_wrap(math.atan2(target[1] - pose[1], target[0] - pose[0]) - pose[2]))
+        error = float(wrap(math.atan2(target[1] - pose[1], target[0] - pose[0]) - pose[2]))
         w = s.heading_gain * error
         v = s.speed_m_s * max(0.0, math.cos(error)) if abs(error) < 1.2 else 0.0
         v = min(v, 0.3 + to_end_m)

@@ -33,6 +33,7 @@ from scaleframe.interfaces import ControlInput, Controller, DeployedModel
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import BeliefTracker, Localization, Localizer, best_of
 from scaleframe.navigation.place_index import PlaceIndex
+from scaleframe.navigation.pose_graph import wrap
 from scaleframe.navigation.recovery import Recovery, RecoveryStep
 from scaleframe.navigation.routing import RouteField, route_field
 from scaleframe.navigation.topological_map import TopologicalMap
@@ -345,8 +346,7 @@ class Navigator:
         near = np.asarray(self._held_tree.query_ball_point(pose[:2], cfg.route_near_m), np.int64)
         if len(near) == 0:
             return loc
-        d = np.hypot(*(metric[near, :2] - pose[:2]).T)
-        turn = np.abs(np.angle(np.exp(1j * (metric[near, 2] - pose[2]))))
+        d, turn = _pose_gaps(metric[near], pose)
         node = int(near[np.argmin(d + 0.5 * turn)])
         return dataclasses.replace(loc, node=node, searched=f"{loc.searched}+held")
 
@@ -355,8 +355,7 @@ class Navigator:
         map's pose-graph poses, nearest first (a turn counted at 0.5 m per rad)."""
         assert self.map.metric_pose is not None
         pose = self.map.metric_pose
-        d = np.hypot(*(pose[stretch, :2] - pose[node, :2]).T)
-        turn = np.abs(np.angle(np.exp(1j * (pose[stretch, 2] - pose[node, 2]))))
+        d, turn = _pose_gaps(pose[stretch], pose[node])
         ok = (d <= self.config.route_near_m) & (turn <= self.config.route_near_rad)
         if self._component is None:
             from scipy.sparse.csgraph import connected_components
@@ -425,6 +424,11 @@ class Navigator:
 
 
 @torch.no_grad()
+def _pose_gaps(poses: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``[N, 3]`` poses against one ``pose``: their distances (m) and their turns (rad, absolute)."""
+    return np.hypot(*(poses[:, :2] - pose[:2]).T), np.abs(wrap(poses[:, 2] - pose[2]))
+
+
 def novelty_threshold(model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig) -> float | None:
     """The novelty above which the robot counts as lost (``lost_novelty_quantile`` of the map
     nodes' own novelty), or None when the gate is off."""

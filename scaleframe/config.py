@@ -449,6 +449,13 @@ def _unknown_message(
     here = [".".join(prefix + (f,)) for f in model.model_fields]
     if prefix and prefix[0] in KINDS:
         here.append(f"{prefix[0]}.name")
+        kind, field = prefix[0], dotted.split(".")[1] if dotted.count(".") == 1 else None
+        owners = [info.name for info in pm.components(kind) if field in info.component.config.model_fields]
+        selected = [info.name for info in pm.components(kind) if info.component.config is model]
+        if field is not None and owners and selected:  # a field of another component of the kind
+            return (f"config key {dotted} is not a field of {kind} {selected[0]!r} (it is one of "
+                    f"{', '.join(repr(o) for o in owners[:4])}); select that {kind} (--set {kind}.name=NAME), "
+                    f"or leave the key out")
     candidates = here + valid_keys(pm)
     close = difflib.get_close_matches(dotted, candidates, n=1, cutoff=0.6)
     if not close:  # try the last part alone: `world.scal` -> `world.scale`

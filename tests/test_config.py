@@ -63,6 +63,15 @@ def test_unknown_field_suggests_the_nearest_valid_name(pm):
         load_config(pm, overrides=["sede=3"])
 
 
+def test_a_field_of_another_component_of_the_kind_names_its_owner_not_itself():
+    # temperature is a field of the mppi planner, not of random shooting's
+    with pytest.raises(ConfigError) as err:
+        load_config(load_plugins(), overrides=["planner.name=random", "planner.temperature=3"])
+    text = str(err.value)
+    assert "not a field of planner 'random'" in text and "'mppi'" in text and "did you mean" not in text
+    assert "\n" not in text
+
+
 def test_wrong_type_names_field_value_and_expected_type(pm):
     with pytest.raises(ConfigError) as err:
         load_config(pm, overrides=["world.name=toy-world", "world.scale=big"])

@@ -15,6 +15,7 @@ from scaleframe_plugins.methods.oracles import (
     OracleGoalConfig,
     OracleLocalizeConfig,
     OraclePoseConfig,
+    OraclePoseMapConfig,
 )
 
 from scaleframe.cli import main
@@ -25,6 +26,7 @@ from scaleframe.evaluation.oracles import CorridorPlanner, DrivePlan, NodeTruth,
 from scaleframe.evaluation.report import DIAGNOSTICS_TITLE, table_markdown
 from scaleframe.evaluation.runner import map_diagnostics
 from scaleframe.navigation.config import NavigationConfig
+from scaleframe.navigation.pose_graph import compose, inverse
 from scaleframe.navigation.topological_map import TopologicalMap
 from scaleframe.navigation.trial import run_trial
 from scaleframe.plugins import load_plugins
@@ -179,6 +181,37 @@ def test_oracle_pose_drives_the_pose_controller_on_the_true_target_poses_and_ref
         oracle_navigator(OraclePoseConfig(), "oracle-pose", StubModel(), tmap, NavigationConfig(), None, world,
                          "stub", "m")  # the value function's own policy estimates nothing
     assert "\n" not in str(err.value)
+
+
+def test_oracle_pose_on_the_maps_poses_registers_the_true_pose_at_the_robots_node():
+    world = StubWorld()
+    world.reset(options={"start": (2.3, 0.2, 0.1), "goal": (9.0, 0.0, 0.0)})
+    tmap = chain_map(np.array([[float(i), 0.0] for i in range(10)]))
+    controller = PoseController(PoseControllerConfig(latent_dim=2, avoid_obstacles=False))
+    with pytest.raises(ConfigError, match="needs a map with a pose graph") as err:
+        oracle_navigator(OraclePoseMapConfig(), "oracle-pose-map", StubModel(), tmap, NavigationConfig(), None,
+                         world, "stub", "m", controller=controller)
+    assert "\n" not in str(err.value)
+    # the pose graph: the truth turned a quarter and moved (its own frame), node 5 a metre off to the left,
+    # and a second part of the map (node 8 on) in a frame of its own 100 m away
+    gt = np.asarray(tmap.gt_pose, np.float64)
+    graph = np.column_stack([-gt[:, 1] + 50.0, gt[:, 0] - 7.0, gt[:, 2] + math.pi / 2])
+    graph[5, :2] += (-1.0, 0.0)  # the graph's +x is the truth's +y, to the left of the chain
+    graph[8:, 0] += 100.0
+    tmap.metric_pose = graph.astype(np.float32)
+    nav = oracle_navigator(OraclePoseMapConfig(), "oracle-pose-map", StubModel(), tmap, NavigationConfig(),
+                           None, world, "stub", "m", controller=controller)
+    truth = nav.true_relative_poses([2, 3, 5, 8, -1])
+    seen = nav.map_relative_poses([2, 3, 5, 8, -1])
+    assert np.allclose(seen[[0, 1, 3, 4]], truth[[0, 1, 3, 4]], atol=1e-5)  # a rigid frame changes nothing
+    robot = np.asarray(world.pose(), np.float64)
+    off = compose(inverse(robot), np.array([5.0, 1.0, 0.0]))  # node 5 where the pose graph has it
+    assert np.allclose(seen[2], off, atol=1e-5) and not np.allclose(seen[2], truth[2], atol=0.5)
+    nav.reset()
+    nav.set_goal(frame_at(3.0, 0.0))
+    result = run_trial(world, nav, load_plugins(autoload=False).hook, {"start": (2.0, 0.0, 0.0),
+                                                                       "goal": (9.0, 0.0, 0.0)}, 0)
+    assert result.success
 
 
 # -- the geometric driver ---------------------------------------------------------------------------------

@@ -52,7 +52,7 @@ from torch import nn
 
 from scaleframe.components import ComponentConfig
 from scaleframe.interfaces import ControlInput, ControlOutput
-from scaleframe.navigation.pose_graph import compose, inverse
+from scaleframe.navigation.pose_graph import FRAME_JUMP_M, compose, inverse
 from scaleframe.navigation.pose_graph import relative_pose as pose_between
 from scaleframe.training.loop import stage_loop
 
@@ -67,7 +67,7 @@ class PoseControllerConfig(ComponentConfig):
     runtime_fields: ClassVar[tuple[str, ...]] = (
         "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate",
         "track_gain", "track_gate_m", "track_reset_frames", "track_range_m", "track_near_m",
-        "track_far_frames",
+        "track_far_frames", "track_take_near",
         "consensus_m", "facing_rad", "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s",
         "max_curvature", "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile",
         "detour_gain_m", "avoid_planner", "field_radius_m", "field_resolution_m", "forget_free",
@@ -113,6 +113,8 @@ class PoseControllerConfig(ComponentConfig):
     track_near_m: float = Field(4.0, gt=0, description="track: a held pose farther than this from the node "
                                 "the robot is localized at steers nothing (direct), and is dropped after "
                                 "track_far_frames such frames in a row")
+    track_take_near: bool = Field(True, description="track: a pose is taken up, or driven on before it is "
+                                  "confirmed, only within track_near_m of the node the robot is localized at")
     track_far_frames: int = Field(1, ge=1, description="track: 1 drops it at once (measured best on true "
                                   "localization: 59 of 90 against 53 with 8)")
     consensus_m: float = Field(1.0, gt=0, description="chain: estimates of the robot's pose this near agree")
@@ -179,8 +181,6 @@ class PoseControllerConfig(ComponentConfig):
 #: ``control.avoid`` of the record: pursuit's own command, the field's, the arcs' or window's, a turn
 #: on the spot with nothing clear
 AVOID_NONE, AVOID_FIELD, AVOID_ARCS, AVOID_TURN = 0.0, 1.0, 2.0, 3.0
-#: a step between consecutive route nodes longer than this leaves the pose graph's frame (m)
-FRAME_JUMP_M = 5.0
 #: track: the goal image is placed from the goal node by the network up to this far (m)
 GOAL_OFFSET_M = 1.5
 
@@ -448,7 +448,19 @@ class PoseController(nn.Module):
                 return None
             self._tracker.drop()
         self._far = 0
+        held = None if self._tracker.pose is None else self._tracker.pose.copy()
         self._tracker.update(measure_poses, measured)
+        if step.ahead_pose is not None and np.isfinite(poses[0]).all() and cfg.track_take_near:
+            # a pose the nodes agree on is taken up (or driven on before it is confirmed) only near
+            # where localization puts the robot: two nodes' estimates can agree on a pose metres
+            # off, frame after frame, where their views barely overlap the frame's
+            taken = self._tracker.pose is not None and (
+                held is None or math.dist(held[:2], self._tracker.pose[:2]) > cfg.track_gate_m)  # new, or reset
+            pose = self._tracker.pose if taken else (self._tracker.candidate if self._tracker.pose is None else None)
+            if pose is not None and math.dist(pose[:2], poses[0, :2]) > cfg.track_near_m:
+                if taken:
+                    self._tracker.drop()
+                return None
         # seen from the held pose, or from the one the nodes agree on (not yet frame after frame)
         placed = self._tracker.in_robot_frame(np.nan_to_num(poses, nan=0.0))
         if placed is None:

@@ -11,7 +11,10 @@ ground truth, to measure where success is lost (read a table from the bottom up)
   measures the controller (``oracle-localize-awr``: the paper's, SCALE's AWR policy).
 - ``oracle-pose``: that, and the controller drives on the true relative poses of its targets. It
   splits the controller's misses into its estimates (oracle-localize against oracle-pose) and its
-  driving (oracle-pose against oracle-drive).
+  driving (oracle-pose against oracle-drive). ``oracle-pose-map`` puts the route's nodes where
+  the map's pose graph has them, seen from the robot's true pose at the node it is at: it splits
+  the estimates into the pose graph's part (against oracle-pose) and the held pose's (the
+  controller's ``track`` estimate against it).
 - ``oracle-goal``: the true goal node, the method's own localization and controller. It measures
   goal localization.
 
@@ -63,6 +66,17 @@ class OraclePoseConfig(_OnScale):
     """oracle-pose: oracle-localize, the controller driving on its targets' true relative poses."""
 
     diagnostic: Literal["pose"] = "pose"
+    # "truth": the targets where ground truth puts them; "map": the route's nodes where the map's
+    # pose graph puts them, seen from the robot's true pose registered at the node it is at
+    poses: Literal["truth", "map"] = "truth"
+
+
+class OraclePoseMapConfig(OraclePoseConfig):
+    """oracle-pose-map: the route's nodes where the map's pose graph puts them, seen from the
+    robot's true pose at the node it is at: against oracle-pose, what the pose graph costs; the
+    controller's ``track`` estimate against it, what its held pose costs."""
+
+    poses: Literal["truth", "map"] = "map"
 
 
 class OracleGoalConfig(_OnScale):
@@ -82,6 +96,9 @@ def scaleframe_components() -> list[Component]:
                   "diagnostic (simulator's ground truth): true localization and goal node, the AWR policy"),
         Component("method", "oracle-pose", OraclePoseConfig, method_composition,
                   "diagnostic (simulator's ground truth): oracle-localize, the controller on true target poses"),
+        Component("method", "oracle-pose-map", OraclePoseMapConfig, method_composition,
+                  "diagnostic (simulator's ground truth): oracle-pose, the route's nodes where the map's pose graph "
+                  "puts them"),
         Component("method", "oracle-goal", OracleGoalConfig, method_composition,
                   "diagnostic (simulator's ground truth): true goal node, the method's localization"),
     ]

@@ -43,7 +43,7 @@ from scaleframe.interfaces import Controller, DeployedModel, EvaluationWorld, Pa
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import Localization
 from scaleframe.navigation.navigator import Decision, Navigator
-from scaleframe.navigation.pose_graph import compose, inverse, wrap
+from scaleframe.navigation.pose_graph import FRAME_JUMP_M, compose, inverse, wrap
 from scaleframe.navigation.recovery import Recovery
 from scaleframe.navigation.routing import RouteField, route_field
 from scaleframe.navigation.topological_map import FAR_M, TopologicalMap, route_hops, truth_graph
@@ -235,7 +235,14 @@ class OracleLocalizeNavigator(OracleGoalNavigator):
 class OraclePoseNavigator(OracleLocalizeNavigator):
     """oracle-localize, and the controller drives on the true relative poses of its targets (the
     route nodes by ``gt_pose``, the goal image at the episode's goal): what is left of its misses
-    is its driving (pursuit, turning, the obstacle check), not its estimates."""
+    is its driving (pursuit, turning, the obstacle check), not its estimates.
+
+    With ``poses = "map"`` (``oracle-pose-map``) the route nodes are where the map's pose graph (``metric_pose``) puts
+    them, seen from the robot's true pose registered at the node it is at (the route's first
+    node): the truth of the robot's pose among the nodes, the map's own poses for the nodes. What
+    it loses against ``truth`` is the pose graph's; what the ``track`` estimate loses against it
+    is the held pose's. Nodes past a hop longer than :data:`FRAME_JUMP_M` (another frame of the
+    pose graph) and the goal image stay true."""
 
     def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
                  recovery: Recovery | None, world: EvaluationWorld, settings: DiagnosticMethodConfig,
@@ -245,14 +252,34 @@ class OraclePoseNavigator(OracleLocalizeNavigator):
         if use is None:
             raise ConfigError(f"oracle-pose needs a controller that estimates where its targets are (the pose "
                               f"controller); {type(self.controller).__name__} does not: use oracle-localize")
+        self.poses = str(getattr(settings, "poses", "truth"))
+        if self.poses == "map" and tmap.metric_pose is None:
+            raise ConfigError("oracle-pose-map needs a map with a pose graph (metric_pose); build it again with "
+                              "`scaleframe map`, or use oracle-pose")
         self._gt = np.asarray(gt_pose, np.float64)
-        use(self.true_relative_poses)
+        use(self.map_relative_poses if self.poses == "map" else self.true_relative_poses)
 
     def true_relative_poses(self, ids: Any) -> np.ndarray:
         """``[K, 3]``: map nodes ``ids`` (-1: the goal) in the robot's frame, by ground truth."""
         goal = np.asarray(self.true_goal(), np.float64)
         poses = np.stack([goal if int(i) == -1 else self._gt[int(i)] for i in ids])
         return compose(inverse(np.asarray(self.world.pose(), np.float64)), poses)
+
+    def map_relative_poses(self, ids: Any) -> np.ndarray:
+        """``[K, 3]``: map nodes ``ids`` in the robot's frame where the pose graph puts them, seen
+        from the true pose registered at the first of them; past a frame jump and the goal (-1)
+        by ground truth."""
+        out = self.true_relative_poses(ids)
+        nodes = [int(i) for i in ids if int(i) != -1]
+        if not nodes:
+            return out
+        assert self.map.metric_pose is not None
+        graph = np.asarray(self.map.metric_pose, np.float64)[nodes]
+        robot = compose(compose(graph[0], inverse(self._gt[nodes[0]])), np.asarray(self.world.pose(), np.float64))
+        jump = np.flatnonzero(np.hypot(*np.diff(graph[:, :2], axis=0).T) > FRAME_JUMP_M)
+        same = len(nodes) if len(jump) == 0 else int(jump[0]) + 1
+        out[:same] = compose(inverse(robot), graph[:same])  # the nodes come first in ids, the goal last
+        return out
 
 
 # -- the geometric driver ----------------------------------------------------------------------------------

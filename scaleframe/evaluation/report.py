@@ -17,6 +17,7 @@ NAMES = {"ving": "ViNG", "revind": "ReViND", "scale-norecovery": "SCALE w/o reco
          "oracle-localize": "oracle-localize (diagnostic: the controller)",
          "oracle-localize-awr": "oracle-localize (diagnostic: the controller), AWR policy",
          "oracle-pose": "oracle-pose (diagnostic: the controller's driving, on true target poses)",
+         "oracle-pose-map": "oracle-pose-map (diagnostic: the pose graph, the true pose among its nodes)",
          "oracle-goal": "oracle-goal (diagnostic: goal localization)"}
 
 #: what heads the block of diagnostic rows in every table that has them

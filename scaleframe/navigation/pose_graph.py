@@ -19,6 +19,10 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 from scipy.sparse.linalg import spsolve
 
+#: a step between consecutive route nodes longer than any edge leaves the pose graph's frame (m):
+#: the map's parts that no edge joins each have a frame of their own
+FRAME_JUMP_M = 5.0
+
 
 def wrap(angle: np.ndarray | float) -> np.ndarray:
     """Angles to [-pi, pi)."""

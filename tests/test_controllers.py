@@ -333,9 +333,7 @@ def test_track_turns_on_the_spot_toward_a_node_behind_that_the_network_cannot_se
         ctl = _PresetPose(PoseControllerConfig(latent_dim=D, estimate=estimate, fuse=1.0, avoid_obstacles=False,
                                                **settings))
         ctl.reset()
-        # a pose is taken up once the nodes agree on it three frames in a row, their estimates steady
-        # (where they were track_steady_frames frames before) from the frame after that many
-        for _ in range(3 + ctl.config.track_steady_frames):
+        for _ in range(3):  # a pose is taken up once the nodes agree on it three frames in a row
             out = ctl.act(step(poses))
         return ctl, out
 
@@ -353,53 +351,6 @@ def test_track_turns_on_the_spot_toward_a_node_behind_that_the_network_cannot_se
     for tracked, held in ((-1.0, True), (-1.0, True), (0.0, False)):
         out = ctl.act(step(jumped))
         assert out.info["tracked"] == tracked and (ctl._tracker.pose is not None) == held
-
-
-def test_track_takes_up_no_pose_far_from_where_localization_puts_the_robot():
-    # localization puts the robot at node 0 (seen 0.5 m ahead); nodes 1 and 2, 3.5 and 4.5 m on, fool
-    # the network into 0.5 and 1.5 m ahead: two nodes agree, frame after frame, on a pose 3 m on
-    poses = np.array([[0.0, 0.0, 0.0], [3.5, 0.0, 0.0], [4.5, 0.0, 0.0]])
-    targets = _targets([(0.5, 0.0), (0.5, 0.0), (1.5, 0.0)])
-    ids = np.arange(3)
-    step = ControlInput(np.zeros((64, 64, 3), np.uint8), torch.zeros(D), (0.0, 0.0, 0.0), targets, ids,
-                        np.zeros((3, 3)), ids, None, None, False, None, -3.0, 3, poses)  # type: ignore[arg-type]
-    outcomes = {}
-    for take_near in (True, False):
-        ctl = _PresetPose(PoseControllerConfig(latent_dim=D, estimate="track", fuse=1.0, avoid_obstacles=False,
-                                               track_take_near=take_near, track_near_m=2.0,
-                                               track_steady_frames=0))
-        ctl.reset()
-        outcomes[take_near] = [ctl.act(step).info["tracked"] for _ in range(4)]
-    assert outcomes[True] == [-1.0] * 4  # the network's own estimates drive, nothing is held
-    # without the rule the pose 3 m off steers: unconfirmed for two frames, held at the third
-    # (and dropped at the fourth, far from the node)
-    assert outcomes[False][:3] == [0.0, 0.0, 1.0]
-
-
-def test_track_measures_by_no_node_whose_estimate_moves_with_the_robot():
-    # the robot drives 0.2 m a frame toward nodes 0-2 (map poses 2, 3 and 4 m on); node 2's
-    # estimate is stuck 2 m ahead (a network blind to the frame) while nodes 0 and 1 come nearer
-    poses = np.array([[2.0, 0.0, 0.0], [3.0, 0.0, 0.0], [4.0, 0.0, 0.0]])
-    ids = np.arange(3)
-    ctl = _PresetPose(PoseControllerConfig(latent_dim=D, estimate="track", fuse=1.0, avoid_obstacles=False))
-    ctl.reset()
-    steady = []
-    for t in range(8):
-        x = 0.2 * t
-        targets = _targets([(2.0 - x, 0.0), (3.0 - x, 0.0), (2.0, 0.0)])
-        measured = np.array([[2.0 - x, 0.0, 0.0], [3.0 - x, 0.0, 0.0], [2.0, 0.0, 0.0]])
-        steady.append(ctl._steady([0, 1, 2], measured, (x, 0.0, 0.0)).tolist())
-        ctl._t += 1
-    n = ctl.config.track_steady_frames
-    assert steady[:n] == [[False] * 3] * n  # no estimate old enough yet
-    assert all(row == [True, True, False] for row in steady[n:])  # node 2 moved 1 m with the robot
-    # without odometry, or with the check off, every node measures
-    assert ctl._steady([0, 1, 2], measured, None).all()
-    ctl.reset()
-    targets = _targets([(2.0, 0.0), (3.0, 0.0), (2.0, 0.0)])
-    step = ControlInput(np.zeros((64, 64, 3), np.uint8), torch.zeros(D), (0.0, 0.0, 0.0), targets, ids,
-                        np.zeros((3, 3)), ids, None, None, False, None, -3.0, 3, poses)  # type: ignore[arg-type]
-    assert ctl.act(step).info["tracked"] == -1.0  # the first frame: nothing steady, nothing measures
 
 
 def _drive_past_a_car(planner: str, car: tuple[float, float, float, float], steps: int = 150):

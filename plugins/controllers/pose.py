@@ -24,7 +24,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -68,7 +67,7 @@ class PoseControllerConfig(ComponentConfig):
     runtime_fields: ClassVar[tuple[str, ...]] = (
         "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate",
         "track_gain", "track_gate_m", "track_reset_frames", "track_range_m", "track_near_m",
-        "track_far_frames", "track_take_near", "track_steady_frames", "track_steady_m",
+        "track_far_frames",
         "consensus_m", "facing_rad", "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s",
         "max_curvature", "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile",
         "detour_gain_m", "avoid_planner", "field_radius_m", "field_resolution_m", "forget_free",
@@ -114,12 +113,6 @@ class PoseControllerConfig(ComponentConfig):
     track_near_m: float = Field(4.0, gt=0, description="track: a held pose farther than this from the node "
                                 "the robot is localized at steers nothing (direct), and is dropped after "
                                 "track_far_frames such frames in a row")
-    track_steady_frames: int = Field(5, ge=0, description="track: a node measures the robot only where its "
-                                     "estimate, in the odometry frame, stayed within track_steady_m of the one "
-                                     "this many frames before (0: every node measures)")
-    track_steady_m: float = Field(0.5, gt=0)
-    track_take_near: bool = Field(True, description="track: a pose is taken up, or driven on before it is "
-                                  "confirmed, only within track_near_m of the node the robot is localized at")
     track_far_frames: int = Field(1, ge=1, description="track: 1 drops it at once (measured best on true "
                                   "localization: 59 of 90 against 53 with 8)")
     consensus_m: float = Field(1.0, gt=0, description="chain: estimates of the robot's pose this near agree")
@@ -318,9 +311,7 @@ class PoseController(nn.Module):
             range_m=cfg.track_range_m, facing_rad=cfg.facing_rad, consensus_m=cfg.consensus_m))
         self._goal_pose: np.ndarray | None = None  # track: the goal image's pose in the map's frame
         self._far = 0  # track: frames in a row localization put the robot far from the held pose
-        # track: the route's last nodes seen (latents, map poses, ids)
-        self._last_nodes: tuple[torch.Tensor, np.ndarray, list[int]] | None = None
-        self._seen: dict[int, deque[tuple[np.ndarray, int]]] = {}  # track: each node's recent estimates (odometry)
+        self._last_nodes: tuple[torch.Tensor, np.ndarray] | None = None  # track: the route's last nodes seen
 
     # -- the network -------------------------------------------------------------------------------
 
@@ -339,7 +330,6 @@ class PoseController(nn.Module):
         self._tracker.reset()
         self._goal_pose = None
         self._last_nodes = None
-        self._seen.clear()
         self._far = 0
 
     def use_pose_source(self, source: Callable[[list[int]], np.ndarray] | None) -> None:
@@ -431,24 +421,19 @@ class PoseController(nn.Module):
             if ids[-1] == -1:  # the goal image, placed from the goal node
                 self._goal_pose = self._goal_from_node(poses[len(ids) - 2], targets[-2:])
                 poses = np.vstack([poses, np.full(3, np.nan) if self._goal_pose is None else self._goal_pose])
-            self._last_nodes = (step.ahead, poses[:len(step.ahead)], ids[:len(step.ahead)])
-            measure_poses, measured, measure_ids = poses, _poses(pred), ids
+            self._last_nodes = (step.ahead, poses[:len(step.ahead)])
+            measure_poses, measured = poses, _poses(pred)
         elif step.final and self._goal_pose is not None:
             # the final approach: the goal image, and the route's last nodes still measure the robot
             poses = self._goal_pose[None]
-            measure_poses, measured, measure_ids = poses, _poses(pred), [-1]
+            measure_poses, measured = poses, _poses(pred)
             if self._last_nodes is not None:
-                latents, node_poses, node_ids = self._last_nodes
+                latents, node_poses = self._last_nodes
                 seen = _poses(self(step.z[None].expand(len(latents), -1), latents).double())
                 measure_poses, measured = np.vstack([node_poses, poses]), np.vstack([seen, measured])
-                measure_ids = [*node_ids, -1]
         else:
             self._tracker.reset()
             return None
-        unsteady = ~self._steady(measure_ids, measured, step.odom)
-        if unsteady.any():  # a node whose estimate moved in the odometry frame measures nothing
-            measure_poses = measure_poses.copy()
-            measure_poses[unsteady] = np.nan
         self._tracker.predict(step.odom)
         if step.ahead_pose is not None and self._tracker.pose is not None and np.isfinite(poses[0]).all() \
                 and math.dist(self._tracker.pose[:2], poses[0, :2]) > cfg.track_near_m:
@@ -461,19 +446,7 @@ class PoseController(nn.Module):
                 return None
             self._tracker.drop()
         self._far = 0
-        held = None if self._tracker.pose is None else self._tracker.pose.copy()
         self._tracker.update(measure_poses, measured)
-        if step.ahead_pose is not None and np.isfinite(poses[0]).all() and cfg.track_take_near:
-            # a pose the nodes agree on is taken up (or driven on before it is confirmed) only near
-            # where localization puts the robot: two nodes' estimates can agree on a pose metres
-            # off, frame after frame, where their views barely overlap the frame's
-            taken = self._tracker.pose is not None and (
-                held is None or math.dist(held[:2], self._tracker.pose[:2]) > cfg.track_gate_m)  # new, or reset
-            pose = self._tracker.pose if taken else (self._tracker.candidate if self._tracker.pose is None else None)
-            if pose is not None and math.dist(pose[:2], poses[0, :2]) > cfg.track_near_m:
-                if taken:
-                    self._tracker.drop()
-                return None
         # seen from the held pose, or from the one the nodes agree on (not yet frame after frame)
         placed = self._tracker.in_robot_frame(np.nan_to_num(poses, nan=0.0))
         if placed is None:
@@ -488,27 +461,6 @@ class PoseController(nn.Module):
             if len(self._tracker.measurements(self._goal_pose[None], seen)[0]):
                 xy[-1] = seen[0, :2]
         return xy
-
-    def _steady(self, ids: list[int], measured: np.ndarray, odom: tuple[float, float, float] | None) -> np.ndarray:
-        """``[K]`` bool: whether each node's estimate (``measured`` ``[K, 3]``, robot frame) lies
-        within ``track_steady_m`` of where its estimate ``track_steady_frames`` frames ago put it,
-        both in the odometry frame (a node does not move: an estimate that moves with the robot, as
-        a network blind to the frame's lighting gives, or jumps as the robot turns, is not one);
-        all True without odometry or with ``track_steady_frames`` 0, False while a node has no
-        estimate that old."""
-        cfg = self.config
-        if odom is None or cfg.track_steady_frames == 0:
-            return np.ones(len(ids), bool)
-        world = to_odom(measured[:, :2], odom)
-        steady = np.zeros(len(ids), bool)
-        for n, node in enumerate(ids):
-            seen = self._seen.setdefault(node, deque(maxlen=cfg.track_steady_frames))
-            if seen and self._t - seen[-1][1] > 1:  # not estimated on the last frame: start again
-                seen.clear()
-            if len(seen) == cfg.track_steady_frames:
-                steady[n] = math.dist(seen[0][0], world[n]) <= cfg.track_steady_m
-            seen.append((world[n].copy(), self._t))
-        return steady
 
     def _goal_from_node(self, node_pose: np.ndarray, pair: torch.Tensor) -> np.ndarray | None:
         """The goal image's map pose from the goal node's (``pair``: their latents): by the network

@@ -196,7 +196,7 @@ def test_oracle_pose_on_the_maps_poses_registers_the_true_pose_at_the_robots_nod
     # and a second part of the map (node 8 on) in a frame of its own 100 m away
     gt = np.asarray(tmap.gt_pose, np.float64)
     graph = np.column_stack([-gt[:, 1] + 50.0, gt[:, 0] - 7.0, gt[:, 2] + math.pi / 2])
-    graph[5, :2] += (-1.0, 0.0)  # the graph's +x is the truth's +y, to the left of the chain
+    graph[5, :2] += (-1.0, 0.0)  # the graph's -x is the truth's +y: a metre to the chain's left
     graph[8:, 0] += 100.0
     tmap.metric_pose = graph.astype(np.float32)
     nav = oracle_navigator(OraclePoseMapConfig(), "oracle-pose-map", StubModel(), tmap, NavigationConfig(),

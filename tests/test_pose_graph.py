@@ -11,7 +11,7 @@ from navigation_stubs import StubModel, frame_at
 from scaleframe.data import OfflineDataset
 from scaleframe.evaluation.oracles import trial_routes
 from scaleframe.navigation.config import MapConfig
-from scaleframe.navigation.pose_graph import embed, relative_pose
+from scaleframe.navigation.pose_graph import FRAME_JUMP_M, embed, in_first_frame, relative_pose
 from scaleframe.navigation.routing import route_field
 from scaleframe.navigation.topological_map import CROSS, build_map
 
@@ -106,3 +106,10 @@ def test_a_turn_on_the_spot_no_sequence_verifies_is_joined_through_the_pose_grap
     trial = [{"trial_id": "back", "start": [4.8, 0.0, 0.0], "goal": [0.0, 0.0, math.pi]}]
     stretch = [trial_routes(tmap, trial)[0]["stretch"] for tmap in (with_graph, without)]
     assert stretch[0] == pytest.approx(1.0, abs=0.05) and stretch[1] > 2.0
+
+
+def test_a_route_stays_in_the_first_nodes_frame_up_to_the_first_hop_longer_than_any_edge():
+    poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0 + FRAME_JUMP_M + 0.1, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    assert in_first_frame(poses) == 2  # the third node is in another part's frame, and so is all after it
+    assert in_first_frame(poses[:2]) == 2 and in_first_frame(poses[:1]) == 1
+    assert in_first_frame(poses[[0, 1, 3]]) == 3

@@ -52,7 +52,7 @@ from torch import nn
 
 from scaleframe.components import ComponentConfig
 from scaleframe.interfaces import ControlInput, ControlOutput
-from scaleframe.navigation.pose_graph import FRAME_JUMP_M, compose, inverse
+from scaleframe.navigation.pose_graph import compose, in_first_frame, inverse
 from scaleframe.navigation.pose_graph import relative_pose as pose_between
 from scaleframe.training.loop import stage_loop
 
@@ -415,9 +415,7 @@ class PoseController(nn.Module):
         if step.ahead_pose is not None:
             poses = np.asarray(step.ahead_pose, np.float64).copy()
             # a hop longer than any edge: the route left the pose graph's frame, the rest places nothing
-            jump = np.flatnonzero(np.hypot(*np.diff(poses[:, :2], axis=0).T) > FRAME_JUMP_M)
-            if len(jump):
-                poses[jump[0] + 1:] = np.nan
+            poses[in_first_frame(poses):] = np.nan
             if ids[-1] == -1:  # the goal image, placed from the goal node
                 self._goal_pose = self._goal_from_node(poses[len(ids) - 2], targets[-2:])
                 poses = np.vstack([poses, np.full(3, np.nan) if self._goal_pose is None else self._goal_pose])

@@ -43,7 +43,7 @@ from scaleframe.interfaces import Controller, DeployedModel, EvaluationWorld, Pa
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import Localization
 from scaleframe.navigation.navigator import Decision, Navigator
-from scaleframe.navigation.pose_graph import FRAME_JUMP_M, compose, inverse, wrap
+from scaleframe.navigation.pose_graph import compose, in_first_frame, inverse, wrap
 from scaleframe.navigation.recovery import Recovery
 from scaleframe.navigation.routing import RouteField, route_field
 from scaleframe.navigation.topological_map import FAR_M, TopologicalMap, route_hops, truth_graph
@@ -237,12 +237,13 @@ class OraclePoseNavigator(OracleLocalizeNavigator):
     route nodes by ``gt_pose``, the goal image at the episode's goal): what is left of its misses
     is its driving (pursuit, turning, the obstacle check), not its estimates.
 
-    With ``poses = "map"`` (``oracle-pose-map``) the route nodes are where the map's pose graph (``metric_pose``) puts
-    them, seen from the robot's true pose registered at the node it is at (the route's first
-    node): the truth of the robot's pose among the nodes, the map's own poses for the nodes. What
-    it loses against ``truth`` is the pose graph's; what the ``track`` estimate loses against it
-    is the held pose's. Nodes past a hop longer than :data:`FRAME_JUMP_M` (another frame of the
-    pose graph) and the goal image stay true."""
+    With ``poses = "map"`` (``oracle-pose-map``) the route nodes are where the map's pose graph
+    (``metric_pose``) puts them, seen from the robot's true pose registered at the node it is at
+    (the route's first node): the truth of the robot's pose among the nodes, the map's own poses
+    for the nodes. What it loses against ``truth`` is the pose graph's; what the ``track``
+    estimate loses against it is the held pose's. Nodes past the first hop of another frame of
+    the pose graph (:func:`~scaleframe.navigation.pose_graph.in_first_frame`) and the goal image
+    stay true."""
 
     def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
                  recovery: Recovery | None, world: EvaluationWorld, settings: DiagnosticMethodConfig,
@@ -276,8 +277,7 @@ class OraclePoseNavigator(OracleLocalizeNavigator):
         assert self.map.metric_pose is not None
         graph = np.asarray(self.map.metric_pose, np.float64)[nodes]
         robot = compose(compose(graph[0], inverse(self._gt[nodes[0]])), np.asarray(self.world.pose(), np.float64))
-        jump = np.flatnonzero(np.hypot(*np.diff(graph[:, :2], axis=0).T) > FRAME_JUMP_M)
-        same = len(nodes) if len(jump) == 0 else int(jump[0]) + 1
+        same = in_first_frame(graph)
         out[:same] = compose(inverse(robot), graph[:same])  # the nodes come first in ids, the goal last
         return out
 

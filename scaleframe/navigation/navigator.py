@@ -423,12 +423,12 @@ class Navigator:
         return None, None
 
 
-@torch.no_grad()
 def _pose_gaps(poses: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``[N, 3]`` poses against one ``pose``: their distances (m) and their turns (rad, absolute)."""
     return np.hypot(*(poses[:, :2] - pose[:2]).T), np.abs(wrap(poses[:, 2] - pose[2]))
 
 
+@torch.no_grad()
 def novelty_threshold(model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig) -> float | None:
     """The novelty above which the robot counts as lost (``lost_novelty_quantile`` of the map
     nodes' own novelty), or None when the gate is off."""

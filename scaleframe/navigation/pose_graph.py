@@ -24,6 +24,13 @@ from scipy.sparse.linalg import spsolve
 FRAME_JUMP_M = 5.0
 
 
+def in_first_frame(poses: np.ndarray) -> int:
+    """How many of consecutive poses ``[K, 3]`` (a route's nodes) lie in the first one's frame of
+    the pose graph: all up to the first hop longer than :data:`FRAME_JUMP_M`."""
+    jump = np.flatnonzero(np.hypot(*np.diff(np.asarray(poses)[:, :2], axis=0).T) > FRAME_JUMP_M)
+    return len(poses) if len(jump) == 0 else int(jump[0]) + 1
+
+
 def wrap(angle: np.ndarray | float) -> np.ndarray:
     """Angles to [-pi, pi)."""
     return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi

@@ -129,6 +129,13 @@ def main() -> None:
     tracked = dataclasses.replace(step, ahead_pose=tmap.odom[ids].astype(np.float64))
     compare(results, comparisons, ("controller_step_ms", lambda: pose.act(step)),
             ("controller_step_track_ms", lambda: track.act(tracked)), args.pairs, args.block)
+    # and with the particles estimate (a particle filter over the pose graph)
+    particles = type(pose)(pose.config.model_copy(update={"estimate": "particles"}))
+    particles.load_state_dict(pose.state_dict())
+    particles.eval()
+    particles.reset()
+    compare(results, comparisons, ("controller_step_ms", lambda: pose.act(step)),
+            ("controller_step_particles_ms", lambda: particles.act(tracked)), args.pairs, args.block)
     # the way round by the field (the default: a Dijkstra over the window every frame here) against
     # the arcs alone
     arcs = type(pose)(pose.config.model_copy(update={"avoid_planner": "arcs"}))

@@ -45,7 +45,12 @@ from scaleframe_plugins.controllers.obstacles import (
     to_robot,
     unicycle,
 )
-from scaleframe_plugins.controllers.tracking import MapPoseTracker, TrackerSettings
+from scaleframe_plugins.controllers.tracking import (
+    MapPoseTracker,
+    ParticlePoseTracker,
+    ParticleSettings,
+    TrackerSettings,
+)
 from scaleframe_plugins.nets import mlp
 from scaleframe_plugins.values.ving import relative_pose
 from torch import nn
@@ -67,7 +72,7 @@ class PoseControllerConfig(ComponentConfig):
     runtime_fields: ClassVar[tuple[str, ...]] = (
         "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate",
         "track_gain", "track_gate_m", "track_reset_frames", "track_range_m", "track_near_m",
-        "track_far_frames",
+        "track_far_frames", "particle_count", "particle_outlier",
         "consensus_m", "facing_rad", "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s",
         "max_curvature", "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile",
         "detour_gain_m", "avoid_planner", "field_radius_m", "field_resolution_m", "forget_free",
@@ -103,7 +108,12 @@ class PoseControllerConfig(ComponentConfig):
     # "track": the robot's pose in the map's pose-graph frame, measured by the nodes its frame sees
     # and carried by odometry between (scaleframe_plugins.controllers.tracking), and every node
     # where the map puts it; "direct" where the map has no poses or no node has measured it yet
-    estimate: str = Field("direct", pattern="^(chain|direct|track)$")
+    # "particles": as track, the held pose a particle filter (Monte Carlo localization) weighed by the
+    # nodes in view and by the node the robot is localized at (ParticlePoseTracker)
+    estimate: str = Field("direct", pattern="^(chain|direct|track|particles)$")
+    particle_count: int = Field(1024, ge=8, description="particles: how many")
+    particle_outlier: float = Field(0.1, gt=0, le=1, description="particles: a nonsense measurement's "
+                                    "likelihood against 1 at a measurement's peak")
     track_gain: float = Field(0.3, gt=0, le=1, description="track: the share of the way to a frame's "
                               "measurement the held pose moves")
     track_gate_m: float = Field(2.0, gt=0, description="track: measurements farther from the held pose disagree")
@@ -179,6 +189,8 @@ class PoseControllerConfig(ComponentConfig):
 #: ``control.avoid`` of the record: pursuit's own command, the field's, the arcs' or window's, a turn
 #: on the spot with nothing clear
 AVOID_NONE, AVOID_FIELD, AVOID_ARCS, AVOID_TURN = 0.0, 1.0, 2.0, 3.0
+#: the estimates that hold the robot's pose in the map's pose-graph frame
+TRACKED = ("track", "particles")
 #: track: the goal image is placed from the goal node by the network up to this far (m)
 GOAL_OFFSET_M = 1.5
 
@@ -306,9 +318,15 @@ class PoseController(nn.Module):
         self._side = 0.0  # field: the side of the line to the goal it goes round by (1 left, -1 right)
         self._t = 0
         self._pose_source: Callable[[list[int]], np.ndarray] | None = None  # oracle-pose: true target poses
-        self._tracker = MapPoseTracker(TrackerSettings(
-            gain=cfg.track_gain, gate_m=cfg.track_gate_m, reset_frames=cfg.track_reset_frames,
-            range_m=cfg.track_range_m, facing_rad=cfg.facing_rad, consensus_m=cfg.consensus_m))
+        self._tracker: MapPoseTracker | ParticlePoseTracker
+        if cfg.estimate == "particles":
+            self._tracker = ParticlePoseTracker(ParticleSettings(
+                count=cfg.particle_count, outlier=cfg.particle_outlier, range_m=cfg.track_range_m,
+                facing_rad=cfg.facing_rad))
+        else:
+            self._tracker = MapPoseTracker(TrackerSettings(
+                gain=cfg.track_gain, gate_m=cfg.track_gate_m, reset_frames=cfg.track_reset_frames,
+                range_m=cfg.track_range_m, facing_rad=cfg.facing_rad, consensus_m=cfg.consensus_m))
         self._goal_pose: np.ndarray | None = None  # track: the goal image's pose in the map's frame
         self._far = 0  # track: frames in a row localization put the robot far from the held pose
         self._last_nodes: tuple[torch.Tensor, np.ndarray] | None = None  # track: the route's last nodes seen
@@ -340,7 +358,7 @@ class PoseController(nn.Module):
 
     def map_pose(self) -> np.ndarray | None:
         """``track``: where it holds the robot in the map's pose-graph frame; else None."""
-        pose = self._tracker.pose if self.config.estimate == "track" else None
+        pose = self._tracker.pose if self.config.estimate in TRACKED else None
         return None if pose is None else pose.copy()
 
     def normalized(self, rgb: np.ndarray) -> np.ndarray | None:
@@ -373,7 +391,7 @@ class PoseController(nn.Module):
             xy = np.asarray(self._pose_source(ids), np.float64)[:, :2]
         else:
             pred = self(step.z[None].expand(len(targets), -1), targets).double()
-            tracked = self._tracked(pred, targets, ids, step) if cfg.estimate == "track" else None
+            tracked = self._tracked(pred, targets, ids, step) if cfg.estimate in TRACKED else None
             if tracked is not None:
                 xy = tracked
             elif cfg.estimate == "chain" and len(ids) > 1 and step.ahead_odom is not None:
@@ -392,7 +410,7 @@ class PoseController(nn.Module):
         v, w = self._pursue(float(xy[k, 0]), float(xy[k, 1]), to_end)
         info = {"target_dx": round(float(xy[k, 0]), 3), "target_dy": round(float(xy[k, 1]), 3),
                 "normalized": float(rgb is not None)}
-        if cfg.estimate == "track" and self._pose_source is None:
+        if cfg.estimate in TRACKED and self._pose_source is None:
             # 1: by the held map pose, 0: by a pose not yet confirmed, -1: direct
             info["tracked"] = -1.0 if tracked is None else (1.0 if self._tracker.pose is not None else 0.0)
             if self._tracker.pose is not None:  # where it holds the robot, in the map's pose-graph frame
@@ -444,7 +462,10 @@ class PoseController(nn.Module):
                 return None
             self._tracker.drop()
         self._far = 0
-        self._tracker.update(measure_poses, measured)
+        if isinstance(self._tracker, ParticlePoseTracker):
+            self._tracker.update(measure_poses, measured, at=poses[0] if step.ahead_pose is not None else None)
+        else:
+            self._tracker.update(measure_poses, measured)
         # seen from the held pose, or from the one the nodes agree on (not yet frame after frame)
         placed = self._tracker.in_robot_frame(np.nan_to_num(poses, nan=0.0))
         if placed is None:

@@ -173,3 +173,188 @@ class MapPoseTracker:
         candidate nodes agree on); None without either."""
         robot = self.pose if self.pose is not None else self.candidate
         return None if robot is None else compose(inverse(robot), node_pose)
+
+
+@dataclass
+class ParticleSettings:
+    """How the ``particles`` estimate weighs what it sees (the ``pose`` controller's ``particle_*``
+    fields and the shared ``track_*`` gates)."""
+
+    count: int = 1024
+    range_m: float = 5.0  # a node farther than this (by the network) measures nothing
+    facing_rad: float = 0.6  # nor one facing farther than this from the robot's way (by the network)
+    bearing_rad: float = 0.7  # nor one farther off the heading than this, unless within near_m
+    near_m: float = 1.0
+    sigma_m: float = 0.3  # a measurement's spread in position at the node ...
+    sigma_per_m: float = 0.15  # ... growing by this per metre to the node
+    sigma_rad: float = 0.2  # and in heading
+    outlier: float = 0.1  # the likelihood of a measurement that is nonsense, against 1 at its peak
+    temper: float = 0.5  # each frame's likelihood to this power: one frame's errors repeat in the next
+    at_sigma_m: float = 1.0  # localization: the robot within about this of the node it is localized at
+    at_sigma_rad: float = 0.6  # and facing about its way
+    at_outlier: float = 0.2
+    init_m: float = 0.8  # a cloud taken up afresh: spread about the localized node
+    slip: float = 0.05  # odometry's error: this share of each frame's motion, ...
+    slip_m: float = 0.01  # ... this much more in position ...
+    slip_rad: float = 0.01  # ... and in heading, per frame
+    jitter_m: float = 0.03  # spread added after resampling
+    jitter_rad: float = 0.02
+    mode_m: float = 0.75  # the estimate: the weighted mean of the particles this near the densest one
+    mode_rad: float = 0.4
+    mode_centres: int = 64  # of this many drawn by weight
+    seed: int = 0
+
+
+class ParticlePoseTracker:
+    """The robot's pose in the map's metric frame as a particle filter (Monte Carlo localization)
+    over the pose graph: odometry carries the particles, and each frame's node measurements and the
+    node the robot is localized at weigh them, each with a floor for nonsense (a measurement 4 m off
+    lowers a particle's weight by ``outlier``, not to nothing). Where :class:`MapPoseTracker` holds
+    one pose and takes up another only when nodes agree frame after frame, this keeps every pose the
+    frames allow until the frames tell them apart, so a wrong measurement is outvoted rather than
+    adopted, and a frame with nothing to measure keeps what the last ones said.
+
+    Same interface as :class:`MapPoseTracker`; ``update`` also takes the localized node's map pose.
+    Deterministic: the random stream restarts at ``reset``."""
+
+    def __init__(self, settings: ParticleSettings | None = None) -> None:
+        self.settings = settings or ParticleSettings()
+        self.reset()
+
+    def reset(self) -> None:
+        self.particles: np.ndarray | None = None  # [N, 3] in the map's frame
+        self.weights = np.zeros(0)
+        self.odom: np.ndarray | None = None
+        self.pose: np.ndarray | None = None
+        self._at: np.ndarray | None = None  # the localized node's pose that last weighed the particles
+        self.rng = np.random.default_rng(self.settings.seed)
+
+    def drop(self) -> None:
+        """Forget the particles (the odometry they were carried to is kept)."""
+        self.particles, self.pose, self._at = None, None, None
+
+    @property
+    def candidate(self) -> np.ndarray | None:
+        return None
+
+    def predict(self, odom: tuple[float, float, float] | None) -> None:
+        """Carry the particles by the odometry's motion since the last frame, with its error."""
+        if odom is None:
+            return
+        now = np.asarray(odom, np.float64)
+        if self.odom is not None and self.particles is not None:
+            s = self.settings
+            motion = compose(inverse(self.odom), now)
+            n = len(self.particles)
+            step = math.hypot(motion[0], motion[1])
+            spread = np.array([s.slip * step + s.slip_m, s.slip * step + s.slip_m,
+                               s.slip * (abs(motion[2]) + step) + s.slip_rad])
+            self.particles = _compose_many(self.particles, motion + self.rng.standard_normal((n, 3)) * spread)
+            if self.pose is not None:
+                self.pose = compose(self.pose, motion)
+        self.odom = now
+
+    def measurements(self, node_pose: np.ndarray, measured: np.ndarray,
+                     by_network: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """The nodes that can say where the robot is (near, in front and facing its way by the
+        network's estimate, and by the held heading unless ``by_network`` or none is held) -> their
+        map poses ``[M, 3]`` and the network's estimates ``[M, 3]``."""
+        s = self.settings
+        dist = np.hypot(measured[:, 0], measured[:, 1])
+        bearing = np.abs(np.arctan2(measured[:, 1], measured[:, 0]))
+        ok = np.isfinite(node_pose).all(-1) & (dist <= s.range_m) & (np.abs(wrap(measured[:, 2])) <= s.facing_rad) \
+            & ((bearing <= s.bearing_rad) | (dist <= s.near_m))
+        if self.pose is not None and not by_network:
+            # and facing the robot's way by the held heading too: where the views do not overlap the
+            # network is often sure of a wrong pose (its heading as well)
+            ok &= np.abs(wrap(np.nan_to_num(node_pose[:, 2]) - self.pose[2])) <= s.facing_rad
+        return node_pose[ok], measured[ok]
+
+    def update(self, node_pose: np.ndarray, measured: np.ndarray, at: np.ndarray | None = None) -> bool:
+        """Weigh the particles by this frame's measurements and by ``at`` (the map pose of the node
+        the robot is localized at, or None); True when there is an estimate."""
+        s = self.settings
+        if at is not None and not np.isfinite(at).all():
+            at = None
+        if self.particles is None:
+            if at is None:
+                return False
+            self._take_up(at, *self.measurements(node_pose, measured))
+        nodes, seen = self.measurements(node_pose, measured)
+        log_w = np.log(np.maximum(self.weights, 1e-300))
+        if len(nodes):
+            # each node as each particle would see it [N, M, 3], against what the network says
+            p = self.particles
+            c, sn = np.cos(p[:, 2])[:, None], np.sin(p[:, 2])[:, None]
+            dx, dy = nodes[None, :, 0] - p[:, 0:1], nodes[None, :, 1] - p[:, 1:2]
+            ex, ey = c * dx + sn * dy - seen[None, :, 0], -sn * dx + c * dy - seen[None, :, 1]
+            turn = wrap(nodes[None, :, 2] - p[:, 2:3] - seen[None, :, 2]) / s.sigma_rad
+            sigma = s.sigma_m + s.sigma_per_m * np.hypot(seen[:, 0], seen[:, 1])
+            err2 = (ex * ex + ey * ey) / (sigma * sigma) + turn * turn
+            log_w += s.temper * np.log(s.outlier + np.exp(-0.5 * err2)).sum(1)
+        if at is not None and (self._at is None or not np.array_equal(at, self._at)):
+            # only when it changes: the node the robot stays at for many frames is one measurement
+            self._at = np.array(at, np.float64)
+            err = np.hypot(self.particles[:, 0] - at[0], self.particles[:, 1] - at[1]) / s.at_sigma_m
+            turn = wrap(self.particles[:, 2] - at[2]) / s.at_sigma_rad
+            log_w += s.temper * np.log(s.at_outlier + np.exp(-0.5 * (err ** 2 + turn ** 2)))
+        log_w -= log_w.max()
+        w = np.exp(log_w)
+        self.weights = w / w.sum()
+        if 1.0 / float(np.sum(self.weights ** 2)) < 0.5 * len(self.weights):
+            self._resample()
+        self.pose = self._estimate()
+        return True
+
+    def _take_up(self, at: np.ndarray, nodes: np.ndarray, seen: np.ndarray) -> None:
+        """A fresh cloud about the localized node: half facing its way, half where the nodes in view
+        put the robot (all about the node when none is)."""
+        s = self.settings
+        n = s.count
+        base = np.broadcast_to(at, (n, 3)).copy()
+        if len(nodes):
+            by_node = np.stack([compose(p, inverse(m)) for p, m in zip(nodes, seen, strict=True)])
+            pick = self.rng.integers(0, len(by_node), n // 2)
+            base[: n // 2] = by_node[pick]
+        base[:, :2] += self.rng.normal(0.0, s.init_m, (n, 2))
+        base[:, 2] = wrap(base[:, 2] + self.rng.normal(0.0, s.at_sigma_rad, n))
+        self.particles, self.weights = base, np.full(n, 1.0 / n)
+
+    def _resample(self) -> None:
+        """Low-variance resampling, then a little spread so the copies part again."""
+        s = self.settings
+        n = len(self.weights)
+        points = (self.rng.random() + np.arange(n)) / n
+        idx = np.minimum(np.searchsorted(np.cumsum(self.weights), points), n - 1)
+        assert self.particles is not None
+        p = self.particles[idx].copy()
+        p[:, :2] += self.rng.normal(0.0, s.jitter_m, (n, 2))
+        p[:, 2] = wrap(p[:, 2] + self.rng.normal(0.0, s.jitter_rad, n))
+        self.particles, self.weights = p, np.full(n, 1.0 / n)
+
+    def _estimate(self) -> np.ndarray | None:
+        """The weighted mean of the particles near the one with the most weight about it."""
+        if self.particles is None:
+            return None
+        s = self.settings
+        p, w = self.particles, self.weights
+        pick = np.unique(np.minimum(np.searchsorted(np.cumsum(w), (np.arange(s.mode_centres) + 0.5)
+                                                    / s.mode_centres), len(w) - 1))
+        cos, sin = np.cos(p[:, 2]), np.sin(p[:, 2])
+        d2 = (p[pick, None, 0] - p[None, :, 0]) ** 2 + (p[pick, None, 1] - p[None, :, 1]) ** 2
+        same = cos[pick, None] * cos[None, :] + sin[pick, None] * sin[None, :]  # cos of the heading difference
+        near = (d2 <= s.mode_m ** 2) & (same >= math.cos(s.mode_rad))
+        g = w * near[int(np.argmax(near @ w))]
+        yaw = math.atan2(float(g @ sin), float(g @ cos))
+        return np.array([float(g @ p[:, 0]), float(g @ p[:, 1]), yaw]) / np.array([g.sum(), g.sum(), 1.0])
+
+    def in_robot_frame(self, node_pose: np.ndarray) -> np.ndarray | None:
+        return None if self.pose is None else compose(inverse(self.pose), node_pose)
+
+
+def _compose_many(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise ``a ∘ b`` of ``[N, 3]`` poses."""
+    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
+    return np.stack([a[:, 0] + c * b[:, 0] - s * b[:, 1], a[:, 1] + s * b[:, 0] + c * b[:, 1],
+                     wrap(a[:, 2] + b[:, 2])], -1)
+

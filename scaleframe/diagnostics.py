@@ -28,6 +28,9 @@
   on the map telling them apart (target >= 0.95), the same with both rendered under the unseen
   ``dusk`` lighting (>= 0.90), and how many of each the calibrated threshold of the place
   likelihood (:meth:`scaleframe.navigation.place_index.PlaceIndex.lost_threshold`) calls lost.
+  With a controller that models the ground the data showed (the ``pose`` controller's patch
+  novelty of the lower frame, :func:`ground_novelty`), also the AUROC of that (``lost_ground_*``):
+  a frame off the paths stands on ground the logs seldom showed.
 """
 
 from __future__ import annotations
@@ -377,6 +380,14 @@ def lost_detection_poses(tmap: Any, grid: Any, count: int, seed: int = 0, far_m:
     return np.asarray(near, np.float64).reshape(-1, 3), np.asarray(far, np.float64).reshape(-1, 3)
 
 
+def ground_novelty(controller: Any, frames: np.ndarray) -> np.ndarray | None:
+    """``uint8 [N, S, S, 3]`` -> ``[N]`` by the controller's ``ground_novelty`` (the ``pose``
+    controller's: how unlike the data's ground the frame's lower image is), or None for a
+    controller without it."""
+    score = getattr(controller, "ground_novelty", None)
+    return None if score is None else np.asarray([score(frame) for frame in frames], np.float64)
+
+
 @torch.no_grad()
 def lost_detection(bundle: Any, tmap: Any, world: Any, seen_lighting: list[str], count: int = 200, seed: int = 0,
                    unseen_lighting: str = "dusk", quantile: float = 0.02) -> dict[str, float]:
@@ -397,19 +408,21 @@ def lost_detection(bundle: Any, tmap: Any, world: Any, seen_lighting: list[str],
                          "within 1 m of one: lost detection cannot be measured on this map")
     rng = np.random.default_rng([seed, 9])
 
-    def best(poses: np.ndarray, lighting: str | None) -> np.ndarray:
+    def best(poses: np.ndarray, lighting: str | None) -> tuple[np.ndarray, np.ndarray | None]:
         frames = []
         for pose in poses:
             light = lighting or seen_lighting[int(rng.integers(len(seen_lighting)))]
             world.reset(seed=seed, options={"lighting": light})
             frames.append(world.render_at(tuple(float(v) for v in pose)))
         sims = bundle.describe(np.stack(frames)) @ index.descriptors.T
-        return sims.max(1).values.numpy()
+        return sims.max(1).values.numpy(), ground_novelty(getattr(bundle, "controller", None), np.stack(frames))
 
     out: dict[str, float] = {"lost_threshold": threshold, "lost_near_frames": float(len(near)),
                              "lost_far_frames": float(len(far))}
     for suffix, lighting in (("", None), ("_" + unseen_lighting, unseen_lighting)):
-        near_s, far_s = best(near, lighting), best(far, lighting)
+        (near_s, near_g), (far_s, far_g) = best(near, lighting), best(far, lighting)
+        if near_g is not None and far_g is not None:
+            out[f"lost_ground_auroc{suffix}"] = auroc(near_g, far_g)  # lost: ground unlike the data's
         out[f"lost_auroc{suffix}"] = auroc(-near_s, -far_s)  # lost: a lower best similarity
         out[f"lost_far_called_lost{suffix}"] = float((far_s < threshold).mean())
         out[f"lost_near_called_lost{suffix}"] = float((near_s < threshold).mean())

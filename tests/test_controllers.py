@@ -446,3 +446,21 @@ def test_a_remembered_blocked_point_is_forgotten_where_a_frame_shows_familiar_gr
     memory.update(0, np.array([[1.0, 0.0], [3.0, 2.0]]), (0.0, 0.0, 0.0))
     kept = memory.update(1, np.zeros((0, 2)), (0.0, 0.0, 0.0), free=np.array([[1.05, 0.05]]))
     assert kept.tolist() == [[3.0, 2.0]]  # the point on familiar ground is gone, the other kept
+
+
+def test_ground_novelty_is_high_where_the_ground_in_view_is_unlike_the_datas():
+    # the data drove on grey paving with a little noise; off the paths the frame shows green lawn
+    rng = np.random.default_rng(0)
+    rgb = np.clip(rng.normal(90, 6, (12, 64, 64, 3)), 0, 255).astype(np.uint8)
+    ctl = PoseController(PoseControllerConfig(latent_dim=D))
+    ctl.obstacles = ObstacleModel(300)
+    ctl.obstacles.fit(rgb, near_rows(64, ctl.config.near_rows_from), np.random.default_rng(1))
+    paving = np.clip(rng.normal(90, 6, (64, 64, 3)), 0, 255).astype(np.uint8)
+    lawn = paving.copy()
+    lawn[32:] = np.clip(rng.normal((60, 140, 50), 6, (32, 64, 3)), 0, 255).astype(np.uint8)
+    assert ctl.ground_novelty(lawn) > 3.0 * ctl.ground_novelty(paving)
+    from scaleframe.diagnostics import ground_novelty
+
+    scores = ground_novelty(ctl, np.stack([paving, lawn]))
+    assert scores is not None and scores[1] > scores[0]
+    assert ground_novelty(object(), np.stack([paving])) is None  # a controller without a ground model

@@ -378,6 +378,17 @@ class PoseController(nn.Module):
         return np.clip((x - mean) / std * ref_std + ref_mean, 0, 255).astype(np.uint8)
 
     @torch.no_grad()
+    def ground_novelty(self, rgb: np.ndarray, quantile: float = 25.0) -> float:
+        """``uint8 [S, S, 3]`` -> the ``quantile`` (percent) of its lower-image patch novelty against
+        the data's own patches (the obstacle model; the frame brought to the data's colours where its
+        lighting is unlike theirs). High: most of the ground in view is unlike any the logs showed, as
+        off the paths the data drove (``scaleframe diagnose``'s ``lost_ground_auroc``)."""
+        normalized = self.normalized(rgb)
+        novelty = self.obstacles.novelty(rgb if normalized is None else normalized,
+                                         near_rows(rgb.shape[0], self.config.near_rows_from))
+        return float(np.percentile(novelty, quantile))
+
+    @torch.no_grad()
     def act(self, step: ControlInput) -> ControlOutput:
         cfg = self.config
         rgb = self.normalized(step.rgb)

@@ -27,6 +27,7 @@ import platform
 import statistics
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -120,28 +121,28 @@ def main() -> None:
                         tmap.trajectory[ids], tmap.latents[1999], 1999, False, bundle, -3.0, 3)
     pose.obstacles.scale.fill_(1e-3)  # untrained: every patch novel, the worst case for the search
     pose.reset()
+
+    def variant(**update: str) -> Any:
+        """The same controller, weights and all, with ``update`` to its config."""
+        other = type(pose)(pose.config.model_copy(update=update))
+        other.load_state_dict(pose.state_dict())
+        other.eval()
+        other.reset()
+        return other
+
     # against the same with the track estimate: the robot's pose in the map's frame, every node
     # placed by the map's poses (here the nodes' odometry stands in for the pose graph's)
-    track = type(pose)(pose.config.model_copy(update={"estimate": "track"}))
-    track.load_state_dict(pose.state_dict())
-    track.eval()
-    track.reset()
+    track = variant(estimate="track")
     tracked = dataclasses.replace(step, ahead_pose=tmap.odom[ids].astype(np.float64))
     compare(results, comparisons, ("controller_step_ms", lambda: pose.act(step)),
             ("controller_step_track_ms", lambda: track.act(tracked)), args.pairs, args.block)
     # and with the particles estimate (a particle filter over the pose graph)
-    particles = type(pose)(pose.config.model_copy(update={"estimate": "particles"}))
-    particles.load_state_dict(pose.state_dict())
-    particles.eval()
-    particles.reset()
+    particles = variant(estimate="particles")
     compare(results, comparisons, ("controller_step_ms", lambda: pose.act(step)),
             ("controller_step_particles_ms", lambda: particles.act(tracked)), args.pairs, args.block)
     # the way round by the field (the default: a Dijkstra over the window every frame here) against
     # the arcs alone
-    arcs = type(pose)(pose.config.model_copy(update={"avoid_planner": "arcs"}))
-    arcs.load_state_dict(pose.state_dict())
-    arcs.eval()
-    arcs.reset()
+    arcs = variant(avoid_planner="arcs")
     compare(results, comparisons, ("controller_step_ms", lambda: pose.act(step)),
             ("controller_step_arcs_ms", lambda: arcs.act(step)), args.pairs, args.block)
     # the same under lighting unlike the data's: the frame is normalized to the data's colours and

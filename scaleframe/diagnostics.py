@@ -414,8 +414,9 @@ def lost_detection(bundle: Any, tmap: Any, world: Any, seen_lighting: list[str],
             light = lighting or seen_lighting[int(rng.integers(len(seen_lighting)))]
             world.reset(seed=seed, options={"lighting": light})
             frames.append(world.render_at(tuple(float(v) for v in pose)))
-        sims = bundle.describe(np.stack(frames)) @ index.descriptors.T
-        return sims.max(1).values.numpy(), ground_novelty(getattr(bundle, "controller", None), np.stack(frames))
+        rgb = np.stack(frames)
+        sims = bundle.describe(rgb) @ index.descriptors.T
+        return sims.max(1).values.numpy(), ground_novelty(getattr(bundle, "controller", None), rgb)
 
     out: dict[str, float] = {"lost_threshold": threshold, "lost_near_frames": float(len(near)),
                              "lost_far_frames": float(len(far))}

@@ -473,10 +473,7 @@ class PoseController(nn.Module):
                 return None
             self._tracker.drop()
         self._far = 0
-        if isinstance(self._tracker, ParticlePoseTracker):
-            self._tracker.update(measure_poses, measured, at=poses[0] if step.ahead_pose is not None else None)
-        else:
-            self._tracker.update(measure_poses, measured)
+        self._tracker.update(measure_poses, measured, at=poses[0] if step.ahead_pose is not None else None)
         # seen from the held pose, or from the one the nodes agree on (not yet frame after frame)
         placed = self._tracker.in_robot_frame(np.nan_to_num(poses, nan=0.0))
         if placed is None:

@@ -45,6 +45,16 @@ def consensus(poses: np.ndarray, weights: np.ndarray, near_m: float,
     return np.array([np.average(poses[:, 0], weights=w), np.average(poses[:, 1], weights=w), yaw]), float(support[best])
 
 
+def in_view(node_pose: np.ndarray, measured: np.ndarray, range_m: float, bearing_rad: float,
+            near_m: float) -> np.ndarray:
+    """``[K]`` bool: the nodes with a map pose that the network puts within ``range_m`` and in front
+    (within ``bearing_rad`` of the heading, or within ``near_m``); which way they face is the
+    caller's to check."""
+    dist = np.hypot(measured[:, 0], measured[:, 1])
+    bearing = np.abs(np.arctan2(measured[:, 1], measured[:, 0]))
+    return np.isfinite(node_pose).all(-1) & (dist <= range_m) & ((bearing <= bearing_rad) | (dist <= near_m))
+
+
 @dataclass
 class TrackerSettings:
     """How the held pose follows the measurements (the ``pose`` controller's ``track_*`` fields)."""
@@ -101,13 +111,11 @@ class MapPoseTracker:
         least reliable where the views do not overlap."""
         s = self.settings
         dist = np.hypot(measured[:, 0], measured[:, 1])
-        bearing = np.abs(np.arctan2(measured[:, 1], measured[:, 0]))
         if self.pose is None or by_network:
             turn = np.abs(wrap(measured[:, 2]))
         else:
             turn = np.abs(wrap(node_pose[:, 2] - self.pose[2]))
-        ok = np.isfinite(node_pose).all(-1) & (dist <= s.range_m) & (turn <= s.facing_rad) \
-            & ((bearing <= s.bearing_rad) | (dist <= s.near_m))
+        ok = in_view(node_pose, measured, s.range_m, s.bearing_rad, s.near_m) & (turn <= s.facing_rad)
         robot = np.stack([compose(node_pose[k], inverse(measured[k])) for k in np.flatnonzero(ok)]) \
             if ok.any() else np.zeros((0, 3))
         return robot, np.exp(-dist[ok] / 2.0)
@@ -123,8 +131,9 @@ class MapPoseTracker:
             & (np.abs(wrap(robot[:, 2] - group[0][2])) <= s.gate_rad)
         return group[0] if int(near.sum()) >= s.min_agree else None
 
-    def update(self, node_pose: np.ndarray, measured: np.ndarray) -> bool:
-        """Take in this frame's measurements; True when the held pose is set."""
+    def update(self, node_pose: np.ndarray, measured: np.ndarray, at: np.ndarray | None = None) -> bool:
+        """Take in this frame's measurements; True when the held pose is set. ``at``, the localized
+        node's map pose, weighs nothing here (the pose controller drops a held pose far from it)."""
         s = self.settings
         if self.pose is None:
             agreed = self._agreed(node_pose, measured)
@@ -214,8 +223,8 @@ class ParticlePoseTracker:
     frames allow until the frames tell them apart, so a wrong measurement is outvoted rather than
     adopted, and a frame with nothing to measure keeps what the last ones said.
 
-    Same interface as :class:`MapPoseTracker`; ``update`` also takes the localized node's map pose.
-    Deterministic: the random stream restarts at ``reset``."""
+    Same interface as :class:`MapPoseTracker` (whose ``update`` takes, and ignores, the localized
+    node's map pose too). Deterministic: the random stream restarts at ``reset``."""
 
     def __init__(self, settings: ParticleSettings | None = None) -> None:
         self.settings = settings or ParticleSettings()
@@ -232,10 +241,6 @@ class ParticlePoseTracker:
     def drop(self) -> None:
         """Forget the particles (the odometry they were carried to is kept)."""
         self.particles, self.pose, self._at = None, None, None
-
-    @property
-    def candidate(self) -> np.ndarray | None:
-        return None
 
     def predict(self, odom: tuple[float, float, float] | None) -> None:
         """Carry the particles by the odometry's motion since the last frame, with its error."""
@@ -260,10 +265,8 @@ class ParticlePoseTracker:
         network's estimate, and by the held heading unless ``by_network`` or none is held) -> their
         map poses ``[M, 3]`` and the network's estimates ``[M, 3]``."""
         s = self.settings
-        dist = np.hypot(measured[:, 0], measured[:, 1])
-        bearing = np.abs(np.arctan2(measured[:, 1], measured[:, 0]))
-        ok = np.isfinite(node_pose).all(-1) & (dist <= s.range_m) & (np.abs(wrap(measured[:, 2])) <= s.facing_rad) \
-            & ((bearing <= s.bearing_rad) | (dist <= s.near_m))
+        ok = in_view(node_pose, measured, s.range_m, s.bearing_rad, s.near_m) \
+            & (np.abs(wrap(measured[:, 2])) <= s.facing_rad)
         if self.pose is not None and not by_network:
             # and facing the robot's way by the held heading too: where the views do not overlap the
             # network is often sure of a wrong pose (its heading as well)
@@ -276,11 +279,11 @@ class ParticlePoseTracker:
         s = self.settings
         if at is not None and not np.isfinite(at).all():
             at = None
+        nodes, seen = self.measurements(node_pose, measured)
         if self.particles is None:
             if at is None:
                 return False
-            self._take_up(at, *self.measurements(node_pose, measured))
-        nodes, seen = self.measurements(node_pose, measured)
+            self._take_up(at, nodes, seen)
         log_w = np.log(np.maximum(self.weights, 1e-300))
         if len(nodes):
             # each node as each particle would see it [N, M, 3], against what the network says
@@ -345,8 +348,8 @@ class ParticlePoseTracker:
         same = cos[pick, None] * cos[None, :] + sin[pick, None] * sin[None, :]  # cos of the heading difference
         near = (d2 <= s.mode_m ** 2) & (same >= math.cos(s.mode_rad))
         g = w * near[int(np.argmax(near @ w))]
-        yaw = math.atan2(float(g @ sin), float(g @ cos))
-        return np.array([float(g @ p[:, 0]), float(g @ p[:, 1]), yaw]) / np.array([g.sum(), g.sum(), 1.0])
+        total = g.sum()
+        return np.array([g @ p[:, 0] / total, g @ p[:, 1] / total, math.atan2(g @ sin, g @ cos)])
 
     def in_robot_frame(self, node_pose: np.ndarray) -> np.ndarray | None:
         return None if self.pose is None else compose(inverse(self.pose), node_pose)

@@ -5,8 +5,9 @@ as the evaluation renders it (the trial's own reset: lighting, obstacles) and lo
 globally, as ``Navigator.set_goal`` does: V picks the node among the k latent nearest nodes. The
 figure is the share of goals whose node is truly within ``--near`` m and 0.6 rad (ground truth), for
 each k of ``--k`` (256 is the localizer's default prefilter; 1 is the plain latent nearest node),
-and, for a bundle with a place recognizer, for the node whose descriptor is the most similar
-(``place``).
+for a bundle with a place recognizer, for the node whose descriptor is the most similar
+(``place``), and for the node the configured navigation takes as its goal (``navigator``:
+``navigation.goal_lookup``, the method's; ``--set`` overrides a field).
 
     python benchmarks/goal_localization.py --bundle bundles/garden-scale --map maps/garden-scale.h5 \\
         --spec results/table1/trials_spec.json --scenario garden
@@ -40,10 +41,12 @@ def main() -> None:
     parser.add_argument("--k", default="1,4,16,256")
     parser.add_argument("--near", type=float, default=3.0)
     parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override one config field, e.g. --set navigation.goal_margin=0.03")
     args = parser.parse_args()
     torch.set_num_threads(1)
     pm = load_plugins()
-    config = load_config(pm, selections={"world": args.scenario})
+    config = load_config(pm, overrides=args.set, selections={"world": args.scenario})
     world = config.build("world")
     navigator, bundle, tmap = build_navigator(config, Path(args.bundle), Path(args.map), pm)
     if tmap.gt_pose is None:
@@ -66,6 +69,7 @@ def main() -> None:
         found = {f"k{k}": navigator.localizer.localize(z, None, k).node for k in ks}
         if places is not None:
             found["place"] = int(torch.argmax(places @ bundle.describe(goal)[0]))
+        found["navigator"] = navigator.set_goal(goal[0]).node  # what the navigation takes (goal_lookup)
         for key, node in found.items():
             err = math.dist(tmap.gt_pose[node, :2], spec.goal[:2])
             right = bool(same_place(tmap.gt_pose[node], np.asarray(spec.goal), args.near))

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 Kind = Literal["encoder", "value", "affordance", "novelty", "planner", "controller", "place", "world",
                "method"]
@@ -45,6 +45,18 @@ class MethodConfig(ComponentConfig):
     # similarity, lost by its calibrated threshold); sets navigation.belief_likelihood unless the
     # configuration sets it itself
     belief_likelihood: Literal["value", "latent", "place"] = "value"
+    # lost also where the ground just ahead is unlike the ground the data drove on (the quantile of
+    # the map's node images it must exceed; None or "off": not so); sets
+    # navigation.lost_ground_quantile unless the configuration sets it itself (with a controller
+    # that models the ground)
+    lost_ground_quantile: float | None = Field(None, gt=0, lt=1)
+
+    @field_validator("lost_ground_quantile", mode="before")
+    @classmethod
+    def _off(cls, value: Any) -> Any:
+        from scaleframe.navigation.config import off_is_none
+
+        return off_is_none(value)
 
 
 def method_composition(config: MethodConfig) -> MethodConfig:

@@ -70,7 +70,7 @@ assert set(KIND_ORDER) == set(KINDS)
 PRESET_KEY = "preset"
 #: navigation settings a method names (MethodConfig fields of the same names), for its variants
 #: (scale against scale-vloc) to differ in them
-METHOD_NAVIGATION_FIELDS = ("goal_lookup", "belief_likelihood")
+METHOD_NAVIGATION_FIELDS = ("goal_lookup", "belief_likelihood", "lost_ground_quantile")
 
 
 class CoreConfig(BaseModel):
@@ -335,7 +335,11 @@ def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
             method_cfg = config
     core = _methods_take_away(core, method_cfg)
     navigation_raw = core_raw.get("navigation")
+    controller = components.get("controller")
+    models_ground = controller is not None and hasattr(controller.info.component.factory, "ground_novelty")
     for field in METHOD_NAVIGATION_FIELDS:  # the method's word, unless the configuration has its own
+        if field == "lost_ground_quantile" and not models_ground:
+            continue  # the method's ground gate needs a controller that models the ground (the pose one)
         if method_cfg is not None and not (isinstance(navigation_raw, dict) and field in navigation_raw) \
                 and field not in (preset.core.get("navigation") or {}):
             core = core.model_copy(update={"navigation": core.navigation.model_copy(

@@ -28,9 +28,11 @@
   on the map telling them apart (target >= 0.95), the same with both rendered under the unseen
   ``dusk`` lighting (>= 0.90), and how many of each the calibrated threshold of the place
   likelihood (:meth:`scaleframe.navigation.place_index.PlaceIndex.lost_threshold`) calls lost.
-  With a controller that models the ground the data showed (the ``pose`` controller's patch
-  novelty of the lower frame, :func:`ground_novelty`), also the AUROC of that (``lost_ground_*``):
-  a frame off the paths stands on ground the logs seldom showed.
+  With a controller that models the ground the data drove on (the ``pose`` controller's patch
+  novelty of the nearest ground, :func:`ground_novelty`), also the AUROC of that
+  (``lost_ground_*``): a frame off the paths stands on ground the logs never drove over; and with
+  ``navigation.lost_ground_quantile``, how many frames its calibrated threshold, and either gate,
+  calls lost.
 """
 
 from __future__ import annotations
@@ -382,7 +384,7 @@ def lost_detection_poses(tmap: Any, grid: Any, count: int, seed: int = 0, far_m:
 
 def ground_novelty(controller: Any, frames: np.ndarray) -> np.ndarray | None:
     """``uint8 [N, S, S, 3]`` -> ``[N]`` by the controller's ``ground_novelty`` (the ``pose``
-    controller's: how unlike the data's ground the frame's lower image is), or None for a
+    controller's: how unlike the ground the data drove on the ground just ahead is), or None for a
     controller without it."""
     score = getattr(controller, "ground_novelty", None)
     return None if score is None else np.asarray([score(frame) for frame in frames], np.float64)
@@ -390,11 +392,15 @@ def ground_novelty(controller: Any, frames: np.ndarray) -> np.ndarray | None:
 
 @torch.no_grad()
 def lost_detection(bundle: Any, tmap: Any, world: Any, seen_lighting: list[str], count: int = 200, seed: int = 0,
-                   unseen_lighting: str = "dusk", quantile: float = 0.02) -> dict[str, float]:
+                   unseen_lighting: str = "dusk", quantile: float = 0.02,
+                   ground_quantile: float | None = None) -> dict[str, float]:
     """Lost detection by the best place similarity (see the module doc); ``world``: the map's
     simulated world (:class:`scaleframe.interfaces.EvaluationWorld`, reset on the way),
     ``seen_lighting``: the data's presets (each frame rendered in one at random), ``quantile``:
-    the place likelihood's ``navigation.lost_place_quantile``."""
+    the place likelihood's ``navigation.lost_place_quantile``, ``ground_quantile``: the ground
+    gate's ``navigation.lost_ground_quantile`` (how many frames it, and either gate, calls lost)."""
+    from scaleframe.navigation.config import NavigationConfig
+    from scaleframe.navigation.navigator import ground_threshold
     from scaleframe.navigation.place_index import PlaceIndex
 
     if tmap.gt_pose is None or tmap.rgb is None:
@@ -420,10 +426,19 @@ def lost_detection(bundle: Any, tmap: Any, world: Any, seen_lighting: list[str],
 
     out: dict[str, float] = {"lost_threshold": threshold, "lost_near_frames": float(len(near)),
                              "lost_far_frames": float(len(far))}
+    controller = getattr(bundle, "controller", None)
+    ground_at = None
+    if ground_quantile is not None and getattr(controller, "ground_novelty", None) is not None:
+        ground_at = ground_threshold(controller, tmap, NavigationConfig(lost_ground_quantile=ground_quantile))
+        out["lost_ground_threshold"] = ground_at
     for suffix, lighting in (("", None), ("_" + unseen_lighting, unseen_lighting)):
         (near_s, near_g), (far_s, far_g) = best(near, lighting), best(far, lighting)
         if near_g is not None and far_g is not None:
             out[f"lost_ground_auroc{suffix}"] = auroc(near_g, far_g)  # lost: ground unlike the data's
+            if ground_at is not None:
+                for name, s, g in (("far", far_s, far_g), ("near", near_s, near_g)):
+                    out[f"lost_{name}_called_lost_ground{suffix}"] = float((g > ground_at).mean())
+                    out[f"lost_{name}_called_lost_either{suffix}"] = float(((g > ground_at) | (s < threshold)).mean())
         out[f"lost_auroc{suffix}"] = auroc(-near_s, -far_s)  # lost: a lower best similarity
         out[f"lost_far_called_lost{suffix}"] = float((far_s < threshold).mean())
         out[f"lost_near_called_lost{suffix}"] = float((near_s < threshold).mean())

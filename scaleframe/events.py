@@ -60,7 +60,8 @@ class LocalizedEvent:
 @dataclass(frozen=True)
 class LostEvent:
     """Localization failed: the best node's value is below the threshold V_loc, or (with
-    ``navigation.lost_novelty_quantile``) the recent frames' novelty is above its threshold."""
+    ``navigation.lost_novelty_quantile``) the recent frames' novelty is above its threshold, or
+    (with ``navigation.lost_ground_quantile``) the ground just ahead is unlike the data's."""
 
     trial_id: str
     t: int
@@ -69,6 +70,9 @@ class LostEvent:
     threshold: float
     novelty: float | None = None  # set when the novelty gate, not V, found the robot lost
     novelty_threshold: float | None = None
+    # set when the ground gate (navigation.lost_ground_quantile) found the robot lost
+    ground: float | None = None
+    ground_threshold: float | None = None
 
 
 @dataclass(frozen=True)

@@ -238,6 +238,11 @@ class Controller(Protocol):
     robot's frame (ids as ``ControlInput.ahead_ids``, -1 the goal image), instead of its own
     estimates; ``None`` restores them. Only the ``oracle-pose`` diagnostic calls it, with the
     simulator's truth, to measure the controller's driving apart from its estimates.
+
+    A controller that models the ground the data drove on may offer ``ground_novelty(rgb uint8
+    [S, S, 3]) -> float``: larger where the ground just ahead is unlike it. The navigator then
+    counts the robot as lost while it is above its calibrated threshold
+    (``navigation.lost_ground_quantile``).
     """
 
     horizon: int

@@ -111,3 +111,20 @@ def test_malformed_set_and_files_are_one_line_errors(tmp_path, pm):
         raw_config(files=[tmp_path / "missing.toml"])
     with pytest.raises(ConfigError, match="is a value, not a section"):
         resolve(raw_config(overrides=["seed=1", "seed.x=2"]), pm)
+
+
+def test_scale_is_lost_off_the_ground_the_data_drove_on_only_with_a_controller_that_models_it():
+    from scaleframe_plugins.methods.plugin import ScaleMethodConfig
+
+    full = load_plugins()
+    gate = ScaleMethodConfig().lost_ground_quantile
+    assert gate is not None
+    assert load_config(full).core.navigation.lost_ground_quantile == gate  # scale, pose controller
+    assert load_config(full, selections={"method": "scale-vloc"}).core.navigation.lost_ground_quantile is None
+    # the policy controller models no ground: the method's gate does not apply
+    assert load_config(full, selections={"controller": "policy"}).core.navigation.lost_ground_quantile is None
+    assert load_config(full, selections={"method": "scale-awr"}).core.navigation.lost_ground_quantile is None
+    mine = load_config(full, overrides=["navigation.lost_ground_quantile=0.9"], selections={"method": "scale-vloc"})
+    assert mine.core.navigation.lost_ground_quantile == 0.9  # the configuration's word wins
+    off = load_config(full, overrides=["navigation.lost_ground_quantile=off"])
+    assert off.core.navigation.lost_ground_quantile is None  # TOML has no null: "off" says it

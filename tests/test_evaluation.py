@@ -43,6 +43,18 @@ def test_paired_comparison_uses_shared_trials_and_brackets_the_point_estimate():
     assert "| a | 5/6 | 0.83 | 35.0 | 0.83 |" in table
 
 
+def test_a_row_run_without_recovery_says_so_in_the_table():
+    from scaleframe.evaluation.report import display_name
+
+    off = [r | {"recovery": False} for r in rows("scale", [True], [10.0])]
+    assert summarize(off)["scale"]["recovery"] is False
+    assert display_name("scale", summarize(off)["scale"]) == "SCALE w/o recovery"
+    assert display_name("scale", summarize(rows("scale", [True], [10.0]))["scale"]) == "SCALE w/ recovery"
+    assert display_name("oracle-goal", {"recovery": False}).endswith(", recovery off")
+    assert display_name("ving", {"recovery": False}) == "ViNG"  # never recovers: nothing to say
+    assert display_name("scale-norecovery", {"recovery": False}) == "SCALE w/o recovery"
+
+
 def test_condition_schedule_has_exact_shares_in_a_seeded_order():
     cfg = EvalConfig(share_unseen_lighting=0.2, share_obstacles=0.2, share_active_init=0.2)
     s = condition_schedule(10, cfg, np.random.default_rng(0))

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 from navigation_stubs import StubModel, frame_at
+from scaleframe_plugins.controllers.policy import PolicyController
 
 from scaleframe.navigation.config import NavigationConfig, RecoveryConfig
 from scaleframe.navigation.navigator import Navigator
@@ -156,3 +157,54 @@ def test_the_stub_model_is_a_deployed_model_and_a_zero_weight_drops_the_novelty_
     codes = torch.full((1, 4, 2), 0.1)
     off = cost_terms(StubModel(), z_t, torch.stack([z_t, z_t]), codes, None, RecoveryConfig(weight_novelty=0.0), -10.0)
     assert float(off.novelty[0]) == 0.0 and off.weighted(RecoveryConfig(weight_novelty=0.0), 0)["novelty"] == 0.0
+
+
+class GroundPolicy(PolicyController):
+    """The value function's policy with a ground model: a stub frame's ground novelty is how far
+    beside the line of nodes it was taken (its second latent coordinate)."""
+
+    def ground_novelty(self, rgb: np.ndarray) -> float:
+        return float(rgb[..., 1].mean()) / 10.0
+
+
+def ground_gated(frames: int = 1, recover: bool = True) -> Navigator:
+    tmap = line_map()
+    tmap.rgb = np.stack([frame_at(i, 0.1 * (i % 3)) for i in range(10)])  # nodes' ground novelty 0, 0.1, 0.2
+    model = StubModel()
+    recovery = None
+    if recover:
+        recovery = Recovery(model, load_plugins(autoload=False).build("planner", "mppi"), RecoveryConfig(), -10.0)
+    cfg = NavigationConfig(window=2, v_reached=-1.0, belief_stay=0.2, lost_ground_quantile=0.9,
+                           lost_ground_frames=frames)
+    nav = Navigator(model, tmap, cfg, recovery, GroundPolicy())
+    nav.set_goal(frame_at(9, 0))
+    return nav
+
+
+def test_the_ground_gate_finds_a_robot_lost_off_the_ground_the_data_drove_on():
+    nav = ground_gated()
+    # the nodes' ground novelty: 0, 0.1, 0.2, 0, ... (round(0.1 * 10) = 1 per unit); its 0.9 quantile
+    expected = float(np.quantile([round(10 * 0.1 * (i % 3)) / 10 for i in range(10)], 0.9))
+    assert nav.ground_threshold == pytest.approx(expected)
+    off = nav.decide(frame_at(7, 0.5))  # V = -0.5: V alone counts it as localized
+    assert off.localization.value >= -10.0
+    assert off.localization.lost and off.localization.off_ground and off.mode == "recover"
+    assert off.localization.ground == pytest.approx(0.5)
+    back = nav.decide(frame_at(2, 0))
+    assert not back.localization.lost and not back.localization.off_ground and back.mode != "recover"
+    averaged = ground_gated(frames=3)
+    for _ in range(2):
+        averaged.decide(frame_at(2, 0))
+    one_odd = averaged.decide(frame_at(7, 0.5))  # mean (0 + 0 + 0.5) / 3 is below the threshold
+    assert not one_odd.localization.lost and one_odd.localization.ground == pytest.approx(0.5 / 3)
+
+
+def test_the_ground_gate_is_refused_in_one_line_without_a_ground_model_or_node_images():
+    from scaleframe.errors import ConfigError
+
+    cfg = NavigationConfig(lost_ground_quantile=0.98)
+    with pytest.raises(ConfigError, match="ground_novelty.*--controller pose"):
+        Navigator(StubModel(), line_map(), cfg, None)  # the policy controller models no ground
+    with pytest.raises(ConfigError, match="node images"):
+        Navigator(StubModel(), line_map(), cfg, None, GroundPolicy())
+    assert Navigator(StubModel(), line_map(), NavigationConfig(), None).ground_threshold is None

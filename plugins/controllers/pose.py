@@ -271,6 +271,13 @@ def near_rows(size: int, first: int | None) -> range:
     return range(min(grid - 1, grid // 2 if first is None else first), grid)
 
 
+def ground_rows(size: int) -> range:
+    """The rows of the patch grid of a ``size``-pixel frame that show the ground just ahead: its
+    last quarter (two rows of 8 x 8 patches of a 64 x 64 frame, the ground 0.7-1.1 m ahead)."""
+    grid = max(1, size // PATCH)
+    return range(grid - max(1, grid // 4), grid)
+
+
 def _gaps(paths: np.ndarray, points: np.ndarray) -> np.ndarray:
     """``[C, n, 2]`` paths, ``[P, 2]`` points -> ``[C]``: each path's nearest approach to a point
     (inf without points)."""
@@ -378,14 +385,17 @@ class PoseController(nn.Module):
         return np.clip((x - mean) / std * ref_std + ref_mean, 0, 255).astype(np.uint8)
 
     @torch.no_grad()
-    def ground_novelty(self, rgb: np.ndarray, quantile: float = 25.0) -> float:
-        """``uint8 [S, S, 3]`` -> the ``quantile`` (percent) of its lower-image patch novelty against
-        the data's own patches (the obstacle model; the frame brought to the data's colours where its
-        lighting is unlike theirs). High: most of the ground in view is unlike any the logs showed, as
-        off the paths the data drove (``scaleframe diagnose``'s ``lost_ground_auroc``)."""
+    def ground_novelty(self, rgb: np.ndarray, quantile: float = 0.0, rows: range | None = None) -> float:
+        """``uint8 [S, S, 3]`` -> how unlike the ground the data drove on the ground just ahead is:
+        the ``quantile`` (percent; 0, the most familiar patch) of the patch novelty of the grid's
+        ``rows`` (by default :func:`ground_rows`, the last quarter, the nearest ground) against the
+        data's own patches (the obstacle model; the frame brought to the data's colours where its
+        lighting is unlike theirs). A robot on a path the logs drove has some of it right before
+        it; off the paths every patch there is lawn the logs never drove over
+        (``navigation.lost_ground_quantile``, ``scaleframe diagnose``'s ``lost_ground_auroc``)."""
         normalized = self.normalized(rgb)
         novelty = self.obstacles.novelty(rgb if normalized is None else normalized,
-                                         near_rows(rgb.shape[0], self.config.near_rows_from))
+                                         ground_rows(rgb.shape[0]) if rows is None else rows)
         return float(np.percentile(novelty, quantile))
 
     @torch.no_grad()

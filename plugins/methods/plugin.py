@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Literal
 
+from pydantic import Field
+
 from scaleframe.components import Component, MethodConfig, method_composition
 from scaleframe.hookspecs import hookimpl
 
@@ -18,14 +20,16 @@ class ScaleMethodConfig(MethodConfig):
                                   "place": "contrastive"}
     goal_lookup: Literal["value", "place"] = "place"
     belief_likelihood: Literal["value", "latent", "place"] = "place"
+    lost_ground_quantile: float | None = Field(0.99, gt=0, lt=1)
 
 
 class ScaleVlocMethodConfig(ScaleMethodConfig):
     """SCALE localizing as the paper does: by V, the goal image and every frame (the place
-    recognizer unused)."""
+    recognizer unused), lost by V alone."""
 
     goal_lookup: Literal["value", "place"] = "value"
     belief_likelihood: Literal["value", "latent", "place"] = "value"
+    lost_ground_quantile: float | None = Field(None, gt=0, lt=1)
 
 
 class ScaleAwrMethodConfig(ScaleMethodConfig):

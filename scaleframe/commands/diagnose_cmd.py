@@ -116,7 +116,8 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
                         seen = sorted({str(t.lighting) for t in dataset.trajectories})
                         out.update(lost_detection(bundle, tmap, world, seen, count=2 * args.render_unseen,
                                                   seed=args.seed,
-                                                  quantile=config.core.navigation.lost_place_quantile))
+                                                  quantile=config.core.navigation.lost_place_quantile,
+                                                  ground_quantile=config.core.navigation.lost_ground_quantile))
                     except ValueError as exc:
                         lost_skipped = str(exc)
                     finally:

@@ -56,6 +56,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
         out[method] = {
             "component": rs[0].get("component", method),
             "controller": rs[0].get("controller"),
+            "recovery": rs[0].get("recovery"),  # None: rows made before they said
             "diagnostic": diagnostic,
             "conditions": dict(conditions),
             "reasons": dict(reasons.most_common()),

@@ -205,6 +205,7 @@ class OracleLocalizeNavigator(OracleGoalNavigator):
                  gt_pose: np.ndarray, controller: Controller | None = None) -> None:
         super().__init__(model, tmap, config, recovery, world, settings, gt_pose, controller)
         self.novelty_threshold = None  # the truth says where it is: no novelty gate makes it lost
+        self.ground_threshold = None  # nor the ground's
 
     @torch.no_grad()
     def localize(self, z_t: torch.Tensor, place: torch.Tensor | None = None) -> Localization:

@@ -20,6 +20,9 @@ NAMES = {"ving": "ViNG", "revind": "ReViND", "scale-norecovery": "SCALE w/o reco
          "oracle-pose-map": "oracle-pose-map (diagnostic: the pose graph, the true pose among its nodes)",
          "oracle-goal": "oracle-goal (diagnostic: goal localization)"}
 
+#: methods that never recover (their rows need no "recovery off")
+NO_RECOVERY = ("ving", "revind", "scale-norecovery", "scale-no-affordance")
+
 #: what heads the block of diagnostic rows in every table that has them
 DIAGNOSTICS_TITLE = "Diagnostics: uses the simulator's ground truth; not a method"
 DIAGNOSTICS_NOTE = ("Each replaces one part of a method with the simulator's ground truth; never averaged or paired "
@@ -32,9 +35,13 @@ DIAGNOSTICS_NOTE = ("Each replaces one part of a method with the simulator's gro
 
 def display_name(method: str, summary: dict[str, Any] | None = None) -> str:
     """A row's name in a table: the method's, or ``label (method)`` for a labelled one, with the
-    local controller it drove with (rows made before the controller kind existed name none)."""
+    local controller it drove with (rows made before the controller kind existed name none), and
+    "recovery off" where a method with recovery ran without (``recovery.enabled = false``)."""
     component = (summary or {}).get("component") or method
     name = f"{method} ({component})" if component != method else NAMES.get(method, method)
+    if (summary or {}).get("recovery") is False:
+        name = name.replace("w/ recovery", "w/o recovery") if "w/ recovery" in name else \
+            name if "w/o recovery" in name or method in NO_RECOVERY else f"{name}, recovery off"
     controller = (summary or {}).get("controller")
     return f"{name} [controller {controller}]" if controller else name
 

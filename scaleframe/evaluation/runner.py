@@ -111,7 +111,8 @@ class TrialRunner:
                                  # the local controller the row drove with (oracle-drive drives itself)
                                  "controller": config["controller"].name if "controller" in config and (
                                      diagnostic is None or diagnostic.diagnostic != "drive") else None,
-                                 "diagnostic": None if diagnostic is None else diagnostic.diagnostic}
+                                 "diagnostic": None if diagnostic is None else diagnostic.diagnostic,
+                                 "recovery": navigator.recovery is not None}
         extra |= map_diagnostics(navigator.map, result.records, self.start.start_pose, self.start.route,
                                  navigator.goal_node, task.spec.goal)
         notes = getattr(navigator, "notes", None)

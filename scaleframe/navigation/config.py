@@ -4,8 +4,14 @@ and ``[recovery]`` sections of the config. Defaults from the paper and its offic
 from __future__ import annotations
 
 import math
+from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+
+def off_is_none(value: Any) -> Any:
+    """A setting's ``"off"`` (what TOML and ``--set`` can say for "not set") as None."""
+    return None if isinstance(value, str) and value.strip().lower() in ("off", "none") else value
 
 
 class _Section(BaseModel):
@@ -171,6 +177,21 @@ class NavigationConfig(_Section):
     # as localized again only once both V and the novelty say so
     lost_novelty_quantile: float | None = Field(None, gt=0, lt=1)
     lost_novelty_frames: int = Field(5, ge=1)
+    # a robot off the paths may still see the landmarks the paths see (the place recognizer reads
+    # the top of the frame); the ground just ahead of it tells: when set, the robot is also lost
+    # while the controller's ground novelty (Controller.ground_novelty, the pose controller's: the
+    # most familiar patch of the nearest ground against the ground the data drove on, the mean
+    # over the last lost_ground_frames) is above this quantile of the map's node images' own. Off
+    # the paths, frames 6 m or more from every garden node, it tells them from frames within 1 m of
+    # a node with an AUROC of 0.96 (0.92 at dusk) against the place similarity's 0.90 (0.57)
+    # (a method may set it: SCALE's 0.99; "off" turns it off, as TOML has no null)
+    lost_ground_quantile: float | None = Field(None, gt=0, lt=1)
+    lost_ground_frames: int = Field(1, ge=1)
+
+    @field_validator("lost_ground_quantile", mode="before")
+    @classmethod
+    def _off(cls, value: Any) -> Any:
+        return off_is_none(value)
     v_reached: float = -3.0  # a waypoint counts as reached when V(z_t, z_wp) >= v_reached
     lookahead: int = Field(3, ge=1)  # waypoint at most this many nodes ahead on the route
     # the route is planned once and kept while the robot is localized on or near it (a node of the

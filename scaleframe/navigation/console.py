@@ -45,7 +45,10 @@ class ConsoleReporter:
     def scaleframe_lost(self, event: LostEvent) -> None:
         if self.lost_since is None:
             self.lost_since = event.t
-            if event.best_value < event.threshold or event.novelty is None:
+            if event.ground is not None and event.ground_threshold is not None:
+                self._say(f"  {self._when(event.t)}  LOST: the ground ahead is unlike the ground the data drove on "
+                          f"({event.ground:.2f} > {event.ground_threshold:.2f}); best node {event.best_node}")
+            elif event.best_value < event.threshold or event.novelty is None:
                 self._say(f"  {self._when(event.t)}  LOST: best node {event.best_node} has V = {event.best_value:.1f} "
                           f"< V_loc = {event.threshold:.0f}")
             else:

@@ -39,12 +39,21 @@ class Localization:
     # robot counts as lost (``navigation.belief_likelihood = "place"``)
     place_similarity: float | None = None
     place_threshold: float | None = None
+    # the recent frames' ground novelty, when ``navigation.lost_ground_quantile`` gates "lost" on it
+    ground: float | None = None
+    ground_threshold: float | None = None
 
     @property
     def novel(self) -> bool:
         """Lost because the frames look unlike the map's, whatever V says."""
         return self.novelty is not None and self.novelty_threshold is not None \
             and self.novelty > self.novelty_threshold
+
+    @property
+    def off_ground(self) -> bool:
+        """Lost because the ground just ahead is unlike the ground the data drove on."""
+        return self.ground is not None and self.ground_threshold is not None \
+            and self.ground > self.ground_threshold
 
 
 def best_of(values: torch.Tensor, candidates: np.ndarray) -> tuple[int, float]:

@@ -87,6 +87,8 @@ class Navigator:
         self.goal_node: int | None = None
         self.novelty_threshold = novelty_threshold(model, tmap, config)
         self.recent_novelty: deque[float] = deque(maxlen=config.lost_novelty_frames)
+        self.ground_threshold = ground_threshold(self.controller, tmap, config)
+        self.recent_ground: deque[float] = deque(maxlen=config.lost_ground_frames)
         self.rate_hz = 5.0
         self._clear_route()
 
@@ -108,6 +110,7 @@ class Navigator:
         self._clear_route()
         self.history.clear()
         self.recent_novelty.clear()
+        self.recent_ground.clear()
         self.last_node, self.lost = None, False
         self._held_far = 0
         self.controller.reset()
@@ -240,6 +243,11 @@ class Navigator:
             novelty = sum(self.recent_novelty) / len(self.recent_novelty)
             loc = dataclasses.replace(loc, novelty=novelty, novelty_threshold=self.novelty_threshold)
             loc = dataclasses.replace(loc, lost=loc.lost or loc.novel)
+        if self.ground_threshold is not None:
+            self.recent_ground.append(float(self.controller.ground_novelty(rgb)))  # type: ignore[attr-defined]
+            ground = sum(self.recent_ground) / len(self.recent_ground)
+            loc = dataclasses.replace(loc, ground=ground, ground_threshold=self.ground_threshold)
+            loc = dataclasses.replace(loc, lost=loc.lost or loc.off_ground)
         v_goal = float(self.model.value(z_t[None], self.z_goal[None])[0])
 
         if loc.lost and self.recovery is not None:
@@ -437,3 +445,24 @@ def novelty_threshold(model: DeployedModel, tmap: TopologicalMap, config: Naviga
         return None
     novelty = torch.cat([model.novelty(chunk) for chunk in tmap.latents.split(8192)]).double()
     return float(torch.quantile(novelty, q))
+
+
+def ground_threshold(controller: Any, tmap: TopologicalMap, config: NavigationConfig, sample: int = 2000,
+                     seed: int = 0) -> float | None:
+    """The ground novelty above which the robot counts as lost (``lost_ground_quantile`` of the
+    controller's ``ground_novelty`` on ``sample`` of the map's node images), or None when the gate
+    is off; ConfigError (one line) when the controller or the map cannot give it."""
+    q = config.lost_ground_quantile
+    if q is None:
+        return None
+    score = getattr(controller, "ground_novelty", None)
+    if score is None:
+        raise ConfigError(f"navigation.lost_ground_quantile needs a controller that models the ground the data "
+                          f"drove on (ground_novelty), and {type(controller).__name__} does not; use the pose "
+                          "controller (--controller pose), or unset navigation.lost_ground_quantile")
+    if tmap.rgb is None or len(tmap.rgb) == 0:
+        raise ConfigError("navigation.lost_ground_quantile needs a map with its node images; build the map again "
+                          "with `scaleframe map`, or unset navigation.lost_ground_quantile")
+    rng = np.random.default_rng([seed, 10])
+    pick = np.sort(rng.choice(len(tmap.rgb), size=min(sample, len(tmap.rgb)), replace=False))
+    return float(np.quantile([score(tmap.rgb[i]) for i in pick], q))

@@ -94,7 +94,8 @@ def _tell_decision(hook: Any, trial_id: str, t: int, decision: Decision, v_loc: 
     loc = decision.localization
     if loc.lost or decision.mode == "recover":
         hook.scaleframe_lost(event=LostEvent(trial_id, t, loc.node, loc.value, v_loc, loc.novelty,
-                                             loc.novelty_threshold))
+                                             loc.novelty_threshold, loc.ground if loc.off_ground else None,
+                                             loc.ground_threshold if loc.off_ground else None))
     if decision.mode == "recover":
         step = decision.recovery
         assert step is not None

@@ -47,7 +47,8 @@ TARGETS = {"value_spearman": (">=", 0.9), "negatives_below_v_loc": (">=", 0.95),
            "affordance_ratio": ("<=", 0.5), "novelty_auroc": (">=", 0.95),
            "place_nodes_recall": (">=", 0.9), "place_heldout_recall": (">=", 0.9),
            "place_across_lighting_recall": (">=", 0.85), "lost_auroc": (">=", 0.95),
-           "lost_auroc_dusk": (">=", 0.90), "localization_share": (">=", 0.95)}
+           "lost_auroc_dusk": (">=", 0.90), "lost_ground_auroc": (">=", 0.95),
+           "lost_ground_auroc_dusk": (">=", 0.90), "localization_share": (">=", 0.95)}
 
 
 def _ranks(x: np.ndarray) -> np.ndarray:

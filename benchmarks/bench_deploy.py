@@ -90,8 +90,9 @@ def main() -> None:
     pose.eval()
     steps = {}
     # scale's default (the belief weighing place similarity) against V's belief (scale-vloc) and the window
+    # and without the ground gate (lost where the ground ahead is unlike the data's: scale's default)
     variants = {"bayes": {"localization": "bayes"}, "value": {"localization": "bayes", "belief_likelihood": "value"},
-                "window": {"localization": "window"}}
+                "window": {"localization": "window"}, "no_ground": {"lost_ground_quantile": None}}
     for mode, update in variants.items():
         nav = Navigator(bundle, tmap, config.core.navigation.model_copy(update=update), None, pose)
         nav.z_goal = tmap.latents[1999]
@@ -103,10 +104,14 @@ def main() -> None:
             ("navigation_step_window_ms", steps["window"]), args.pairs, args.block)
     compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),
             ("navigation_step_value_belief_ms", steps["value"]), args.pairs, args.block)
+    compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),
+            ("navigation_step_no_ground_gate_ms", steps["no_ground"]), args.pairs, args.block)
     # the same step with the paper's controller (the AWR policy toward a waypoint V picks)
     from scaleframe_plugins.controllers.policy import PolicyController
 
-    nav = Navigator(bundle, tmap, config.core.navigation, None, PolicyController())  # place belief
+    # the place belief; the policy models no ground, so no ground gate
+    nav = Navigator(bundle, tmap, config.core.navigation.model_copy(update={"lost_ground_quantile": None}), None,
+                    PolicyController())
     nav.z_goal = tmap.latents[1999]
     nav.field, nav.goal_node = route_field(tmap, 1999), 1999
     nav.decide(frame[0])

@@ -29,7 +29,13 @@ from scaleframe_plugins.controllers.obstacles import (
     unicycle,
 )
 from scaleframe_plugins.controllers.policy import PolicyController
-from scaleframe_plugins.controllers.pose import PoseController, PoseControllerConfig, colour_statistics, near_rows
+from scaleframe_plugins.controllers.pose import (
+    PoseController,
+    PoseControllerConfig,
+    colour_statistics,
+    ground_rows,
+    near_rows,
+)
 
 from scaleframe.config import load_config
 from scaleframe.deployment import deployed_controller
@@ -464,3 +470,13 @@ def test_ground_novelty_is_high_where_the_ground_in_view_is_unlike_the_datas():
     scores = ground_novelty(ctl, np.stack([paving, lawn]))
     assert scores is not None and scores[1] > scores[0]
     assert ground_novelty(object(), np.stack([paving])) is None  # a controller without a ground model
+    # the score is the most familiar patch of the nearest ground: rows 6-7 of a 64 x 64 frame's grid
+    assert ground_rows(64) == range(6, 8)
+    fresh = ctl.obstacles.novelty(lawn, ground_rows(64))
+    assert ctl.ground_novelty(lawn) == pytest.approx(float(fresh.min()))
+    half = lawn.copy()
+    half[48:, :32] = paving[48:, :32]  # paving again under the left half of the nearest ground
+    assert ctl.ground_novelty(half) < 0.5 * ctl.ground_novelty(lawn)
+    # kept for the step's frame (the obstacle check reads it next), not across a refitted model
+    ctl.obstacles.fit(np.stack([lawn] * 4), near_rows(64, ctl.config.near_rows_from), np.random.default_rng(1))
+    assert ctl.ground_novelty(lawn) < float(fresh.min())

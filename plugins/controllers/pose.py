@@ -320,6 +320,7 @@ class PoseController(nn.Module):
         self._memory: dict[int, tuple[np.ndarray, int]] = {}
         self._blocked = ObstacleMemory(cfg.memory_frames)
         self._camera: Camera | None = None
+        self._novelty_cache: tuple[Any, np.ndarray] | None = None  # the last frame's patch novelty
         self._turn_side = 0.0  # the way it turns on the spot while nothing ahead is clear
         self._avoided = AVOID_NONE
         self._side = 0.0  # field: the side of the line to the goal it goes round by (1 left, -1 right)
@@ -347,6 +348,7 @@ class PoseController(nn.Module):
     # -- driving -----------------------------------------------------------------------------------
 
     def reset(self) -> None:
+        self._novelty_cache = None
         self._memory.clear()
         self._blocked.clear()
         self._turn_side = 0.0
@@ -394,9 +396,23 @@ class PoseController(nn.Module):
         it; off the paths every patch there is lawn the logs never drove over
         (``navigation.lost_ground_quantile``, ``scaleframe diagnose``'s ``lost_ground_auroc``)."""
         normalized = self.normalized(rgb)
-        novelty = self.obstacles.novelty(rgb if normalized is None else normalized,
-                                         ground_rows(rgb.shape[0]) if rows is None else rows)
+        frame = rgb if normalized is None else normalized
+        rows = ground_rows(rgb.shape[0]) if rows is None else rows
+        near = near_rows(rgb.shape[0], self.config.near_rows_from)
+        if near.start <= rows.start and rows.stop <= near.stop:  # the frame's obstacle check reads these too
+            novelty = self.patch_novelty(frame, near)[rows.start - near.start:rows.stop - near.start]
+        else:
+            novelty = self.obstacles.novelty(frame, rows)
         return float(np.percentile(novelty, quantile))
+
+    def patch_novelty(self, rgb: np.ndarray, rows: range) -> np.ndarray:
+        """The obstacle model's patch novelty of frame ``rgb`` in ``rows``, kept for the step's frame
+        (the navigator's ground gate and then the controller's obstacle check read it)."""
+        model = self.obstacles  # a model refitted or loaded since is another model
+        key = (id(model), model.reference._version, self._t, rows.start, rows.stop, rgb.shape, rgb.tobytes())
+        if self._novelty_cache is None or self._novelty_cache[0] != key:
+            self._novelty_cache = (key, self.obstacles.novelty(rgb, rows))
+        return self._novelty_cache[1]
 
     @torch.no_grad()
     def act(self, step: ControlInput) -> ControlOutput:
@@ -570,7 +586,7 @@ class PoseController(nn.Module):
             self._camera = Camera(size, cfg.camera_hfov_deg, cfg.camera_height_m, cfg.camera_forward_m,
                                   cfg.camera_pitch_deg)
         rows = near_rows(size, cfg.near_rows_from)
-        novelty = self.obstacles.novelty(step.rgb, rows)
+        novelty = self.patch_novelty(step.rgb, rows)
         # familiar ground can only forget what is remembered
         free = familiar_points(novelty, rows, self._camera, cfg.novel, cfg.field_radius_m) \
             if cfg.forget_free and self._blocked.points else None

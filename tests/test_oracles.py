@@ -149,8 +149,11 @@ def test_oracle_localize_and_oracle_goal_put_in_only_their_truth():
     loc = goal_only.set_goal(frame_at(3.0, 0.0))  # an image that looks like node 3: the truth says node 9
     assert loc.node == 9 and goal_only.goal_node == 9 and loc.searched == "given"
     assert goal_only.localize(goal_only.model.encode(frame_at(5.0, 0.0)[None])[0]).node == 5  # its own
-    truth = oracle_navigator(OracleLocalizeConfig(), "oracle-localize", StubModel(), tmap, NavigationConfig(), None,
-                             world, "stub", "m")
+    # SCALE's navigation (lost off the ground the data drove on): the truth is never lost, so the
+    # gate is not built, whatever the controller (here the policy, which models no ground)
+    truth = oracle_navigator(OracleLocalizeConfig(), "oracle-localize", StubModel(), tmap,
+                             NavigationConfig(lost_ground_quantile=0.99), None, world, "stub", "m")
+    assert truth.ground_threshold is None
     truth.reset()
     truth.set_goal(frame_at(3.0, 0.0))
     loc = truth.localize(truth.model.encode(frame_at(7.0, 0.0)[None])[0])  # the frame says 7, the robot is at 2
@@ -266,8 +269,10 @@ def test_oracle_drive_reaches_the_goal_on_a_map_of_the_worlds_route_around_novel
         assert nav.oracle_route == (0, tmap.num_nodes - 2, tmap.num_nodes - 1)
         # without it, the route's nodes in order, around the two obstacles placed on it, to the goal
         tmap.edges, tmap.weights = tmap.edges[:-1], tmap.weights[:-1]
-        nav = oracle_navigator(OracleDriveConfig(), "oracle-drive", StubModel(), tmap, NavigationConfig(), None,
-                               world, "garden", "synthetic")
+        # with SCALE's navigation settings (the ground gate too, which a robot on true localization never needs)
+        nav = oracle_navigator(OracleDriveConfig(), "oracle-drive", StubModel(), tmap,
+                               NavigationConfig(lost_ground_quantile=0.99), None, world, "garden", "synthetic")
+        assert nav.ground_threshold is None
         result = run_trial(world, nav, hook, options, 5)
         assert len(world.obstacles) == 2 and world.occupancy is not world.grid
         assert nav.oracle_route == tuple(range(tmap.num_nodes))

@@ -203,9 +203,10 @@ class OracleLocalizeNavigator(OracleGoalNavigator):
     def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
                  recovery: Recovery | None, world: EvaluationWorld, settings: DiagnosticMethodConfig,
                  gt_pose: np.ndarray, controller: Controller | None = None) -> None:
-        super().__init__(model, tmap, config, recovery, world, settings, gt_pose, controller)
-        self.novelty_threshold = None  # the truth says where it is: no novelty gate makes it lost
-        self.ground_threshold = None  # nor the ground's
+        # the truth says where it is: no novelty gate makes it lost, nor the ground's
+        super().__init__(model, tmap, config.model_copy(update={"lost_ground_quantile": None}), recovery, world,
+                         settings, gt_pose, controller)
+        self.novelty_threshold = None
 
     @torch.no_grad()
     def localize(self, z_t: torch.Tensor, place: torch.Tensor | None = None) -> Localization:
@@ -452,8 +453,9 @@ class OracleDriveNavigator(OracleGoalNavigator):
     def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
                  recovery: Recovery | None, world: EvaluationWorld, settings: DiagnosticMethodConfig,
                  gt_pose: np.ndarray, controller: Controller | None = None) -> None:
-        # it never recovers, and drives itself (the method's controller is not used)
-        super().__init__(model, tmap, config, None, world, settings, gt_pose)
+        # it never recovers, and drives itself (the method's controller is not used): nor is it lost
+        super().__init__(model, tmap, config.model_copy(update={"lost_ground_quantile": None}), None, world,
+                         settings, gt_pose)
         high = np.asarray(world.action_space.high, np.float64).reshape(-1)
         self.v_max, self.w_max = float(high[0]), float(high[1])
         self.oracle_route: tuple[int, ...] = ()

@@ -187,11 +187,6 @@ class NavigationConfig(_Section):
     # (a method may set it: SCALE's 0.99; "off" turns it off, as TOML has no null)
     lost_ground_quantile: float | None = Field(None, gt=0, lt=1)
     lost_ground_frames: int = Field(1, ge=1)
-
-    @field_validator("lost_ground_quantile", mode="before")
-    @classmethod
-    def _off(cls, value: Any) -> Any:
-        return off_is_none(value)
     v_reached: float = -3.0  # a waypoint counts as reached when V(z_t, z_wp) >= v_reached
     lookahead: int = Field(3, ge=1)  # waypoint at most this many nodes ahead on the route
     # the route is planned once and kept while the robot is localized on or near it (a node of the
@@ -214,6 +209,12 @@ class NavigationConfig(_Section):
     max_steps: int = Field(1500, ge=1)  # time limit in control steps (5 minutes at 5 Hz)
     no_progress_s: float = Field(30.0, gt=0)  # intervention: no progress toward the goal for this long
     # success is judged within the world's own goal radius (world.goal_radius, 1 m), the one radius
+    # the judge reads (no setting here)
+
+    @field_validator("lost_ground_quantile", mode="before")
+    @classmethod
+    def _off(cls, value: Any) -> Any:
+        return off_is_none(value)
 
 
 class RecoveryConfig(_Section):

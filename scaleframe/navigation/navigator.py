@@ -459,10 +459,10 @@ def ground_threshold(controller: Any, tmap: TopologicalMap, config: NavigationCo
     if score is None:
         raise ConfigError(f"navigation.lost_ground_quantile needs a controller that models the ground the data "
                           f"drove on (ground_novelty), and {type(controller).__name__} does not; use the pose "
-                          "controller (--controller pose), or unset navigation.lost_ground_quantile")
+                          "controller (--controller pose), or set navigation.lost_ground_quantile=off")
     if tmap.rgb is None or len(tmap.rgb) == 0:
         raise ConfigError("navigation.lost_ground_quantile needs a map with its node images; build the map again "
-                          "with `scaleframe map`, or unset navigation.lost_ground_quantile")
+                          "with `scaleframe map`, or set navigation.lost_ground_quantile=off")
     rng = np.random.default_rng([seed, 10])
     pick = np.sort(rng.choice(len(tmap.rgb), size=min(sample, len(tmap.rgb)), replace=False))
     return float(np.quantile([score(tmap.rgb[i]) for i in pick], q))

@@ -12,7 +12,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict
+
+from scaleframe.navigation.config import OptionalQuantile
 
 Kind = Literal["encoder", "value", "affordance", "novelty", "planner", "controller", "place", "world",
                "method"]
@@ -49,14 +51,7 @@ class MethodConfig(ComponentConfig):
     # the map's node images it must exceed; None or "off": not so); sets
     # navigation.lost_ground_quantile unless the configuration sets it itself (with a controller
     # that models the ground)
-    lost_ground_quantile: float | None = Field(None, gt=0, lt=1)
-
-    @field_validator("lost_ground_quantile", mode="before")
-    @classmethod
-    def _off(cls, value: Any) -> Any:
-        from scaleframe.navigation.config import off_is_none
-
-        return off_is_none(value)
+    lost_ground_quantile: OptionalQuantile = None
 
 
 def method_composition(config: MethodConfig) -> MethodConfig:

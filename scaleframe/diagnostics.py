@@ -400,7 +400,6 @@ def lost_detection(bundle: Any, tmap: Any, world: Any, seen_lighting: list[str],
     ``seen_lighting``: the data's presets (each frame rendered in one at random), ``quantile``:
     the place likelihood's ``navigation.lost_place_quantile``, ``ground_quantile``: the ground
     gate's ``navigation.lost_ground_quantile`` (how many frames it, and either gate, calls lost)."""
-    from scaleframe.navigation.config import NavigationConfig
     from scaleframe.navigation.navigator import ground_threshold
     from scaleframe.navigation.place_index import PlaceIndex
 
@@ -430,7 +429,7 @@ def lost_detection(bundle: Any, tmap: Any, world: Any, seen_lighting: list[str],
     controller = getattr(bundle, "controller", None)
     ground_at = None
     if ground_quantile is not None and getattr(controller, "ground_novelty", None) is not None:
-        ground_at = ground_threshold(controller, tmap, NavigationConfig(lost_ground_quantile=ground_quantile))
+        ground_at = ground_threshold(controller, tmap, ground_quantile)
         out["lost_ground_threshold"] = ground_at
     for suffix, lighting in (("", None), ("_" + unseen_lighting, unseen_lighting)):
         (near_s, near_g), (far_s, far_g) = best(near, lighting), best(far, lighting)

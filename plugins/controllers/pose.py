@@ -387,23 +387,21 @@ class PoseController(nn.Module):
         return np.clip((x - mean) / std * ref_std + ref_mean, 0, 255).astype(np.uint8)
 
     @torch.no_grad()
-    def ground_novelty(self, rgb: np.ndarray, quantile: float = 0.0, rows: range | None = None) -> float:
+    def ground_novelty(self, rgb: np.ndarray) -> float:
         """``uint8 [S, S, 3]`` -> how unlike the ground the data drove on the ground just ahead is:
-        the ``quantile`` (percent; 0, the most familiar patch) of the patch novelty of the grid's
-        ``rows`` (by default :func:`ground_rows`, the last quarter, the nearest ground) against the
-        data's own patches (the obstacle model; the frame brought to the data's colours where its
-        lighting is unlike theirs). A robot on a path the logs drove has some of it right before
-        it; off the paths every patch there is lawn the logs never drove over
-        (``navigation.lost_ground_quantile``, ``scaleframe diagnose``'s ``lost_ground_auroc``)."""
+        the patch novelty of its most familiar patch among :func:`ground_rows` (the grid's last
+        quarter, the nearest ground) against the data's own patches (the obstacle model; the frame
+        brought to the data's colours where its lighting is unlike theirs). A robot on a path the
+        logs drove has some of it right before it; off the paths every patch there is lawn the
+        logs never drove over (``navigation.lost_ground_quantile``, ``scaleframe diagnose``'s
+        ``lost_ground_auroc``)."""
         normalized = self.normalized(rgb)
         frame = rgb if normalized is None else normalized
-        rows = ground_rows(rgb.shape[0]) if rows is None else rows
-        near = near_rows(rgb.shape[0], self.config.near_rows_from)
-        if near.start <= rows.start and rows.stop <= near.stop:  # the frame's obstacle check reads these too
-            novelty = self.patch_novelty(frame, near)[rows.start - near.start:rows.stop - near.start]
-        else:
-            novelty = self.obstacles.novelty(frame, rows)
-        return float(np.percentile(novelty, quantile))
+        rows, near = ground_rows(rgb.shape[0]), near_rows(rgb.shape[0], self.config.near_rows_from)
+        # both end at the grid's last row: where the obstacle check reads these rows too, its novelty is kept
+        novelty = self.patch_novelty(frame, near)[rows.start - near.start:] if near.start <= rows.start else \
+            self.obstacles.novelty(frame, rows)
+        return float(novelty.min())
 
     def patch_novelty(self, rgb: np.ndarray, rows: range) -> np.ndarray:
         """The obstacle model's patch novelty of frame ``rgb`` in ``rows``, kept for the step's frame

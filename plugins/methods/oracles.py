@@ -27,12 +27,12 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
 from scaleframe_plugins.methods.plugin import ScaleMethodConfig
 
 from scaleframe.components import Component, method_composition
 from scaleframe.evaluation.config import DiagnosticMethodConfig
 from scaleframe.hookspecs import hookimpl
+from scaleframe.navigation.config import OptionalQuantile
 
 
 class _OnScale(DiagnosticMethodConfig):
@@ -42,8 +42,7 @@ class _OnScale(DiagnosticMethodConfig):
     goal_lookup: Literal["value", "place"] = ScaleMethodConfig.model_fields["goal_lookup"].default
     belief_likelihood: Literal["value", "latent", "place"] = \
         ScaleMethodConfig.model_fields["belief_likelihood"].default
-    lost_ground_quantile: float | None = Field(ScaleMethodConfig.model_fields["lost_ground_quantile"].default,
-                                               gt=0, lt=1)
+    lost_ground_quantile: OptionalQuantile = ScaleMethodConfig.model_fields["lost_ground_quantile"].default
 
 
 class OracleDriveConfig(_OnScale):

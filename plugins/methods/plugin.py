@@ -4,10 +4,9 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
-
 from scaleframe.components import Component, MethodConfig, method_composition
 from scaleframe.hookspecs import hookimpl
+from scaleframe.navigation.config import OptionalQuantile
 
 
 class ScaleMethodConfig(MethodConfig):
@@ -20,7 +19,7 @@ class ScaleMethodConfig(MethodConfig):
                                   "place": "contrastive"}
     goal_lookup: Literal["value", "place"] = "place"
     belief_likelihood: Literal["value", "latent", "place"] = "place"
-    lost_ground_quantile: float | None = Field(0.99, gt=0, lt=1)
+    lost_ground_quantile: OptionalQuantile = 0.99
 
 
 class ScaleVlocMethodConfig(ScaleMethodConfig):
@@ -29,7 +28,7 @@ class ScaleVlocMethodConfig(ScaleMethodConfig):
 
     goal_lookup: Literal["value", "place"] = "value"
     belief_likelihood: Literal["value", "latent", "place"] = "value"
-    lost_ground_quantile: float | None = Field(None, gt=0, lt=1)
+    lost_ground_quantile: OptionalQuantile = None
 
 
 class ScaleAwrMethodConfig(ScaleMethodConfig):

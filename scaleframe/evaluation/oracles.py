@@ -197,16 +197,19 @@ class OracleGoalNavigator(Navigator):
         return super().set_goal(goal_rgb, goal_node=self.true_goal_node() if goal_node is None else goal_node)
 
 
+def never_lost(config: NavigationConfig) -> NavigationConfig:
+    """``config`` without the gates that find a robot lost by how its frames look (novelty, the
+    ground ahead): a navigator on the simulator's localization knows where it is."""
+    return config.model_copy(update={"lost_novelty_quantile": None, "lost_ground_quantile": None})
+
+
 class OracleLocalizeNavigator(OracleGoalNavigator):
     """The method's controller on true localization and the true goal node: never lost."""
 
     def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
                  recovery: Recovery | None, world: EvaluationWorld, settings: DiagnosticMethodConfig,
                  gt_pose: np.ndarray, controller: Controller | None = None) -> None:
-        # the truth says where it is: no novelty gate makes it lost, nor the ground's
-        super().__init__(model, tmap, config.model_copy(update={"lost_ground_quantile": None}), recovery, world,
-                         settings, gt_pose, controller)
-        self.novelty_threshold = None
+        super().__init__(model, tmap, never_lost(config), recovery, world, settings, gt_pose, controller)
 
     @torch.no_grad()
     def localize(self, z_t: torch.Tensor, place: torch.Tensor | None = None) -> Localization:
@@ -453,9 +456,8 @@ class OracleDriveNavigator(OracleGoalNavigator):
     def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
                  recovery: Recovery | None, world: EvaluationWorld, settings: DiagnosticMethodConfig,
                  gt_pose: np.ndarray, controller: Controller | None = None) -> None:
-        # it never recovers, and drives itself (the method's controller is not used): nor is it lost
-        super().__init__(model, tmap, config.model_copy(update={"lost_ground_quantile": None}), None, world,
-                         settings, gt_pose)
+        # it never recovers, nor is it lost, and drives itself (the method's controller is not used)
+        super().__init__(model, tmap, never_lost(config), None, world, settings, gt_pose)
         high = np.asarray(world.action_space.high, np.float64).reshape(-1)
         self.v_max, self.w_max = float(high[0]), float(high[1])
         self.oracle_route: tuple[int, ...] = ()

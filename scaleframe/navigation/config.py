@@ -4,14 +4,24 @@ and ``[recovery]`` sections of the config. Defaults from the paper and its offic
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field
 
 
 def off_is_none(value: Any) -> Any:
     """A setting's ``"off"`` (what TOML and ``--set`` can say for "not set") as None."""
     return None if isinstance(value, str) and value.strip().lower() in ("off", "none") else value
+
+
+def _open_unit(value: float | None) -> float | None:
+    if value is not None and not 0.0 < value < 1.0:
+        raise ValueError('a quantile should lie between 0 and 1 (both excluded), or be "off"')
+    return value
+
+
+#: a quantile that may be off: a float in (0, 1), or None ("off" in TOML and ``--set``, which have no null)
+OptionalQuantile = Annotated[float | None, BeforeValidator(off_is_none), AfterValidator(_open_unit)]
 
 
 class _Section(BaseModel):
@@ -185,7 +195,7 @@ class NavigationConfig(_Section):
     # the paths, frames 6 m or more from every garden node, it tells them from frames within 1 m of
     # a node with an AUROC of 0.96 (0.92 at dusk) against the place similarity's 0.90 (0.57)
     # (a method may set it: SCALE's 0.99; "off" turns it off, as TOML has no null)
-    lost_ground_quantile: float | None = Field(None, gt=0, lt=1)
+    lost_ground_quantile: OptionalQuantile = None
     lost_ground_frames: int = Field(1, ge=1)
     v_reached: float = -3.0  # a waypoint counts as reached when V(z_t, z_wp) >= v_reached
     lookahead: int = Field(3, ge=1)  # waypoint at most this many nodes ahead on the route
@@ -210,11 +220,6 @@ class NavigationConfig(_Section):
     no_progress_s: float = Field(30.0, gt=0)  # intervention: no progress toward the goal for this long
     # success is judged within the world's own goal radius (world.goal_radius, 1 m), the one radius
     # the judge reads (no setting here)
-
-    @field_validator("lost_ground_quantile", mode="before")
-    @classmethod
-    def _off(cls, value: Any) -> Any:
-        return off_is_none(value)
 
 
 class RecoveryConfig(_Section):

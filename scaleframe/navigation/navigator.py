@@ -87,7 +87,7 @@ class Navigator:
         self.goal_node: int | None = None
         self.novelty_threshold = novelty_threshold(model, tmap, config)
         self.recent_novelty: deque[float] = deque(maxlen=config.lost_novelty_frames)
-        self.ground_threshold = ground_threshold(self.controller, tmap, config)
+        self.ground_threshold = ground_threshold(self.controller, tmap, config.lost_ground_quantile)
         self.recent_ground: deque[float] = deque(maxlen=config.lost_ground_frames)
         self.rate_hz = 5.0
         self._clear_route()
@@ -447,12 +447,12 @@ def novelty_threshold(model: DeployedModel, tmap: TopologicalMap, config: Naviga
     return float(torch.quantile(novelty, q))
 
 
-def ground_threshold(controller: Any, tmap: TopologicalMap, config: NavigationConfig, sample: int = 2000,
+def ground_threshold(controller: Any, tmap: TopologicalMap, q: float | None, sample: int = 2000,
                      seed: int = 0) -> float | None:
-    """The ground novelty above which the robot counts as lost (``lost_ground_quantile`` of the
-    controller's ``ground_novelty`` on ``sample`` of the map's node images), or None when the gate
-    is off; ConfigError (one line) when the controller or the map cannot give it."""
-    q = config.lost_ground_quantile
+    """The ground novelty above which the robot counts as lost: the ``q`` quantile
+    (``navigation.lost_ground_quantile``) of the controller's ``ground_novelty`` on ``sample`` of the
+    map's node images, or None when ``q`` is None (the gate is off); ConfigError (one line) when
+    the controller or the map cannot give it."""
     if q is None:
         return None
     score = getattr(controller, "ground_novelty", None)

@@ -21,7 +21,7 @@ import torch
 
 from scaleframe.boundary import ComponentError, calling, component_label
 from scaleframe.bundle import WEIGHTS, Bundle, read_weights, write_manifest, write_weights
-from scaleframe.config import Config
+from scaleframe.config import METHOD_NAVIGATION_FIELDS, Config
 from scaleframe.errors import ConfigError
 from scaleframe.interfaces import Encoder, LatentSized, TrainsItself, missing_members
 from scaleframe.training.loop import StepCallback
@@ -90,8 +90,9 @@ def run_stage(stage: int, run: TrainingRun) -> dict[str, float]:
 #: (``train``: step counts may grow; the rest only matter after training, or before it: the
 #: dataset's own fingerprint stands for how it was collected)
 NOT_TRAINING = ("train", "collect", "map", "navigation", "recovery", "eval", "world", "planner")
-#: a method's own fields that only deployment reads (``MethodConfig``)
-METHOD_DEPLOYMENT_FIELDS = ("recovery", "novelty_cost", "goal_lookup", "belief_likelihood")
+#: a method's own fields that only deployment reads (``MethodConfig``): a bundle trained before one
+#: of them was added resumes, and runs a stage again, under the method's new default
+METHOD_DEPLOYMENT_FIELDS = ("recovery", "novelty_cost", *METHOD_NAVIGATION_FIELDS)
 
 
 def _comparable(config: Config | dict[str, Any], without: tuple[str, ...] = (),

@@ -38,6 +38,9 @@ def main() -> None:
     parser.add_argument("--map", required=True)
     parser.add_argument("--trajectories", type=int, default=6)
     parser.add_argument("--near", type=float, default=3.0)
+    parser.add_argument("--skip", type=int, default=0,
+                        help="leave out this many of the trajectories first in line (--skip 18 --trajectories 18: "
+                             "18 training trajectories of the shipped garden bundle, to choose settings on)")
     parser.add_argument("--variant", action="append", default=[], metavar="NAME=KEY=VALUE,...")
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
@@ -50,7 +53,7 @@ def main() -> None:
     names = [t.name for t in ds.trajectories]
     held = json.loads((Path(args.bundle) / "dataset.json").read_text()).get("heldout_trajectories", [])
     order = [names.index(n) for n in held if n in names] + [i for i in range(len(names)) if names[i] not in held]
-    trajs = order[: args.trajectories]
+    trajs = order[args.skip: args.skip + args.trajectories]
     variants = args.variant or ["default="]
     node_places = None  # the place descriptors of every node, described once
     results: dict[str, object] = {"bundle": args.bundle, "map": args.map, "trajectories": [names[t] for t in trajs]}

@@ -456,7 +456,8 @@ def without_trajectory(tmap: Any, traj: int) -> Any:
                    trajectory=tmap.trajectory[keep], odom=tmap.odom[keep],
                    gt_pose=None if tmap.gt_pose is None else tmap.gt_pose[keep],
                    edges=new_id[tmap.edges[ok]], weights=tmap.weights[ok],
-                   rgb=None if tmap.rgb is None else tmap.rgb[keep])
+                   rgb=None if tmap.rgb is None else tmap.rgb[keep],
+                   metric_pose=None if tmap.metric_pose is None else tmap.metric_pose[keep])
 
 
 @torch.no_grad()
@@ -466,7 +467,9 @@ def localization_along(bundle: Any, tmap: Any, dataset: Any, gt: np.ndarray, tra
     """Localization along recorded trajectories (see the module doc): ``trajectories``, ids of
     ``dataset`` (built into ``tmap``, ``gt`` its poses), each driven through the localizer that
     ``config`` (a :class:`scaleframe.navigation.config.NavigationConfig`) describes on the map
-    less that trajectory's nodes; ``node_places``: the map's place descriptors, if already made."""
+    less that trajectory's nodes, with the frames' odometry (the other nodes keep the pose-graph
+    poses the whole map solved for, that trajectory's steps and matches included);
+    ``node_places``: the map's place descriptors, if already made."""
     from scaleframe.navigation.localization import BeliefTracker, Localizer
     from scaleframe.navigation.place_index import PlaceIndex
 
@@ -490,7 +493,7 @@ def localization_along(bundle: Any, tmap: Any, dataset: Any, gt: np.ndarray, tra
         last = None
         for k in range(info.length):
             if tracker is not None:
-                loc = tracker.localize(z_all[k], None if d_all is None else d_all[k])
+                loc = tracker.localize(z_all[k], None if d_all is None else d_all[k], dataset.odom[info.start + k])
             else:
                 loc = localizer.localize(z_all[k], last)
             last = loc.node

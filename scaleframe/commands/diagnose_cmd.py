@@ -137,7 +137,9 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
             # each held-out trajectory driven through the navigation's localizer (the method's)
             out.update(localization_along(bundle, tmap, dataset, gt, ids, nav))
-            report["localization"] = f"{nav.localization}, {nav.belief_likelihood} likelihood, {len(ids)} trajectories"
+            motion = f", moved by {nav.place_motion}" if by_place else ""
+            report["localization"] = (f"{nav.localization}, {nav.belief_likelihood} likelihood{motion}, "
+                                      f"{len(ids)} trajectories")
         out.update({f"map_{k}": v for k, v in map_quality(tmap).items()})
     report.update({"metrics": out, "pass": verdicts(out)})
     print(json.dumps(report, indent=2))

@@ -176,6 +176,36 @@ class NavigationConfig(_Section):
     held_prior_m: float = Field(0.0, ge=0)
     held_prior_frames: int = Field(10, ge=1)
     place_candidates: int = Field(256, ge=1)
+    # how the place likelihood's belief moves from frame to frame: "graph", a belief over the nodes
+    # moved along the map's edges (BeliefTracker above), or "odometry", poses in the map's
+    # pose-graph frame (the map's metric_pose) moved by the frames' wheel odometry and weighed by
+    # the place similarity of the nodes near each (scaleframe.navigation.particles): where a drive
+    # leaves the other trajectories' coverage the poses hold its place, where the node belief's mass
+    # goes to look-alike nodes. On the garden's 18 held-out trajectories driven through the map
+    # without their own nodes: 0.955 of the frames at the right place against 0.940 (ceiling 0.973)
+    place_motion: str = Field("odometry", pattern="^(graph|odometry)$")
+    particles: int = Field(1000, ge=1)
+    particle_temperature: float = Field(0.2, gt=0)  # a pose's likelihood exp((s - s_max) / temperature)
+    # s: the best similarity among the nodes within particle_near_m and particle_near_rad of a pose
+    particle_near_m: float = Field(1.5, gt=0)
+    particle_near_rad: float = Field(0.6, gt=0, le=math.pi)
+    # a pose near no node counts this similarity, and so does one whose nodes the frame matches
+    # worse (a weak match is a look-alike as often as not): chosen on 18 training trajectories
+    # (0.70: 0.948 of the frames right, 0.75: 0.951; the lost threshold's 0.61 without the floor: 0.935)
+    particle_gap_similarity: float = Field(0.75, ge=-1, le=1)
+    # the localized node: each pose votes for the node within particle_node_m (and
+    # particle_near_rad) nearest it, a turn counted at 0.5 m per rad and each unit of similarity
+    # the node falls short of the frame's best match at particle_similarity_m metres
+    particle_node_m: float = Field(3.0, gt=0)
+    particle_similarity_m: float = Field(5.0, ge=0)
+    particle_inject: float = Field(0.002, ge=0, le=1)  # share of poses drawn anew at the best matches each frame
+    particle_candidates: int = Field(64, ge=1)  # the best matches poses are drawn about
+    # the odometry's noise per frame: this much, plus this much per metre (and per radian) moved
+    particle_noise_m: float = Field(0.03, ge=0)
+    particle_noise_per_m: float = Field(0.05, ge=0)
+    particle_noise_rad: float = Field(0.01, ge=0)
+    particle_noise_per_rad: float = Field(0.05, ge=0)
+    particle_seed: int = 0
     lost_place_quantile: float = Field(0.02, gt=0, lt=1)
     # ... the best match averaged over this many recent frames (an obstacle in view or a turn past a
     # blank wall dims one frame's match without the robot being anywhere else)

@@ -13,6 +13,7 @@ in topological navigation code).
 
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
 from dataclasses import dataclass
 
@@ -20,8 +21,10 @@ import numpy as np
 import scipy.sparse as sp
 import torch
 
+from scaleframe.errors import ConfigError
 from scaleframe.interfaces import DeployedModel
 from scaleframe.navigation.config import NavigationConfig
+from scaleframe.navigation.particles import ParticleBelief, ParticleSettings
 from scaleframe.navigation.place_index import PlaceIndex
 from scaleframe.navigation.topological_map import TopologicalMap
 
@@ -31,7 +34,9 @@ class Localization:
     node: int  # best node (global id), also when lost
     value: float  # V(z_t, z_node)
     lost: bool
-    searched: str  # "window", "global", "belief", or "place" (the goal image, by its place descriptor)
+    # "window", "global", "belief", "particles" (the place likelihood's poses carried by odometry),
+    # or "place" (the goal image, by its place descriptor)
+    searched: str
     # the recent frames' mean novelty, when ``navigation.lost_novelty_quantile`` gates "lost" on it
     novelty: float | None = None
     novelty_threshold: float | None = None
@@ -118,6 +123,13 @@ class Localizer:
         return Localization(node, value, value < v_loc, "global")
 
 
+def particle_settings(config: NavigationConfig) -> ParticleSettings:
+    """The particle belief's settings: the ``navigation.particle*`` fields."""
+    names = {f.name for f in dataclasses.fields(ParticleSettings)}
+    return ParticleSettings(particles=config.particles, **{
+        name: getattr(config, f"particle_{name}") for name in names - {"particles"}})
+
+
 def node_step_distance(tmap: TopologicalMap) -> float:
     """The median latent distance between consecutive nodes of one trajectory (1.0 if none)."""
     same = tmap.trajectory[1:] == tmap.trajectory[:-1]
@@ -143,7 +155,11 @@ class BeliefTracker:
       every other node gets the likelihood of V_min (it looks like nowhere in particular).
       With the ``place`` likelihood, b <- b * exp(s(x_t, x_n) / place_temperature) instead, s the
       place descriptors' similarity, on the support and the ``place_candidates`` most similar
-      nodes; every other node gets the least similar candidate's likelihood.
+      nodes; every other node gets the least similar candidate's likelihood. With
+      ``place_motion = "odometry"`` (the default) the place likelihood's belief is poses in the
+      map's pose-graph frame carried by the frames' odometry instead of a belief over nodes
+      (:class:`scaleframe.navigation.particles.ParticleBelief`): it holds the robot's place
+      where no node is near.
 
     The localized node is the belief's mode; the robot is lost when V at that node is below V_loc
     (with the ``place`` likelihood: when the best place match on the whole map is below the
@@ -172,19 +188,34 @@ class BeliefTracker:
             if localizer.place is None:
                 raise ValueError("the place likelihood needs the map's place descriptors (Localizer.place)")
             self.place_threshold = localizer.place.lost_threshold(cfg.lost_place_quantile)
+        self.particles: ParticleBelief | None = None
+        if cfg.belief_likelihood == "place" and cfg.place_motion == "odometry":
+            tmap = localizer.map
+            if tmap.metric_pose is None or len(tmap.metric_pose) != tmap.num_nodes:
+                raise ConfigError("navigation.place_motion = 'odometry' needs the map's pose-graph node poses "
+                                  "(metric_pose); build the map again with `scaleframe map` (map.metric_gate_m > 0), "
+                                  "or set navigation.place_motion=graph")
+            self.particles = ParticleBelief(tmap.metric_pose, tmap.graph(), cfg.particle_gap_similarity,
+                                            particle_settings(cfg))
 
     def reset(self) -> None:
         self.belief = None
         self.recent_best.clear()
+        if self.particles is not None:
+            self.particles.reset()
 
     @torch.no_grad()
-    def localize(self, z: torch.Tensor, place: torch.Tensor | None = None) -> Localization:
+    def localize(self, z: torch.Tensor, place: torch.Tensor | None = None,
+                 odom: np.ndarray | None = None) -> Localization:
         """The belief's mode after frame latent ``z`` (and, for the ``place`` likelihood, the
-        frame's place descriptor ``place [D]``)."""
+        frame's place descriptor ``place [D]``; ``odom``: its wheel odometry (x, y, yaw), which
+        ``place_motion = "odometry"`` moves the belief by)."""
         cfg = self.config
         if cfg.belief_likelihood == "place":
             if place is None:
                 raise ValueError("the place likelihood needs the frame's place descriptor")
+            if self.particles is not None:
+                return self._localize_particles(z, place, odom)
             return self._localize_place(z, place)
         if self.belief is None:
             prior = np.full(self.m, 1.0 / self.m)
@@ -242,4 +273,13 @@ class BeliefTracker:
         self.recent_best.append(best)
         recent = sum(self.recent_best) / len(self.recent_best)
         return Localization(node, value, recent < self.place_threshold, "belief", place_similarity=best,
+                            place_threshold=self.place_threshold)
+
+    def _localize_particles(self, z: torch.Tensor, place: torch.Tensor, odom: np.ndarray | None) -> Localization:
+        assert self.particles is not None and self.localizer.place is not None and self.place_threshold is not None
+        node, best = self.particles.step(self.localizer.place, place, odom)
+        value = float(self.localizer.values(z, np.array([node]))[0])
+        self.recent_best.append(best)
+        recent = sum(self.recent_best) / len(self.recent_best)
+        return Localization(node, value, recent < self.place_threshold, "particles", place_similarity=best,
                             place_threshold=self.place_threshold)

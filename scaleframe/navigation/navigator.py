@@ -77,6 +77,7 @@ class Navigator:
         self._held_tree: Any = None  # a KD-tree of the map's node poses (held_prior_m)
         self._held_far = 0  # frames in a row localized far from the controller's held pose
         self._frame_place: torch.Tensor | None = None  # this frame's place descriptor (place likelihood)
+        self._frame_odom: np.ndarray | None = None  # this frame's odometry (the particle belief's motion)
         self.localizer = Localizer(tmap, model, config, self.place_index() if self.localizes_by_place else None)
         self.tracker = BeliefTracker(self.localizer) if config.localization == "bayes" else None
         self.history: deque[torch.Tensor] = deque(maxlen=max(1, int(model.history_len)))
@@ -186,7 +187,7 @@ class Navigator:
         the map (the belief's mode, or the window's best); a diagnostic that knows the robot's node
         overrides this."""
         if self.tracker is not None:
-            return self.tracker.localize(z_t, place)
+            return self.tracker.localize(z_t, place, self._frame_odom)
         return self.localizer.localize(z_t, self.last_node)
 
     def route_from(self, node: int, limit: int = 50) -> tuple[int, ...]:
@@ -236,6 +237,7 @@ class Navigator:
         cfg = self.config
         z_t = self.model.encode(rgb[None])[0]
         self._frame_place = self.model.describe(rgb[None])[0] if self.localizes_by_place else None
+        self._frame_odom = None if odom is None else np.asarray(odom, np.float64)
         loc = self.localize(z_t, self._frame_place)
         loc = self._held_prior(loc)
         if self.novelty_threshold is not None:

@@ -56,12 +56,15 @@ def compare(results: dict[str, object], comparisons: dict[str, object], a: tuple
 
 
 def synthetic_map(n: int, d: int, rng: np.random.Generator, rgb: bool = False) -> TopologicalMap:
-    """A chain of n nodes with random latents (and random node images, for the place recognizer)."""
+    """A chain of n nodes with random latents (and random node images, for the place recognizer),
+    its trajectories of 200 nodes a metre apart side by side 5 m apart in the pose graph's frame."""
     lat = torch.from_numpy(rng.standard_normal((n, d)).astype(np.float32))
     edges = np.stack([np.arange(n - 1), np.arange(1, n)], 1)
     images = rng.integers(0, 256, (n, 64, 64, 3), dtype=np.uint8) if rgb else None
-    return TopologicalMap(lat, np.arange(n), np.arange(n) // 200, np.zeros((n, 3), np.float32), None,
-                          edges, np.ones(n - 1, np.float32), rgb=images)
+    i = np.arange(n)
+    metric = np.stack([i % 200, 5.0 * (i // 200), np.zeros(n)], 1).astype(np.float32)
+    return TopologicalMap(lat, i, i // 200, np.zeros((n, 3), np.float32), None,
+                          edges, np.ones(n - 1, np.float32), rgb=images, metric_pose=metric)
 
 
 def main() -> None:
@@ -92,20 +95,24 @@ def main() -> None:
     # scale's default (the belief weighing place similarity) against V's belief (scale-vloc) and the window
     # and without the ground gate (lost where the ground ahead is unlike the data's: scale's default)
     variants = {"bayes": {"localization": "bayes"}, "value": {"localization": "bayes", "belief_likelihood": "value"},
-                "window": {"localization": "window"}, "no_ground": {"lost_ground_quantile": None}}
+                "window": {"localization": "window"}, "no_ground": {"lost_ground_quantile": None},
+                "node_belief": {"place_motion": "graph"}}
     for mode, update in variants.items():
         nav = Navigator(bundle, tmap, config.core.navigation.model_copy(update=update), None, pose)
         nav.z_goal = tmap.latents[1999]
         nav.field, nav.goal_node = route_field(tmap, 1999), 1999
         nav.last_node = 1000
-        nav.decide(frame[0])  # the belief's first frame is a global one
-        steps[mode] = lambda nav=nav: nav.decide(frame[0])
+        nav.decide(frame[0], (0.0, 0.0, 0.0))  # the belief's first frame is a global one
+        steps[mode] = lambda nav=nav: nav.decide(frame[0], (0.0, 0.0, 0.0))
     compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),
             ("navigation_step_window_ms", steps["window"]), args.pairs, args.block)
     compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),
             ("navigation_step_value_belief_ms", steps["value"]), args.pairs, args.block)
     compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),
             ("navigation_step_no_ground_gate_ms", steps["no_ground"]), args.pairs, args.block)
+    # the place belief as poses carried by odometry (default) against the belief over the nodes
+    compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),
+            ("navigation_step_node_belief_ms", steps["node_belief"]), args.pairs, args.block)
     # the same step with the paper's controller (the AWR policy toward a waypoint V picks)
     from scaleframe_plugins.controllers.policy import PolicyController
 
@@ -179,11 +186,19 @@ def main() -> None:
         compare(results, comparisons,
                 (f"place_match_exact_{n}_ms", lambda nodes=nodes: int(torch.argmax(nodes @ query))),
                 (f"place_match_{n}_ms", lambda index=index: index.search(query, 1)), args.pairs, args.block)
-        # the belief's whole step with the place likelihood (its V at the mode included)
-        tracker = BeliefTracker(Localizer(synthetic_map(n, d, rng), bundle, place_cfg, index))
-        tracker.localize(z, query)
-        results[f"localize_place_{n}_ms"] = round(1e3 * statistics.median(
-            block_seconds(lambda t=tracker: t.localize(z, query), args.block) for _ in range(args.pairs)), 3)
+        # the belief's whole step with the place likelihood (its V at the mode included): the poses
+        # carried by odometry (default), and the belief over the nodes
+        tmap_n = synthetic_map(n, d, rng)
+        tracker = BeliefTracker(Localizer(tmap_n, bundle, place_cfg, index))
+        nodes_only = BeliefTracker(Localizer(tmap_n, bundle, place_cfg.model_copy(update={"place_motion": "graph"}),
+                                             index))
+        odom = np.zeros(3)
+        tracker.localize(z, query, odom)
+        nodes_only.localize(z, query)
+        compare(results, comparisons,
+                (f"localize_place_{n}_ms", lambda t=tracker, o=odom: t.localize(z, query, o)),
+                (f"localize_place_node_belief_{n}_ms", lambda t=nodes_only: t.localize(z, query)),
+                args.pairs, args.block)
 
     # localization alone, global search (the window fails), on growing maps, against the belief
     for n in (1_000, 10_000, 100_000):

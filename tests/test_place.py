@@ -132,6 +132,19 @@ def test_branches_join_into_one_unit_descriptor_and_one_normalization_is_one_bra
         ContrastivePlaceConfig(local_px=8)
 
 
+def test_each_branch_may_have_its_own_width_and_a_width_per_branch_must_name_every_branch():
+    rgb = torch.from_numpy(np.random.default_rng(1).integers(0, 255, (2, 64, 64, 3), dtype=np.uint8))
+    mixed = ContrastivePlace(ContrastivePlaceConfig(normalize_colour=("gain", "local"), width=(8, 4),
+                                                    descriptor_dim=16))
+    assert [net.body[0].out_channels for _, net in mixed.branches] == [8, 4]
+    assert mixed.describe(rgb).shape == (2, 32)
+    assert ContrastivePlaceConfig(normalize_colour=("gain", "local"), width=6).widths == (6, 6)
+    with pytest.raises(ValueError, match="width names 2 branches and normalize_colour 1"):
+        ContrastivePlaceConfig(width=(8, 4))
+    with pytest.raises(ValueError, match="at least one channel"):
+        ContrastivePlaceConfig(normalize_colour=("gain", "local"), width=(8, 0))
+
+
 def test_info_nce_counts_a_masked_negative_as_no_negative():
     a = torch.nn.functional.normalize(torch.tensor([[1.0, 0.0], [0.0, 1.0]]), dim=1)
     p = torch.nn.functional.normalize(torch.tensor([[1.0, 0.1], [1.0, 0.0]]), dim=1)  # the second: off

@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import torch
 import torch.nn.functional as F
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from torch import nn
 
 from scaleframe.components import ComponentConfig
@@ -58,7 +58,9 @@ class ContrastivePlaceConfig(ComponentConfig):
     """Settings of the ``contrastive`` place recognizer: its network and its training (stage 5)."""
 
     rows: int = Field(43, ge=8)  # the top rows of a 64-row frame it reads (scaled with the frame's height)
-    width: int = Field(16, ge=1)  # channels of each branch's first convolution; doubled at each of the next
+    # channels of each branch's first convolution, doubled at each of the next: one for every branch,
+    # or one per branch (in the order of normalize_colour)
+    width: int | tuple[int, ...] = 16
     descriptor_dim: int = Field(256, ge=8)  # of each branch
     # training: odometry positives, then verified loop closures
     steps: int = Field(800, ge=0)
@@ -104,6 +106,25 @@ class ContrastivePlaceConfig(ComponentConfig):
         if not value:
             raise ValueError("name at least one normalization, e.g. [\"gain\", \"local\"]")
         return value
+
+    @field_validator("width")
+    @classmethod
+    def _positive(cls, value: int | tuple[int, ...]) -> int | tuple[int, ...]:
+        if min((value,) if isinstance(value, int) else value or (0,)) < 1:
+            raise ValueError("a branch needs at least one channel: give one width >= 1, or one per branch")
+        return value
+
+    @model_validator(mode="after")
+    def _one_width_per_branch(self) -> ContrastivePlaceConfig:
+        if not isinstance(self.width, int) and len(self.width) != len(self.normalize_colour):
+            raise ValueError(f"width names {len(self.width)} branches and normalize_colour "
+                             f"{len(self.normalize_colour)}; give one width per normalization, or one for all")
+        return self
+
+    @property
+    def widths(self) -> tuple[int, ...]:
+        """Each branch's width."""
+        return (self.width,) * len(self.normalize_colour) if isinstance(self.width, int) else tuple(self.width)
 
     closure_stride: int = Field(2, ge=1)
     closure_top_k: int = Field(5, ge=1)
@@ -272,8 +293,9 @@ class ContrastivePlace(nn.Module):
         modes = self.config.normalize_colour
         self.descriptor_dim = self.config.descriptor_dim * len(modes)
         # the first branch keeps the name a one-branch recognizer's weights have always had
-        self.net = PlaceNet(self.config.width, self.config.descriptor_dim)
-        self.other_nets = nn.ModuleList(PlaceNet(self.config.width, self.config.descriptor_dim) for _ in modes[1:])
+        widths = self.config.widths
+        self.net = PlaceNet(widths[0], self.config.descriptor_dim)
+        self.other_nets = nn.ModuleList(PlaceNet(w, self.config.descriptor_dim) for w in widths[1:])
 
     @property
     def branches(self) -> list[tuple[str, PlaceNet]]:

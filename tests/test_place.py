@@ -344,3 +344,29 @@ def test_mined_closures_need_the_sequence_to_agree_so_a_planted_look_alike_is_no
     # without the sequence check the look-alike would be proposed
     assert 2 * n + 15 in mine_closures(_PositionPlaces(places), rgb, Trajectories(data), config.model_copy(
         update={"closure_offsets_m": ()}))
+
+
+def test_describe_folds_the_batch_norms_and_follows_every_change_of_the_weights():
+    rgb = torch.from_numpy(np.random.default_rng(2).integers(0, 255, (3, 64, 64, 3), dtype=np.uint8))
+    place = ContrastivePlace(ContrastivePlaceConfig(normalize_colour=("gain", "local"), width=(8, 4),
+                                                    descriptor_dim=16))
+    with torch.no_grad():  # batch-norm statistics unlike their initial ones, as after training
+        for _, net in place.branches:
+            for bn in (m for m in net.body if isinstance(m, torch.nn.BatchNorm2d)):
+                bn.running_mean.uniform_(-0.5, 0.5)
+                bn.running_var.uniform_(0.5, 2.0)
+
+    def unfolded() -> torch.Tensor:
+        place.eval()
+        with torch.no_grad():
+            out = place._joined(place._descriptors(place._crop(rgb)))
+        place.train()
+        return out
+
+    assert torch.allclose(place.describe(rgb), unfolded(), atol=1e-5)
+    with torch.no_grad():
+        place.other_nets[0].head.weight.mul_(-1.0)  # an update in place: the folded copy is made again
+    assert torch.allclose(place.describe(rgb), unfolded(), atol=1e-5)
+    place.load_state_dict(ContrastivePlace(place.config).state_dict())
+    assert torch.allclose(place.describe(rgb), unfolded(), atol=1e-5)
+    assert not any("folded" in k for k in place.state_dict())  # no weights of its own

@@ -32,6 +32,8 @@ the simulator's ground truth):
 
 from __future__ import annotations
 
+import copy
+import itertools
 import math
 import time
 from typing import TYPE_CHECKING, Any, Literal
@@ -182,6 +184,21 @@ class PlaceNet(nn.Module):
         return F.normalize(self.head(pooled), dim=-1)
 
 
+def fold_batch_norms(net: PlaceNet) -> PlaceNet:
+    """A copy of ``net`` in eval mode whose batch norms are folded into the convolutions before them."""
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    folded = copy.deepcopy(net).eval()
+    layers, out = list(folded.body), []
+    while layers:
+        layer = layers.pop(0)
+        if isinstance(layer, nn.Conv2d) and layers and isinstance(layers[0], nn.BatchNorm2d):
+            layer = fuse_conv_bn_eval(layer, layers.pop(0))
+        out.append(layer)
+    folded.body = nn.Sequential(*out)
+    return folded.requires_grad_(False)
+
+
 class Trajectories:
     """Per-frame trajectory bookkeeping of a dataset: arc length by odometry, first and last frame."""
 
@@ -296,6 +313,8 @@ class ContrastivePlace(nn.Module):
         widths = self.config.widths
         self.net = PlaceNet(widths[0], self.config.descriptor_dim)
         self.other_nets = nn.ModuleList(PlaceNet(w, self.config.descriptor_dim) for w in widths[1:])
+        self._folded_nets: list[tuple[str, nn.Module]] | None = None  # what describe runs (_folded)
+        self._folded_key: tuple[int, ...] = ()
 
     @property
     def branches(self) -> list[tuple[str, PlaceNet]]:
@@ -336,11 +355,19 @@ class ContrastivePlace(nn.Module):
 
     @torch.no_grad()
     def describe(self, rgb: torch.Tensor) -> torch.Tensor:
-        was = self.training
-        self.eval()
-        out = self._joined(self._descriptors(self._crop(torch.as_tensor(rgb))))
-        self.train(was)
-        return out
+        crop = self._crop(torch.as_tensor(rgb))
+        with torch.no_grad():
+            return self._joined([net(self._normalized(crop, mode)) for mode, net in self._folded()])
+
+    def _folded(self) -> list[tuple[str, nn.Module]]:
+        """Each branch as it describes (eval mode) with its batch norms folded into the
+        convolutions before them: the same descriptors in fewer operations. Folded again whenever
+        a weight or a batch-norm statistic changed (an update, a load)."""
+        key = tuple(t._version for t in itertools.chain(self.parameters(), self.buffers()))
+        if self._folded_key != key or self._folded_nets is None:
+            self._folded_nets = [(mode, fold_batch_norms(net)) for mode, net in self.branches]
+            self._folded_key = key
+        return self._folded_nets
 
     def describe_all(self, rgb: np.ndarray, chunk: int = 1024) -> torch.Tensor:
         """Descriptors of many frames (``uint8 [N, H, W, 3]`` numpy), in chunks."""

@@ -370,3 +370,20 @@ def test_describe_folds_the_batch_norms_and_follows_every_change_of_the_weights(
     place.load_state_dict(ContrastivePlace(place.config).state_dict())
     assert torch.allclose(place.describe(rgb), unfolded(), atol=1e-5)
     assert not any("folded" in k for k in place.state_dict())  # no weights of its own
+
+
+def test_two_recognizers_trained_apart_join_into_one_with_both_branches():
+    from scaleframe_plugins.place.contrastive import join_recognizers
+
+    rgb = torch.from_numpy(np.random.default_rng(3).integers(0, 255, (3, 64, 64, 3), dtype=np.uint8))
+    torch.manual_seed(0)
+    gain = ContrastivePlace(ContrastivePlaceConfig(normalize_colour="gain", width=8, descriptor_dim=16))
+    local = ContrastivePlace(ContrastivePlaceConfig(normalize_colour="local", width=4, descriptor_dim=16))
+    joined = join_recognizers(gain, local)
+    assert joined.config.normalize_colour == ("gain", "local") and joined.config.widths == (8, 4)
+    d = joined.describe(rgb)
+    # the joined similarity is the mean of the two recognizers' own
+    assert torch.allclose(d @ d.T, 0.5 * (gain.describe(rgb) @ gain.describe(rgb).T
+                                          + local.describe(rgb) @ local.describe(rgb).T), atol=1e-5)
+    with pytest.raises(ValueError, match="differ in place.descriptor_dim"):
+        join_recognizers(gain, ContrastivePlace(ContrastivePlaceConfig(normalize_colour="local", descriptor_dim=32)))

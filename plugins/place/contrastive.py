@@ -503,3 +503,20 @@ def mine_closures(model: ContrastivePlace, rgb: np.ndarray, frames: Trajectories
             ok &= np.abs(np.angle(np.exp(1j * (yaw_a - yaw_b)))) <= config.closure_odometry_rad
             ok &= (desc[a] * desc[b]).sum(1).numpy() >= config.closure_min_similarity
     return pairs[ok].astype(np.int64)
+
+
+def join_recognizers(first: ContrastivePlace, second: ContrastivePlace) -> ContrastivePlace:
+    """One recognizer whose branches are ``first``'s, then ``second``'s, with their weights: what
+    training them side by side would give, from two recognizers trained apart (each stage 5 with
+    its own ``normalize_colour``). Their crop, descriptor size and ``local_px`` must agree."""
+    a, b = first.config, second.config
+    for name in ("rows", "descriptor_dim", "local_px"):
+        if getattr(a, name) != getattr(b, name):
+            raise ValueError(f"the recognizers differ in place.{name} ({getattr(a, name)} and {getattr(b, name)}); "
+                             "only recognizers of the same crop and descriptor size join")
+    joined = ContrastivePlace(a.model_copy(update={"normalize_colour": (*a.normalize_colour, *b.normalize_colour),
+                                                   "width": (*a.widths, *b.widths)}))
+    nets = [net for _, net in first.branches] + [net for _, net in second.branches]
+    for target, (_, source) in zip(nets, joined.branches, strict=True):
+        source.load_state_dict(target.state_dict())
+    return joined

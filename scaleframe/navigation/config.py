@@ -184,7 +184,8 @@ class NavigationConfig(_Section):
     # goes to look-alike nodes. On the garden's 18 held-out trajectories driven through the map
     # without their own nodes: 0.955 of the frames at the right place against 0.940 (ceiling 0.973)
     place_motion: str = Field("odometry", pattern="^(graph|odometry)$")
-    particles: int = Field(1000, ge=1)
+    # 1,000 put 0.951 / 0.955 of the frames right (training / held-out trajectories), 500 0.951 / 0.953
+    particles: int = Field(500, ge=1)
     particle_temperature: float = Field(0.2, gt=0)  # a pose's likelihood exp((s - s_max) / temperature)
     # s: the best similarity among the nodes within particle_near_m and particle_near_rad of a pose
     particle_near_m: float = Field(1.5, gt=0)

@@ -58,7 +58,7 @@ NEAR_NODES = 16
 class ParticleSettings:
     """The ``navigation.particle_*`` fields (see :class:`scaleframe.navigation.config.NavigationConfig`)."""
 
-    particles: int = 1000
+    particles: int = 500
     temperature: float = 0.2
     near_m: float = 1.5
     near_rad: float = 0.6
@@ -169,8 +169,8 @@ class ParticleBelief:
         seen = np.unique(ids[facing])
         sims = np.full(ids.shape, -1.0)  # of the facing nodes (the others are masked out below)
         if len(seen):
-            found = index.similarities(place, seen).numpy().astype(np.float64)
-            sims = np.where(facing, found[np.minimum(np.searchsorted(seen, ids), len(seen) - 1)], -1.0)
+            sims[facing] = index.similarities(place, seen).numpy().astype(np.float64)[
+                np.searchsorted(seen, ids[facing])]
         s = np.where(facing & (dist <= cfg.near_m), sims, -np.inf).max(1)
         s = np.maximum(s, self.gap_similarity)  # near no node, or a worse match: as likely as a gap
         w = self.weights * np.exp((s - best) / cfg.temperature)

@@ -397,6 +397,10 @@ def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, 
     if config.metric_gate_m > 0 and len(near):
         near, v_place, detour, metric_pose = metric_matches(model, latents, traj, odom, steps, near, v_place,
                                                             detour, config, descriptors)
+    elif config.metric_gate_m > 0:  # no verified match: each trajectory's poses are its odometry, in a frame of its own
+        from scaleframe.navigation.pose_graph import embed
+
+        metric_pose = embed(odom, steps, np.zeros((0, 2), np.int64))[0]
     # doubt: how far V is from sure at the place, and how long the way round the rest of the map knows
     cross_m = (config.cross_cost_m + config.doubt_m_per_step * np.maximum(-v_place, 0.0)
                + config.detour_weight * detour).astype(np.float32)

@@ -95,8 +95,7 @@ def main() -> None:
     # scale's default (the belief weighing place similarity) against V's belief (scale-vloc) and the window
     # and without the ground gate (lost where the ground ahead is unlike the data's: scale's default)
     variants = {"bayes": {"localization": "bayes"}, "value": {"localization": "bayes", "belief_likelihood": "value"},
-                "window": {"localization": "window"}, "no_ground": {"lost_ground_quantile": None},
-                "node_belief": {"place_motion": "graph"}}
+                "window": {"localization": "window"}, "no_ground": {"lost_ground_quantile": None}}
     for mode, update in variants.items():
         nav = Navigator(bundle, tmap, config.core.navigation.model_copy(update=update), None, pose)
         nav.z_goal = tmap.latents[1999]
@@ -110,9 +109,6 @@ def main() -> None:
             ("navigation_step_value_belief_ms", steps["value"]), args.pairs, args.block)
     compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),
             ("navigation_step_no_ground_gate_ms", steps["no_ground"]), args.pairs, args.block)
-    # the place belief as poses carried by odometry (default) against the belief over the nodes
-    compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),
-            ("navigation_step_node_belief_ms", steps["node_belief"]), args.pairs, args.block)
     # the same step with the paper's controller (the AWR policy toward a waypoint V picks)
     from scaleframe_plugins.controllers.policy import PolicyController
 

@@ -23,7 +23,6 @@ import shutil
 import sys
 from pathlib import Path
 
-import numpy as np
 from scaleframe_plugins.place.contrastive import ContrastivePlace, join_recognizers
 
 from scaleframe.bundle import load_bundle, write_manifest, write_weights
@@ -69,10 +68,8 @@ def main() -> int:
         state.setdefault("config", {})["place"] = config.to_dict()["place"]
         state_path.write_text(json.dumps(state, indent=2) + "\n")
     write_manifest(args.out)
-    size = int(first.dataset_info.get("image_size", [64])[0])
-    dim = load_bundle(args.out).describe(np.zeros((1, size, size, 3), np.uint8)).shape[1]
     print(json.dumps({"out": str(args.out), "branches": list(joined.config.normalize_colour),
-                      "widths": list(joined.config.widths), "descriptor_dim": int(dim)}))
+                      "widths": list(joined.config.widths), "descriptor_dim": joined.descriptor_dim}))
     return 0
 
 

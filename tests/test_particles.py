@@ -4,9 +4,9 @@ import math
 
 import numpy as np
 import pytest
-from scaleframe_plugins.controllers.tracking import ParticlePoseTracker, ParticleSettings, _compose_many
+from scaleframe_plugins.controllers.tracking import ParticlePoseTracker, ParticleSettings
 
-from scaleframe.navigation.pose_graph import compose, inverse
+from scaleframe.navigation.pose_graph import compose, compose_rows, inverse
 
 NODES = np.array([[1.0, 0.0, 0.0], [2.0, 0.3, 0.1], [3.0, -0.2, 0.0], [2.5, 0.8, -0.1]])
 
@@ -19,7 +19,7 @@ def _seen(robot: np.ndarray, nodes: np.ndarray) -> np.ndarray:
 def test_row_wise_compose_matches_the_single_pose_one():
     rng = np.random.default_rng(1)
     a, b = rng.normal(size=(5, 3)), rng.normal(size=(5, 3))
-    many = _compose_many(a, b)
+    many = compose_rows(a, b)
     for k in range(5):
         assert many[k] == pytest.approx(compose(a[k], b[k]))
 

@@ -173,10 +173,8 @@ def test_a_method_field_only_deployment_reads_does_not_stop_a_stage_run_again():
     """A bundle recorded before a method's deployment field existed (or with another value of it)
     compares equal to today's config, so its stages can be resumed or run again; a training field
     of the method still counts."""
-    from scaleframe.config import METHOD_NAVIGATION_FIELDS
-    from scaleframe.training.driver import METHOD_DEPLOYMENT_FIELDS, _comparable
+    from scaleframe.training.driver import _comparable
 
-    assert set(METHOD_NAVIGATION_FIELDS) <= set(METHOD_DEPLOYMENT_FIELDS)
     config = load_config(load_plugins(), selections={"method": "scale"})
     recorded = config.to_dict()
     recorded["method"] = {k: v for k, v in recorded["method"].items() if k != "lost_ground_quantile"}

@@ -25,7 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scaleframe.navigation.pose_graph import compose, inverse, wrap
+from scaleframe.navigation.particles import low_variance_indices
+from scaleframe.navigation.pose_graph import compose, compose_rows, inverse, wrap
 
 
 def consensus(poses: np.ndarray, weights: np.ndarray, near_m: float,
@@ -254,7 +255,7 @@ class ParticlePoseTracker:
             step = math.hypot(motion[0], motion[1])
             spread = np.array([s.slip * step + s.slip_m, s.slip * step + s.slip_m,
                                s.slip * (abs(motion[2]) + step) + s.slip_rad])
-            self.particles = _compose_many(self.particles, motion + self.rng.standard_normal((n, 3)) * spread)
+            self.particles = compose_rows(self.particles, motion + self.rng.standard_normal((n, 3)) * spread)
             if self.pose is not None:
                 self.pose = compose(self.pose, motion)
         self.odom = now
@@ -327,8 +328,7 @@ class ParticlePoseTracker:
         """Low-variance resampling, then a little spread so the copies part again."""
         s = self.settings
         n = len(self.weights)
-        points = (self.rng.random() + np.arange(n)) / n
-        idx = np.minimum(np.searchsorted(np.cumsum(self.weights), points), n - 1)
+        idx = low_variance_indices(self.weights, self.rng)
         assert self.particles is not None
         p = self.particles[idx].copy()
         p[:, :2] += self.rng.normal(0.0, s.jitter_m, (n, 2))
@@ -353,11 +353,3 @@ class ParticlePoseTracker:
 
     def in_robot_frame(self, node_pose: np.ndarray) -> np.ndarray | None:
         return None if self.pose is None else compose(inverse(self.pose), node_pose)
-
-
-def _compose_many(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise ``a ∘ b`` of ``[N, 3]`` poses."""
-    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
-    return np.stack([a[:, 0] + c * b[:, 0] - s * b[:, 1], a[:, 1] + s * b[:, 0] + c * b[:, 1],
-                     wrap(a[:, 2] + b[:, 2])], -1)
-

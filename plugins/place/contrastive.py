@@ -356,8 +356,7 @@ class ContrastivePlace(nn.Module):
     @torch.no_grad()
     def describe(self, rgb: torch.Tensor) -> torch.Tensor:
         crop = self._crop(torch.as_tensor(rgb))
-        with torch.no_grad():
-            return self._joined([net(self._normalized(crop, mode)) for mode, net in self._folded()])
+        return self._joined([net(self._normalized(crop, mode)) for mode, net in self._folded()])
 
     def _folded(self) -> list[tuple[str, nn.Module]]:
         """Each branch as it describes (eval mode) with its batch norms folded into the

@@ -182,7 +182,7 @@ class NavigationConfig(_Section):
     # the place similarity of the nodes near each (scaleframe.navigation.particles): where a drive
     # leaves the other trajectories' coverage the poses hold its place, where the node belief's mass
     # goes to look-alike nodes. On the garden's 18 held-out trajectories driven through the map
-    # without their own nodes: 0.955 of the frames at the right place against 0.940 (ceiling 0.973)
+    # without their own nodes: 0.953 of the frames at the right place against 0.940 (ceiling 0.973)
     place_motion: str = Field("odometry", pattern="^(graph|odometry)$")
     # 1,000 put 0.951 / 0.955 of the frames right (training / held-out trajectories), 500 0.951 / 0.953
     particles: int = Field(500, ge=1)

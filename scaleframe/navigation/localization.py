@@ -195,7 +195,7 @@ class BeliefTracker:
                 raise ConfigError("navigation.place_motion = 'odometry' needs the map's pose-graph node poses "
                                   "(metric_pose); build the map again with `scaleframe map` (map.metric_gate_m > 0), "
                                   "or set navigation.place_motion=graph")
-            self.particles = ParticleBelief(tmap.metric_pose, tmap.graph(), cfg.particle_gap_similarity,
+            self.particles = ParticleBelief(tmap.metric_pose, adj, cfg.particle_gap_similarity,
                                             particle_settings(cfg))
 
     def reset(self) -> None:
@@ -267,19 +267,19 @@ class BeliefTracker:
         post[cand] = prior[cand] * rel
         total = post.sum()
         self.belief = post / total if total > 0 else np.full(self.m, 1.0 / self.m)
-        node = int(np.argmax(self.belief))
-        value = float(self.localizer.values(z, np.array([node]))[0])
-        best = float(best_sims[0])
-        self.recent_best.append(best)
-        recent = sum(self.recent_best) / len(self.recent_best)
-        return Localization(node, value, recent < self.place_threshold, "belief", place_similarity=best,
-                            place_threshold=self.place_threshold)
+        return self._placed(z, int(np.argmax(self.belief)), float(best_sims[0]), "belief")
 
     def _localize_particles(self, z: torch.Tensor, place: torch.Tensor, odom: np.ndarray | None) -> Localization:
-        assert self.particles is not None and self.localizer.place is not None and self.place_threshold is not None
+        assert self.particles is not None and self.localizer.place is not None
         node, best = self.particles.step(self.localizer.place, place, odom)
+        return self._placed(z, node, best, "particles")
+
+    def _placed(self, z: torch.Tensor, node: int, best: float, searched: str) -> Localization:
+        """The place likelihood's localization at ``node`` (V there), lost while the frames' best
+        match anywhere (``best`` this frame), averaged over the recent ones, is below the threshold."""
+        assert self.place_threshold is not None
         value = float(self.localizer.values(z, np.array([node]))[0])
         self.recent_best.append(best)
         recent = sum(self.recent_best) / len(self.recent_best)
-        return Localization(node, value, recent < self.place_threshold, "particles", place_similarity=best,
+        return Localization(node, value, recent < self.place_threshold, searched, place_similarity=best,
                             place_threshold=self.place_threshold)

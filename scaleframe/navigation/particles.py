@@ -45,7 +45,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from scaleframe.navigation.place_index import PlaceIndex
-from scaleframe.navigation.pose_graph import compose, inverse, wrap
+from scaleframe.navigation.pose_graph import compose, compose_rows, inverse, wrap
 
 #: the pose graph's parts are placed this far apart (m) in one search tree, so no pose is ever
 #: near a node of another part
@@ -73,11 +73,12 @@ class ParticleSettings:
     seed: int = 0
 
 
-def compose_each(poses: np.ndarray, motion: np.ndarray) -> np.ndarray:
-    """Each of ``poses [N, 3]`` moved by its own ``motion [N, 3]`` (given in that pose's frame)."""
-    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-    return np.stack([poses[:, 0] + c * motion[:, 0] - s * motion[:, 1],
-                     poses[:, 1] + s * motion[:, 0] + c * motion[:, 1], wrap(poses[:, 2] + motion[:, 2])], 1)
+def low_variance_indices(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Which of ``len(weights)`` particles each resampled one copies: low-variance (systematic)
+    resampling, one random offset and evenly spaced points through the cumulative weight."""
+    n = len(weights)
+    at = (rng.random() + np.arange(n)) / n
+    return np.minimum(np.searchsorted(np.cumsum(weights), at), n - 1)
 
 
 class ParticleBelief:
@@ -130,7 +131,7 @@ class ParticleBelief:
             dist = 0.2
         sigma = np.array([cfg.noise_m + cfg.noise_per_m * dist, cfg.noise_m + cfg.noise_per_m * dist,
                           cfg.noise_rad + cfg.noise_per_rad * turn + cfg.noise_per_m * dist])
-        self.particles = compose_each(self.particles, motion + self.rng.normal(0.0, 1.0, (n, 3)) * sigma)
+        self.particles = compose_rows(self.particles, motion + self.rng.normal(0.0, 1.0, (n, 3)) * sigma)
 
     def _near(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """For each pose, its ``NEAR_NODES`` nearest nodes within ``max(near_m, node_m)`` facing
@@ -200,8 +201,6 @@ class ParticleBelief:
     def _resample(self) -> None:
         """Systematic resampling to equal weights."""
         assert self.particles is not None
-        n = len(self.weights)
-        at = (self.rng.random() + np.arange(n)) / n
-        idx = np.minimum(np.searchsorted(np.cumsum(self.weights), at), n - 1)
+        idx = low_variance_indices(self.weights, self.rng)
         self.particles, self.particle_part = self.particles[idx], self.particle_part[idx]
-        self.weights = np.full(n, 1.0 / n)
+        self.weights = np.full(len(idx), 1.0 / len(idx))

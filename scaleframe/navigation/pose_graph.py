@@ -44,6 +44,13 @@ def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      wrap(a[2] + b[..., 2])], -1)
 
 
+def compose_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise ``a ∘ b`` of ``[N, 3]`` poses: each of ``a`` moved by its own ``b`` (given in its frame)."""
+    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
+    return np.stack([a[:, 0] + c * b[:, 0] - s * b[:, 1], a[:, 1] + s * b[:, 0] + c * b[:, 1],
+                     wrap(a[:, 2] + b[:, 2])], -1)
+
+
 def inverse(a: np.ndarray) -> np.ndarray:
     """The pose whose composition with ``a`` is the identity."""
     c, s = np.cos(a[2]), np.sin(a[2])

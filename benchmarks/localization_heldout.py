@@ -70,6 +70,8 @@ def main() -> None:
                          "near_share": round(out["localization_share"], 3),
                          "ceiling": round(out["localization_ceiling"], 3),
                          "localized_share": round(out["localization_localized_share"], 3),
+                         "switch_share": round(out["localization_switch_share"], 3),
+                         "median_error_m": round(out["localization_error_m"], 2),
                          "wall_s": round(time.time() - start, 1)}
         print(name, results[name], flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)

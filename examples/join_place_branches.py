@@ -1,14 +1,14 @@
 """Join the place recognizers of two bundles trained on the same data into one (their branches side by side).
 
-Stage 5 trains every branch of a recognizer at once. Two recognizers trained apart, each with its
-own normalization (``place.normalize_colour``), join into one whose descriptor holds both and
-whose similarity is the mean of theirs, as a recognizer trained with both normalizations would
-be. The shipped garden bundle's recognizer was made so (scaleframe/assets/README.md):
+Two recognizers trained apart, each with its own normalization (``place.normalize_colour``), join
+into one whose descriptor holds both and whose similarity is the mean of theirs. Stage 5 makes the
+same recognizer by itself when the config names both normalizations (``place.branch_training =
+"apart"``, the default: the same weights, bit for bit); this tool joins recognizers already
+trained, e.g. a bundle's one-branch recognizer and a ``local`` one trained after it:
 
-    scaleframe train --dataset data/garden --method scale --out bundles/garden-scale           # branch "gain"
-    cp -rL bundles/garden-scale bundles/garden-local && scaleframe train --dataset data/garden \\
+    cp -rL bundles/garden-gain bundles/garden-local && scaleframe train --dataset data/garden \\
         --method scale --out bundles/garden-local --stage 5 --set place.normalize_colour=local   # branch "local"
-    python examples/join_place_branches.py bundles/garden-scale bundles/garden-local --out bundles/garden-joined
+    python examples/join_place_branches.py bundles/garden-gain bundles/garden-local --out bundles/garden-joined
 
 ``--out`` is a copy of the first bundle with the joined recognizer (its config's ``[place]`` and
 ``place.safetensors``) and a new manifest; the two bundles are left as they are.

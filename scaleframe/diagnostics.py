@@ -476,7 +476,8 @@ def localization_along(bundle: Any, tmap: Any, dataset: Any, gt: np.ndarray, tra
     uses_place = config.localization == "bayes" and config.belief_likelihood == "place"
     if uses_place and node_places is None:
         node_places = bundle.describe(tmap.rgb)
-    frames = right = covered = localized = 0
+    frames = right = covered = localized = switches = 0
+    errors: list[float] = []
     for t in trajectories:
         sub = without_trajectory(tmap, t)
         place = None
@@ -496,12 +497,18 @@ def localization_along(bundle: Any, tmap: Any, dataset: Any, gt: np.ndarray, tra
                 loc = tracker.localize(z_all[k], None if d_all is None else d_all[k], dataset.odom[info.start + k])
             else:
                 loc = localizer.localize(z_all[k], last)
+            switches += last is not None and sub.trajectory[loc.node] != sub.trajectory[last]
             last = loc.node
             pose = gt[info.start + k]
+            errors.append(float(np.hypot(*(sub.gt_pose[loc.node, :2] - pose[:2]))))
             right += bool(same_place(sub.gt_pose[loc.node], pose, near_m))
             covered += bool(same_place(sub.gt_pose, pose, near_m).any())
             localized += not loc.lost
             frames += 1
     n = max(1, frames)
     return {"localization_share": right / n, "localization_ceiling": covered / n,
-            "localization_localized_share": localized / n, "localization_frames": float(frames)}
+            "localization_localized_share": localized / n, "localization_frames": float(frames),
+            # how often the localized node is another trajectory's than the frame before's, and how
+            # far (median, ground truth) it lies from the robot
+            "localization_switch_share": float(switches) / n,
+            "localization_error_m": float(np.median(errors)) if errors else float("nan")}

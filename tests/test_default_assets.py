@@ -12,4 +12,5 @@ def test_packaged_bundle_and_map_load_and_fit_each_other():
     assert tmap.latents.shape[1] == bundle.latent_dim and tmap.num_nodes > 1000
     assert bundle.config["method"].name == "scale" and bundle.config["world"].name == "garden"
     shipped = sum(p.stat().st_size for p in bundle_path.iterdir()) + map_path.stat().st_size
-    assert shipped < 25e6  # the package ships at most 25 MB of them
+    # the package ships at most 26 MB of them (25.5 since the place recognizer's second branch, 528 KB)
+    assert shipped < 26e6

@@ -140,7 +140,7 @@ def test_each_branch_may_have_its_own_width_and_a_width_per_branch_must_name_eve
     assert mixed.describe(rgb).shape == (2, 32)
     assert ContrastivePlaceConfig(normalize_colour=("gain", "local"), width=6).widths == (6, 6)
     with pytest.raises(ValueError, match="width names 2 branches and normalize_colour 1"):
-        ContrastivePlaceConfig(width=(8, 4))
+        ContrastivePlaceConfig(normalize_colour="gain", width=(8, 4))
     with pytest.raises(ValueError, match="at least one channel"):
         ContrastivePlaceConfig(normalize_colour=("gain", "local"), width=(8, 0))
 
@@ -274,8 +274,11 @@ def test_the_stage_is_resumable_to_the_same_weights(tiny_garden, tmp_path):
         torch.manual_seed(0)
         place = config.build("place")
 
+        calls = []
+
         def stop(stage: int, step: int, metrics: dict[str, float]) -> None:
-            if step == stop_at:
+            calls.append(step)
+            if len(calls) == stop_at:  # counted over the branches' loops, one after the other
                 raise KeyboardInterrupt
 
         run = TrainingRun(config, {"place": place}, data, None, out, show_progress=False, callback=stop)
@@ -289,9 +292,40 @@ def test_the_stage_is_resumable_to_the_same_weights(tiny_garden, tmp_path):
         return place.state_dict()
 
     whole = trained(tmp_path / "whole", None)
-    resumed = trained(tmp_path / "resumed", 9)
     assert any(k.startswith("other_nets.0.") for k in whole)
-    assert all(torch.equal(whole[k], resumed[k]) for k in whole)
+    for stop_at in (9, 12 + 9):  # in the first branch's closure updates, and in the second's
+        resumed = trained(tmp_path / f"resumed{stop_at}", stop_at)
+        assert all(torch.equal(whole[k], resumed[k]) for k in whole), stop_at
+
+
+def test_branches_trained_apart_are_two_recognizers_trained_alone_and_joined(tiny_garden, tmp_path):
+    """branch_training = "apart": the same weights as a one-branch recognizer of each normalization,
+    built from the same seed and trained by itself, then joined (join_recognizers)."""
+    from scaleframe_plugins.place.contrastive import join_recognizers
+
+    from scaleframe.training.run import TrainingRun
+
+    data, _ = tiny_garden
+    sets = ["place.width=4", "place.descriptor_dim=16", "place.steps=5", "place.closure_steps=5",
+            "place.batch_size=8", "train.checkpoint_every=100"]
+
+    def trained(out: Path, *more: str) -> ContrastivePlace:
+        config = load_config(get_plugin_manager(), selections={"method": "scale"}, overrides=[*sets, *more])
+        torch.manual_seed(0)
+        place = config.build("place")
+        metrics = place.train_stage(5, TrainingRun(config, {"place": place}, data, None, out, show_progress=False))
+        assert metrics is not None and "stage5_closures" in metrics
+        return place
+
+    both = trained(tmp_path / "both", 'place.normalize_colour=["gain", "local"]')
+    assert both.config.branch_training == "apart"
+    joined = join_recognizers(trained(tmp_path / "gain", "place.normalize_colour=gain"),
+                              trained(tmp_path / "local", "place.normalize_colour=local"))
+    mine, theirs = both.state_dict(), joined.state_dict()
+    assert mine.keys() == theirs.keys() and all(torch.equal(mine[k], theirs[k]) for k in mine)
+    together = trained(tmp_path / "together", 'place.normalize_colour=["gain", "local"]',
+                       "place.branch_training=together")
+    assert not torch.equal(together.state_dict()["other_nets.0.head.weight"], mine["other_nets.0.head.weight"])
 
 
 def test_an_odometry_sampler_without_motion_says_what_to_change():

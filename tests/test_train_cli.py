@@ -51,7 +51,7 @@ def test_train_then_diagnose_from_the_command_line(dataset_file, tmp_path, capsy
     assert set(report["novelty_plugins"]) == {"rnd", "ensemble", "cvae"}
     # diagnose reads the configuration like every other command: V_loc judges the negatives
     assert main(["diagnose", "--bundle", str(out), "--dataset", str(dataset_file), "--render-unseen", "0",
-                 "--set", "navigation.v_loc=-1000"]) == 0
+                 "--set", "navigation.v_loc=-1000", "--json"]) == 0
     strict = json.loads(capsys.readouterr().out)
     assert strict["v_loc"] == -1000 and strict["metrics"]["negatives_below_v_loc"] == 0.0
     # with a map: place recognition, localization along the held-out trajectory, lost detection
@@ -59,8 +59,9 @@ def test_train_then_diagnose_from_the_command_line(dataset_file, tmp_path, capsy
     assert main(["map", "--dataset", str(dataset_file), "--bundle", str(out), "--out", str(tmap)]) == 0
     capsys.readouterr()
     assert main(["diagnose", "--bundle", str(out), "--dataset", str(dataset_file), "--render-unseen", "4",
-                 "--map", str(tmap)]) == 0
+                 "--map", str(tmap), "--json", str(tmp_path / "report.json")]) == 0
     placed = json.loads(capsys.readouterr().out)
+    assert json.loads((tmp_path / "report.json").read_text()) == placed  # --json FILE: the same report there
     figures = placed["metrics"]
     assert {"place_nodes_recall", "lost_auroc", "lost_auroc_dusk", "lost_threshold"} <= set(figures)
     assert figures["localization_frames"] == LENGTH and 0.0 <= figures["localization_share"] <= 1.0
@@ -71,3 +72,10 @@ def test_diagnose_refuses_a_missing_bundle_in_one_line(dataset_file, tmp_path, c
     assert main(["diagnose", "--bundle", str(tmp_path / "none"), "--dataset", str(dataset_file)]) == 2
     err = capsys.readouterr().err.strip()
     assert "does not exist" in err and "\n" not in err
+
+
+def test_diagnose_refuses_a_report_file_in_a_missing_folder_before_it_starts(dataset_file, tmp_path, capsys):
+    assert main(["diagnose", "--bundle", str(tmp_path / "none"), "--dataset", str(dataset_file),
+                 "--json", str(tmp_path / "no" / "report.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--json" in err and "does not exist" in err and "\n" not in err

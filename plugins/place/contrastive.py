@@ -5,10 +5,12 @@ taken), normalized in one or more ways (``normalize_colour``), each through its 
 convolutions, generalized-mean (GeM) pooling with a learned exponent and a linear head to a
 unit-norm descriptor. The descriptor joins the branches' (scaled by 1/sqrt of their number), so the
 dot product of two descriptors, their similarity, is the mean of the branches' similarities. The
-default has one, which reads colour divided by each channel's mean (the colour of a surface is
-kept: it tells look-alike places apart across the recorded lightings); a second reading each pixel
-against its neighbourhood (``"local"``: light that changes across the frame, as dusk's, is
-removed) is an option.
+default has two: one reads colour divided by each channel's mean (``"gain"``: the colour of a
+surface is kept, and it tells look-alike places apart across the recorded lightings), the other
+each pixel against its neighbourhood (``"local"``: light that changes across the frame, as dusk's,
+is removed). Each branch learns apart, exactly as a recognizer of that normalization alone would
+(``branch_training``), so a two-branch recognizer is the join of two one-branch ones
+(:func:`join_recognizers`).
 
 How it learns, from what a real robot's log has (frames, wheel odometry, trajectory order; never
 the simulator's ground truth):
@@ -84,11 +86,16 @@ class ContrastivePlaceConfig(ComponentConfig):
     # mean and unit spread ("standardize"), each pixel brought to zero mean and unit spread over the
     # ``local_px`` square about it ("local", the patch normalization of SeqSLAM: light that changes
     # slowly across the frame, as dusk's does, is removed too, and so is the flat colour of a
-    # surface), or left ("none"). Several: one network (a branch) for each, trained side by side on
-    # the same pairs, and the descriptor joins theirs (["gain", "local"] with width 8: better recall
-    # across lighting and at dusk, fewer successes in the closed loop; results/README.md)
-    normalize_colour: tuple[NormalizeMode, ...] = ("gain",)
+    # surface), or left ("none"). Several: one network (a branch) for each, and the descriptor joins
+    # theirs. The default has two: "gain" tells look-alike places apart by their colours, "local"
+    # holds under light that changes across the frame (results/README.md)
+    normalize_colour: tuple[NormalizeMode, ...] = ("gain", "local")
     local_px: int = Field(7, ge=3)  # odd; the "local" normalization's window
+    # how several branches learn. "apart": each exactly as a recognizer of its normalization alone
+    # would (the same initial weights, its own updates, loop closures mined by its own descriptor),
+    # one after the other; "together": side by side on the same pairs, the closures mined by the
+    # joined descriptor, in fewer updates' time than apart
+    branch_training: Literal["apart", "together"] = "apart"
 
     @field_validator("normalize_colour", mode="before")
     @classmethod
@@ -311,8 +318,16 @@ class ContrastivePlace(nn.Module):
         self.descriptor_dim = self.config.descriptor_dim * len(modes)
         # the first branch keeps the name a one-branch recognizer's weights have always had
         widths = self.config.widths
-        self.net = PlaceNet(widths[0], self.config.descriptor_dim)
-        self.other_nets = nn.ModuleList(PlaceNet(w, self.config.descriptor_dim) for w in widths[1:])
+        # trained apart, every branch starts from the initial weights it would have as the only one
+        replay = torch.random.get_rng_state() if self.config.branch_training == "apart" else None
+
+        def branch(width: int) -> PlaceNet:
+            if replay is not None:
+                torch.random.set_rng_state(replay)
+            return PlaceNet(width, self.config.descriptor_dim)
+
+        self.net = branch(widths[0])
+        self.other_nets = nn.ModuleList(branch(w) for w in widths[1:])
         self._folded_nets: list[tuple[str, nn.Module]] | None = None  # what describe runs (_folded)
         self._folded_key: tuple[int, ...] = ()
 
@@ -402,9 +417,28 @@ class ContrastivePlace(nn.Module):
     # -- training (stage 5) ----------------------------------------------------------------------
 
     def train_stage(self, stage: int, run: TrainingRun) -> dict[str, float] | None:
-        """Stage 5: InfoNCE on odometry positives, then on verified loop closures as well."""
+        """Stage 5: InfoNCE on odometry positives, then on verified loop closures as well (several
+        branches: apart, one after the other, or together; ``branch_training``)."""
         if stage != STAGE:
             return None
+        cfg = self.config
+        if cfg.branch_training == "apart" and len(self.branches) > 1:
+            metrics: dict[str, float] = {}
+            for k, (mode, net) in enumerate(self.branches):
+                alone = ContrastivePlace(cfg.model_copy(update={"normalize_colour": (mode,), "width": cfg.widths[k]}))
+                alone.net.load_state_dict(net.state_dict())
+                part = alone._train(run, part=f"branch{k}" if k else "")
+                net.load_state_dict(alone.net.state_dict())
+                metrics.update({f"{key}_{mode}" if k else key: value for key, value in part.items()
+                                if "heldout" not in key})
+            self.eval()
+            if run.heldout_data is not None:
+                metrics.update(self.heldout_metrics(run.heldout_data, run.config.core.seed))
+            return metrics
+        return self._train(run)
+
+    def _train(self, run: TrainingRun, part: str = "") -> dict[str, float]:
+        """Every branch's updates side by side (``part``: the checkpoint's name, see :func:`stage_loop`)."""
         cfg = self.config
         data = run.train_data
         frames = Trajectories(data)
@@ -443,7 +477,7 @@ class ContrastivePlace(nn.Module):
             return value, {"info_nce": value.item()}
 
         metrics = stage_loop(run, STAGE, cfg.steps + cfg.closure_steps, {"place": self}, self.parameters(), loss,
-                             run.generator(STAGE), sampler=sampler, extra=extra, lr=cfg.lr)
+                             run.generator(STAGE), sampler=sampler, extra=extra, lr=cfg.lr, part=part)
         metrics[f"stage{STAGE}_closures"] = float(extra["closure_count"])
         if "seconds" in mined:
             metrics[f"stage{STAGE}_closure_mining_s"] = mined["seconds"]

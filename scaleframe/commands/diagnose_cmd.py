@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import numpy as np
 
 from scaleframe.commands.options import add_config_options, config_from_args
+from scaleframe.errors import ConfigError
 from scaleframe.plugins import ScaleframePluginManager
 
 
@@ -31,6 +33,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="a map built from --dataset (with ground truth): adds place recognition")
     parser.add_argument("--anchors", type=int, default=300, help="anchor frames sampled (default 300)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", nargs="?", const="-", metavar="FILE",
+                        help="the report is JSON on stdout (as by default); with FILE, written there as well")
     add_config_options(parser, kinds=())  # navigation.v_loc judges the negatives, as in run
     parser.set_defaults(handler=run_diagnose)
 
@@ -48,6 +52,9 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     )
     from scaleframe.errors import ScaleframeError
 
+    if args.json not in (None, "-") and not Path(args.json).parent.is_dir():
+        raise ConfigError(f"--json {args.json}: the folder {Path(args.json).parent} does not exist; create it "
+                          "or give a file in one that does")
     config = config_from_args(args, pm)
     bundle = load_bundle(args.bundle, pm=pm)
     dataset = OfflineDataset.open(args.dataset, image_size=bundle.image_size)
@@ -142,5 +149,15 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
                                       f"{len(ids)} trajectories")
         out.update({f"map_{k}": v for k, v in map_quality(tmap).items()})
     report.update({"metrics": out, "pass": verdicts(out)})
-    print(json.dumps(report, indent=2))
+    text = json.dumps(report, indent=2)
+    if args.json not in (None, "-"):
+        target = Path(args.json)
+        try:
+            tmp = target.with_name(target.name + ".tmp")
+            tmp.write_text(text + "\n")
+            tmp.replace(target)  # whole or not at all: an older report there is never left half written
+        except OSError as exc:
+            raise ConfigError(f"cannot write the report to --json {args.json}: {exc.strerror or exc}; "
+                              "give a file in a folder that exists and can be written") from exc
+    print(text)
     return 0

@@ -158,12 +158,13 @@ class LoopState:
 
 
 def run_updates(run: TrainingRun, stage: int, steps: int, state: LoopState,
-                update: Callable[[int], dict[str, float]]) -> dict[str, float]:
-    """Call ``update(step)`` for the remaining steps with checkpoints, progress and safe interrupts.
+                update: Callable[[int], dict[str, float]], part: str = "") -> dict[str, float]:
+    """Call ``update(step)`` for the remaining steps with checkpoints, progress and safe interrupts;
+    ``part`` names one of several loops of the stage (its own checkpoint and timing).
 
     Returns the metrics averaged over the last ``log_every`` updates.
     """
-    path = run.checkpoint_path(stage)
+    path = run.checkpoint_path(stage, part)
     start = 0
     if run.resume:
         payload = load_checkpoint(path)
@@ -196,8 +197,9 @@ def run_updates(run: TrainingRun, stage: int, steps: int, state: LoopState,
         logger.close()
     seconds = time.perf_counter() - began
     save_checkpoint(path, state.payload(done))
-    run.timings[f"stage{stage}"] = {"steps": float(done - start), "seconds": seconds,
-                                    "steps_per_s": (done - start) / seconds if seconds > 0 else 0.0}
+    key = f"stage{stage}_{part}" if part else f"stage{stage}"
+    run.timings[key] = {"steps": float(done - start), "seconds": seconds,
+                        "steps_per_s": (done - start) / seconds if seconds > 0 else 0.0}
     return last
 
 
@@ -209,12 +211,13 @@ def stage_loop(run: TrainingRun, stage: int, steps: int, modules: dict[str, nn.M
                parameters: Iterable[nn.Parameter], loss: StepLoss, generator: torch.Generator, *,
                after_step: Callable[[int], None] | None = None, sampler: Any | None = None,
                extra: dict[str, torch.Tensor] | None = None, frozen: Iterable[str] = (),
-               foreach: bool | None = True, lr: float | None = None) -> dict[str, float]:
+               foreach: bool | None = True, lr: float | None = None, part: str = "") -> dict[str, float]:
     """``steps`` AdamW updates (``lr``, by default ``train.lr``; ``train.weight_decay``) of
     ``parameters``, resumably.
 
     Each update is ``loss(step)``, backward, the optimiser step, then ``after_step(step)`` (e.g.
-    the target networks' soft update). A checkpoint holds ``modules`` (by name), the optimiser,
+    the target networks' soft update); ``part`` names one of several loops a stage runs (see
+    :func:`run_updates`). A checkpoint holds ``modules`` (by name), the optimiser,
     ``generator`` (the stage's stream, which ``loss`` draws from), ``sampler``'s numpy stream and
     the ``extra`` tensors (which ``loss``/``after_step`` update in place); with ``run.resume`` the
     loop continues from it. ``modules`` are in train mode during the loop (those named in
@@ -242,7 +245,7 @@ networks; None: torch's choice).
             after_step(step)
         return metrics
 
-    metrics = run_updates(run, stage, steps, state, update)
+    metrics = run_updates(run, stage, steps, state, update, part)
     for module in modules.values():
         module.eval()
     return {f"stage{stage}_{k}": v for k, v in metrics.items()}

@@ -44,8 +44,10 @@ class TrainingRun:
         """The stage's own random stream, derived from the config seed."""
         return torch.Generator().manual_seed(self.config.core.seed * 1009 + stage)
 
-    def checkpoint_path(self, stage: int) -> Path:
-        return self.out / "checkpoints" / f"stage{stage}.pt"
+    def checkpoint_path(self, stage: int, part: str = "") -> Path:
+        """Where ``stage``'s checkpoint goes; ``part``: one of several loops a stage runs one after
+        another (each resumes from its own)."""
+        return self.out / "checkpoints" / (f"stage{stage}-{part}.pt" if part else f"stage{stage}.pt")
 
     def log_dir(self) -> Path | None:
         return self.out / "logs" if self.train.tensorboard else None

@@ -68,8 +68,9 @@ def test_quick_preset_trains_a_bundle_that_loads_with_the_right_shapes(trained, 
     for name in ("config.toml", "dataset.json", "metrics.json", "manifest.json", "reconstructions.png",
                  "encoder.safetensors", "value.safetensors", "affordance.safetensors", "novelty.safetensors"):
         assert (out / name).is_file(), name
-    # stage 4: the pose controller, stage 5: the place recognizer
-    assert set(metrics["timings"]) == {"stage1", "stage2", "stage3", "stage4", "stage5"}
+    # stage 4: the pose controller, stage 5: the place recognizer (its second branch, trained apart,
+    # times its own loop)
+    assert set(metrics["timings"]) == {"stage1", "stage2", "stage3", "stage4", "stage5", "stage5_branch1"}
     assert (out / "place.safetensors").is_file() and metrics["stage5_closures"] >= 0
     assert "value_spearman" in metrics["diagnostics"]
     bundle = load_bundle(out, image_size=SIZE)
@@ -166,7 +167,8 @@ def test_a_bundle_trained_before_stages_4_and_5_gets_them_by_resuming(trained, d
         mine, reference = load_file(old / f"{kind}.safetensors"), load_file(trained[0] / f"{kind}.safetensors")
         assert all(torch.equal(mine[k], reference[k]) for k in reference), kind
     bundle = load_bundle(old, image_size=SIZE)
-    assert bundle.controller is not None and bundle.describe(dataset.rgb[:3]).shape == (3, 32)
+    # two branches of 32 (the quick preset's descriptor_dim)
+    assert bundle.controller is not None and bundle.describe(dataset.rgb[:3]).shape == (3, 64)
 
 
 def test_a_method_field_only_deployment_reads_does_not_stop_a_stage_run_again():

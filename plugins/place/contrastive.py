@@ -93,8 +93,8 @@ class ContrastivePlaceConfig(ComponentConfig):
     local_px: int = Field(7, ge=3)  # odd; the "local" normalization's window
     # how several branches learn. "apart": each exactly as a recognizer of its normalization alone
     # would (the same initial weights, its own updates, loop closures mined by its own descriptor),
-    # one after the other; "together": side by side on the same pairs, the closures mined by the
-    # joined descriptor, in fewer updates' time than apart
+    # one after the other; "together": side by side in one loop on the same pairs, the closures
+    # mined by the joined descriptor
     branch_training: Literal["apart", "together"] = "apart"
 
     @field_validator("normalize_colour", mode="before")

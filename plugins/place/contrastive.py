@@ -429,16 +429,17 @@ class ContrastivePlace(nn.Module):
                 alone.net.load_state_dict(net.state_dict())
                 part = alone._train(run, part=f"branch{k}" if k else "")
                 net.load_state_dict(alone.net.state_dict())
-                metrics.update({f"{key}_{mode}" if k else key: value for key, value in part.items()
-                                if "heldout" not in key})
+                metrics.update({f"{key}_{mode}" if k else key: value for key, value in part.items()})
             self.eval()
-            if run.heldout_data is not None:
-                metrics.update(self.heldout_metrics(run.heldout_data, run.config.core.seed))
-            return metrics
-        return self._train(run)
+        else:
+            metrics = self._train(run)
+        if run.heldout_data is not None:  # of the whole recognizer, once
+            metrics.update(self.heldout_metrics(run.heldout_data, run.config.core.seed))
+        return metrics
 
     def _train(self, run: TrainingRun, part: str = "") -> dict[str, float]:
-        """Every branch's updates side by side (``part``: the checkpoint's name, see :func:`stage_loop`)."""
+        """Every branch's updates side by side (``part``: the checkpoint's name, see :func:`stage_loop`);
+        their metrics, the held-out figure left to :meth:`train_stage`."""
         cfg = self.config
         data = run.train_data
         frames = Trajectories(data)
@@ -481,8 +482,6 @@ class ContrastivePlace(nn.Module):
         metrics[f"stage{STAGE}_closures"] = float(extra["closure_count"])
         if "seconds" in mined:
             metrics[f"stage{STAGE}_closure_mining_s"] = mined["seconds"]
-        if run.heldout_data is not None:
-            metrics.update(self.heldout_metrics(run.heldout_data, run.config.core.seed))
         return metrics
 
     @torch.no_grad()

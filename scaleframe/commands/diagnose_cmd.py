@@ -151,11 +151,10 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     report.update({"metrics": out, "pass": verdicts(out)})
     text = json.dumps(report, indent=2)
     if args.json not in (None, "-"):
-        target = Path(args.json)
-        try:
-            tmp = target.with_name(target.name + ".tmp")
-            tmp.write_text(text + "\n")
-            tmp.replace(target)  # whole or not at all: an older report there is never left half written
+        from scaleframe.data.writer import write_atomic
+
+        try:  # whole or not at all: an older report there is never left half written
+            write_atomic(Path(args.json), (text + "\n").encode())
         except OSError as exc:
             raise ConfigError(f"cannot write the report to --json {args.json}: {exc.strerror or exc}; "
                               "give a file in a folder that exists and can be written") from exc

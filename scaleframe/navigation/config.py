@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any
 
-from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, model_validator
 
 
 def off_is_none(value: Any) -> Any:
@@ -22,6 +22,31 @@ def _open_unit(value: float | None) -> float | None:
 
 #: a quantile that may be off: a float in (0, 1), or None ("off" in TOML and ``--set``, which have no null)
 OptionalQuantile = Annotated[float | None, BeforeValidator(off_is_none), AfterValidator(_open_unit)]
+
+
+#: map settings an experiment retired: (their old default, what replaced them). A config or bundle
+#: written before still loads when it holds the old default; another value is refused
+MAP_RETIRED: dict[str, tuple[Any, str]] = {
+    "detour_max_m": (40.0, "loop closures are chosen for global consistency (map.consistency_chi2)"),
+    "detour_cross_m": (5.0, "loop closures are chosen for global consistency (map.consistency_chi2)"),
+    "detour_weight": (0.0, "a cross edge costs map.cross_cost_m and its doubt"),
+    "metric_cost": (0.0, "a cross edge costs map.cross_cost_m and its doubt"),
+    "prune_below": (None, "a map keeps every driven step"),
+}
+
+
+def drop_retired(data: Any, section: str, retired: dict[str, tuple[Any, str]]) -> Any:
+    """``data`` without the retired keys that hold their old default; a retired key with another
+    value is refused in one line naming what replaced it."""
+    if not isinstance(data, dict):
+        return data
+    out = dict(data)
+    for key, (default, replaced) in retired.items():
+        if key in out:
+            value = out.pop(key)
+            if value != default and not (default is None and off_is_none(value) is None):
+                raise ValueError(f"{section}.{key} is no longer a setting: {replaced}; remove it")
+    return out
 
 
 class _Section(BaseModel):
@@ -52,20 +77,17 @@ class MapConfig(_Section):
     sequence_sides: str = Field("either", pattern="^(both|either)$")
     odometry_tolerance_m: float = Field(0.7, gt=0)  # relative motion of the two sequences, per node
     odometry_tolerance_rad: float = Field(0.4, gt=0)
-    # ... and the rest of the map must agree: the two places a match joins must already be within
-    # detour_max_m of each other through the other trajectories (driven steps, and their matches
-    # counted at detour_cross_m each), without any match of this pair of trajectories. Look-alike
-    # stretches of path that pass the tests above are shortcuts of tens of metres or more: a route
-    # search is drawn to them. 0 turns the check off
-    detour_max_m: float = Field(40.0, ge=0)
-    detour_cross_m: float = Field(5.0, ge=0)
-    # a match can also cost this many times the way round the rest of the map knows between its two
-    # places: a look-alike that passed the check joins places the map can only reach the long way,
-    # and then saves a route less than it seems to. Measured on the shipped garden map and the 30
-    # trials of results/diagnostics: 3 turned the trial routes with a hop over 5 m from 17 to 12 (1:
-    # still 17) at the same routed share, oracle-drive 13 -> 14 of 30 (noise), but SCALE 7 -> 4,
-    # oracle-localize 8 -> 3: not the default
-    detour_weight: float = Field(0.0, ge=0)
+    # ... and consistent with the rest of the data (scaleframe.navigation.loop_closure): matches
+    # grouped into one hypothesis per matched stretch (ends within stretch_gap nodes, chained),
+    # tested pairwise and around cycles of three recordings through the odometry, whose error
+    # after L m driven is odometry_sigma_m + odometry_sigma_per_m * L (and the same for the
+    # heading), at a chi-square bound of consistency_chi2 (3 degrees of freedom; 11.34: 99 %)
+    stretch_gap: int = Field(3, ge=1)
+    odometry_sigma_m: float = Field(0.3, gt=0)
+    odometry_sigma_per_m: float = Field(0.04, ge=0)
+    odometry_sigma_rad: float = Field(0.05, gt=0)
+    odometry_sigma_rad_per_m: float = Field(0.003, ge=0)
+    consistency_chi2: float = Field(11.34, gt=0)
     # costs, in metres of driving: a step costs its odometry length plus this per radian turned
     # (a turn on the spot at ~1 rad/s takes as long as ~0.5 m of driving) ...
     turn_cost_m_per_rad: float = Field(0.5, ge=0)
@@ -90,31 +112,22 @@ class MapConfig(_Section):
     place_edge: float = Field(0.85, ge=-1, le=1)
     place_sequence: float = Field(0.75, ge=-1, le=1)
     # the pose graph (scaleframe.navigation.pose_graph): every node placed in one metric frame from
-    # the trajectories' odometry and the verified matches; then a verified match whose two nodes it
-    # puts farther apart than metric_reject_m is dropped (a look-alike the sequences let through),
+    # the recordings' odometry and the chosen loop closures by a robust solve (GNC in gtsam); a
+    # closure whose two nodes the solve still puts farther apart than metric_reject_m is dropped,
     # and node pairs it puts within metric_gate_m of each other, facing within metric_heading_rad,
     # are matched from one frame: place similarity >= metric_place (V both ways >= v_edge without a
     # place recognizer). These are the matches no sequence can verify: a robot turning on the spot,
-    # a junction where two trajectories meet and part. Measured on the default garden collection
-    # and bundle (results/README.md): the map routes 99.7 % of the node pairs ground truth can
-    # drive (86.8 % without), no edge over 5 m, and 2 of the 30 trial routes of results/diagnostics
-    # are over 1.25 times the shortest drive ground truth knows of the same nodes (16 without).
-    # The pose graph needs verified matches that are mostly right: in the office park, where 17 % of
-    # them are look-alikes, it folds the map onto them (21 % of the edges over 5 m against 4.3 %
-    # without); metric_gate_m = 0 turns it off
+    # a junction where two recordings meet and part; metric_gate_m = 0 adds none
     metric_gate_m: float = Field(2.5, ge=0)
     metric_heading_rad: float = Field(0.6, gt=0, le=math.pi)
     metric_place: float = Field(0.6, ge=-1, le=1)
     metric_reject_m: float = Field(5.0, gt=0)
-    # a cross edge can also cost this many times the drive between its nodes by the pose graph
-    # (their distance, and their turn at turn_cost_m_per_rad), so that a route hops less between the
-    # nodes of one place. Measured on the 30 trial routes of results/diagnostics: 1 takes the
-    # trajectory switches from 238 to 207 at the same stretch; not measured in the closed loop, off
-    metric_cost: float = Field(0.0, ge=0)
     batch: int = Field(8192, ge=1)  # value evaluations per batch
-    # format-1 maps pruned the trajectory steps V doubted both ways; a format-2 map keeps every
-    # driven step, so this is no longer read (accepted so that configs and bundles written before load)
-    prune_below: float | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _retired_fields(cls, data: Any) -> Any:
+        return drop_retired(data, "map", MAP_RETIRED)
 
 
 class NavigationConfig(_Section):

@@ -1,13 +1,13 @@
-"""The map's nodes placed in one metric frame: a 2-D pose graph over odometry and verified matches.
+"""The map's nodes placed in one metric frame: a 2-D pose graph over odometry and loop closures.
 
-Each trajectory's odometry is good over metres and drifts over a trajectory (a few per cent of the
-distance); verified cross edges say "these two nodes are at the same place, facing the same way".
-Solving for one pose per node that agrees with both, in the least-squares sense with a robust
-(Cauchy) weight on the cross edges, gives every node a position in one frame per connected part of
-the map, as a pose-graph SLAM back end does. The map builder uses it to confirm single-frame matches
-that no sequence can verify (a robot turning on the spot, a junction where two trajectories meet
-and part): such a match is kept only where the graph already puts its two nodes within a few
-metres of each other, so a look-alike place tens or hundreds of metres away stays out.
+Each recording's odometry is good over metres and drifts over its length (a few per cent of the
+distance); a loop closure says "these two nodes are at the same place, facing the same way".
+:func:`solve` finds one pose per node that agrees with both, as a pose-graph SLAM back end does:
+gtsam's graduated non-convexity (GNC, Yang et al. 2020) with the truncated least squares loss, the
+odometry marked as known inliers, so that closures the whole graph cannot agree with end with
+weight 0. The map builder chooses the closures it gives it first
+(:mod:`scaleframe.navigation.loop_closure`), then confirms single-frame matches where the solved
+graph already puts two nodes within a few metres of each other.
 """
 
 from __future__ import annotations
@@ -16,8 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import breadth_first_order, connected_components
-from scipy.sparse.linalg import spsolve
+from scipy.sparse.csgraph import connected_components
 
 #: a step between consecutive route nodes longer than any edge leaves the pose graph's frame (m):
 #: the map's parts that no edge joins each have a frame of their own
@@ -51,6 +50,19 @@ def compose_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      wrap(a[:, 2] + b[:, 2])], -1)
 
 
+def inverse_rows(a: np.ndarray) -> np.ndarray:
+    """Row-wise inverse of ``[N, 3]`` poses."""
+    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
+    return np.stack([-(c * a[:, 0] + s * a[:, 1]), -(-s * a[:, 0] + c * a[:, 1]), wrap(-a[:, 2])], -1)
+
+
+def relative_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise pose of ``b`` seen from ``a`` (``[N, 3]`` each): ``a^-1 ∘ b``."""
+    d = b[:, :2] - a[:, :2]
+    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], wrap(b[:, 2] - a[:, 2])], -1)
+
+
 def inverse(a: np.ndarray) -> np.ndarray:
     """The pose whose composition with ``a`` is the identity."""
     c, s = np.cos(a[2]), np.sin(a[2])
@@ -64,106 +76,151 @@ def relative_pose(pose: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], wrap(pose[b, 2] - pose[a, 2])], 1)
 
 
+
+
 @dataclass(frozen=True)
 class PoseGraphConfig:
-    """Noise of the constraints (standard deviations) and the solver's settings."""
+    """Noise of the constraints (standard deviations) and the robust solve's settings."""
 
-    step_xy_m: float = 0.05  # a step's odometry: this plus step_xy_per_m of its length
+    step_xy_m: float = 0.05  # an odometry link: this plus step_xy_per_m of its length
     step_xy_per_m: float = 0.03
     step_yaw_rad: float = 0.01  # ... and this plus step_yaw_per_rad of its turn
     step_yaw_per_rad: float = 0.03
-    match_xy_m: float = 0.7  # a verified match: the same place within about this ...
+    match_xy_m: float = 0.7  # a loop closure: the same place within about this ...
     match_yaw_rad: float = 0.25  # ... facing the same way within about this
-    cauchy_m: float = 2.0  # a match whose residual is far beyond this weighs little
-    iterations: int = 10
+    inlier_probability: float = 0.99  # GNC's TLS threshold: a closure's chi-square at this point
 
 
-def embed(odom: np.ndarray, steps: np.ndarray, matches: np.ndarray,
-          config: PoseGraphConfig = PoseGraphConfig()) -> tuple[np.ndarray, np.ndarray]:
-    """One pose per node (``odom`` [M, 3], each trajectory's own odometry at its nodes) from the
-    trajectory ``steps`` [S, 2] and the verified ``matches`` [C, 2] (same place, same heading):
-    ``(pose [M, 3], component [M])``, poses in one frame per connected component (its first node
-    in breadth-first order at the origin)."""
+@dataclass
+class PoseGraphSolution:
+    """``pose`` [M, 3] in one frame per connected ``component`` [M] (of the odometry links and
+    the closures GNC kept), and each closure's final GNC ``weight`` [C] (1 inlier, 0 rejected)."""
+
+    pose: np.ndarray
+    component: np.ndarray
+    weight: np.ndarray
+
+    @property
+    def inlier(self) -> np.ndarray:
+        return self.weight > 0.5
+
+
+def solve(odom: np.ndarray, links: np.ndarray, closures: np.ndarray,
+          config: PoseGraphConfig = PoseGraphConfig()) -> PoseGraphSolution:
+    """One pose per node (``odom`` [M, 3], each node's recording odometry) from the odometry
+    ``links`` [L, 2] (node pairs of one recording, their relative pose by odometry) and the loop
+    ``closures`` [C, 2] (same place, same heading), by GNC in gtsam with the links as known
+    inliers. Each connected part of the links and closures has its own frame, its first node at
+    its odometry pose."""
+    import gtsam
+
+    odom = np.asarray(odom, np.float64)
     m = len(odom)
-    steps = np.asarray(steps, np.int64).reshape(-1, 2)
-    matches = np.asarray(matches, np.int64).reshape(-1, 2)
-    a = np.concatenate([steps[:, 0], matches[:, 0]])
-    b = np.concatenate([steps[:, 1], matches[:, 1]])
-    z = np.concatenate([relative_pose(np.asarray(odom, np.float64), steps[:, 0], steps[:, 1]),
-                        np.zeros((len(matches), 3))])
-    n_steps = len(steps)
-    step_len = np.linalg.norm(z[:n_steps, :2], axis=1)
-    sigma = np.concatenate([
-        np.stack([config.step_xy_m + config.step_xy_per_m * step_len] * 2
-                 + [config.step_yaw_rad + config.step_yaw_per_rad * np.abs(z[:n_steps, 2])], 1),
-        np.tile([config.match_xy_m, config.match_xy_m, config.match_yaw_rad], (len(matches), 1))])
-    pose = _initial(m, a, b, z)
-    graph = sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m))
-    _, component = connected_components(graph, directed=False)
-    robust = np.ones(len(a))
-    for _ in range(config.iterations):
-        r = _residual(pose, a, b, z)
-        if len(matches):
-            dist = np.linalg.norm(r[n_steps:, :2], axis=1)
-            robust[n_steps:] = 1.0 / (1.0 + (dist / config.cauchy_m) ** 2)
-        w = (robust[:, None] / sigma ** 2).reshape(-1)
-        jac = _jacobian(pose, a, b, m)
-        h = (jac.T @ sp.diags(w) @ jac).tocsc() + sp.identity(3 * m, format="csc") * 1e-6
-        g = jac.T @ (w * r.reshape(-1))
-        delta = spsolve(h, -g).reshape(m, 3)
-        pose[:, :2] += delta[:, :2]
-        pose[:, 2] = wrap(pose[:, 2] + delta[:, 2])
-        if np.abs(delta).max() < 1e-3:
-            break
-    return pose, component
+    links = np.asarray(links, np.int64).reshape(-1, 2)
+    closures = np.asarray(closures, np.int64).reshape(-1, 2)
+    z = relative_rows(odom[links[:, 0]], odom[links[:, 1]]) if len(links) else np.zeros((0, 3))
+    length = np.linalg.norm(z[:, :2], axis=1)
+    sigma = np.stack([config.step_xy_m + config.step_xy_per_m * length] * 2
+                     + [config.step_yaw_rad + config.step_yaw_per_rad * np.abs(z[:, 2])], 1)
+    graph = gtsam.NonlinearFactorGraph()
+    for (i, j), zk, sk in zip(links.tolist(), z, sigma, strict=True):
+        graph.add(gtsam.BetweenFactorPose2(i, j, gtsam.Pose2(*zk), gtsam.noiseModel.Diagonal.Sigmas(sk)))
+    odometry_parts = _components(m, links)
+    roots = np.unique(odometry_parts, return_index=True)[1]
+    anchor = gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-3, 1e-3, 1e-4]))
+    for r in roots.tolist():  # each recording's gauge; a closure joining two moves one of them
+        graph.add(gtsam.PriorFactorPose2(r, gtsam.Pose2(*odom[r]), anchor if r == roots[0] else
+                                         gtsam.noiseModel.Diagonal.Sigmas(np.array([1e4, 1e4, 1e2]))))
+    known = list(range(graph.size()))
+    match_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([config.match_xy_m, config.match_xy_m,
+                                                             config.match_yaw_rad]))
+    for i, j in closures.tolist():
+        graph.add(gtsam.BetweenFactorPose2(i, j, gtsam.Pose2(0.0, 0.0, 0.0), match_noise))
+    initial = gtsam.Values()
+    for k, p in enumerate(_initial(odom, odometry_parts, closures)):
+        initial.insert(k, gtsam.Pose2(*p))
+    if len(closures):
+        params = gtsam.GncLMParams()
+        params.setLossType(gtsam.GncLossType.TLS)
+        params.setKnownInliers(known)
+        optimizer = gtsam.GncLMOptimizer(graph, initial, params)
+        optimizer.setInlierCostThresholdsAtProbability(config.inlier_probability)
+        result = optimizer.optimize()
+        weight = np.asarray(optimizer.getWeights(), np.float64)[len(known):]
+    else:
+        result, weight = initial, np.zeros(0)
+    pose = np.array([[*(lambda q: (q.x(), q.y(), q.theta()))(result.atPose2(k))] for k in range(m)]).reshape(m, 3)
+    kept = closures[weight > 0.5] if len(closures) else closures
+    component = _components(m, np.concatenate([links, kept]))
+    # parts that no kept closure joins keep their own frame: each from its first node's odometry
+    pose = _reanchor(pose, odom, component)
+    return PoseGraphSolution(pose=pose, component=component, weight=weight)
 
 
-def _initial(m: int, a: np.ndarray, b: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """Poses chained along a breadth-first tree of the constraints (each component from its first node)."""
-    which = {}  # (from, to) -> the first constraint joining them
-    for k, key in enumerate(zip(a.tolist(), b.tolist(), strict=True)):
-        which.setdefault(key, k)
-    both = sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m)).tocsr()
-    both = (both + both.T).tocsr()
-    pose = np.zeros((m, 3))
-    seen = np.zeros(m, bool)
-    for root in range(m):
-        if seen[root]:
-            continue
-        order, pred = breadth_first_order(both, root, directed=False, return_predecessors=True)
-        seen[order] = True
-        for node in order[1:].tolist():
-            parent = int(pred[node])
-            k = which.get((parent, node))
-            rel = z[k] if k is not None else inverse(z[which[(node, parent)]])  # the constraint, or its inverse
-            pose[node] = compose(pose[parent], rel)
-    return pose
+def _components(m: int, pairs: np.ndarray) -> np.ndarray:
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    g = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+    return connected_components(g, directed=False)[1]
 
 
-def _residual(pose: np.ndarray, a: np.ndarray, b: np.ndarray, z: np.ndarray) -> np.ndarray:
-    rel = relative_pose(pose, a, b)
-    return np.concatenate([rel[:, :2] - z[:, :2], wrap(rel[:, 2:] - z[:, 2:])], 1)
+def _initial(odom: np.ndarray, part: np.ndarray, closures: np.ndarray) -> np.ndarray:
+    """Each odometry part at its odometry, moved rigidly onto the parts it shares the most
+    closures with (a spanning tree of the parts, the largest first): the solve's first guess."""
+    pose = odom.copy()
+    parts = int(part.max()) + 1 if len(part) else 0
+    if parts <= 1 or len(closures) == 0:
+        return pose
+    pa, pb = part[closures[:, 0]], part[closures[:, 1]]
+    across = pa != pb
+    count: dict[tuple[int, int], int] = {}
+    for x, y in zip(pa[across].tolist(), pb[across].tolist(), strict=True):
+        key = (min(x, y), max(x, y))
+        count[key] = count.get(key, 0) + 1
+    sizes = np.bincount(part, minlength=parts)
+    placed = {int(np.argmax(sizes))}
+    while True:
+        best = max(((c, k) for k, c in count.items() if (k[0] in placed) != (k[1] in placed)), default=None)
+        if best is None:
+            return pose
+        x, y = best[1]
+        new = y if x in placed else x
+        sel = across & (((pa == x) & (pb == y)) | ((pa == y) & (pb == x)))
+        mine = np.where(part[closures[sel, 0]] == new, closures[sel, 0], closures[sel, 1])
+        theirs = np.where(part[closures[sel, 0]] == new, closures[sel, 1], closures[sel, 0])
+        transform = _rigid(pose[mine], pose[theirs])
+        idx = np.flatnonzero(part == new)
+        pose[idx] = compose(transform, pose[idx])
+        placed.add(new)
 
 
-def _jacobian(pose: np.ndarray, a: np.ndarray, b: np.ndarray, m: int) -> sp.csr_matrix:
-    """d residual / d pose for every constraint: rows 3k..3k+2, columns 3a..3a+2 and 3b..3b+2."""
-    n = len(a)
-    d = pose[b, :2] - pose[a, :2]
-    c, s = np.cos(pose[a, 2]), np.sin(pose[a, 2])
-    rows, cols, vals = [], [], []
+def _rigid(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """The rigid 2-D motion (x, y, yaw) that best takes the points ``src`` onto ``dst`` (least
+    squares; one pair: by their poses)."""
+    if len(src) == 1:
+        return compose(dst[0], inverse(src[0]))
+    ms, md = src[:, :2].mean(0), dst[:, :2].mean(0)
+    a, b = src[:, :2] - ms, dst[:, :2] - md
+    yaw = float(np.arctan2((a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]).sum(), (a * b).sum()))
+    c, s = np.cos(yaw), np.sin(yaw)
+    t = md - np.array([c * ms[0] - s * ms[1], s * ms[0] + c * ms[1]])
+    return np.array([t[0], t[1], yaw])
 
-    def put(r: int, node: np.ndarray, col: int, v: np.ndarray) -> None:
-        rows.append(3 * np.arange(n) + r)
-        cols.append(3 * node + col)
-        vals.append(v)
 
-    # x residual: c dx + s dy
-    put(0, a, 0, -c), put(0, a, 1, -s), put(0, a, 2, -s * d[:, 0] + c * d[:, 1])
-    put(0, b, 0, c), put(0, b, 1, s)
-    # y residual: -s dx + c dy
-    put(1, a, 0, s), put(1, a, 1, -c), put(1, a, 2, -c * d[:, 0] - s * d[:, 1])
-    put(1, b, 0, -s), put(1, b, 1, c)
-    # yaw residual: yaw_b - yaw_a
-    put(2, a, 2, -np.ones(n)), put(2, b, 2, np.ones(n))
-    return sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                         shape=(3 * n, 3 * m)).tocsr()
+def _reanchor(pose: np.ndarray, odom: np.ndarray, component: np.ndarray) -> np.ndarray:
+    """Every part moved rigidly so that its first node is at its odometry pose (a part's frame is
+    its own; this makes it reproducible)."""
+    out = pose.copy()
+    first = np.unique(component, return_index=True)[1]
+    for r in first.tolist():
+        idx = np.flatnonzero(component == component[r])
+        transform = compose(odom[r], inverse(pose[r]))
+        out[idx] = compose(transform, pose[idx])
+    return out
+
+
+def rigid_alignment_error(pose: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Each node's distance (m) from its true position after the one rigid motion that best takes
+    ``pose`` [N, 3] onto ``truth`` [N, 3] (least squares)."""
+    transform = _rigid(np.asarray(pose, np.float64), np.asarray(truth, np.float64))
+    moved = compose(transform, np.asarray(pose, np.float64))
+    return np.linalg.norm(moved[:, :2] - np.asarray(truth, np.float64)[:, :2], axis=1)

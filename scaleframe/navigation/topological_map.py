@@ -254,61 +254,24 @@ def verify_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray
     return (sides[0] & sides[1]) if config.sequence_sides == "both" else (sides[0] | sides[1])
 
 
-def consistent_with_the_rest(traj: np.ndarray, steps: np.ndarray, step_m: np.ndarray, matches: np.ndarray,
-                             config: MapConfig, detours: np.ndarray | None = None) -> np.ndarray:
-    """Which ``matches`` [N, 2] the rest of the map agrees with: for each pair of trajectories, its
-    matches are left out and each must join nodes within ``detour_max_m`` of each other through
-    what remains (steps both ways at their length, other matches at ``detour_cross_m``): bool [N].
-    ``detours`` [N], when given, receives that distance (inf beyond ``detour_max_m``)."""
-    from scipy.sparse.csgraph import dijkstra
-
-    m = len(traj)
-    if config.detour_max_m <= 0 or len(matches) == 0:
-        return np.ones(len(matches), bool)
-    ends = np.concatenate([steps, matches])
-    cost = np.concatenate([step_m.astype(np.float64), np.full(len(matches), max(config.detour_cross_m, 1e-3))])
-    group = np.sort(np.stack([traj[matches[:, 0]], traj[matches[:, 1]]], 1), 1)
-    gid = np.unique(group, axis=0, return_inverse=True)[1].reshape(-1)
-    ok = np.zeros(len(matches), bool)
-    for g in np.unique(gid):
-        mine = np.flatnonzero(gid == g)
-        keep = np.ones(len(ends), bool)
-        keep[len(steps) + mine] = False
-        graph = sp.coo_matrix((cost[keep], (ends[keep, 0], ends[keep, 1])), shape=(m, m)).tocsr()
-        sources = np.unique(matches[mine, 0])
-        dist = dijkstra(graph, directed=False, indices=sources, limit=config.detour_max_m)
-        row = np.searchsorted(sources, matches[mine, 0])
-        ok[mine] = np.isfinite(dist[row, matches[mine, 1]])
-        if detours is not None:
-            detours[mine] = dist[row, matches[mine, 1]]
-    return ok
-
-
-def metric_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray, odom: np.ndarray,
-                   steps: np.ndarray, matches: np.ndarray, v_place: np.ndarray, detour: np.ndarray,
-                   config: MapConfig, descriptors: torch.Tensor | None = None
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The verified ``matches`` [N, 2] (with their ``v_place`` and ``detour``) that the pose graph
-    agrees with, and the single-frame matches it confirms (see ``MapConfig.metric_gate_m``); and
-    the nodes' poses ``[M, 3]``, the pose graph of the verified matches it agrees with."""
+def metric_matches(model: DeployedModel, latents: torch.Tensor, recording: np.ndarray, pose: np.ndarray,
+                   component: np.ndarray, matches: np.ndarray, config: MapConfig,
+                   descriptors: torch.Tensor | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The single-frame matches the solved pose graph confirms (see ``MapConfig.metric_gate_m``):
+    node pairs it puts within ``metric_gate_m`` of each other in one part, facing within
+    ``metric_heading_rad``, that are not the loop closures ``matches`` already, and whose place
+    matches; ``(pairs [K, 2], V at the match [K])``."""
     from scipy.spatial import cKDTree
 
-    from scaleframe.navigation.pose_graph import embed
-
-    pose, component = embed(odom, steps, matches)
-    apart = np.linalg.norm(pose[matches[:, 0], :2] - pose[matches[:, 1], :2], axis=1)
-    keep = apart <= config.metric_reject_m
-    matches, v_place, detour = matches[keep], v_place[keep], detour[keep]
-    if not keep.all():  # solved again without them
-        pose, component = embed(odom, steps, matches)
     near = cKDTree(pose[:, :2]).query_pairs(config.metric_gate_m, output_type="ndarray").reshape(-1, 2)
     near = np.sort(near, 1)
     near = near[(component[near[:, 0]] == component[near[:, 1]])
                 & (np.abs(np.angle(np.exp(1j * (pose[near[:, 0], 2] - pose[near[:, 1], 2]))))
                    <= config.metric_heading_rad)
-                & ((traj[near[:, 0]] != traj[near[:, 1]]) | (np.abs(near[:, 0] - near[:, 1]) > 2 * config.sequence))]
+                & ((recording[near[:, 0]] != recording[near[:, 1]])
+                   | (np.abs(near[:, 0] - near[:, 1]) > 2 * config.sequence))]
     if len(matches) and len(near):  # the verified ones are in already
-        m, verified = len(traj), np.sort(matches, 1)
+        m, verified = len(recording), np.sort(matches, 1)
         near = near[~np.isin(near[:, 0] * m + near[:, 1], verified[:, 0] * m + verified[:, 1])]
     if descriptors is not None and len(near):
         near = near[pairwise_similarity(descriptors, near) >= config.metric_place]
@@ -319,42 +282,76 @@ def metric_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray
         v_new = np.minimum(v_ij, v_ji)
         if descriptors is None:
             near, v_new = near[v_new >= config.v_edge], v_new[v_new >= config.v_edge]
-    # the poses stay those of the verified matches: a single-frame match joins nodes up to
-    # metric_gate_m apart, and tens of thousands of them taken as "the same place" would pull the
-    # frame together (a median error of 10 m instead of 2 on the garden)
-    matches = np.concatenate([matches, near]).astype(np.int64).reshape(-1, 2)
-    return matches, np.concatenate([v_place, v_new]), np.concatenate([detour, np.zeros(len(near))]), pose
+    return near.astype(np.int64).reshape(-1, 2), v_new
 
 
-def step_costs(odom_frames: np.ndarray, nodes: np.ndarray, steps: np.ndarray, config: MapConfig) -> np.ndarray:
-    """Metres of driving of each trajectory step (node i -> i + 1): the odometry path length over
-    its frames plus ``turn_cost_m_per_rad`` per radian turned."""
-    moved = np.r_[0.0, np.linalg.norm(np.diff(odom_frames[:, :2], axis=0), axis=1)]
-    turned = np.r_[0.0, np.abs(np.angle(np.exp(1j * np.diff(odom_frames[:, 2]))))]
-    cum_m, cum_rad = np.cumsum(moved), np.cumsum(turned)
+def recording_order(dataset: OfflineDataset, nodes: np.ndarray) -> np.ndarray:
+    """``nodes`` (global frame indices) reordered so that each recording's nodes are consecutive,
+    its chunks in order: a recording's odometry then runs along consecutive nodes."""
+    traj = dataset.traj_id[nodes]
+    return nodes[np.lexsort((nodes, traj, dataset.traj_recording[traj]))]
+
+
+def along_recording(dataset: OfflineDataset) -> np.ndarray:
+    """Metres driven along its recording, by odometry, up to each frame ``[N]``: within a chunk its
+    own path, across a chunk boundary the odometry gap between its last frame and the next's first."""
+    odom = dataset.odom.astype(np.float64)
+    moved = np.r_[0.0, np.linalg.norm(np.diff(odom[:, :2], axis=0), axis=1)]
+    moved[dataset.traj_start] = 0.0  # a chunk's first frame: set below from its recording's last
+    along = np.zeros(len(odom))
+    end: dict[int, tuple[float, int]] = {}  # recording -> (metres so far, its last frame)
+    order = np.lexsort((np.arange(len(dataset.traj_start)), dataset.traj_recording))
+    for t in order.tolist():
+        start, length, rec = int(dataset.traj_start[t]), int(dataset.traj_length[t]), int(dataset.traj_recording[t])
+        base, last = end.get(rec, (0.0, -1))
+        if last >= 0:
+            base += float(np.linalg.norm(odom[start, :2] - odom[last, :2]))
+        along[start:start + length] = base + np.cumsum(moved[start:start + length])
+        end[rec] = (float(along[start + length - 1]), start + length - 1)
+    return along
+
+
+def step_costs(metres: np.ndarray, radians: np.ndarray, nodes: np.ndarray, steps: np.ndarray,
+               config: MapConfig) -> np.ndarray:
+    """Metres of driving of each step (node i -> i + 1 of one recording): the odometry path length
+    between its frames plus ``turn_cost_m_per_rad`` per radian turned (``metres``, ``radians``:
+    :func:`along_recording` per frame)."""
     a, b = nodes[steps[:, 0]], nodes[steps[:, 1]]
-    return (cum_m[b] - cum_m[a] + config.turn_cost_m_per_rad * (cum_rad[b] - cum_rad[a])).astype(np.float32)
+    return (metres[b] - metres[a] + config.turn_cost_m_per_rad * (radians[b] - radians[a])).astype(np.float32)
 
 
 def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, with_rgb: bool = True,
               gt_pose: np.ndarray | None = None, attrs: dict[str, Any] | None = None) -> TopologicalMap:
-    """Select nodes, encode them, and join them by driven steps and verified matches (module docstring)."""
+    """Select nodes, encode them, and join them by driven steps and the loop closures chosen for
+    global consistency (module docstring)."""
+    from scaleframe.navigation.loop_closure import OdometryNoise, select_closures
+    from scaleframe.navigation.pose_graph import solve
+
     nodes = select_nodes(dataset.odom, dataset.traj_start, dataset.traj_length, config)
     if len(nodes) < 2:
         raise DatasetError(f"the dataset gives only {len(nodes)} map node(s); collect more data")
+    nodes = recording_order(dataset, nodes)
     latents = torch.cat([model.encode(dataset.rgb[nodes[s:s + 512]]) for s in range(0, len(nodes), 512)])
     traj = dataset.traj_id[nodes]
+    recording = dataset.traj_recording[traj]
     odom = dataset.odom[nodes].astype(np.float64)
+    metres, radians = along_recording(dataset)
 
-    # steps: forward along each trajectory; none across the frame whose action collided
-    along = np.flatnonzero(traj[1:] == traj[:-1])
-    steps = np.stack([along, along + 1], 1)
-    crossed = np.array([dataset.collisions[nodes[i]:nodes[i + 1]].any() for i in along], bool)
-    steps = steps[~crossed] if len(crossed) else steps
-    step_m = step_costs(dataset.odom.astype(np.float64), nodes, steps, config)
+    # odometry links: consecutive nodes of one recording, across its chunks (one continuous drive)
+    along = np.flatnonzero(recording[1:] == recording[:-1])
+    links = np.stack([along, along + 1], 1)
+    # steps: the links the robot drove forward; none across the frame whose action collided, none
+    # from one chunk to the next unless the next goes straight on from it
+    same_traj = traj[links[:, 0]] == traj[links[:, 1]]
+    joined = same_traj | dataset.traj_continues[traj[links[:, 1]]]
+    ends = dataset.traj_start + dataset.traj_length
+    crossed = np.array([dataset.collisions[nodes[i]:nodes[i + 1] if same_traj[k] else ends[traj[i]]].any()
+                        for k, i in enumerate(along.tolist())], bool)
+    steps = links[joined & ~crossed] if len(links) else links
+    step_m = step_costs(metres, radians, nodes, steps, config)
 
     # cross edges: nearest neighbours (in latent space, or by place descriptor) that are not the
-    # same stretch of one trajectory ...
+    # same stretch of one recording ...
     descriptors = None
     if config.match_by == "place" or config.propose_by != "latent":
         if getattr(model, "place", None) is None:
@@ -371,7 +368,8 @@ def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, 
     knn = np.concatenate(knns, 1)
     near = np.stack([np.repeat(np.arange(len(nodes)), knn.shape[1]), knn.reshape(-1)], 1)
     near = np.unique(np.sort(near, 1), axis=0)
-    near = near[(traj[near[:, 0]] != traj[near[:, 1]]) | (np.abs(near[:, 0] - near[:, 1]) > 2 * config.sequence)]
+    near = near[(recording[near[:, 0]] != recording[near[:, 1]])
+                | (np.abs(near[:, 0] - near[:, 1]) > 2 * config.sequence)]
     # ... whose place matches (both ways by V, or by place similarity) ...
     if config.match_by == "place":
         assert descriptors is not None
@@ -384,46 +382,58 @@ def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, 
         v_ji = pairwise_values(model, latents, near[:, ::-1].copy(), config.batch)
         place = (v_ij >= config.v_edge) & (v_ji >= config.v_edge)
         near, v_place = near[place], np.minimum(v_ij, v_ji)[place]
-    # ... and whose sequences and odometry agree
-    verified = verify_matches(model, latents, traj, odom, near, config,
+    # ... whose sequences and odometry agree ...
+    verified = verify_matches(model, latents, recording, odom, near, config,
                               descriptors if config.match_by == "place" else None) if len(near) else \
         np.zeros(0, bool)
     near, v_place = near[verified], v_place[verified]
-    detour = np.zeros(len(near))
-    agreed = consistent_with_the_rest(traj, steps, step_m, near, config, detour)
-    near, v_place, detour = near[agreed], v_place[agreed], detour[agreed]
-    # ... and, with the pose graph, the matches it agrees with and the single-frame ones it confirms
-    metric_pose = None
-    if config.metric_gate_m > 0 and len(near):
-        near, v_place, detour, metric_pose = metric_matches(model, latents, traj, odom, steps, near, v_place,
-                                                            detour, config, descriptors)
-    elif config.metric_gate_m > 0:  # no verified match: each trajectory's poses are its odometry, in a frame of its own
-        from scaleframe.navigation.pose_graph import embed
-
-        metric_pose = embed(odom, steps, np.zeros((0, 2), np.int64))[0]
-    # doubt: how far V is from sure at the place, and how long the way round the rest of the map knows
-    cross_m = (config.cross_cost_m + config.doubt_m_per_step * np.maximum(-v_place, 0.0)
-               + config.detour_weight * detour).astype(np.float32)
-    if metric_pose is not None and len(near):
-        # and, with the pose graph, the drive between its two nodes: the metres apart it puts them
-        # and the turn at turn_cost_m_per_rad (a match joins places up to metric_gate_m apart)
+    n_verified = len(near)
+    # ... and that are consistent with the rest of the data: one hypothesis per matched stretch,
+    # tested pairwise and around cycles through the odometry, then the pose graph's robust solve
+    order = np.arange(len(nodes)) - np.searchsorted(recording, recording, side="left")  # recordings sorted
+    noise = OdometryNoise(xy_m=config.odometry_sigma_m, xy_per_m=config.odometry_sigma_per_m,
+                          yaw_rad=config.odometry_sigma_rad, yaw_per_m=config.odometry_sigma_rad_per_m)
+    chosen = select_closures(near, recording, order, metres[nodes], odom, noise, config.consistency_chi2,
+                             config.stretch_gap)
+    near, v_place = near[chosen.keep], v_place[chosen.keep]
+    solution = solve(odom, links, near)
+    metric_pose, component = solution.pose, solution.component
+    inlier = solution.inlier.copy()
+    if len(near):  # and none the solved graph still puts apart
         apart = np.linalg.norm(metric_pose[near[:, 0], :2] - metric_pose[near[:, 1], :2], axis=1)
-        turn = np.abs(np.angle(np.exp(1j * (metric_pose[near[:, 0], 2] - metric_pose[near[:, 1], 2]))))
-        cross_m = cross_m + (config.metric_cost * (apart + config.turn_cost_m_per_rad * turn)).astype(np.float32)
+        inlier &= apart <= config.metric_reject_m
+    rejected_solve = int((~inlier).sum())
+    near, v_place = near[inlier], v_place[inlier]
+    if (inlier != solution.inlier).any():  # solved again without those it still put apart
+        solution = solve(odom, links, near)
+        metric_pose, component = solution.pose, solution.component
+    n_kept = len(near)
+    # ... and, where the solved graph puts two nodes within metric_gate_m, single-frame matches
+    if config.metric_gate_m > 0:
+        extra, v_extra = metric_matches(model, latents, recording, metric_pose, component, near, config,
+                                        descriptors)
+        near, v_place = np.concatenate([near, extra]).reshape(-1, 2), np.concatenate([v_place, v_extra])
+    # doubt: how far V is from sure at the place
+    cross_m = (config.cross_cost_m + config.doubt_m_per_step * np.maximum(-v_place, 0.0)).astype(np.float32)
 
     edges = np.concatenate([steps, near, near[:, ::-1]]).astype(np.int64).reshape(-1, 2)
     weights = np.concatenate([step_m, cross_m, cross_m]).astype(np.float32)
     kinds = np.r_[np.full(len(steps), STEP), np.full(2 * len(near), CROSS)].astype(np.uint8)
-    order = np.lexsort((edges[:, 1], edges[:, 0]))  # by node: the file's edges compress 2.3 times better
+    order_e = np.lexsort((edges[:, 1], edges[:, 0]))  # by node: the file's edges compress 2.3 times better
     # costs to float16's precision (3 significant digits: a millimetre on a metre), as the file keeps them
-    edges, weights, kinds = edges[order], weights[order].astype(np.float16).astype(np.float32), kinds[order]
+    edges, weights, kinds = edges[order_e], weights[order_e].astype(np.float16).astype(np.float32), kinds[order_e]
     return TopologicalMap(
         latents=latents, frames=nodes, trajectory=traj.astype(np.int64), odom=dataset.odom[nodes],
         gt_pose=None if gt_pose is None else gt_pose[nodes].astype(np.float32), edges=edges,
         weights=weights, rgb=dataset.rgb[nodes] if with_rgb else None, kinds=kinds,
-        metric_pose=None if metric_pose is None else metric_pose.astype(np.float32),
+        metric_pose=metric_pose.astype(np.float32),
         attrs={**(attrs or {}), "dataset_fingerprint": dataset.fingerprint(), "v_edge": config.v_edge,
-               "nodes": len(nodes), "edges": len(edges), "cost_unit": "m"})
+               "nodes": len(nodes), "edges": len(edges), "cost_unit": "m",
+               "recordings": int(len(np.unique(recording))), "closures_verified": n_verified,
+               "closure_hypotheses": chosen.hypotheses, "closures_rejected_odometry": chosen.rejected_unary,
+               "closures_rejected_pairwise": chosen.rejected_pairwise,
+               "closures_rejected_cycles": chosen.rejected_cycles, "closures_rejected_solve": rejected_solve,
+               "closures_kept": n_kept})
 
 
 # ------------------------------------------------------------------------------------------------

@@ -9,6 +9,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from scaleframe.commands.options import add_config_options, check_output, config_from_args
 from scaleframe.data import OfflineDataset
 from scaleframe.errors import ConfigError
@@ -78,6 +80,10 @@ def map_info(tmap: TopologicalMap, trials: list[dict[str, Any]] | None = None) -
         out["cross_edges"] = int((kinds == CROSS).sum())
         out["step_edges"] = int(len(kinds) - out["cross_edges"])
     out.update(map_quality(tmap))
+    out.update(pose_quality(tmap))
+    closures = {k[len("closures_"):]: int(v) for k, v in tmap.attrs.items() if k.startswith("closures_")}
+    if closures:
+        out["closures"] = closures
     if trials is not None:
         if tmap.gt_pose is None:
             raise ConfigError("--trials needs a map with ground-truth poses (built from a simulated dataset)")
@@ -91,6 +97,36 @@ def map_info(tmap: TopologicalMap, trials: list[dict[str, Any]] | None = None) -
     return out
 
 
+def pose_quality(tmap: TopologicalMap) -> dict[str, Any]:
+    """With ground truth, the pose graph's node poses after one rigid alignment of its largest part
+    to the truth: the error's median and 90th percentile (m), and that part's share of the nodes."""
+    from scaleframe.navigation.pose_graph import FRAME_JUMP_M, rigid_alignment_error
+
+    if tmap.gt_pose is None or tmap.metric_pose is None:
+        return {}
+    part = metric_parts(tmap, FRAME_JUMP_M)
+    largest = np.flatnonzero(part == np.bincount(part).argmax())
+    error = rigid_alignment_error(tmap.metric_pose[largest], tmap.gt_pose[largest])
+    return {"pose_error_median_m": float(np.median(error)), "pose_error_p90_m": float(np.percentile(error, 90)),
+            "pose_largest_part_share": float(len(largest) / tmap.num_nodes),
+            "pose_parts": int(part.max()) + 1}
+
+
+def metric_parts(tmap: TopologicalMap, jump_m: float) -> np.ndarray:
+    """The pose graph's parts (one frame each): nodes joined by an edge whose two poses lie within
+    ``jump_m`` of each other in the pose graph."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    assert tmap.metric_pose is not None
+    e = tmap.edges
+    apart = np.linalg.norm(tmap.metric_pose[e[:, 0], :2] - tmap.metric_pose[e[:, 1], :2], axis=1)
+    e = e[apart <= jump_m]
+    m = tmap.num_nodes
+    return connected_components(sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(m, m)),
+                                directed=False)[1]
+
+
 def info_lines(info: dict[str, Any]) -> list[str]:
     """``map info``'s summary as lines of text."""
     lines = [f"{info['nodes']} nodes, {info['edges']} edges"
@@ -102,6 +138,17 @@ def info_lines(info: dict[str, Any]) -> list[str]:
                      f"median edge {info['median_edge_m']:.2f} m")
         lines.append(f"node pairs ground truth can drive: {100 * info['truth_connected_share']:.1f} %, of which the "
                      f"map routes {100 * info['routable_of_truth_connected']:.1f} %")
+    if "pose_error_median_m" in info:
+        lines.append(f"node poses after one rigid alignment to ground truth: median "
+                     f"{info['pose_error_median_m']:.2f} m, 90th percentile {info['pose_error_p90_m']:.2f} m "
+                     "(its largest part: "
+                     f"{100 * info['pose_largest_part_share']:.1f} % of the nodes, of {info['pose_parts']} parts)")
+    if "closures" in info:
+        c = info["closures"]
+        lines.append(f"loop closures: {c.get('verified', 0)} verified matches in {c.get('hypotheses', 0)} stretches; "
+                     f"rejected {c.get('rejected_odometry', 0)} by their own recording's odometry, "
+                     f"{c.get('rejected_pairwise', 0)} pairwise, {c.get('rejected_cycles', 0)} around cycles, "
+                     f"{c.get('rejected_solve', 0)} by the solve; {c.get('kept', 0)} kept")
     if "trials" in info:
         t = info["trials"]
         lines.append(f"trial routes: {t['far_hop']} of {t['count']} with a hop over {FAR_M:g} m, {t['unroutable']} "

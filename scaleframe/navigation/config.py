@@ -285,3 +285,7 @@ class RecoveryConfig(_Section):
     dtheta_min: float = Field(0.25, ge=0)
     subgoal_seconds: float = Field(1.0, gt=0)  # time to reach one imagined subgoal, for dtheta
     seed: int = 0
+
+
+#: each model's retired settings (see :func:`drop_retired`): the config loader lets them through
+RETIRED_BY_MODEL: dict[type[BaseModel], dict[str, tuple[Any, str]]] = {MapConfig: MAP_RETIRED}

@@ -89,6 +89,10 @@ class PoseGraphConfig:
     match_xy_m: float = 0.7  # a loop closure: the same place within about this ...
     match_yaw_rad: float = 0.25  # ... facing the same way within about this
     inlier_probability: float = 0.99  # GNC's TLS threshold: a closure's chi-square at this point
+    # each of GNC's steps warm-starts Levenberg-Marquardt from the last: a few of its iterations
+    # and a loose tolerance reject the same closures in a fraction of the time (results/)
+    step_iterations: int = 5
+    relative_tolerance: float = 1e-3
 
 
 @dataclass
@@ -113,7 +117,6 @@ def solve(odom: np.ndarray, links: np.ndarray, closures: np.ndarray,
     inliers. Each connected part of the links and closures has its own frame, its first node at
     its odometry pose."""
     import gtsam
-
     odom = np.asarray(odom, np.float64)
     m = len(odom)
     links = np.asarray(links, np.int64).reshape(-1, 2)
@@ -143,6 +146,11 @@ def solve(odom: np.ndarray, links: np.ndarray, closures: np.ndarray,
         params = gtsam.GncLMParams()
         params.setLossType(gtsam.GncLossType.TLS)
         params.setKnownInliers(known)
+        params.setRelativeCostTol(config.relative_tolerance)
+        base = gtsam.LevenbergMarquardtParams()
+        base.setMaxIterations(config.step_iterations)
+        base.setRelativeErrorTol(config.relative_tolerance)
+        params.baseOptimizerParams = base
         optimizer = gtsam.GncLMOptimizer(graph, initial, params)
         optimizer.setInlierCostThresholdsAtProbability(config.inlier_probability)
         result = optimizer.optimize()

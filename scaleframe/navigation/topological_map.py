@@ -292,23 +292,25 @@ def recording_order(dataset: OfflineDataset, nodes: np.ndarray) -> np.ndarray:
     return nodes[np.lexsort((nodes, traj, dataset.traj_recording[traj]))]
 
 
-def along_recording(dataset: OfflineDataset) -> np.ndarray:
-    """Metres driven along its recording, by odometry, up to each frame ``[N]``: within a chunk its
-    own path, across a chunk boundary the odometry gap between its last frame and the next's first."""
+def along_recording(dataset: OfflineDataset) -> tuple[np.ndarray, np.ndarray]:
+    """Metres driven and radians turned along its recording, by odometry, up to each frame
+    (``[N]`` each): within a chunk its own path, across a chunk boundary the odometry step between
+    its last frame and the next chunk's first."""
     odom = dataset.odom.astype(np.float64)
     moved = np.r_[0.0, np.linalg.norm(np.diff(odom[:, :2], axis=0), axis=1)]
-    moved[dataset.traj_start] = 0.0  # a chunk's first frame: set below from its recording's last
-    along = np.zeros(len(odom))
-    end: dict[int, tuple[float, int]] = {}  # recording -> (metres so far, its last frame)
-    order = np.lexsort((np.arange(len(dataset.traj_start)), dataset.traj_recording))
-    for t in order.tolist():
+    turned = np.r_[0.0, np.abs(np.angle(np.exp(1j * np.diff(odom[:, 2]))))]
+    metres, radians = np.zeros(len(odom)), np.zeros(len(odom))
+    end: dict[int, tuple[float, float, int]] = {}  # recording -> (metres, radians so far, its last frame)
+    for t in np.lexsort((np.arange(len(dataset.traj_start)), dataset.traj_recording)).tolist():
         start, length, rec = int(dataset.traj_start[t]), int(dataset.traj_length[t]), int(dataset.traj_recording[t])
-        base, last = end.get(rec, (0.0, -1))
-        if last >= 0:
-            base += float(np.linalg.norm(odom[start, :2] - odom[last, :2]))
-        along[start:start + length] = base + np.cumsum(moved[start:start + length])
-        end[rec] = (float(along[start + length - 1]), start + length - 1)
-    return along
+        m0, r0, last = end.get(rec, (0.0, 0.0, -1))
+        step_m, step_rad = moved[start:start + length].copy(), turned[start:start + length].copy()
+        step_m[0] = float(np.linalg.norm(odom[start, :2] - odom[last, :2])) if last >= 0 else 0.0
+        step_rad[0] = abs(float(np.angle(np.exp(1j * (odom[start, 2] - odom[last, 2]))))) if last >= 0 else 0.0
+        metres[start:start + length] = m0 + np.cumsum(step_m)
+        radians[start:start + length] = r0 + np.cumsum(step_rad)
+        end[rec] = (float(metres[start + length - 1]), float(radians[start + length - 1]), start + length - 1)
+    return metres, radians
 
 
 def step_costs(metres: np.ndarray, radians: np.ndarray, nodes: np.ndarray, steps: np.ndarray,
@@ -430,7 +432,7 @@ def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, 
         attrs={**(attrs or {}), "dataset_fingerprint": dataset.fingerprint(), "v_edge": config.v_edge,
                "nodes": len(nodes), "edges": len(edges), "cost_unit": "m",
                "recordings": int(len(np.unique(recording))), "closures_verified": n_verified,
-               "closure_hypotheses": chosen.hypotheses, "closures_rejected_odometry": chosen.rejected_unary,
+               "closures_hypotheses": chosen.hypotheses, "closures_rejected_odometry": chosen.rejected_unary,
                "closures_rejected_pairwise": chosen.rejected_pairwise,
                "closures_rejected_cycles": chosen.rejected_cycles, "closures_rejected_solve": rejected_solve,
                "closures_kept": n_kept})

@@ -18,7 +18,6 @@ from scaleframe.navigation.topological_map import (
     MapError,
     TopologicalMap,
     build_map,
-    consistent_with_the_rest,
     map_quality,
     select_nodes,
 )
@@ -102,7 +101,7 @@ def test_cross_edges_need_verified_sequences_so_planted_look_alikes_make_no_worm
     # the sequence and odometry tests alone (the rest of the map's word is tested below, the pose
     # graph's in test_pose_graph.py)
     tmap = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2,
-                                                sequence_sides="both", detour_max_m=0, propose_by="latent",
+                                                sequence_sides="both", propose_by="latent",
                                                 metric_gate_m=0), gt_pose=gt)
     assert crossing(tmap, 0, 1) == set()  # the alias's neighbours do not match
     assert crossing(tmap, 0, 3) == set() and crossing(tmap, 2, 3) == set()  # alike, but it bends: odometry disagrees
@@ -114,7 +113,7 @@ def test_cross_edges_need_verified_sequences_so_planted_look_alikes_make_no_worm
     assert quality["wormhole_share"] == 0 and quality["routable_of_truth_connected"] < 1.0
     # with one side's sequence enough, the place match at the retrace's ends still holds
     either = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2,
-                                                  sequence_sides="either", detour_max_m=0, propose_by="latent",
+                                                  sequence_sides="either", propose_by="latent",
                                                   metric_gate_m=0),
                        gt_pose=gt)
     assert (0, 16) in crossing(either, 0, 2) and crossing(either, 0, 1) == set()
@@ -122,33 +121,9 @@ def test_cross_edges_need_verified_sequences_so_planted_look_alikes_make_no_worm
     w = dict(zip(map(tuple, tmap.edges.tolist()), tmap.weights.tolist(), strict=True))
     assert w[(3, 19)] == pytest.approx(1.0, abs=1e-4)
     doubtful = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2,
-                                                    doubt_m_per_step=0.5, cross_cost_m=2.0, sequence_sides="both",
-                                                    detour_max_m=0, propose_by="latent", metric_gate_m=0), gt_pose=gt)
+                                                    doubt_m_per_step=0.5, cross_cost_m=2.0, sequence_sides="both", propose_by="latent", metric_gate_m=0), gt_pose=gt)
     w = dict(zip(map(tuple, doubtful.edges.tolist()), doubtful.weights.tolist(), strict=True))
     assert w[(3, 19)] == pytest.approx(2.0, abs=1e-4)
-
-
-def test_a_match_the_rest_of_the_map_cannot_reach_nearby_is_a_shortcut_and_is_dropped():
-    # four trajectories of 10 nodes, 1 m steps: 0, 2 and 3 drove the same stretch (their matches
-    # support each other); 1 is a look-alike stretch 60 m away, joined only by its own matches to 0
-    traj = np.repeat(np.arange(4), 10)
-    steps = np.array([[i, i + 1] for i in range(39) if traj[i] == traj[i + 1]])
-    step_m = np.ones(len(steps), np.float32)
-    real = [[i, 20 + i] for i in range(2, 8)] + [[20 + i, 30 + i] for i in range(2, 8)] + [[i, 30 + i] for i in (3, 6)]
-    alias = [[i, 10 + i] for i in range(3, 7)]
-    matches = np.array(real + alias)
-    ok = consistent_with_the_rest(traj, steps, step_m, matches, MapConfig(detour_max_m=40.0, detour_cross_m=5.0))
-    assert ok.tolist() == [True] * len(real) + [False] * len(alias)
-    # the way round that vouches for a match: 0 -> 30 + i -> 20 + i, two other matches at 5 m each
-    # (node 3 of trajectory 0 matched directly to trajectory 3); a match's cost counts it (detour_weight)
-    detours = np.zeros(len(matches))
-    consistent_with_the_rest(traj, steps, step_m, matches, MapConfig(detour_max_m=40.0, detour_cross_m=5.0), detours)
-    assert detours[1] == pytest.approx(10.0) and np.isinf(detours[len(real):]).all()
-    # off: every verified match stays
-    assert consistent_with_the_rest(traj, steps, step_m, matches, MapConfig(detour_max_m=0)).all()
-    # two trajectories alone cannot vouch for each other: nothing else joins them
-    only = consistent_with_the_rest(traj, steps, step_m, np.array(real[:6]), MapConfig())
-    assert not only.any()
 
 
 def test_bad_map_files_are_one_line_errors(tmp_path):

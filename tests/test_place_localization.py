@@ -155,7 +155,7 @@ def test_place_proposals_keep_the_map_from_joining_look_alike_places():
             y = torch.from_numpy(np.interp(z[:, 1].numpy(), [0.0, 0.5, 1.0], [0.0, 20.0, 0.0])).float()
             return descriptor_of(torch.stack([z[:, 0], y], 1))
 
-    cfg = dict(v_edge=-3.0, v_sequence=-3.0, candidates=3, sequence=2, detour_max_m=0.0)  # no third trajectory to agree
+    cfg = dict(v_edge=-3.0, v_sequence=-3.0, candidates=3, sequence=2)  # no third trajectory to agree
     by_latent = build_map(ds, Sees(), MapConfig(**cfg, propose_by="latent"))
     by_place = build_map(ds, Sees(), MapConfig(**cfg, propose_by="place"))
     y = where_y[by_latent.frames]

@@ -11,7 +11,7 @@ from navigation_stubs import StubModel, frame_at
 from scaleframe.data import OfflineDataset
 from scaleframe.evaluation.oracles import trial_routes
 from scaleframe.navigation.config import MapConfig
-from scaleframe.navigation.pose_graph import FRAME_JUMP_M, embed, in_first_frame, relative_pose
+from scaleframe.navigation.pose_graph import FRAME_JUMP_M, in_first_frame, relative_pose, solve
 from scaleframe.navigation.routing import route_field
 from scaleframe.navigation.topological_map import CROSS, build_map
 
@@ -38,8 +38,10 @@ def test_two_drifting_drives_of_one_line_agree_once_matched_and_a_look_alike_sta
     odom = np.vstack([a, b])
     steps = np.array([[i, i + 1] for i in range(39) if i != 19])
     true = [[i, 20 + i] for i in (0, 5, 10, 15, 19)]
-    pose, component = embed(odom, steps, np.array(true + [[3, 32]]))
+    solution = solve(odom, steps, np.array(true + [[3, 32]]))
+    pose, component = solution.pose, solution.component
     assert (component == component[0]).all()
+    assert solution.inlier.tolist() == [True] * len(true) + [False]  # GNC weighs the look-alike out
     apart = np.linalg.norm(pose[:20, :2] - pose[20:, :2], axis=1)
     assert apart.max() < 1.0  # every node of B beside A's, the unmatched ones too
     assert np.linalg.norm(a[-1, :2] - b[-1, :2]) > 5.0  # by odometry alone
@@ -47,7 +49,7 @@ def test_two_drifting_drives_of_one_line_agree_once_matched_and_a_look_alike_sta
     # A alone is unbent: its nodes stay 1 m apart
     assert np.linalg.norm(np.diff(pose[:20, :2], axis=0), axis=1) == pytest.approx(np.ones(19), abs=0.05)
     # without matches, two trajectories are two components
-    _, parts = embed(odom, steps, np.zeros((0, 2), np.int64))
+    parts = solve(odom, steps, np.zeros((0, 2), np.int64)).component
     assert parts[0] != parts[20] and len(set(parts.tolist())) == 2
 
 
@@ -84,7 +86,7 @@ def turn_on_the_spot_dataset() -> tuple[OfflineDataset, np.ndarray]:
 
 def test_a_turn_on_the_spot_no_sequence_verifies_is_joined_through_the_pose_graph():
     ds, gt = turn_on_the_spot_dataset()
-    config = dict(propose_by="latent", v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2, detour_max_m=0)
+    config = dict(propose_by="latent", v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2)
     with_graph = build_map(ds, StubModel(), MapConfig(**config), gt_pose=gt)
     without = build_map(ds, StubModel(), MapConfig(**config, metric_gate_m=0), gt_pose=gt)
     turned = int(np.flatnonzero(with_graph.trajectory == 2)[-1])  # trajectory 2 facing back at 4.8 m

@@ -289,7 +289,7 @@ def recording_order(dataset: OfflineDataset, nodes: np.ndarray) -> np.ndarray:
     """``nodes`` (global frame indices) reordered so that each recording's nodes are consecutive,
     its chunks in order: a recording's odometry then runs along consecutive nodes."""
     traj = dataset.traj_id[nodes]
-    return nodes[np.lexsort((nodes, traj, dataset.traj_recording[traj]))]
+    return nodes[np.lexsort((nodes, dataset.traj_chunk[traj], dataset.traj_recording[traj]))]
 
 
 def along_recording(dataset: OfflineDataset) -> tuple[np.ndarray, np.ndarray]:
@@ -301,7 +301,7 @@ def along_recording(dataset: OfflineDataset) -> tuple[np.ndarray, np.ndarray]:
     turned = np.r_[0.0, np.abs(np.angle(np.exp(1j * np.diff(odom[:, 2]))))]
     metres, radians = np.zeros(len(odom)), np.zeros(len(odom))
     end: dict[int, tuple[float, float, int]] = {}  # recording -> (metres, radians so far, its last frame)
-    for t in np.lexsort((np.arange(len(dataset.traj_start)), dataset.traj_recording)).tolist():
+    for t in np.lexsort((dataset.traj_chunk, dataset.traj_recording)).tolist():
         start, length, rec = int(dataset.traj_start[t]), int(dataset.traj_length[t]), int(dataset.traj_recording[t])
         m0, r0, last = end.get(rec, (0.0, 0.0, -1))
         step_m, step_rad = moved[start:start + length].copy(), turned[start:start + length].copy()

@@ -1,34 +1,35 @@
 """The topological map: nodes are dataset frames, edges are what the robot can drive.
 
 Nodes are kept along each trajectory whenever the robot moved >= 1 m or turned >= 0.5 rad by
-odometry since the last kept node. Edges are of two kinds (``kinds``):
+odometry since the last kept node; a recording's nodes (a long drive written in chunks,
+``OfflineDataset.traj_recording``) are consecutive, its chunks in order, so its odometry runs along
+them. Edges are of two kinds (``kinds``):
 
-- **steps** (0): consecutive nodes of a trajectory, forward in time only (no reverse edge unless a
-  reverse traversal was driven: that one is another trajectory's step, joined by a cross edge),
-  none across a collision. Cost: the odometry length driven plus ``turn_cost_m_per_rad`` per
-  radian turned.
-- **cross edges** (1), both ways, between nodes of different trajectories (or of one trajectory
+- **steps** (0): consecutive nodes of a recording, forward in time only (no reverse edge unless a
+  reverse traversal was driven: that one is another stretch's step, joined by a cross edge), on
+  from one chunk to the next where it goes straight on (``traj_continues``), none across a
+  collision. Cost: the odometry length driven plus ``turn_cost_m_per_rad`` per radian turned.
+- **cross edges** (1), both ways, between nodes of different recordings (or of one recording
   passing a place again) where the match is *verified*, as loop closures are in SLAM, not taken
   from one score: the place matches (V(z_i, z_j) and V(z_j, z_i) >= ``v_edge``), the ``sequence``
   nodes before and/or after i and j match pairwise in order (V(z_{i+k}, z_{j+k}) >= ``v_sequence``)
   and their odometry agrees with the matched relative motion (the pose of i+k seen from i against
-  that of j+k seen from j, within ``odometry_tolerance_m`` / ``_rad``), and the rest of the map
-  agrees: without any match of these two trajectories, the two nodes are already within
-  ``detour_max_m`` of each other through the other trajectories (a loop closure must be consistent
-  with what was driven). Places that look alike (perceptual aliasing: grass, trees and paving
-  repeat) pass the first test; straight stretches of path that look alike can pass the sequence and
-  odometry tests too, but they join places tens of metres apart, which the rest of the map does
-  not. Cost: ``cross_cost_m`` plus ``doubt_m_per_step`` for every step of -V at the place match,
-  plus ``detour_weight`` times that way round (a match saves a route at most what its doubt allows).
-- **the pose graph's** (``metric_gate_m`` > 0, the default): the nodes are placed in one metric
-  frame by a pose graph of the odometry and the verified matches
-  (:mod:`scaleframe.navigation.pose_graph`); a verified match whose nodes it puts more than
-  ``metric_reject_m`` apart is dropped, and nodes it puts within ``metric_gate_m`` of each other,
-  facing within ``metric_heading_rad``, are matched from one frame (place similarity >=
-  ``metric_place``). No sequence verifies a robot that turned on the spot (its neighbours are the
-  same place at other headings) or two trajectories that meet at a junction and part, and without
-  these a route must drive on to where some trajectory happened to pass the same way. Cost as
-  above.
+  that of j+k seen from j, within ``odometry_tolerance_m`` / ``_rad``). Places that look alike
+  (perceptual aliasing: grass, trees and paving repeat) pass the first test; straight stretches of
+  path that look alike pass the sequence and odometry tests too, and such a stretch agrees with
+  itself, so the verified matches are then **chosen for global consistency**
+  (:mod:`scaleframe.navigation.loop_closure`: one hypothesis per stretch, PCM's pairwise test
+  through the recordings' odometry, cycles through three recordings) and the pose graph of the
+  odometry and the chosen matches is solved robustly (:mod:`scaleframe.navigation.pose_graph`,
+  GNC in gtsam), which rejects what the whole graph still disagrees with and whatever it puts
+  more than ``metric_reject_m`` apart. Cost: ``cross_cost_m`` plus ``doubt_m_per_step`` for every
+  step of -V at the place match.
+- **the pose graph's** (``metric_gate_m`` > 0, the default): nodes the solved graph puts within
+  ``metric_gate_m`` of each other, facing within ``metric_heading_rad``, are matched from one frame
+  (place similarity >= ``metric_place``). No sequence verifies a robot that turned on the spot (its
+  neighbours are the same place at other headings) or two recordings that meet at a junction and
+  part, and without these a route must drive on to where some recording happened to pass the same
+  way. Cost as above.
 
 Costs are metres of driving, so a route is the shortest drive the data vouches for. Candidate pairs
 come from each node's nearest neighbours in latent space (O(M k) value evaluations, not O(M^2)).

@@ -19,8 +19,10 @@ the one selected for KIND, so one preset serves every method. Every key of a sec
 must exist, as everywhere. The resolved config holds the preset's values, not its name.
 
 A key that moved (:data:`MOVED_KEYS`: ``navigation.success_radius_m`` is ``world.goal_radius``,
-``collect.behaviour`` is ``world.behaviour``) is read into its new place, and a key that no
-longer means anything (:data:`RETIRED_KEYS`) is dropped, so old files still load.
+``collect.behaviour`` is ``world.behaviour``) is read into its new place, so old files still load.
+A key that no longer means anything is read by its model's own validator, as its old default or
+refused in one line naming what replaced it: any model's ``retired_fields``
+(:mod:`scaleframe.retired`; the map's, a component's such as the Scout's ``world.behaviour``).
 A method that takes recovery or the novelty term away sets ``recovery.enabled`` or
 ``recovery.weight_novelty``, the one setting deployment reads for each.
 
@@ -45,7 +47,7 @@ from scaleframe.components import KINDS, ComponentInfo, MethodConfig
 from scaleframe.data.collect import CollectConfig
 from scaleframe.errors import ConfigError, PluginError
 from scaleframe.evaluation.config import EvalConfig
-from scaleframe.navigation.config import RETIRED_BY_MODEL, MapConfig, NavigationConfig, RecoveryConfig
+from scaleframe.navigation.config import MapConfig, NavigationConfig, RecoveryConfig
 from scaleframe.plugins import ScaleframePluginManager
 from scaleframe.training.config import TrainConfig, preset_path, read_preset
 
@@ -239,32 +241,6 @@ MOVED_KEYS: dict[tuple[str, str], tuple[str, str]] = {
 }
 
 
-#: settings that no longer mean anything, dropped wherever they are read so that old files (a
-#: bundle's config.toml) still load
-RETIRED_KEYS: tuple[tuple[str, ...], ...] = (
-    # trajectories that drove shares of the tour apart overlapped; a recording's chunks are one drive
-    ("world", "behaviour", "tour_overlap_m"),
-)
-
-
-def _drop_retired(raw: dict[str, Any]) -> dict[str, Any]:
-    """``raw`` without the retired keys (copying the sections it changes)."""
-    for path in RETIRED_KEYS:
-        sections = [raw]
-        for part in path[:-1]:
-            child = sections[-1].get(part)
-            if not isinstance(child, Mapping):
-                break
-            sections.append(dict(child))
-        else:
-            if path[-1] in sections[-1]:
-                del sections[-1][path[-1]]
-                for parent, part, child in zip(reversed(sections[:-1]), reversed(path[:-1]),
-                                               reversed(sections[1:]), strict=True):
-                    parent[part] = child
-    return raw
-
-
 def _take_moved(raw: dict[str, Any]) -> dict[tuple[str, str], tuple[tuple[str, str], Any]]:
     """Pop the moved keys out of ``raw`` (copying the sections it changes): new key -> (old, value)."""
     moved = {}
@@ -306,7 +282,7 @@ def _methods_take_away(core: CoreConfig, method: MethodConfig | None) -> CoreCon
 
 def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
     """Validate a merged raw config into a :class:`Config`; ConfigError on any mistake."""
-    raw = _drop_retired(dict(raw))
+    raw = dict(raw)
     moved = _take_moved(raw)
     preset = _Preset(raw.pop(PRESET_KEY, None), pm)
     core_raw = {k: v for k, v in raw.items() if k not in KINDS}
@@ -461,7 +437,7 @@ def _check_unknown(
     for key, value in values.items():
         path = prefix + (key,)
         field = model.model_fields.get(key)
-        if field is None and key in RETIRED_BY_MODEL.get(model, {}):
+        if field is None and key in getattr(model, "retired_fields", {}):
             continue  # the model's own validator reads it as its old default or refuses it
         if field is None:
             dotted = ".".join(path)

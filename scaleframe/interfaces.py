@@ -492,31 +492,42 @@ class EvaluationWorld(SimulatedWorld, Protocol):
 
 @runtime_checkable
 class BehaviourPolicy(Protocol):
-    """A world's own driver for data collection (a simulated teleoperator)."""
+    """A world's own driver for data collection (a simulated teleoperator); one drives one whole
+    recording of ``scaleframe collect`` (:mod:`scaleframe.data.collect`)."""
 
     def start_pose(self) -> tuple[float, float, float]:
-        """Where the trajectory starts (passed to ``reset(options={"start": ...})``)."""
+        """Where the recording starts (passed to ``reset(options={"start": ...})``)."""
         ...
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
-        """``float32 [2]`` (v, w) for this step; it may read ground truth in ``info``."""
+        """``float32 [2]`` (v, w) for this step; it may read ground truth in ``info``. After a step
+        whose ``info["collision"]`` is true it backs off and goes back to its drive by itself: the
+        collection steps it on, unrecorded, until a step ends with the chassis clear."""
+        ...
+
+    def crash_after(self, seconds: float | None) -> None:
+        """Head for the nearest obstacle ``seconds`` from now and drive into it (a collision
+        chunk); None calls off a crash that has not happened yet."""
         ...
 
 
 @runtime_checkable
 class CollectingWorld(SimulatedWorld, Protocol):
-    """A simulated world that can drive itself to collect offline data (``scaleframe collect``)."""
+    """A simulated world that can drive itself to collect offline data (``scaleframe collect``).
 
-    #: the lighting presets a collection alternates over, trajectory by trajectory
+    A collection resets it once per recording and steps it on through all of the recording's
+    chunks, so its odometry must never be reset but by ``reset``. Optionally, a world that can step
+    without rendering has a bool attribute ``render_frames`` (step and reset leave ``obs["rgb"]``
+    as it was while it is False, changing nothing else) and ``observe()`` (the current observation,
+    rendered now): a resumed collection then re-drives the chunks it has written without the camera.
+    """
+
+    #: the lighting presets a collection records in, one recording each
     data_lighting: tuple[str, ...]
 
-    def behaviour_policy(self, rng: np.random.Generator, collide: bool, duration_s: float, *,
-                         offset_s: float | None = None) -> BehaviourPolicy:
-        """A fresh behaviour policy for one trajectory of ``duration_s``, driven as the world's
-        own settings say; ``collide``: end in a collision. ``offset_s`` (optional; a world may
-        leave it out of its signature): the planned seconds of the earlier trajectories of the
-        same lighting that do not end in a collision (``TrajectoryPlan.offset_s``), so that each
-        trajectory can drive its own share of the world though none sees the others."""
+    def behaviour_policy(self, rng: np.random.Generator) -> BehaviourPolicy:
+        """A fresh behaviour policy for one whole recording, driven as the world's own settings
+        say; all its randomness comes from ``rng``."""
         ...
 
     def dataset_attrs(self) -> dict[str, Any]:

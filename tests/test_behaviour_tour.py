@@ -1,12 +1,12 @@
-"""The behaviour policy's tour: every segment of the paths once each way, shared out among a
-collection's trajectories so that a collection covers the paths both ways in each lighting."""
+"""The behaviour policy's tour: every segment of the paths once each way, driven on and on by each
+recording of a collection so that a collection covers the paths both ways in each lighting."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from scaleframe.data.collect import CollectConfig, drive_trajectory, plan_collection
+from scaleframe.data.collect import CollectConfig, drive_recording, plan_recordings
 from scaleframe.data.coverage import path_coverage
 
 
@@ -54,18 +54,24 @@ def test_the_tour_drives_every_stretch_of_path_both_ways(scenario: str, scale: f
         assert around["junction"] >= 1, around
 
 
-def test_each_trajectory_starts_where_the_earlier_ones_of_its_lighting_were_planned_to_reach() -> None:
-    plans = plan_collection(CollectConfig(minutes=30, collision_share=0.2), seed=1,
-                            lighting=("morning", "afternoon"))
-    for lighting in ("morning", "afternoon"):
-        mine = [p for p in plans if p.lighting == lighting]
-        assert mine[0].offset_s == 0.0
-        for before, after in zip(mine[:-1], mine[1:], strict=True):
-            assert after.offset_s == pytest.approx(before.offset_s + (0.0 if before.collide else before.duration_s))
-    # planned in two goes, the second part continues the schedule of the first
-    tail = plan_collection(CollectConfig(minutes=30, collision_share=0.2), seed=1,
-                           lighting=("morning", "afternoon"), start=10, seconds=600.0)
-    assert tail[0] == plans[10]
+def test_a_recording_drives_on_along_the_tour_from_its_start_at_its_pace_or_faster() -> None:
+    from scaleframe_worlds.mujoco_scout.env import ScoutMiniEnv
+
+    env = ScoutMiniEnv("garden", scale=0.2, image_size=16, pedestrians=0)
+    tour = env.path_tour()
+    policy = env.behaviour_policy(np.random.default_rng(0))
+    obs, info = env.reset(seed=0, options={"start": policy.start_pose()})
+    assert np.hypot(*(np.array(policy.start_pose()[:2]) - tour.points[0])) < 0.5  # at the tour's start
+    driven = []
+    for _ in range(600):  # two minutes, one drive
+        obs, _, _, _, info = env.step(policy.act(obs, info))
+        assert not info["collision"]
+        driven.append(policy.along[policy.progress])
+    env.close()
+    n = min(len(policy.waypoints), len(tour.points))
+    np.testing.assert_allclose(policy.waypoints[:n], tour.points[:n])  # its route is the tour, in order
+    assert np.all(np.diff(driven) >= 0)  # it never goes back along it
+    assert driven[-1] >= 0.9 * env.config.behaviour.tour_speed * 120.0
 
 
 @pytest.mark.slow
@@ -74,16 +80,13 @@ def test_a_short_collection_covers_the_small_garden_both_ways_in_each_lighting()
     from scaleframe_worlds.mujoco_scout.env import ScoutMiniEnv
     from scaleframe_worlds.mujoco_scout.plugin import ScoutWorldFactory
 
-    # the small garden's tour is 139 m; at 0.45 m of tour per planned second the trajectories of
-    # one lighting share it out in about 310 s, and 12 minutes (two lightings, no collisions) give
-    # each lighting about 360 s. Measured with these settings: the tour 1.00 forward and backward
-    # in each lighting; shortest routes between random points (world.behaviour.route = "random")
-    # 0.91 / 0.94 (morning) and 0.97 / 0.93 (afternoon) forward / backward, under the floor.
+    # the small garden's tour is 139 m; at the pace tour_speed (0.45 m/s) a recording drives it in
+    # about 310 s, and 12 minutes give each of the two lightings 360 s
     env = ScoutMiniEnv("garden", scale=0.2, image_size=16, pedestrians=0)
-    plans = plan_collection(CollectConfig(minutes=12, trajectory_seconds=(20.0, 40.0), collision_share=0.0),
-                            seed=0, lighting=env.data_lighting)
-    trajs = [drive_trajectory(env, plan) for plan in plans]
+    config = CollectConfig(minutes=12, trajectory_seconds=(20.0, 40.0), collision_share=0.1)
+    trajs = [t for plan in plan_recordings(config, 0, env.data_lighting) for t in drive_recording(env, plan, config, 0)]
     env.close()
+    assert any(t.collision[-1] for t in trajs)
     poses = np.concatenate([t.gt_pose for t in trajs])
     lighting = np.repeat([t.lighting for t in trajs], [len(t.gt_pose) for t in trajs])
     samples = ScoutWorldFactory("garden").path_samples(ScoutWorldConfig(scale=0.2), 1.0)
@@ -91,3 +94,16 @@ def test_a_short_collection_covers_the_small_garden_both_ways_in_each_lighting()
     assert set(coverage) == {"morning", "afternoon"}
     for lighting_name, cov in coverage.items():
         assert cov["forward"] >= 0.95 and cov["backward"] >= 0.95, (lighting_name, coverage)
+
+
+def test_the_retired_tour_overlap_loads_at_its_old_default_and_is_refused_otherwise() -> None:
+    from scaleframe.config import load_config
+    from scaleframe.errors import ConfigError
+    from scaleframe.plugins import load_plugins
+
+    pm = load_plugins()
+    config = load_config(pm, overrides=["world.behaviour.tour_overlap_m=12.0"])  # what bundles hold
+    assert "tour_overlap_m" not in config.to_toml()
+    with pytest.raises(ConfigError, match="tour_overlap_m is no longer a setting: a collection's trajectories "
+                                          "are chunks of one continuous drive"):
+        load_config(pm, overrides=["world.behaviour.tour_overlap_m=5"])

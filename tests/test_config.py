@@ -128,3 +128,11 @@ def test_scale_is_lost_off_the_ground_the_data_drove_on_only_with_a_controller_t
     assert mine.core.navigation.lost_ground_quantile == 0.9  # the configuration's word wins
     off = load_config(full, overrides=["navigation.lost_ground_quantile=off"])
     assert off.core.navigation.lost_ground_quantile is None  # TOML has no null: "off" says it
+
+
+def test_a_retired_map_setting_loads_at_its_old_default_and_is_refused_otherwise(pm):
+    # a bundle written before the map's closures were chosen for global consistency holds these
+    cfg = load_config(pm, overrides=["map.detour_max_m=40.0", "map.metric_cost=0.0"])
+    assert "detour_max_m" not in cfg.core.map.model_dump()
+    with pytest.raises(ConfigError, match="map.detour_max_m is no longer a setting: loop closures are chosen"):
+        load_config(pm, overrides=["map.detour_max_m=3"])

@@ -121,7 +121,8 @@ def test_cross_edges_need_verified_sequences_so_planted_look_alikes_make_no_worm
     w = dict(zip(map(tuple, tmap.edges.tolist()), tmap.weights.tolist(), strict=True))
     assert w[(3, 19)] == pytest.approx(1.0, abs=1e-4)
     doubtful = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2,
-                                                    doubt_m_per_step=0.5, cross_cost_m=2.0, sequence_sides="both", propose_by="latent", metric_gate_m=0), gt_pose=gt)
+                                                    doubt_m_per_step=0.5, cross_cost_m=2.0, sequence_sides="both",
+                                                    propose_by="latent", metric_gate_m=0), gt_pose=gt)
     w = dict(zip(map(tuple, doubtful.edges.tolist()), doubtful.weights.tolist(), strict=True))
     assert w[(3, 19)] == pytest.approx(2.0, abs=1e-4)
 

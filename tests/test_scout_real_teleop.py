@@ -153,6 +153,26 @@ def test_the_recorder_makes_a_whole_trajectory_with_nan_ground_truth(tmp_path):
     assert np.isnan(data.load_gt_pose()).all()
 
 
+def test_the_recorders_trajectories_are_the_chunks_of_one_recording():
+    rec = TrajectoryRecorder(next_index=4, recording=2)
+    chunks = []
+    for first, last in ((10, 13), (14, 16), (20, 22), (23, 23), (24, 25)):  # steps of each recording
+        rec.start("morning")
+        for step in range(first, last + 1):
+            rec.add(obs_at(step), (0.1, 0.0), stamp=step * 0.2, step=step)
+        chunks.append(rec.stop())
+    assert chunks[3] is None  # one frame: discarded, and the next does not follow it
+    kept = [c for c in chunks if c is not None]
+    assert [c.index for c in kept] == [4, 5, 6, 7]
+    assert [c.attrs["recording"] for c in kept] == [2] * 4
+    assert [c.attrs["recording_chunk"] for c in kept] == [0, 1, 2, 3]
+    assert [c.attrs["continues"] for c in kept] == [False, True, False, False]
+    rec.start("morning")
+    rec.add(obs_at(0), (0.0, 0.0), stamp=1.0)
+    rec.add(obs_at(1), (0.0, 0.0), stamp=1.2)  # no step numbers: nothing said to continue
+    assert rec.stop().attrs["continues"] is False
+
+
 def test_a_recording_of_fewer_than_two_frames_is_discarded_and_keeps_its_index():
     rec = TrajectoryRecorder(next_index=3)
     rec.start("morning")
@@ -188,19 +208,28 @@ def test_a_scripted_session_records_whole_trajectories_and_leaves_the_robot_stop
         assert base.motion_commands()[-1][1:] == (0.0, 0.0)  # zero is the last thing it heard
         assert base.pose[0] > 0.1  # it drove forward
 
-        # a second session resumes the file: indices continue
+        # a second session resumes the file: indices continue; "r r" ends a trajectory and starts
+        # the next on the very next control step
         world.teleop(out, world.dataset_attrs(), lighting="morning",
-                     keys=ScriptedKeys([["r"], [], ["q"]]), stream=io.StringIO())
+                     keys=ScriptedKeys([["r"], [], ["r", "r"], [], ["q"]]), stream=io.StringIO())
 
     data = OfflineDataset.open(out, image_size=64)
-    assert [t.name for t in data.trajectories] == [f"traj_0000{i}" for i in range(4)]
-    assert [t.length for t in data.trajectories] == [6, 3, 2, 2]
-    assert [t.lighting for t in data.trajectories] == ["morning", "afternoon", "afternoon", "morning"]
-    assert [t.attrs["ended_by"] for t in data.trajectories] == ["stop", "collision", "quit", "quit"]
+    assert [t.name for t in data.trajectories] == [f"traj_0000{i}" for i in range(5)]
+    assert [t.length for t in data.trajectories] == [6, 3, 2, 2, 2]
+    # each session is one recording, its trajectories the chunks in order
+    assert data.traj_recording.tolist() == [0, 0, 0, 1, 1] and data.traj_chunk.tolist() == [0, 1, 2, 0, 1]
+    assert [t.attrs["recording_chunk"] for t in data.trajectories] == [0, 1, 2, 0, 1]
+    # a step went unrecorded between each two of the first session (the key that ended one)
+    assert data.traj_continues.tolist() == [False, False, False, False, True]
+    # the odometry is not reset between the trajectories of a session: it runs on from the first
+    assert data.odom[6, 0] >= data.odom[5, 0] - 1e-3 and data.odom[6, 0] > 0.1
+    assert data.odom[9, 0] >= data.odom[8, 0] - 1e-3
+    assert [t.lighting for t in data.trajectories] == ["morning", "afternoon", "afternoon", "morning", "morning"]
+    assert [t.attrs["ended_by"] for t in data.trajectories] == ["stop", "collision", "quit", "stop", "quit"]
     first = data.actions[:6]
     assert np.allclose(first[:, 0], [0.0, 0.3, 0.3, 0.3, 0.3, 0.3])  # the command as sent
     assert np.allclose(first[:, 1], [0.0, 0.0, 0.0, 0.0, 0.2, 0.2])
-    assert data.collisions.tolist() == [False] * 8 + [True] + [False] * 4
+    assert data.collisions.tolist() == [False] * 8 + [True] + [False] * 6
     assert np.all(np.diff(data.times[:6]) > 0.1)  # about one 5 Hz period apart
     assert np.isnan(data.load_gt_pose()).all()
     assert (data.attrs["scenario"], data.attrs["ground_truth"], data.attrs["camera_fov_deg"]) == \

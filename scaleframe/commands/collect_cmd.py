@@ -1,4 +1,5 @@
-"""``scaleframe collect``: drive a world with its behaviour policy into a dataset folder."""
+"""``scaleframe collect``: drive a world with its behaviour policy into a dataset folder (one
+continuous recording per data lighting, written in chunks: :mod:`scaleframe.data.collect`)."""
 
 from __future__ import annotations
 
@@ -17,8 +18,11 @@ from scaleframe.plugins import ScaleframePluginManager
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser("collect", help="collect an offline dataset in a world")
     parser.add_argument("--out", required=True, help="dataset folder to write (resumed if it exists)")
-    parser.add_argument("--minutes", type=float, help="simulated minutes (collect.minutes, default 35)")
-    parser.add_argument("--workers", type=int, help="parallel worker processes (collect.workers)")
+    parser.add_argument("--minutes", type=float,
+                        help="simulated minutes, shared equally among the recordings (collect.minutes, default 35; "
+                             "what each simulated scenario needs to cover its paths is in the README)")
+    parser.add_argument("--workers", type=int,
+                        help="parallel worker processes, one recording each (collect.workers)")
     parser.add_argument("--seed", type=int, help="seed of the collection (the config's seed)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--teleop", action="store_true",
@@ -63,7 +67,7 @@ def run_collect(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
         if bar is not None:
             bar.close()
     print(f"{args.out}: {counts['written']} trajectories written, {counts['already_there']} were already "
-          f"there, {counts['planned']} planned ({time.time() - start:.0f} s)")
+          f"there, {counts['planned']} planned in {counts['recordings']} recording(s) ({time.time() - start:.0f} s)")
     return 0
 
 

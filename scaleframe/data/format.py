@@ -21,7 +21,11 @@ Each ``traj_NNNNN.h5`` holds arrays of equal length T at its root::
                                       the training code never reads it
 
 and as root attributes its lighting, seed, index, length, ``complete = True``, and a copy of the
-dataset's root attributes, so that a file copied elsewhere describes itself.
+dataset's root attributes, so that a file copied elsewhere describes itself. A trajectory written
+by a collection (``scaleframe collect``, ``collect --teleop``) is a chunk of a continuous recording
+and says where in it: ``recording`` (int), ``recording_chunk`` (int, its 0-based order in the
+recording) and ``continues`` (bool: its first frame is one control step after the last frame of
+the chunk before, nothing left out); see :mod:`scaleframe.data.collect`.
 
 Files only ever appear by a rename: a trajectory is written whole under a hidden ``.partial`` name,
 closed, fsynced, then renamed to ``traj_NNNNN.h5``; ``attrs.json`` is replaced the same way. A kill

@@ -15,7 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,11 +63,25 @@ class OfflineDataset:
     Arrays (length N = ``num_frames``): ``rgb`` uint8 [N, H, W, 3], ``actions`` float32 [N, 2],
     ``collisions`` bool [N], ``odom`` float32 [N, 3], ``traj_id`` int64 [N] (position in
     ``trajectories``), ``step`` int64 [N] (index within its trajectory).
+
+    Per trajectory (length ``len(trajectories)``), where it lies in the continuous drive it is a
+    chunk of (its attributes ``recording``, ``recording_chunk``, ``continues``; see
+    :mod:`scaleframe.data.collect`):
+
+    - ``traj_recording`` int64: the recording's number. A trajectory without one (a dataset
+      written before recordings) is a recording of its own, numbered after all stored numbers.
+    - ``traj_chunk`` int64: its 0-based order within the recording (0 without one).
+    - ``traj_continues`` bool: its first frame is the frame one control step after the last frame
+      of the chunk before it in its recording (same recording, ``traj_chunk`` one less), and that
+      chunk is in this dataset: odometry and time run on from one to the other. False for a
+      recording's first chunk, after a collision's back-off, and where the chunk before is not
+      here (a subset, or a collection killed before writing it).
     """
 
     def __init__(self, rgb: np.ndarray, actions: np.ndarray, collisions: np.ndarray, odom: np.ndarray,
                  trajectories: list[TrajectoryInfo], attrs: dict[str, Any], path: Path | None = None,
-                 times: np.ndarray | None = None, interrupted: list[str] | None = None) -> None:
+                 times: np.ndarray | None = None, interrupted: list[str] | None = None,
+                 recording_arrays: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
         self.rgb = rgb
         self.actions = actions.astype(np.float32, copy=False)
         self.collisions = collisions.astype(bool, copy=False)
@@ -84,19 +98,47 @@ class OfflineDataset:
             np.zeros(0, dtype=np.int64)
         self.traj_start = np.array([t.start for t in trajectories], dtype=np.int64)
         self.traj_length = np.array(lengths, dtype=np.int64)
+        # (recording, chunk, continues) per trajectory: given (a subset's), or from the trajectories' attributes
+        recording, chunk, continues = recording_arrays if recording_arrays is not None else _recordings(trajectories)
+        self.traj_recording = np.asarray(recording, dtype=np.int64)
+        self.traj_chunk = np.asarray(chunk, dtype=np.int64)
+        # a chunk continues only from the chunk before it, and only when that one is here too
+        present = set(zip(self.traj_recording.tolist(), self.traj_chunk.tolist(), strict=True))
+        self.traj_continues = np.array([bool(c) and k > 0 and (r, k - 1) in present for r, k, c in zip(
+            self.traj_recording.tolist(), self.traj_chunk.tolist(), np.asarray(continues).tolist(), strict=True)],
+            dtype=bool)
 
     # -- construction ------------------------------------------------------------------------
 
     @classmethod
     def from_arrays(cls, rgb: np.ndarray, traj_lengths: list[int], actions: np.ndarray,
                     collisions: np.ndarray, odom: np.ndarray, lighting: list[str],
-                    attrs: dict[str, Any] | None = None) -> OfflineDataset:
-        """An in-memory dataset (tests, tools) from concatenated arrays and trajectory lengths."""
+                    attrs: dict[str, Any] | None = None, recordings: Sequence[int] | None = None,
+                    continues: Sequence[bool] | None = None) -> OfflineDataset:
+        """An in-memory dataset (tests, tools) from concatenated arrays and trajectory lengths.
+
+        recordings: each trajectory's recording (default: a recording each); a recording's chunks
+                    are its trajectories in the order given.
+        continues:  whether each trajectory runs on from the one before it in its recording
+                    (default: none does).
+        """
         if sum(traj_lengths) != len(rgb):
             raise ValueError(f"trajectory lengths sum to {sum(traj_lengths)}, rgb has {len(rgb)} frames")
+        n_traj = len(traj_lengths)
+        for name, given in (("recordings", recordings), ("continues", continues)):
+            if given is not None and len(given) != n_traj:
+                raise ValueError(f"{name} has {len(given)} entries for {n_traj} trajectories")
         starts = np.concatenate([[0], np.cumsum(traj_lengths)[:-1]]).astype(int)
-        infos = [TrajectoryInfo(f"{GROUP_PREFIX}{i:05d}", int(s), int(n), lighting[i])
-                 for i, (s, n) in enumerate(zip(starts, traj_lengths, strict=True))]
+        chunks: dict[int, int] = {}
+        infos = []
+        for i, (s, n) in enumerate(zip(starts, traj_lengths, strict=True)):
+            own: dict[str, Any] = {}
+            if recordings is not None:
+                r = int(recordings[i])
+                own = {"recording": r, "recording_chunk": chunks.get(r, 0),
+                       "continues": bool(continues[i]) if continues is not None else False}
+                chunks[r] = chunks.get(r, 0) + 1
+            infos.append(TrajectoryInfo(f"{GROUP_PREFIX}{i:05d}", int(s), int(n), lighting[i], own))
         attrs = {"image_size": list(rgb.shape[1:3]), "format_version": FORMAT_VERSION, **(attrs or {})}
         return cls(rgb, actions, collisions, odom, infos, attrs)
 
@@ -176,8 +218,9 @@ class OfflineDataset:
             t = self.trajectories[i]
             infos.append(TrajectoryInfo(t.name, start, t.length, t.lighting, t.attrs))
             start += t.length
+        arrays = (self.traj_recording[ids], self.traj_chunk[ids], self.traj_continues[ids])
         return OfflineDataset(self.rgb[idx], self.actions[idx], self.collisions[idx], self.odom[idx], infos,
-                              self.attrs, self.path, self.times[idx])
+                              self.attrs, self.path, self.times[idx], recording_arrays=arrays)
 
     def load_gt_pose(self) -> np.ndarray:
         """Ground-truth poses float32 [N, 3], for diagnostics and plots only (never for training)."""
@@ -189,6 +232,25 @@ class OfflineDataset:
                 with stored.trajectory(t.name) as (where, group):
                     poses.append(read_array(where, t.name, group, "gt_pose"))
         return np.concatenate(poses)
+
+
+def _recordings(trajectories: list[TrajectoryInfo]) -> tuple[list[int], list[int], list[bool]]:
+    """(recording, chunk, continues) of each trajectory from its attributes; one without a
+    recording gets a number of its own, after every stored one."""
+    stored = [t.attrs.get("recording") for t in trajectories]
+    fresh = max((int(r) for r in stored if r is not None), default=-1) + 1
+    recording, chunk, continues = [], [], []
+    for t, r in zip(trajectories, stored, strict=True):
+        if r is None:
+            recording.append(fresh)
+            fresh += 1
+            chunk.append(0)
+            continues.append(False)
+        else:
+            recording.append(int(r))
+            chunk.append(int(t.attrs.get("recording_chunk", 0)))
+            continues.append(bool(t.attrs.get("continues", False)))
+    return recording, chunk, continues
 
 
 # -- the two layouts -----------------------------------------------------------------------------

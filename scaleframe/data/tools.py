@@ -33,6 +33,7 @@ def summary(ds: OfflineDataset) -> dict[str, Any]:
         "image_size": list(ds.image_size),
         "rate_hz": rate,
         "trajectories": len(ds.trajectories),
+        "recordings": int(len(np.unique(ds.traj_recording))),  # continuous drives the trajectories are chunks of
         "frames": ds.num_frames,
         "minutes": round(ds.num_frames / rate / 60.0, 2),
         "lighting": lighting,
@@ -48,7 +49,8 @@ def format_summary(info: dict[str, Any]) -> str:
     lines = [
         f"{info['path']}: scenario {info['scenario']} (world seed {info['world_seed']}), "
         f"{info['image_size'][0]}x{info['image_size'][1]} at {info['rate_hz']:g} Hz",
-        f"  {info['trajectories']} trajectories, {info['frames']} frames, {info['minutes']} minutes, "
+        f"  {info['trajectories']} trajectories, {info['frames']} frames, {info['minutes']} minutes in "
+        f"{info['recordings']} recording(s), "
         f"{info['path_length_m']} m driven (odometry), mean speed {info['mean_speed_mps']} m/s",
         f"  collisions: {info['trajectories_ending_in_collision']} trajectories end in one "
         f"({info['collision_frames']} collision frames)",

@@ -141,11 +141,15 @@ class DatasetWriter:
 
     def lengths(self) -> dict[int, int]:
         """Frames of each complete trajectory already in the dataset, by index."""
+        return {i: int(attrs["length"]) for i, attrs in self.trajectory_attrs().items()}
+
+    def trajectory_attrs(self) -> dict[int, dict[str, Any]]:
+        """The attributes of each complete trajectory already in the dataset, by index."""
         out = {}
         for i in sorted(self.indices()):
             where = self.path / traj_file_name(i)
             with open_trajectory_file(where, self.path) as f:
-                out[i] = int(f.attrs["length"])
+                out[i] = {key: plain(value) for key, value in f.attrs.items()}
         return out
 
     def write(self, traj: Trajectory) -> None:

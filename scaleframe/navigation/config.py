@@ -4,9 +4,11 @@ and ``[recovery]`` sections of the config. Defaults from the paper and its offic
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any
+from typing import Annotated, Any, ClassVar
 
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, model_validator
+
+from scaleframe.retired import drop_retired
 
 
 def off_is_none(value: Any) -> Any:
@@ -22,31 +24,6 @@ def _open_unit(value: float | None) -> float | None:
 
 #: a quantile that may be off: a float in (0, 1), or None ("off" in TOML and ``--set``, which have no null)
 OptionalQuantile = Annotated[float | None, BeforeValidator(off_is_none), AfterValidator(_open_unit)]
-
-
-#: map settings an experiment retired: (their old default, what replaced them). A config or bundle
-#: written before still loads when it holds the old default; another value is refused
-MAP_RETIRED: dict[str, tuple[Any, str]] = {
-    "detour_max_m": (40.0, "loop closures are chosen for global consistency (map.consistency_chi2)"),
-    "detour_cross_m": (5.0, "loop closures are chosen for global consistency (map.consistency_chi2)"),
-    "detour_weight": (0.0, "a cross edge costs map.cross_cost_m and its doubt"),
-    "metric_cost": (0.0, "a cross edge costs map.cross_cost_m and its doubt"),
-    "prune_below": (None, "a map keeps every driven step"),
-}
-
-
-def drop_retired(data: Any, section: str, retired: dict[str, tuple[Any, str]]) -> Any:
-    """``data`` without the retired keys that hold their old default; a retired key with another
-    value is refused in one line naming what replaced it."""
-    if not isinstance(data, dict):
-        return data
-    out = dict(data)
-    for key, (default, replaced) in retired.items():
-        if key in out:
-            value = out.pop(key)
-            if value != default and not (default is None and off_is_none(value) is None):
-                raise ValueError(f"{section}.{key} is no longer a setting: {replaced}; remove it")
-    return out
 
 
 class _Section(BaseModel):
@@ -124,10 +101,19 @@ class MapConfig(_Section):
     metric_reject_m: float = Field(5.0, gt=0)
     batch: int = Field(8192, ge=1)  # value evaluations per batch
 
+    #: settings an experiment retired: (their old default, what replaced them)
+    retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {
+        "detour_max_m": (40.0, "loop closures are chosen for global consistency (map.consistency_chi2)"),
+        "detour_cross_m": (5.0, "loop closures are chosen for global consistency (map.consistency_chi2)"),
+        "detour_weight": (0.0, "a cross edge costs map.cross_cost_m and its doubt"),
+        "metric_cost": (0.0, "a cross edge costs map.cross_cost_m and its doubt"),
+        "prune_below": (None, "a map keeps every driven step"),
+    }
+
     @model_validator(mode="before")
     @classmethod
-    def _retired_fields(cls, data: Any) -> Any:
-        return drop_retired(data, "map", MAP_RETIRED)
+    def _retired(cls, data: Any) -> Any:
+        return drop_retired(data, "map", cls.retired_fields)
 
 
 class NavigationConfig(_Section):
@@ -285,7 +271,3 @@ class RecoveryConfig(_Section):
     dtheta_min: float = Field(0.25, ge=0)
     subgoal_seconds: float = Field(1.0, gt=0)  # time to reach one imagined subgoal, for dtheta
     seed: int = 0
-
-
-#: each model's retired settings (see :func:`drop_retired`): the config loader lets them through
-RETIRED_BY_MODEL: dict[type[BaseModel], dict[str, tuple[Any, str]]] = {MapConfig: MAP_RETIRED}

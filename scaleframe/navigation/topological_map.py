@@ -399,13 +399,24 @@ def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, 
     chosen = select_closures(near, recording, order, metres[nodes], odom, noise, config.consistency_chi2,
                              config.stretch_gap)
     near, v_place = near[chosen.keep], v_place[chosen.keep]
+    # a closure within one recording is tested against that recording's odometry alone, whose
+    # drift allows look-alikes far along it: with closures between recordings (each tested against
+    # the others), those are solved first and one within a recording must agree with their graph
+    between = recording[near[:, 0]] != recording[near[:, 1]]
+    rejected_within = 0
+    if between.any() and not between.all():
+        trusted = solve(odom, links, near[between])
+        apart = np.linalg.norm(trusted.pose[near[:, 0], :2] - trusted.pose[near[:, 1], :2], axis=1)
+        agree = between | (apart <= config.metric_reject_m)
+        rejected_within = int((~agree).sum())
+        near, v_place = near[agree], v_place[agree]
     solution = solve(odom, links, near)
     metric_pose, component = solution.pose, solution.component
     inlier = solution.inlier.copy()
     if len(near):  # and none the solved graph still puts apart
         apart = np.linalg.norm(metric_pose[near[:, 0], :2] - metric_pose[near[:, 1], :2], axis=1)
         inlier &= apart <= config.metric_reject_m
-    rejected_solve = int((~inlier).sum())
+    rejected_solve = int((~inlier).sum()) + rejected_within
     near, v_place = near[inlier], v_place[inlier]
     if (inlier != solution.inlier).any():  # solved again without those it still put apart
         solution = solve(odom, links, near)

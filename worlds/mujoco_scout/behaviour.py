@@ -1,30 +1,36 @@
 """The behaviour policy that collects the offline data: a noisy teleoperator on the path network.
 
 It stands in for the paper's human driver, who drove "both expert and collision trajectories".
-With ``route = "tour"`` (the default) it drives its share of the world's tour of the paths
-(:meth:`ScoutMiniEnv.path_tour`: every segment once each way, turning at junctions and turning
-around on the spot at dead ends and at some junctions); trajectory i's share starts where the
-earlier trajectories of its lighting were planned to reach, so together they drive the whole
-network both ways under each recording lighting, with no state shared between trajectories.
+One policy drives one whole recording of a collection (:mod:`scaleframe.data.collect`): a
+continuous drive, never reset, that the collection writes in chunks. With ``route = "tour"`` (the
+default) it drives the world's tour of the paths (:meth:`ScoutMiniEnv.path_tour`: every segment once
+each way, turning at junctions and turning around on the spot at dead ends and at some junctions)
+from the tour's start, lap after lap, holding back its manoeuvres while it is behind the pace
+``tour_speed``, so a recording long enough drives the whole network both ways in its lighting.
 With ``route = "random"`` it follows shortest routes between random points of the paths. It
-steers with a pure-pursuit controller and noise on the steering, and now and then
+steers with a pure-pursuit controller and noise on the steering, picks another cruise speed now
+and then, and now and then
 
 - leaves the path to a free point a few metres beside it and comes back (so the data holds views
   from off the paths, which recovery needs to drive back from),
 - turns sharply on the spot or reverses for a moment,
-- and, in the trajectories marked ``collide``, heads for the nearest obstacle until it hits it.
+- and, when the collection plans a collision chunk (:meth:`RouteFollowingBehaviour.crash_after`),
+  heads for the nearest obstacle until it hits it.
 
-Otherwise it gives way to the shuttle bus and the pedestrians, stepping off their line until they
-have passed: the tour drives the middle of the roads, where the bus runs, and without giving way
-46 % of the office park's trajectories ended in a collision nobody planned (2 % with it, 105
-minutes, seed 0; random routes: 4 of 28 in 30 minutes).
+After any collision it backs off as a driver would: straight away from what it hit (1-2 m), then
+turns on the spot until the obstacle is off to its side, and drives back on the paths to where it
+left its route. Otherwise it gives way to the shuttle bus and the pedestrians, stepping off their
+line until they have passed (the tour drives the middle of the roads, where the bus runs).
 
-Measured on the default garden collection (``scaleframe collect --world garden --minutes 105
---workers 2 --seed 0``, then ``scaleframe data info --json``, key ``coverage``): shortest routes
-between random points covered 69 % of the paths forward and 79 % backward in the afternoon,
-70 / 71 % in the morning; the tour covers 100 % each way in each lighting (also with ``--seed 1``).
-One pass of the garden's 946 m tour takes about 80 of the 105 minutes (``--minutes 80``: 100 / 85 %
-forward / backward in the afternoon, 100 / 100 % in the morning), the rest starts a second pass.
+How many minutes cover the paths: one lap in each of the two lightings at the pace ``tour_speed``
+(0.45 m/s) takes 70 minutes in the garden (946 m tour, 472 m of paths), 120 in the office park
+(1,618 m, 792 m) and 135 in the plaza (1,817 m, 908 m); the drive is faster than that pace, so
+fewer suffice. Measured with ``scaleframe collect --world W --minutes M --workers 2 --seed 0`` and
+``scaleframe data info --json`` (key ``coverage``), the lowest of the four shares (forward and
+backward in each lighting): the garden 97.7 % at 45 minutes, 100 % at 70 (also with ``--seed 1``);
+the office park 89.4 % at 80, 100 % at 90 and 120; the plaza 96.9 % at 100, 99.9 % at 110 and 135.
+Collisions nobody planned ended 0 of the garden's 60 chunks at 70 minutes, 1 of the office park's
+101 and 5 of the plaza's 118 (a pedestrian or the bus, or a turn on the spot beside something).
 
 Like a human operator it sees where the robot is (ground truth); nothing learned does.
 """
@@ -46,6 +52,11 @@ TOUR_CHUNK = 100  # tour points added to the route at a time
 GIVE_WAY_AHEAD_S = np.arange(1, 25) * 0.25  # how far ahead the driver watches the bus and pedestrians
 GIVE_WAY_GAP_M = 0.5  # ... keeping at least this between them and the robot's footprint
 GIVE_WAY_CLEAR_S = 1.0  # back to the route once nothing has come near for this long
+SPEED_SPELL_S = (40.0, 110.0)  # the driver keeps a cruise speed this long (drawn), then draws another
+BACKOFF_M = (1.0, 2.0)  # after a collision the driver backs straight away this far (drawn) ...
+BACKOFF_SPEED = 0.4  # m/s ...
+BACKOFF_TURN_W = 1.0  # rad/s, then turns on the spot until the obstacle is off to its side ...
+BACKOFF_TURN_S = 3.0  # ... for at most this long, and drives back to where it left its route
 
 
 def _wrap(a: float) -> float:
@@ -53,25 +64,31 @@ def _wrap(a: float) -> float:
 
 
 class RouteFollowingBehaviour:
-    """``act(obs, info) -> [v, w]`` at the control rate; one instance per trajectory.
+    """``act(obs, info) -> [v, w]`` at the control rate; one instance drives one whole recording.
 
-    offset_s: planned seconds of the earlier trajectories of this one's lighting; its share of the
-              tour starts ``tour_speed * offset_s`` m along it. None, and in a collision trajectory
-              (whose drive ends early), it starts at a place drawn from ``rng``.
+    With the tour it starts at the tour's start and drives it on and on, lap after lap. It crashes
+    when told (:meth:`crash_after`), and after any collision (``info["collision"]``) it backs off
+    and goes back to its route where it left it.
     """
 
-    def __init__(self, env: ScoutMiniEnv, rng: np.random.Generator, config: BehaviourConfig,
-                 collide: bool, duration_s: float, offset_s: float | None = None) -> None:
+    def __init__(self, env: ScoutMiniEnv, rng: np.random.Generator, config: BehaviourConfig) -> None:
         self.env, self.rng, self.cfg = env, rng, config
         self.dt = 1.0 / env.control_rate_hz
         self.v_cruise = float(rng.uniform(*config.speed_range))
-        self.collide_at = float(rng.uniform(0.3, 0.7) * duration_s) if collide else math.inf
+        self.speed_until = float(rng.uniform(*SPEED_SPELL_S))  # when the driver picks another cruise speed
+        self.collide_at = math.inf
         self.time = 0.0
         self.noise = 0.0  # Ornstein-Uhlenbeck steering noise, rad/s
         self.mode = "route"
         self.mode_left = 0.0
         self.manoeuvre = (0.0, 0.0)
         self.target: np.ndarray | None = None  # excursion or crash target (x, y)
+        # backing off after a collision: where it hit, how far to back away, and the way to go
+        self.backoff_from = np.zeros(2)
+        self.backoff_m = 0.0
+        self.backoff_v = 0.0
+        self.backoff_w = 0.0
+        self.backoff_obstacle = np.zeros(2)
         # the route ahead: points at most 0.5 m apart, whether the drive turns sharply at each
         # (reach it before turning), and the distance along the route to each
         self.waypoints = np.zeros((0, 2))
@@ -79,7 +96,7 @@ class RouteFollowingBehaviour:
         self.along = np.zeros(0)
         self.progress = 0  # the route point pursued now
         self.progress_since = 0.0  # when progress last moved on
-        self.detour: np.ndarray | None = None  # back to the route after an excursion
+        self.detour: np.ndarray | None = None  # back to the route after an excursion or a collision
         self.detour_progress = 0
         # stepping aside for a moving thing: (which, side of its line) and since when it is clear
         self.give_way: tuple[int, float] | None = None
@@ -87,20 +104,21 @@ class RouteFollowingBehaviour:
         self.v_last = 0.0
         self._movers = np.zeros((len(GIVE_WAY_AHEAD_S), 0, 5))
         self._obstacles = self._obstacle_cells()
+        self._all_obstacles: np.ndarray | None = None
+        self.in_contact = False  # the last step ended touching something
         self._start: tuple[float, float, float] | None = None
         self.tour = env.path_tour() if config.route == "tour" else None
-        self.overlap_m = 0.0
         if self.tour is not None:
-            overlap = 0.0 if offset_s is None or collide else config.tour_overlap_m
-            s0 = (float(rng.uniform(0.0, self.tour.length)) if offset_s is None or collide
-                  else (config.tour_speed * float(offset_s) - overlap) % self.tour.length)
-            self.overlap_m = overlap  # driven before the share proper begins
-            self.tour_next = self.tour.index_at(s0)  # the next tour point to add to the route
-            k = self.tour_next
-            p = self.tour.points[k % len(self.tour.points)] + rng.uniform(-0.2, 0.2, 2)
-            self._start = (float(p[0]), float(p[1]),
-                           _wrap(self.tour.heading(k) + float(rng.uniform(-0.5, 0.5))))
+            self.tour_next = 0  # the next tour point to add to the route
+            p = self.tour.points[0] + rng.uniform(-0.2, 0.2, 2)
+            self._start = (float(p[0]), float(p[1]), _wrap(self.tour.heading(0) + float(rng.uniform(-0.5, 0.5))))
             self._extend(np.asarray(self._start))
+
+    def crash_after(self, seconds: float | None) -> None:
+        """Head for the nearest obstacle ``seconds`` from now, until it is hit; None calls a crash off."""
+        self.collide_at = math.inf if seconds is None else self.time + float(seconds)
+        if seconds is None and self.mode == "crash":
+            self.mode = "rejoin"  # back to the route on the next step
 
     # -- the start ---------------------------------------------------------------------------
 
@@ -114,7 +132,12 @@ class RouteFollowingBehaviour:
     # -- one control step --------------------------------------------------------------------
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
-        command = self._act(np.asarray(info["pose"], dtype=np.float64))
+        pose = np.asarray(info["pose"], dtype=np.float64)
+        hit = bool(info.get("collision", False))
+        if hit and not self.in_contact:
+            self._start_backoff(pose)  # a new collision: whatever the driver was doing, it backs off
+        self.in_contact = hit
+        command = self._act(pose)
         self.v_last = float(command[0])
         return command
 
@@ -123,10 +146,16 @@ class RouteFollowingBehaviour:
         cfg = self.cfg
         self.noise += -self.noise * self.dt / cfg.noise_tau_s + cfg.steer_noise * math.sqrt(
             2 * self.dt / cfg.noise_tau_s) * float(self.rng.normal())
+        if self.time >= self.speed_until:
+            self.v_cruise = float(self.rng.uniform(*cfg.speed_range))
+            self.speed_until = self.time + float(self.rng.uniform(*SPEED_SPELL_S))
 
+        if self.mode == "rejoin":
+            self._back_to_route(pose)
         if self.time >= self.collide_at and self.mode != "crash":
             self.mode, self.target = "crash", self._nearest_obstacle(pose)
-        if self.mode != "crash" and self._watch_movers(pose):
+        backing = self.mode in ("backoff", "turn_away")
+        if self.mode != "crash" and not backing and self._watch_movers(pose):
             # something is coming: no manoeuvre now, step aside (see _follow_route)
             if self.mode == "excursion":
                 self._back_to_route(pose)
@@ -136,6 +165,18 @@ class RouteFollowingBehaviour:
                 and not self._behind()):
             self._maybe_start_event(pose)
 
+        if self.mode == "backoff":
+            self.mode_left -= self.dt
+            if np.hypot(*(pose[:2] - self.backoff_from)) < self.backoff_m and self.mode_left > 0:
+                return np.array([self.backoff_v, 0.0], np.float32)
+            # backed away: turn on the spot, the short way, until the obstacle is off to the side
+            self.backoff_w = -math.copysign(BACKOFF_TURN_W, self._bearing(pose, self.backoff_obstacle) or 1.0)
+            self.mode, self.mode_left = "turn_away", BACKOFF_TURN_S
+        if self.mode == "turn_away":
+            self.mode_left -= self.dt
+            if abs(self._bearing(pose, self.backoff_obstacle)) < math.pi / 2 and self.mode_left > 0:
+                return np.array([0.0, self.backoff_w], np.float32)
+            self._back_to_route(pose)  # where the route was left, on the paths
         if self.mode in ("turn", "reverse"):
             self.mode_left -= self.dt
             if self.mode_left <= 0:
@@ -166,14 +207,37 @@ class RouteFollowingBehaviour:
                 return np.array([0.0, w if abs(w) > 0.3 else math.copysign(0.8, w or 1.0)], np.float32)
         return np.array([v, w], np.float32)
 
+    # -- after a collision ----------------------------------------------------------------------
+
+    def _start_backoff(self, pose: np.ndarray) -> None:
+        """Back straight away from what was hit (reversing after driving into it, forward after
+        backing into it), ``BACKOFF_M`` m, then turn away and go back to the route."""
+        self.mode, self.target, self.collide_at = "backoff", None, math.inf
+        self.detour, self.give_way = None, None
+        obstacle = self._nearest(pose, all_obstacles=True)
+        if abs(self.v_last) > 0.05:
+            forward = self.v_last < 0
+        else:  # it was standing: away from the nearest obstacle
+            forward = math.cos(self._bearing(pose, obstacle)) < 0
+        speed = min(BACKOFF_SPEED, self.env.v_max)
+        self.backoff_from, self.backoff_obstacle = pose[:2].copy(), obstacle
+        self.backoff_m = float(self.rng.uniform(*BACKOFF_M))
+        self.backoff_v = speed if forward else -speed
+        self.mode_left = self.backoff_m / speed + 2.0  # given up after this, blocked or not
+
+    def _bearing(self, pose: np.ndarray, point: np.ndarray) -> float:
+        """Angle of ``point`` from the robot's heading, in [-pi, pi)."""
+        d = point - pose[:2]
+        return _wrap(math.atan2(d[1], d[0]) - pose[2])
+
     # -- route following ---------------------------------------------------------------------
 
     def _behind(self) -> bool:
-        """Behind its share of the tour (with a 10 % margin): no excursions or manoeuvres then,
-        so that a slow driver still reaches where the next trajectory of its lighting starts."""
+        """Behind the pace ``tour_speed`` along the tour (with a 10 % margin): no excursions or
+        manoeuvres then, so that a recording of a given length drives at least so much of the tour."""
         if self.tour is None or len(self.along) == 0:
             return False
-        driven = self.along[self.progress] - self.cfg.lookahead_m - self.overlap_m
+        driven = self.along[self.progress] - self.cfg.lookahead_m
         return driven < 1.1 * self.cfg.tour_speed * self.time
 
     def _extend(self, pose: np.ndarray) -> None:
@@ -358,6 +422,15 @@ class RouteFollowingBehaviour:
         inner[0, :] = inner[-1, :] = inner[:, 0] = inner[:, -1] = False
         rows, cols = np.nonzero(inner if inner.any() else mask)
         return self.env.grid.to_world(rows, cols)
+
+    def _nearest(self, pose: np.ndarray, all_obstacles: bool = False) -> np.ndarray:
+        """The obstacle cell nearest the robot: of the real obstacles, or of everything (the fence too)."""
+        if all_obstacles and self._all_obstacles is None:
+            rows, cols = np.nonzero(self.env.layout.obstacle_mask())
+            self._all_obstacles = self.env.grid.to_world(rows, cols)
+        cells = self._all_obstacles if all_obstacles else self._obstacles
+        assert cells is not None
+        return cells[int(np.argmin(np.hypot(*(cells - pose[:2]).T)))]
 
     def _nearest_obstacle(self, pose: np.ndarray) -> np.ndarray:
         d = np.hypot(*(self._obstacles - pose[:2]).T)

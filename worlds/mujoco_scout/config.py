@@ -2,17 +2,18 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal, get_args
+from typing import Any, ClassVar, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from scaleframe.components import ComponentConfig
 from scaleframe.errors import ConfigError
+from scaleframe.retired import drop_retired
 
 Lighting = Literal["morning", "afternoon", "noon", "dusk", "overcast"]
 LIGHTINGS: tuple[str, ...] = get_args(Lighting)
-#: the presets of the offline data: a collection alternates them, trajectory by trajectory; the
-#: others are unseen, for evaluation
+#: the presets of the offline data: a collection records one continuous drive in each; the others
+#: are unseen, for evaluation
 DATA_LIGHTING: tuple[str, ...] = ("morning", "afternoon")
 Scenario = Literal["garden", "office_park", "plaza"]
 SCENARIOS: tuple[str, ...] = get_args(Scenario)
@@ -23,7 +24,7 @@ class BehaviourConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
-    speed_range: tuple[float, float] = (0.6, 1.3)  # m/s, cruise speed drawn per trajectory
+    speed_range: tuple[float, float] = (0.6, 1.3)  # m/s, cruise speed, drawn anew every 40-110 s of a drive
     lookahead_m: float = Field(1.5, gt=0)
     heading_gain: float = Field(1.8, gt=0)  # rad/s per rad of heading error
     steer_noise: float = Field(0.25, ge=0)  # rad/s, std of the OU noise on the steering
@@ -32,23 +33,29 @@ class BehaviourConfig(BaseModel):
     excursion_m: tuple[float, float] = (2.0, 5.0)
     sharp_turn_per_min: float = Field(1.0, ge=0)
     reverse_per_min: float = Field(0.5, ge=0)
-    # "tour": each trajectory drives its share of one tour of the world's paths that drives every
-    # segment once each way (so a collection covers the network both ways in each lighting);
-    # "random": shortest routes between random points of the paths, at least min_leg_m apart
+    # "tour": a recording drives the world's tour of its paths, which drives every segment once
+    # each way, from its start and lap after lap (so a recording long enough covers the network
+    # both ways in its lighting); "random": shortest routes between random points of the paths, at
+    # least min_leg_m apart
     route: Literal["tour", "random"] = "tour"
     min_leg_m: float = Field(20.0, gt=0)  # shortest random route leg at scale 1
-    # m of the tour per planned second of a trajectory: trajectory i starts where the earlier ones
-    # of its lighting were planned to reach at this rate, and holds back its excursions, turns and
-    # reversals while it is behind it, so the shares join up. Measured in the garden, a driver at
-    # the slowest cruise speed (0.6 m/s) makes 0.59 m/s along the tour with no events and 0.45-0.53
-    # with them, so at 0.45 even the slowest reach the end of their share.
+    # m/s: the least pace the drive keeps along the tour: it holds back its excursions, turns and
+    # reversals while it is behind it, so a recording of T seconds drives about tour_speed * T m of
+    # the tour or more; below the slowest cruise speed, to leave room for the events
     tour_speed: float = Field(0.45, gt=0)
-    # each trajectory of the tour starts this far back before its share, so consecutive shares are
-    # driven over the same stretch: a map can join them only where both trajectories drove the same
-    # place the same way for several metres (its verified matches need 4 nodes on one side). Without
-    # it the join of two shares is a place the data has no verifiable match for
-    tour_overlap_m: float = Field(12.0, ge=0)
     junction_uturn: float = Field(0.3, ge=0, le=1)  # share of junctions where the tour turns around
+
+    #: settings no longer read: (their old default, what replaced them); a config or bundle written
+    #: before still loads with the old default, another value is refused
+    retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {
+        "tour_overlap_m": (12.0, "a collection's trajectories are chunks of one continuous drive per lighting, "
+                                 "which need no overlap"),
+    }
+
+    @model_validator(mode="before")
+    @classmethod
+    def _retired(cls, data: Any) -> Any:
+        return drop_retired(data, "world.behaviour", cls.retired_fields)
 
 
 class ScoutWorldConfig(ComponentConfig):

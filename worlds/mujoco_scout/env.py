@@ -130,6 +130,9 @@ class ScoutMiniEnv(gymnasium.Env):
         self._max_steps = self.config.max_steps
         self._phases = np.zeros(1 + len(self.arena.bodies.walkers))
         self._frame: np.ndarray | None = None
+        #: whether reset and step render the camera; off, ``obs["rgb"]`` repeats the last frame rendered
+        #: (a collection re-driving what it has written turns it off: nothing else depends on it)
+        self.render_frames = True
 
     def _index_model(self) -> None:
         m = self.model
@@ -281,21 +284,22 @@ class ScoutMiniEnv(gymnasium.Env):
 
     # -- data collection (scaleframe.interfaces.CollectingWorld) ---------------------------------
 
-    def behaviour_policy(self, rng: np.random.Generator, collide: bool, duration_s: float, *,
-                         offset_s: float | None = None) -> Any:
-        """The simulated teleoperator for one trajectory, driving as ``world.behaviour`` says
-        (see ``behaviour.py``). ``offset_s``: the planned seconds of the earlier trajectories of
-        this one's lighting (:class:`scaleframe.data.collect.TrajectoryPlan`); it picks where on
-        :meth:`path_tour` this trajectory drives (None: a place drawn from ``rng``)."""
+    def behaviour_policy(self, rng: np.random.Generator) -> Any:
+        """The simulated teleoperator for one whole recording, driving as ``world.behaviour``
+        says (see ``behaviour.py``): with the tour, on along :meth:`path_tour` from its start."""
         from scaleframe_worlds.mujoco_scout.behaviour import RouteFollowingBehaviour
 
-        return RouteFollowingBehaviour(self, rng, self.config.behaviour, collide, duration_s,
-                                       offset_s=offset_s)
+        return RouteFollowingBehaviour(self, rng, self.config.behaviour)
+
+    def observe(self) -> dict[str, np.ndarray]:
+        """The observation of the current state, its camera frame rendered now (after steps taken
+        with ``render_frames`` off)."""
+        return self._observe(render=True)
 
     def path_tour(self) -> PathTour:
         """The drive over every segment of the path network once each way that the behaviour
-        policy shares out among a collection's trajectories; made once per world, from the
-        layout and the world seed alone."""
+        policy drives a recording along, lap after lap; made once per world, from the layout and
+        the world seed alone."""
         if self._tour is None:
             rng = np.random.default_rng([self.config.world_seed, SCENARIOS.index(self.scenario), 0x70E])
             self._tour = path_tour(path_network(self.layout), self.planner, rng,
@@ -372,8 +376,12 @@ class ScoutMiniEnv(gymnasium.Env):
             self._sky_dirty = False
         return render(self._renderer, data, self._camera, self._option)
 
-    def _observe(self) -> dict[str, np.ndarray]:
-        self._frame = self._render(self.data)
+    def _observe(self, render: bool | None = None) -> dict[str, np.ndarray]:
+        if self.render_frames if render is None else render:
+            self._frame = self._render(self.data)
+        elif self._frame is None:
+            n = self.config.image_size
+            self._frame = np.zeros((n, n, 3), np.uint8)
         return {"rgb": self._frame, "odom": self._odom.astype(np.float32)}
 
     def _info(self, collision: bool) -> dict[str, Any]:

@@ -4,7 +4,8 @@ Three parts, each testable alone:
 
 - :class:`TeleopState` turns key names into velocity commands and events (pure, no I/O);
 - :class:`TrajectoryRecorder` turns (observation, action sent) rows into whole
-  :class:`~scaleframe.data.writer.Trajectory` objects, with NaN ground truth;
+  :class:`~scaleframe.data.writer.Trajectory` objects, with NaN ground truth: the chunks of one
+  recording (a session is one recording, as a simulated collection's drive in one lighting is);
 - a *key source* (:class:`TerminalKeys` on a real terminal, :class:`ScriptedKeys` in tests)
   delivers key names; :func:`teleop_session` joins them to a :class:`ScoutRealWorld` and a
   :class:`~scaleframe.data.writer.DatasetWriter`.
@@ -151,15 +152,25 @@ class TeleopState:
 
 
 class TrajectoryRecorder:
-    """Collects one trajectory at a time and hands it over whole.
+    """Collects one trajectory at a time and hands it over whole; the trajectories of one recorder
+    are the chunks of one recording (one teleoperation session, one continuous drive).
 
     Row t is the observation at t, the action sent after it (as the driver clamped it), whether
     it ended in a collision, and the seconds since the trajectory's first observation. The robot
-    has no ground truth: ``gt_pose`` is NaN and the trajectory says ``ground_truth = False``.
+    has no ground truth: ``gt_pose`` is NaN and the trajectory says ``ground_truth = False``. Each
+    trajectory's attributes say where it lies in the recording, as a simulated collection's do:
+    ``recording``, ``recording_chunk`` (0-based, counting the trajectories handed over) and
+    ``continues`` (its first row is the control step right after the previous one's last row,
+    by the ``step`` numbers given to :meth:`add`).
     """
 
-    def __init__(self, next_index: int = 0) -> None:
+    def __init__(self, next_index: int = 0, recording: int = 0) -> None:
         self.next_index = next_index
+        self.recording_id = recording
+        self.chunk = 0  # the recording_chunk of the next trajectory handed over
+        self._last_step: int | None = None  # the control step of the last row handed over
+        self._first_step: int | None = None
+        self._step: int | None = None
         self._rows: dict[str, list[Any]] | None = None
         self._lighting = ""
         self._t0 = 0.0
@@ -192,12 +203,15 @@ class TrajectoryRecorder:
         return self.next_index
 
     def add(self, obs: Mapping[str, np.ndarray], action: Sequence[float], stamp: float,
-            battery_voltage: float | None = None) -> None:
-        """One row: ``obs`` seen at ``stamp`` (``time.monotonic()``), then ``action`` sent."""
+            battery_voltage: float | None = None, step: int | None = None) -> None:
+        """One row: ``obs`` seen at ``stamp`` (``time.monotonic()``), then ``action`` sent.
+        ``step``: the session's control step of ``obs`` (without it no trajectory continues)."""
         if self._rows is None:
             raise RuntimeError("add() while not recording; call start() first")
         if not self._rows["rgb"]:
             self._t0, self._start_unix = stamp, time.time()
+            self._first_step = step
+        self._step = step
         self._rows["rgb"].append(np.asarray(obs["rgb"], np.uint8))
         self._rows["odom"].append(np.asarray(obs["odom"], np.float32))
         self._rows["action"].append(np.asarray(action, np.float32).reshape(2))
@@ -215,8 +229,11 @@ class TrajectoryRecorder:
         if collision:
             rows["collision"][-1] = True
         n = len(rows["rgb"])
+        continues = (self.chunk > 0 and self._first_step is not None and self._last_step is not None
+                     and self._first_step == self._last_step + 1)
         attrs: dict[str, Any] = {"ground_truth": False, "teleoperated": True, "ended_by": ended_by,
-                                 "start_unix_time": self._start_unix}
+                                 "start_unix_time": self._start_unix, "recording": self.recording_id,
+                                 "recording_chunk": self.chunk, "continues": continues}
         if self._voltages:
             attrs["battery_voltage"] = [self._voltages[0], self._voltages[-1]]  # start, end
         traj = Trajectory(
@@ -227,6 +244,8 @@ class TrajectoryRecorder:
             lighting=self._lighting, seed=-1,  # a real drive has no seed that replays it
             attrs=attrs)
         self.next_index += 1
+        self.chunk += 1
+        self._last_step = self._step
         return traj
 
 
@@ -381,6 +400,10 @@ def teleop_session(
 ) -> dict[str, int]:
     """Drive ``world`` from the keyboard at its control rate and record into ``out``.
 
+    The session is one recording (a recording number the dataset does not hold yet) and its
+    trajectories are that recording's chunks, in order: the world is reset once, at the start, so
+    the wheel odometry runs on from one trajectory to the next.
+
     attrs:    the dataset's root attributes (see :class:`DatasetWriter`); a resumed file must
               have the same ones, and new trajectory indices continue after those in it.
     lighting: label of the first trajectory (default: by the time of day).
@@ -400,9 +423,10 @@ def teleop_session(
     status = StatusLine(stream)
     counts = {"written": 0, "frames": 0, "already_there": 0, "discarded": 0}
     with source as key_source, DatasetWriter(out, dict(attrs)) as writer:
-        existing = writer.indices()
-        counts["already_there"] = len(existing)
-        recorder = TrajectoryRecorder(max(existing, default=-1) + 1)
+        stored = writer.trajectory_attrs()
+        counts["already_there"] = len(stored)
+        recording = max((int(a["recording"]) for a in stored.values() if "recording" in a), default=-1) + 1
+        recorder = TrajectoryRecorder(max(stored, default=-1) + 1, recording)
 
         def finish(ended_by: str, collision: bool = False) -> None:
             index, frames = recorder.next_index, recorder.frames
@@ -419,8 +443,8 @@ def teleop_session(
 
         status.say(HELP)
         try:
-            obs, info = world.reset()
-            stamp = time.monotonic()
+            obs, info = world.reset()  # the only reset: odometry runs on through the session
+            stamp, step = time.monotonic(), 0
             while not state.quit:
                 for key in key_source.read(0.0):
                     command = state.handle(key)
@@ -439,8 +463,8 @@ def teleop_session(
                 action = np.array([state.linear, state.angular], np.float32)
                 next_obs, _, _, _, info = world.step(action)
                 if recorder.recording:
-                    recorder.add(obs, info["command"], stamp, info.get("battery_voltage"))
-                obs, stamp = next_obs, time.monotonic()
+                    recorder.add(obs, info["command"], stamp, info.get("battery_voltage"), step)
+                obs, stamp, step = next_obs, time.monotonic(), step + 1
                 status.show(status_text(state, recorder, counts["written"],
                                         info.get("battery_voltage")))
         finally:

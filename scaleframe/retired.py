@@ -1,0 +1,29 @@
+"""Settings an experiment retired: a config or bundle written before still loads.
+
+A model lists its retired fields in a ``retired_fields`` class variable, ``{name: (old default,
+what replaced it)}``, and reads its input through :func:`drop_retired` in a ``mode="before"``
+validator. The config loader lets a retired key through to that validator, which reads it as its
+old default (and drops it) or refuses any other value in one line naming what replaced it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def _is_off(value: Any) -> bool:
+    return value is None or (isinstance(value, str) and value.strip().lower() in ("off", "none"))
+
+
+def drop_retired(data: Any, section: str, retired: dict[str, tuple[Any, str]]) -> Any:
+    """``data`` without the retired keys that hold their old default; a retired key with another
+    value is refused in one line naming what replaced it."""
+    if not isinstance(data, dict):
+        return data
+    out = dict(data)
+    for key, (default, replaced) in retired.items():
+        if key in out:
+            value = out.pop(key)
+            if value != default and not (default is None and _is_off(value)):
+                raise ValueError(f"{section}.{key} is no longer a setting: {replaced}; remove it")
+    return out

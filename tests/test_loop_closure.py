@@ -177,3 +177,64 @@ def test_without_closures_each_recording_keeps_its_odometry_in_a_frame_of_its_ow
     solution = solve(odom, _links(recording), np.zeros((0, 2), np.int64))
     assert len(set(solution.component.tolist())) == 2
     assert solution.pose == pytest.approx(odom, abs=1e-6)
+
+
+def _ladder_dataset(step: float = 1.1):
+    """Recordings A and B of a small ladder (the stub's world: appearance is position): a lower
+    street y = 1 and an upper street y = 11, both driven east, joined by roads; the upper street
+    looks exactly like the lower one. Each recording is two chunks of one drive; B drives 0.2 m to
+    the side and its odometry drifts. Returns the dataset and the ground-truth poses."""
+    from navigation_stubs import frame_at
+
+    from scaleframe.data import OfflineDataset
+
+    def leg(a, b):
+        n = int(np.hypot(*np.subtract(b, a)) / step)
+        t = np.arange(n)[:, None] * step / np.hypot(*np.subtract(b, a))
+        yaw = np.arctan2(b[1] - a[1], b[0] - a[0])
+        return np.c_[np.asarray(a) + t * np.subtract(b, a), np.full(n, yaw)]
+
+    route = np.vstack([leg((2, 1), (22, 1)), leg((22, 1), (22, 6)), leg((22, 6), (1, 6)), leg((1, 6), (1, 11)),
+                       leg((1, 11), (22, 11))])
+    upper = route[:, 1] == 11
+    rng = np.random.default_rng(0)
+    truth, odoms, frames = [], [], []
+    for side, drift in ((0.0, 0.0), (0.2, 0.004)):
+        gt = route.copy()
+        gt[:, 1] += side * np.cos(gt[:, 2])
+        gt[:, 0] -= side * np.sin(gt[:, 2])
+        truth.append(gt)
+        odoms.append(_odometry(gt, drift, rng))
+        look = gt.copy()
+        look[upper, 1] -= 10.0  # the upper street shows the lower street's view
+        frames.append(np.stack([frame_at(x, y) for x, y in look[:, :2]]))
+    n = len(route)
+    half = n // 2
+    rgb, odom, gt = np.concatenate(frames), np.concatenate(odoms).astype(np.float32), np.concatenate(truth)
+    ds = OfflineDataset.from_arrays(rgb, [half, n - half, half, n - half], np.zeros((2 * n, 2), np.float32),
+                                    np.zeros(2 * n, bool), odom, ["morning", "morning", "afternoon", "afternoon"],
+                                    recordings=[0, 0, 1, 1], continues=[False, True, False, True])
+    return ds, gt.astype(np.float32)
+
+
+def test_the_map_of_a_ladder_whose_two_streets_look_alike_keeps_the_true_joins_only():
+    from navigation_stubs import StubModel
+
+    from scaleframe.navigation.config import MapConfig
+    from scaleframe.navigation.topological_map import CROSS, STEP, build_map, map_quality
+
+    ds, gt = _ladder_dataset()
+    tmap = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2,
+                                                propose_by="latent"), gt_pose=gt)
+    cross = tmap.edges[tmap.kinds == CROSS]
+    apart = np.linalg.norm(gt[cross[:, 0], :2] - gt[cross[:, 1], :2], axis=1)
+    assert len(cross) > 0 and apart.max() < 2.0  # no edge joins the two streets
+    # the look-alikes were verified matches, rejected by their consistency with the odometry
+    assert tmap.attrs["closures_verified"] > tmap.attrs["closures_kept"]
+    assert tmap.attrs["closures_rejected_pairwise"] + tmap.attrs["closures_rejected_cycles"] > 0
+    # the two chunks of each recording are one drive: a step joins them, and one frame holds both
+    steps = tmap.edges[tmap.kinds == STEP]
+    assert ((tmap.trajectory[steps[:, 0]] == 0) & (tmap.trajectory[steps[:, 1]] == 1)).any()
+    assert map_quality(tmap)["routable_of_truth_connected"] > 0.95
+    error = rigid_alignment_error(tmap.metric_pose, gt)
+    assert np.median(error) < 0.5

@@ -157,7 +157,7 @@ def solve(odom: np.ndarray, links: np.ndarray, closures: np.ndarray,
         weight = np.asarray(optimizer.getWeights(), np.float64)[len(known):]
     else:
         result, weight = initial, np.zeros(0)
-    pose = np.array([[*(lambda q: (q.x(), q.y(), q.theta()))(result.atPose2(k))] for k in range(m)]).reshape(m, 3)
+    pose = np.array([[p.x(), p.y(), p.theta()] for p in map(result.atPose2, range(m))]).reshape(m, 3)
     kept = closures[weight > 0.5] if len(closures) else closures
     component = _components(m, np.concatenate([links, kept]))
     # parts that no kept closure joins keep their own frame: each from its first node's odometry

@@ -117,6 +117,10 @@ def test_eval_of_four_methods_killed_and_resumed_runs_every_trial_exactly_once(a
     assert {"success_diff", "distance_ratio"} <= set(summary["paired"]["scale__vs__scale-norecovery"])
     table = (out / "table.md").read_text()
     assert table.startswith("# Table I") and all(name in table for name in ("ViNG", "ReViND", "SCALE w/ recovery"))
+    # which world the rows ran in: the trial spec, the summary and the table say so
+    assert summary["worlds"] == {"garden": {"world_seed": 0, "scale": 0.2}}
+    assert json.loads((out / "trials_spec.json").read_text())["worlds"] == summary["worlds"]
+    assert "World: garden, world seed 0, scale 0.2." in table.splitlines()
     assert (out / "success_by_difficulty.png").is_file() and (out / "trajectories_garden.png").is_file()
 
 

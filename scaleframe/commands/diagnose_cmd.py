@@ -58,6 +58,11 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     config = config_from_args(args, pm)
     bundle = load_bundle(args.bundle, pm=pm)
     dataset = OfflineDataset.open(args.dataset, image_size=bundle.image_size)
+    from scaleframe.world_record import bundle_record, map_record, refuse_another_dataset_world
+
+    refuse_another_dataset_world(f"bundle {args.bundle}", bundle_record(args.bundle), args.dataset, dataset.attrs)
+    if args.map and Path(args.map).is_file():
+        refuse_another_dataset_world(f"map {args.map}", map_record(args.map), args.dataset, dataset.attrs)
     held = set(bundle.dataset_info.get("heldout_trajectories", []))
     ids = [i for i, t in enumerate(dataset.trajectories) if t.name in held]
     same = dataset.fingerprint() == bundle.dataset_info.get("fingerprint")
@@ -94,10 +99,10 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
         tmap = TopologicalMap.load(args.map)
         if tmap.attrs.get("dataset_fingerprint") not in (None, dataset.fingerprint()):
-            raise ScaleframeError(f"map {args.map} was built from another dataset than {args.dataset}; "
-                                  "pass the dataset it was built from")
+            raise ConfigError(f"map {args.map} was built from another dataset than {args.dataset}; "
+                              "pass the dataset it was built from")
         if tmap.gt_pose is None:
-            raise ScaleframeError(f"map {args.map} holds no ground-truth poses; place recognition needs them")
+            raise ConfigError(f"map {args.map} holds no ground-truth poses; place recognition needs them")
         gt = dataset.load_gt_pose()
         out.update(place_recognition(bundle, tmap, dataset, gt, count=args.anchors, seed=args.seed))
         if bundle.place is None:

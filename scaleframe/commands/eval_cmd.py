@@ -141,12 +141,14 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     from scaleframe.evaluation.runner import append_row, execute
     from scaleframe.evaluation.sweep import (
         check_given_assets,
+        check_resumed_world,
         keep_trial_spec,
         make_tasks,
         pending,
         scenario_trials,
         trial_data,
         trial_spec_document,
+        world_settings,
         write_reports,
     )
 
@@ -175,6 +177,10 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
         train_overrides = preset_items(args.train_preset)
     say = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     check_given_assets(pm, methods, scenarios, bundles, maps, args.config, overrides)
+    if args.resume:  # trials drawn in another world are refused before anything is made
+        check_resumed_world(out / "trials_spec.json", world_settings(
+            {sc: load_config(pm, files=args.config, overrides=overrides, selections={"world": sc})["world"].config
+             for sc in scenarios}))
     _confirm_plan(pm, methods, scenarios, bundles, maps, overrides, cache, train_overrides, args, components)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -182,7 +188,7 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     data = trial_data(pm, scenarios, args.dataset, args.config, overrides, cache, ecfg, say,
                       list(dict.fromkeys(bundles.values())), makes)
     specs, world_configs = scenario_trials(pm, scenarios, args.config, overrides, ecfg, data)
-    keep_trial_spec(out, specs, args.resume, trial_spec_document(specs, ecfg, data))
+    keep_trial_spec(out, specs, args.resume, trial_spec_document(specs, ecfg, data, world_configs))
     tasks = make_tasks(pm, methods, scenarios, specs, bundles, maps, overrides, cache, train_overrides,
                        args.disable_plugin, say, components)
     rows, todo = pending(results, tasks)

@@ -7,15 +7,16 @@ import argparse
 import json
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from scaleframe.commands.options import add_config_options, check_output, config_from_args
-from scaleframe.data import OfflineDataset
 from scaleframe.errors import ConfigError
-from scaleframe.navigation.topological_map import CROSS, FAR_M, TopologicalMap, build_map, map_quality
 from scaleframe.plugins import ScaleframePluginManager
+
+if TYPE_CHECKING:  # the map's module imports torch: `scaleframe --help` must not
+    from scaleframe.navigation.topological_map import TopologicalMap
 
 #: a trial route longer than this many times the shortest drive ground truth knows is stretched
 STRETCHED = 1.25
@@ -35,13 +36,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                                            "trial routes")
     info.add_argument("path", help="map file (scaleframe map)")
     info.add_argument("--trials", help="a trials_spec.json (scaleframe eval): count the trial routes with a hop "
-                                       f"over {FAR_M:g} m by ground truth")
+                                       "over 5 m (topological_map.FAR_M) by ground truth")
     info.add_argument("--json", action="store_true", help="print the numbers as JSON")
     info.set_defaults(handler=run_info)
 
 
 def run_map(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     from scaleframe.bundle import load_bundle
+    from scaleframe.data import OfflineDataset
+    from scaleframe.navigation.topological_map import build_map
 
     missing = [f"--{k}" for k in ("dataset", "bundle", "out") if getattr(args, k) is None]
     if missing:
@@ -51,6 +54,9 @@ def run_map(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     config = config_from_args(args, pm)
     bundle = load_bundle(args.bundle, pm=pm)
     dataset = OfflineDataset.open(args.dataset, image_size=bundle.image_size)
+    from scaleframe.world_record import bundle_record, refuse_another_dataset_world
+
+    refuse_another_dataset_world(f"bundle {args.bundle}", bundle_record(args.bundle), args.dataset, dataset.attrs)
     start = time.time()
     # ground truth goes into the map for plots and evaluation only; nothing in navigation reads it
     tmap = build_map(dataset, bundle, config.core.map, gt_pose=dataset.load_gt_pose(),
@@ -67,14 +73,25 @@ def run_map(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     return 0
 
 
-def map_info(tmap: TopologicalMap, trials: list[dict[str, Any]] | None = None) -> dict[str, Any]:
-    """The numbers ``map info`` prints (see :func:`scaleframe.navigation.topological_map.map_quality`)."""
+def map_info(tmap: TopologicalMap, trials: list[dict[str, Any]] | None = None,
+             spec_worlds: dict[str, dict[str, Any]] | None = None, spec: str = "the trial spec") -> dict[str, Any]:
+    """The numbers ``map info`` prints (see :func:`scaleframe.navigation.topological_map.map_quality`).
+
+    ``spec_worlds``: the world each scenario's ``trials`` were drawn in, as the trial spec ``spec``
+    records it (:func:`scaleframe.world_record.spec_worlds`; empty for a spec written before specs
+    recorded it). Trials drawn in another world than the map's are refused in one line, since
+    their routes would be figures of places the map never saw; what either side does not record
+    is reported as unknown."""
     from scaleframe.evaluation.oracles import trial_routes
+    from scaleframe.navigation.topological_map import CROSS, map_quality
+    from scaleframe.world_record import recorded_layout
 
     kinds = tmap.kinds
+    world = recorded_layout(tmap.attrs)
     out: dict[str, Any] = {
         "format_version": int(tmap.attrs.get("format_version", 2 if kinds is not None else 1)),
         "cost_unit": str(tmap.attrs.get("cost_unit", "m" if kinds is not None else "steps (-V)")),
+        "world": world,
         "nodes": tmap.num_nodes, "edges": int(len(tmap.edges)), "trajectories": int(len(set(tmap.trajectory.tolist())))}
     if kinds is not None:
         out["cross_edges"] = int((kinds == CROSS).sum())
@@ -88,12 +105,50 @@ def map_info(tmap: TopologicalMap, trials: list[dict[str, Any]] | None = None) -
         if tmap.gt_pose is None:
             raise ConfigError("--trials needs a map with ground-truth poses (built from a simulated dataset)")
         scenario = str(tmap.attrs.get("scenario", ""))  # a spec of several worlds: this map's trials only
+        held = sorted({str(t.get("scenario")) for t in trials if t.get("scenario")})
         trials = [t for t in trials if not scenario or t.get("scenario", scenario) == scenario]
+        if not trials and held:
+            raise ConfigError(f"--trials {spec} holds no trial of {scenario} (the spec holds trials of: "
+                              f"{', '.join(held)}); give the trial spec of an evaluation in the map's world")
+        drawn = trials_world(tmap, trials, spec_worlds or {}, spec)
         routes = trial_routes(tmap, trials)
         out["trials"] = {"count": len(routes), "far_hop": sum(r["far_hop"] for r in routes),
                          "unroutable": sum(not r["routable"] for r in routes),
                          "goal_node_over_1m": sum(r["goal_node_m"] > 1.0 for r in routes),
-                         "stretched": sum((r.get("stretch") or 0.0) > STRETCHED for r in routes), "routes": routes}
+                         "stretched": sum((r.get("stretch") or 0.0) > STRETCHED for r in routes), **drawn,
+                         "routes": routes}
+    return out
+
+
+def trials_world(tmap: TopologicalMap, trials: list[dict[str, Any]], spec_worlds: dict[str, dict[str, Any]],
+                 spec: str) -> dict[str, Any]:
+    """The world the trials were drawn in (``world``: what the spec records, ``{}`` when it does
+    not) and, when either side does not record it, ``world_unknown``: a line saying what is
+    unknown. Refuses, in one line, trials drawn in another world than the map's."""
+    from scaleframe.world_record import describe, difference, label, recorded_layout, show, unknown_keys
+
+    mine = recorded_layout(tmap.attrs)
+    scenarios = {str(t["scenario"]) for t in trials if t.get("scenario")} or set(spec_worlds)
+    scenario = mine.get("scenario") or (next(iter(scenarios)) if len(scenarios) == 1 else None)
+    theirs = dict(spec_worlds.get(scenario, {})) if scenario else {}
+    found = difference(theirs, mine)
+    if found is not None:
+        key, was, now = found
+        raise ConfigError(f"--trials {spec} was drawn with {label(key)} = {show(was)}, but the map was built in a "
+                          f"world with {show(now)} ({describe(mine)}); its routes would be figures of another "
+                          "layout: give the trials_spec.json of an evaluation in the map's world "
+                          f"(scaleframe eval --set world.{key}={show(now)})")
+    out: dict[str, Any] = {"world": theirs}
+    gaps = []
+    if not spec_worlds:
+        gaps.append(f"{spec} records no world settings (written before trial specs did)")
+    elif missing := [k.replace("_", " ") for k in ("world_seed", "scale") if k not in theirs]:
+        gaps.append(f"{spec} does not record the {' and '.join(missing)} of {scenario or 'its world'}")
+    if unknown_keys(mine):
+        gaps.append(f"the map does not record its {' and '.join(k.replace('_', ' ') for k in unknown_keys(mine))}")
+    if gaps:
+        out["world_unknown"] = (f"{'; '.join(gaps)}: whether the trials were drawn in the map's world is unknown; "
+                                "the figures assume they were")
     return out
 
 
@@ -129,7 +184,13 @@ def metric_parts(tmap: TopologicalMap, jump_m: float) -> np.ndarray:
 
 def info_lines(info: dict[str, Any]) -> list[str]:
     """``map info``'s summary as lines of text."""
-    lines = [f"{info['nodes']} nodes, {info['edges']} edges"
+    from scaleframe.navigation.topological_map import FAR_M
+    from scaleframe.world_record import describe, unknown_keys
+
+    world = info.get("world") or {}
+    lines = [f"world: {describe(world)}" + (" (not recorded: a map built before maps recorded it)"
+                                             if unknown_keys(world) else ""),
+             f"{info['nodes']} nodes, {info['edges']} edges"
              + (f" ({info['step_edges']} driven steps, {info['cross_edges']} verified cross edges)"
                 if "cross_edges" in info else " (format 1: edges where V vouched)") + f"; costs in {info['cost_unit']}",
              f"node pairs with a route: {100 * info['routable_share']:.1f} %"]
@@ -155,11 +216,21 @@ def info_lines(info: dict[str, Any]) -> list[str]:
                      f"without a route, {t['goal_node_over_1m']} whose goal node is over 1 m from the goal")
         lines.append(f"trial routes over {STRETCHED:g} times the shortest drive ground truth knows between their "
                      f"nodes: {t['stretched']} of {t['count']}")
+        if "world_unknown" in t:
+            lines.append(f"note: {t['world_unknown']}")
     return lines
 
 
 def read_trials(path: str) -> list[dict[str, Any]]:
     """The trials of a ``trials_spec.json`` (a list, or a versioned object with ``trials``)."""
+    return read_trial_spec_file(path)[0]
+
+
+def read_trial_spec_file(path: str) -> tuple[list[dict[str, Any]], dict[str, dict[str, Any]]]:
+    """The trials of a ``trials_spec.json`` and the world each scenario's were drawn in
+    (:func:`scaleframe.world_record.spec_worlds`: ``{}`` for a spec that does not record it)."""
+    from scaleframe.world_record import spec_worlds
+
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"--trials {p}: no such file; give the trials_spec.json an evaluation wrote")
@@ -170,12 +241,15 @@ def read_trials(path: str) -> list[dict[str, Any]]:
     trials = data.get("trials") if isinstance(data, dict) else data
     if not isinstance(trials, list) or not all(isinstance(t, dict) and "start" in t and "goal" in t for t in trials):
         raise ConfigError(f"--trials {p}: not a trials_spec.json (a list of trials with start and goal poses)")
-    return trials
+    return trials, spec_worlds(data) if isinstance(data, dict) else {}
 
 
 def run_info(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    from scaleframe.navigation.topological_map import TopologicalMap
+
+    trials, worlds = read_trial_spec_file(args.trials) if args.trials else (None, None)
     tmap = TopologicalMap.load(args.path)
-    info = map_info(tmap, read_trials(args.trials) if args.trials else None)
+    info = map_info(tmap, trials, worlds, str(args.trials))
     if args.json:
         print(json.dumps(info, indent=2))
     else:

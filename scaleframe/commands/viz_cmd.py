@@ -36,6 +36,7 @@ def replay_run(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     if not args.speed > 0:
         raise ConfigError(f"--speed {args.speed}: give a positive playback speed, e.g. --speed 2")
     run = load_run(args.run)
+    _refuse_a_map_of_another_world(args.run, run, args.map_path)
     recording = replay_recording(run, pm, args.map_path, args.seed, camera=not args.no_camera,
                                  title=f"replay of {args.run}")
     recording.info["speed"] = args.speed
@@ -51,3 +52,21 @@ def replay_run(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
             time.sleep(3600)
     finally:
         server.close()
+
+
+def _refuse_a_map_of_another_world(path: str, run: dict, map_path: str | None) -> None:
+    """A map (``--map``, or the one the run file names) made in another world than the run's is
+    refused in one line, before the world is rebuilt."""
+    from pathlib import Path
+
+    from scaleframe.world_record import difference, label, map_record, recorded_layout, show
+
+    tmap = map_path or run.get("map")
+    if tmap is None or not Path(tmap).is_file():
+        return  # the replay says the map is missing
+    world = run["world"]
+    found = difference(map_record(tmap), recorded_layout({"scenario": world.get("name"), **world}))
+    if found is not None:
+        key, theirs, mine = found
+        raise ConfigError(f"map {tmap} was made with {label(key)} = {show(theirs)}, but run {path} ran in a world "
+                          f"with {show(mine)}; pass --map with the map that run used")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import inspect
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -35,10 +36,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     show.set_defaults(handler=show_world)
 
 
-def read_trial_marks(path: str | Path, scenario: str) -> list[tuple[str, list[float], list[float]]]:
+def read_trial_marks(path: str | Path, scenario: str,
+                     layout: dict[str, Any] | None = None) -> list[tuple[str, list[float], list[float]]]:
     """The (label, start, goal) of each trial of ``scenario`` in a trial spec file; label ``e3`` is easy/03.
 
-    A file that is not a spec, or holds no trial of ``scenario``, is a one-line ConfigError."""
+    A file that is not a spec, holds no trial of ``scenario``, or records that its trials were drawn
+    in another world than ``layout`` (:func:`scaleframe.world_record.world_layout`), is a one-line
+    ConfigError."""
     path = Path(path)
     hint = "give the trials_spec.json that `scaleframe eval --out DIR` writes into DIR"
     try:
@@ -49,6 +53,7 @@ def read_trial_marks(path: str | Path, scenario: str) -> list[tuple[str, list[fl
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise ConfigError(f"--trials {path}: not a trial spec ({reason}); {hint}") from None
     if isinstance(spec, dict) and isinstance(spec.get("trials"), list):  # trial spec 2 and later
+        _refuse_another_world(path, spec, scenario, layout)
         spec = spec["trials"]
     if not isinstance(spec, list):
         raise ConfigError(f"--trials {path}: not a trial spec (a JSON list of trials is expected); {hint}")
@@ -75,6 +80,34 @@ def read_trial_marks(path: str | Path, scenario: str) -> list[tuple[str, list[fl
     return marks
 
 
+def _refuse_another_world(path: Path, doc: dict[str, Any], scenario: str, layout: dict[str, Any] | None) -> None:
+    from scaleframe.world_record import difference, fix, label, show, spec_worlds
+
+    found = difference(spec_worlds(doc).get(scenario, {}), layout or {})
+    if found is not None:
+        key, theirs, mine = found
+        raise ConfigError(f"--trials {path} was drawn with {label(key)} = {show(theirs)}, but this world has "
+                          f"{show(mine)}; pass {fix(key, theirs)} or the trial spec of this world")
+
+
+def trial_spec_world_note(path: str | Path, scenario: str) -> str | None:
+    """A line saying what a trial spec does not record of the world ``scenario``'s trials were
+    drawn in (None when it records the world seed and scale)."""
+    from scaleframe.world_record import spec_worlds
+
+    try:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    recorded = spec_worlds(doc) if isinstance(doc, dict) else {}
+    missing = [k.replace("_", " ") for k in ("world_seed", "scale") if k not in recorded.get(scenario, {})]
+    if not missing:
+        return None
+    what = "no world settings (written before trial specs did)" if not recorded else \
+        f"no {' and '.join(missing)} for {scenario}"
+    return f"note: {path} records {what}: whether its trials were drawn in this world is unknown"
+
+
 def show_world(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     check_output(args.out)
     if args.px_per_m is not None and not args.px_per_m > 0:
@@ -91,7 +124,12 @@ def show_world(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     if args.trials is not None:
         if "trials" not in inspect.signature(top_down).parameters:
             raise ConfigError(f"world {selection.name!r} cannot draw trials on its top-down view; leave out --trials")
-        extra["trials"] = read_trial_marks(args.trials, selection.name)
+        from scaleframe.world_record import world_layout
+
+        extra["trials"] = read_trial_marks(args.trials, selection.name, world_layout(selection.name, selection.config))
+        note = trial_spec_world_note(args.trials, selection.name)
+        if note is not None:
+            print(note, file=sys.stderr)
     import cv2  # only this command needs OpenCV
 
     out = Path(args.out)

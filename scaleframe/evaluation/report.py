@@ -95,15 +95,17 @@ def _by_condition(summary: dict[str, Any], names: list[str], first: str) -> list
 
 
 def table_markdown(summary: dict[str, Any], methods: list[str], scenarios: list[str], difficulties: list[str],
-                   title: str, spec_version: int | None = None) -> str:
+                   title: str, spec_version: int | None = None,
+                   worlds: dict[str, dict[str, Any]] | None = None) -> str:
     """Success counts per cell, then average success, distance until intervention and SPL; the
     same rows by condition (with the map diagnostics and the endings, so that a miss can be read
     by its cause); then, below a rule, the diagnostic rows (``summary[m]["diagnostic"]`` set:
-    oracles) in tables of their own, titled as what they are."""
+    oracles) in tables of their own, titled as what they are. ``worlds``: the world seed and scale
+    of each scenario's world (None: a table of an evaluation that did not record them)."""
     present = [m for m in methods if m in summary]
     ordinary = [m for m in present if not summary[m].get("diagnostic")]
     diagnostic = [m for m in present if summary[m].get("diagnostic")]
-    lines = [f"# {title}", ""]
+    lines = [f"# {title}", "", world_line(scenarios, worlds), ""]
     if spec_version is not None:
         goals = "every goal is a place the data saw" if spec_version >= 2 else "goals anywhere on the paths"
         lines += [f"Trial spec version {spec_version} (trials_spec.json; {goals}).", ""]
@@ -121,6 +123,15 @@ def table_markdown(summary: dict[str, Any], methods: list[str], scenarios: list[
         lines += ["", f"### By condition ({DIAGNOSTICS_TITLE.split(': ', 1)[1]})", ""]
         lines += _by_condition(summary, diagnostic, "Diagnostic (ground truth)")
     return "\n".join(lines) + "\n"
+
+
+def world_line(scenarios: list[str], worlds: dict[str, dict[str, Any]] | None) -> str:
+    """``World: garden, world seed 0, scale 1.``: which world each scenario's rows ran in."""
+    from scaleframe.world_record import describe, recorded_layout
+
+    shown = [f"{sc}, world seed and scale not recorded" if sc not in (worlds or {})
+             else describe({**recorded_layout(worlds[sc]), "scenario": sc}) for sc in scenarios]
+    return f"World{'s' if len(shown) != 1 else ''}: {'; '.join(shown)}."
 
 
 def success_plot(rows: list[dict[str, Any]], methods: list[str], difficulties: list[str], path: Path) -> None:
@@ -198,8 +209,11 @@ def rerender_table(out: Path, title: str) -> str:
     old = json.loads((out / "summary.json").read_text())
     methods = [*old.get("methods", {}), *old.get("diagnostics", {})]
     spec = out / "trials_spec.json"
-    version = read_trial_spec(spec)["version"] if spec.is_file() else None
-    text = table_markdown(summarize(rows), methods, old["scenarios"], old["difficulties"], TITLES[title], version)
+    doc = read_trial_spec(spec) if spec.is_file() else None
+    version = doc["version"] if doc is not None else None
+    worlds = old.get("worlds") or (doc or {}).get("worlds")  # an evaluation that recorded its worlds
+    text = table_markdown(summarize(rows), methods, old["scenarios"], old["difficulties"], TITLES[title], version,
+                          worlds)
     (out / "table.md").write_text(text)
     return text
 

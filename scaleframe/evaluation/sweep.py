@@ -118,20 +118,32 @@ def check_given_assets(pm: ScaleframePluginManager, methods: Sequence[str], scen
     """Refuse, before anything is made or written, a given bundle and map that were not made for a
     scenario's world (:func:`scaleframe.deployment.check_assets_agree`, as ``run`` does)."""
     from scaleframe.deployment import check_assets_agree
+    from scaleframe.world_record import bundle_record, map_record, refuse_other_world, world_layout
 
     for sc in scenarios:
         world = load_config(pm, files=files, overrides=overrides, selections={"world": sc})["world"]
-        for m in methods:
+        layout = world_layout(sc, world.config)
+        for m in methods:  # a bundle or a map given alone is checked too
+            if m in bundles:
+                bundle = Path(bundles[m].format(scenario=sc))
+                refuse_other_world(f"bundle {bundle}", bundle_record(bundle), layout)
+            if m in maps:
+                tmap = Path(maps[m].format(scenario=sc))
+                refuse_other_world(f"map {tmap}", map_record(tmap), layout)
             if m in bundles and m in maps:
                 check_assets_agree(sc, world.config, Path(bundles[m].format(scenario=sc)),
                                    Path(maps[m].format(scenario=sc)))
 
 
-def trial_spec_document(specs: list[TrialSpec], ecfg: EvalConfig, data: dict[str, TrialData]) -> dict[str, Any]:
-    """What ``trials_spec.json`` holds: the spec version, how goals were checked against which data
-    (by fingerprint), and the trials."""
+def trial_spec_document(specs: list[TrialSpec], ecfg: EvalConfig, data: dict[str, TrialData],
+                        world_configs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """What ``trials_spec.json`` holds: the spec version, the world each scenario's trials were
+    drawn in (``worlds``: world seed and scale, :mod:`scaleframe.world_record`), how goals were
+    checked against which data (by fingerprint), and the trials."""
     version = TRIAL_SPEC_VERSION if data else 1
     doc: dict[str, Any] = {"version": version}
+    if world_configs:
+        doc["worlds"] = world_settings(world_configs)
     if data:
         doc["goal_seen"] = {"within_m": ecfg.goal_seen_m, "within_rad": ecfg.goal_seen_rad,
                             "datasets": {sc: d.fingerprint for sc, d in data.items()}}
@@ -148,13 +160,51 @@ def read_trial_spec(path: Path) -> dict[str, Any]:
 def keep_trial_spec(out: Path, specs: list[TrialSpec], resume: bool, doc: dict[str, Any] | None = None) -> None:
     """Write ``trials_spec.json`` (``doc``: :func:`trial_spec_document`; by default a version-1 list);
     a resumed sweep must meet the trials it was started with."""
+    from scaleframe.world_record import spec_worlds
+
     spec_file = out / "trials_spec.json"
     spec_json: Any = doc if doc is not None else [s.to_dict() for s in specs]
     if spec_file.is_file() and resume:
-        if json.loads(spec_file.read_text()) != json.loads(json.dumps(spec_json)):
+        old = read_trial_spec(spec_file)
+        new = json.loads(json.dumps(spec_json))
+        new = new if isinstance(new, dict) else {"version": 1, "trials": new}
+        check_resumed_world(spec_file, spec_worlds(new))
+        # a spec written before specs recorded their world resumes when its trials are the same
+        if {k: v for k, v in old.items() if k != "worlds"} != {k: v for k, v in new.items() if k != "worlds"}:
             raise ConfigError(f"{spec_file} holds other trials than these settings make; use the same settings "
                               "(--trials, --set eval.*, world.*) to resume, or another --out")
     spec_file.write_text(json.dumps(spec_json, indent=1))
+
+
+def check_resumed_world(spec_file: Path, worlds: dict[str, dict[str, Any]]) -> None:
+    """Refuse, in one line, to resume the trials of ``spec_file`` (if it is there) in another world
+    than ``worlds`` (per scenario, its world seed and scale: :func:`world_settings`), before any
+    work; a spec that does not record its world is left to the comparison of its trials."""
+    from scaleframe.world_record import difference, fix, label, show, spec_worlds
+
+    if not spec_file.is_file():
+        return
+    try:
+        recorded = spec_worlds(read_trial_spec(spec_file))
+    except (OSError, ValueError):
+        raise ConfigError(f"{spec_file} is not a trial spec (not JSON); resume into the --out that an evaluation "
+                          "wrote, or choose another --out") from None
+    for sc, theirs in recorded.items():
+        found = difference(theirs, worlds.get(sc, {}))
+        if found is not None:
+            key, was, now = found
+            raise ConfigError(f"{spec_file} holds trials drawn in another world ({sc}: {label(key)} = {show(was)}, "
+                              f"these settings give {show(now)}); pass {fix(key, was)} to resume it, or another "
+                              "--out")
+
+
+def world_settings(world_configs: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Per scenario, the world seed and scale of its simulated world's settings (what trial specs,
+    summaries and tables record)."""
+    from scaleframe.world_record import spec_world_document, world_layout
+
+    layouts = {sc: world_layout(sc, cfg) for sc, cfg in world_configs.items()}
+    return spec_world_document({sc: layout for sc, layout in layouts.items() if layout is not None})
 
 
 def make_tasks(pm: ScaleframePluginManager, methods: Sequence[str], scenarios: Sequence[str],
@@ -211,11 +261,12 @@ def write_reports(out: Path, rows: list[dict[str, Any]], tasks: Sequence[Task], 
                "diagnostics": {m: s for m, s in every.items() if s.get("diagnostic")},
                "paired": paired_all(rows, ecfg.bootstrap, ecfg.seed),
                "trial_spec_version": spec_version,
+               "worlds": world_settings(world_configs),
                "scenarios": list(scenarios), "difficulties": ecfg.difficulties, "trials_per_cell": ecfg.trials,
                "eval": ecfg.model_dump(mode="json")}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     (out / "table.md").write_text(table_markdown(every, list(methods), list(scenarios), ecfg.difficulties,
-                                                 TITLES[table], spec_version))
+                                                 TITLES[table], spec_version, summary["worlds"]))
     success_plot(rows, list(methods), ecfg.difficulties, out / "success_by_difficulty.png")
     trajectory_plots(rows, list(methods), list(scenarios), world_configs, pm, out)
     with open(out / "timing.jsonl", "a") as f:

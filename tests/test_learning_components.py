@@ -149,16 +149,31 @@ def test_iql_outputs_values_and_actions_within_limits():
 
 
 def test_only_q_sends_gradient_into_the_latents():
+    """Stage 2 fine-tunes the encoder by Q's gradient only (Eq. 1): V's expectile regression, V's
+    negatives and the AWR policy train on detached latents. So the gradient that reaches z_t and
+    z_g cannot depend on V's or the policy's weights: drawing those afresh must leave it exactly
+    as it was. Every transition is terminal, so Q's target (r) does not read V either."""
+    torch.manual_seed(0)
     iql = IQL(IQLConfig(latent_dim=8, hidden=16))
-    z, g = torch.randn(4, 8, requires_grad=True), torch.randn(4, 8, requires_grad=True)
-    # all negatives: only the V_min regression of Q and V would act
-    neg = torch.ones(4, dtype=torch.bool)
-    loss, _ = iql.loss(z, g, torch.randn(4, 8), torch.zeros(4, 2), -torch.ones(4), torch.zeros(4), neg)
-    loss.backward()
-    q_grad = z.grad.clone()
-    z.grad = None
-    v = iql.value(z.detach(), g.detach())
-    assert q_grad.abs().sum() > 0 and v.grad_fn is not None  # V trains, but on detached inputs
+    z, g = torch.randn(6, 8), torch.randn(6, 8)
+    neg = torch.tensor([False, False, False, True, True, False])  # positives and negatives: every term acts
+    batch = (torch.randn(6, 8), torch.randn(6, 2), -torch.ones(6), torch.ones(6), neg)
+
+    def latent_grads() -> tuple[torch.Tensor, torch.Tensor]:
+        z_t, z_g = z.clone().requires_grad_(True), g.clone().requires_grad_(True)
+        iql.zero_grad()
+        loss, _ = iql.loss(z_t, z_g, *batch)
+        loss.backward()
+        assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in iql.v.parameters())  # V trains
+        return z_t.grad.clone(), z_g.grad.clone()
+
+    before = latent_grads()
+    assert before[0].abs().sum() > 0 and before[1].abs().sum() > 0  # Q's gradient reaches both latents
+    with torch.no_grad():
+        for p in [*iql.v.parameters(), *iql.policy.parameters()]:
+            p.copy_(torch.randn_like(p))
+    after = latent_grads()
+    assert torch.equal(before[0], after[0]) and torch.equal(before[1], after[1])
 
 
 def test_relative_and_absolute_goal_embeddings_differ():

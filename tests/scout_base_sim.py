@@ -82,6 +82,7 @@ class ScoutBaseSim:
         self._x = self._y = self._yaw = 0.0
         self._last_motion = (0.0, 0.0)  # what 0x221 reports
         self.silenced: set[int] = set()  # frame ids the base no longer emits
+        self.ticks: list[tuple[float, float]] = []  # (when a 20 ms tick was due, when it ran)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="scout-base-sim", daemon=True)
         self._thread.start()
@@ -113,6 +114,19 @@ class ScoutBaseSim:
         return [(r.timestamp, *p.decode_motion_command(r.data))
                 for r in self.frames(p.MOTION_COMMAND)]
 
+    def stalls(self, since: float, until: float) -> tuple[float, float]:
+        """How long the process holding the base could not run between ``since`` and ``until``, as
+        its own 20 ms ticks show: (the longest stall, all stalls together), in seconds.
+
+        A tick that runs late by more than the one before it was held up for the difference (the
+        base then catches up, so lateness falls back); a loaded machine shows here, and a sender
+        in the same process was held up as long. A timing test allows what this measured."""
+        with self._lock:
+            ticks = [(due, ran) for due, ran in self.ticks if since - 0.1 <= due <= until]
+        lateness = [max(0.0, ran - due) for due, ran in ticks]
+        held = [max(0.0, b - a) for a, b in zip([0.0, *lateness], lateness, strict=False)]
+        return (max(lateness, default=0.0), sum(held))
+
     @property
     def pose(self) -> tuple[float, float, float]:
         with self._lock:
@@ -143,6 +157,8 @@ class ScoutBaseSim:
                     self._hear(msg)
                 continue
             now = time.monotonic()
+            with self._lock:
+                self.ticks.append((next_tick, now))
             self._integrate(now - last)
             last = now
             self._emit(count)
@@ -305,6 +321,10 @@ class BaseInSenderProcess:
     def motion_commands(self) -> list[tuple[float, float, float]]:
         """(monotonic time, v, w) of every 0x111 heard."""
         return [(r.timestamp, *p.decode_motion_command(r.data)) for r in self.frames(p.MOTION_COMMAND)]
+
+    def stalls(self, since: float, until: float) -> tuple[float, float]:
+        """:meth:`ScoutBaseSim.stalls` of the base in the sender process."""
+        return tuple(self._call("stalls", since, until))  # type: ignore[return-value]
 
     def set_state(self, *, vehicle_state: int | None = None, control_mode: int | None = None,
                   error_code: int | None = None) -> None:

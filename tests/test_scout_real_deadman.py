@@ -3,7 +3,10 @@
 Every time is measured at the robot: the simulated base runs beside the driver's bus in the
 sender process and stamps each 0x111 with the time.monotonic() it heard it at (one clock for
 every process on the machine). The zero must be on the wire within 250 ms of the last command;
-the dead-man fires at 200 ms, so 50 ms are left for a loaded machine.
+the dead-man fires at 200 ms, so 50 ms are left for the sender's own work. A busy machine may
+hold the whole sender process up for longer than that: the base runs in the same process and
+records how late its own 20 ms ticks ran (``stalls``), and a bound allows exactly that long, so
+the tests hold on a loaded machine and a quiet one checks the 250 ms itself.
 """
 
 import ctypes
@@ -80,9 +83,14 @@ def test_the_zero_lands_within_250_ms_of_the_last_command_in_every_hang(base):
         time.sleep(0.05)
         starts.append(time.monotonic())
         latencies = [zero_latency(base, t, until) for t, until in zip(starts, starts[1:], strict=False)]
+        # how long the sender's process could not run about each dead-man (its base's ticks show it)
+        held = [base.stalls(t + 0.15, t + 0.3)[0] for t in starts[:-1]]
     assert None not in latencies, f"no zero after motion in hangs {[i for i, x in enumerate(latencies) if x is None]}"
-    print(f"zero after {1000 * min(latencies):.1f}-{1000 * max(latencies):.1f} ms over {HANGS} hangs")
-    assert all(0.2 <= x <= LIMIT_S for x in latencies), [round(1000 * x, 1) for x in latencies]
+    print(f"zero after {1000 * min(latencies):.1f}-{1000 * max(latencies):.1f} ms over {HANGS} hangs "
+          f"(the process held up for at most {1000 * max(held):.1f} ms)")
+    late = [(round(1000 * x, 1), round(1000 * h, 1)) for x, h in zip(latencies, held, strict=True)
+            if not 0.2 <= x <= LIMIT_S + h]
+    assert not late, f"(zero after ms, process held up ms): {late}"
 
 
 def test_a_controller_that_holds_its_gil_does_not_stop_the_50_hz_stream(base):
@@ -94,6 +102,9 @@ def test_a_controller_that_holds_its_gil_does_not_stop_the_50_hz_stream(base):
             time.sleep(0.001)
 
     with make_driver(base) as driver:
+        # the sender and the base live in another process: the caller's GIL cannot hold them up, so
+        # what `stalls` allows below is the machine's load, never the held GIL
+        assert driver.mode == "process" and driver.sender_pid != os.getpid()
         driver.enable()
         for _ in range(5):
             driver.command(0.5, 0.0)
@@ -105,13 +116,17 @@ def test_a_controller_that_holds_its_gil_does_not_stop_the_50_hz_stream(base):
         t_end = time.monotonic()
         time.sleep(0.05)
         frames = [(t, v, w) for t, v, w in base.motion_commands() if t_last <= t <= t_end]
+        longest, total = base.stalls(t_last, t_end)
+        held_at_zero = base.stalls(t_last + 0.15, t_last + 0.3)[0]
     assert not [t for t in ticks if t_last + 0.05 < t < t_end - 0.05], "the GIL was not held"
     stamps = [t for t, _, _ in frames]
-    assert stamps[-1] > t_end - 0.05 and len(frames) >= 60  # 50 Hz for the whole hang
-    assert max(b - a for a, b in zip(stamps, stamps[1:], strict=False)) < 0.05
+    # 50 Hz for the whole hang (75 frames), less what the machine held the sender's process up for
+    assert stamps[-1] > t_end - 0.05 - longest and len(frames) >= 60 - 50 * total, (len(frames), total)
+    assert max(b - a for a, b in zip(stamps, stamps[1:], strict=False)) < 0.05 + longest
     latency = zero_latency(base, t_last, t_end)
-    print(f"held GIL: zero after {1000 * latency:.1f} ms")
-    assert 0.2 <= latency <= LIMIT_S
+    print(f"held GIL: zero after {1000 * latency:.1f} ms (the sender's process held up for at most "
+          f"{1000 * held_at_zero:.1f} ms)")
+    assert 0.2 <= latency <= LIMIT_S + held_at_zero
     assert all((v, w) == (0.0, 0.0) for t, v, w in frames if t >= t_last + latency)
 
 

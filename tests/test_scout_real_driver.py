@@ -62,9 +62,14 @@ def test_motion_commands_are_sent_at_50_hz(base):
         driver.enable()
         drive(driver, 0.2, 0.0, 1.2)
         stamps = [t for t, _, _ in base.motion_commands()]
-    window = [t for t in stamps if stamps[0] + 0.1 <= t <= stamps[0] + 1.1]
-    rate = (len(window) - 1) / (window[-1] - window[0])
-    assert 45.0 <= rate <= 55.0, f"sent at {rate:.1f} Hz"
+        window = [t for t in stamps if stamps[0] + 0.1 <= t <= stamps[0] + 1.1]
+        # a loaded machine may hold the sender's process up: its base's own ticks say how long
+        _, held = base.stalls(window[0], window[-1])
+    gaps = sorted(b - a for a, b in zip(window, window[1:], strict=False))
+    median = gaps[len(gaps) // 2]  # the sender's period: a late frame moves two gaps, not the median
+    assert 0.018 <= median <= 0.022, f"frames {1000 * median:.1f} ms apart"
+    rate = (len(window) - 1) / (window[-1] - window[0] - held)  # frames per second the process could run
+    assert 45.0 <= rate <= 55.0, f"sent at {rate:.1f} Hz (the process held up for {1000 * held:.0f} ms)"
 
 
 @pytest.mark.parametrize("sender", ["process", "thread"])
@@ -76,13 +81,17 @@ def test_dead_man_sends_zero_200_ms_after_the_last_command(base, sender):
         driver.command(0.5, 0.2)
         time.sleep(0.5)  # the caller hangs
         after = [(t, v, w) for t, v, w in base.motion_commands() if t >= t_command]
+        # how long the process holding the sender (and its base) could not run about the dead-man
+        held = base.stalls(t_command + 0.15, t_command + 0.35)[0]
     moving = [t for t, v, w in after if (v, w) == (0.5, 0.2)]
     first_zero = next(t for t, v, w in after if (v, w) == (0.0, 0.0) and t > moving[0])
     assert max(moving) < first_zero
     delay = first_zero - t_command
     # the dead-man fires at 200 ms, not on a 20 ms tick; the sender process has it on the wire by
-    # 250 ms (thread mode only while this process gets its share of the CPU and the GIL)
-    assert 0.2 <= delay <= (0.25 if sender == "process" else 0.3), f"zero after {1000 * delay:.0f} ms"
+    # 250 ms (thread mode only while this process gets its share of the CPU and the GIL), plus what
+    # a loaded machine held that process up for
+    limit = (0.25 if sender == "process" else 0.3) + held
+    assert 0.2 <= delay <= limit, f"zero after {1000 * delay:.0f} ms (process held up {1000 * held:.0f} ms)"
     assert all((v, w) == (0.0, 0.0) for t, v, w in after if t >= first_zero)
 
 

@@ -77,5 +77,6 @@ def test_a_broken_frame_is_a_one_line_error(frame):
 
 
 def test_a_missing_video_file_is_a_clear_error(tmp_path):
-    with pytest.raises(CameraError, match="does not exist; set world.camera"):
+    with pytest.raises(CameraError, match="does not exist; set world.camera") as err:
         Camera(str(tmp_path / "nope.avi"))
+    assert err.value.exit_code == 2  # a bad setting, as every bad input

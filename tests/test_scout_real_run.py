@@ -70,4 +70,4 @@ def test_run_without_a_goal_image_or_with_a_missing_camera_is_one_line_error(bun
                          "--set", "world.can_interface=virtual", "--set", f"world.camera={camera}",
                          "--set", "world.connect_timeout_s=0.5", "--bundle", str(bundle), "--map", str(tmap)])
         err = capsys.readouterr().err.strip().splitlines()
-        assert code != 0 and len(err) == 1 and needle in err[0], err
+        assert code == 2 and len(err) == 1 and needle in err[0], (code, err)  # bad inputs exit 2

@@ -38,6 +38,11 @@ class CameraError(ScaleframeError):
     """The camera cannot be opened, stopped delivering frames, or delivered a broken one."""
 
 
+class CameraSettingError(CameraError, ConfigError):
+    """``world.camera`` names no camera there can be (a video file that does not exist): a bad
+    setting, so exit code 2 as every bad input has."""
+
+
 def to_model_frame(frame: Any, size: int, resize: Resize = "center-crop",
                    source: str = "camera") -> np.ndarray:
     """A BGR ``uint8 [h, w, 3]`` camera frame -> RGB ``uint8 [size, size, 3]`` (module doc)."""
@@ -74,7 +79,7 @@ class _OpenCVReader:
     def __init__(self, source: str | int) -> None:
         if isinstance(source, str) and not source.startswith("/dev/") \
                 and not Path(source).exists():
-            raise CameraError(f"camera video file {source} does not exist; set world.camera to "
+            raise CameraSettingError(f"camera video file {source} does not exist; set world.camera to "
                               "a device path (/dev/video4), an index (4) or an existing file")
         self._cap = cv2.VideoCapture(source)
         if not self._cap.isOpened():

@@ -104,19 +104,33 @@ def deployed_controller(bundle: Any, config: Config) -> tuple[Any, str | None]:
 
 
 def build_navigator(config: Config, bundle_path: Path, map_path: Path, pm: ScaleframePluginManager,
-                    say: Callable[[str], None] | None = None, world: Any = None, world_name: str = "world"
+                    say: Callable[[str], None] | None = None, world: Any = None, world_name: str = "world",
+                    progress: Callable[[str], None] | None = None, keep_precomputed: bool = False
                     ) -> tuple[Navigator, Any, TopologicalMap]:
     """The navigator of ``config`` on this bundle and map; ``say`` hears what was changed on the
-    way (a novelty estimator fitted in place of the bundle's). A diagnostic method (``oracle-*``,
-    :mod:`scaleframe.evaluation.oracles`) reads the ground truth of ``world``, which it needs."""
+    way (a novelty estimator fitted in place of the bundle's), ``progress`` what is being loaded
+    and computed, and how long it took. ``keep_precomputed``: what the navigator derives from the map and the
+    bundle is kept for the next run (:mod:`scaleframe.navigation.precomputed`). A diagnostic
+    method (``oracle-*``, :mod:`scaleframe.evaluation.oracles`) reads the ground truth of
+    ``world``, which it needs."""
     from scaleframe.bundle import load_bundle
     from scaleframe.evaluation.oracles import diagnostic_settings, ground_truth_world, oracle_navigator
 
     diagnostic = diagnostic_settings(config)
     if diagnostic is not None:  # refused before the bundle and map are read
         ground_truth_world(world, world_name, config["method"].name, diagnostic.diagnostic)
+    began = time.process_time()
     bundle = load_bundle(bundle_path, pm=pm)
-    tmap = TopologicalMap.load(map_path)
+    if progress is not None:
+        progress(f"bundle {bundle_path}: loaded ({time.process_time() - began:.1f} s of CPU)")
+    began = time.process_time()
+    try:
+        tmap = TopologicalMap.load(map_path)
+    except (OSError, KeyError, RuntimeError) as exc:  # h5py's errors on a torn file
+        raise damaged_map(map_path, exc) from None
+    if progress is not None:
+        progress(f"map {map_path}: {tmap.num_nodes} nodes, {len(tmap.edges)} edges "
+                 f"({time.process_time() - began:.1f} s of CPU)")
     if tmap.latents.shape[1] != bundle.latent_dim:
         raise ConfigError(f"map {map_path} holds {tmap.latents.shape[1]}-d latents but the bundle makes "
                           f"{bundle.latent_dim}-d ones; build the map with this bundle (scaleframe map)")
@@ -135,7 +149,10 @@ def build_navigator(config: Config, bundle_path: Path, map_path: Path, pm: Scale
     if diagnostic is not None:
         return oracle_navigator(diagnostic, config["method"].name, bundle, tmap, config.core.navigation, recovery,
                                 world, world_name, str(map_path), controller), bundle, tmap
-    return Navigator(bundle, tmap, config.core.navigation, recovery, controller), bundle, tmap
+    from scaleframe.navigation.precomputed import Precomputed
+
+    precomputed = Precomputed.for_map(map_path, progress) if keep_precomputed else None
+    return Navigator(bundle, tmap, config.core.navigation, recovery, controller, precomputed), bundle, tmap
 
 
 def check_frame_size(world: World, world_name: str, model: DeployedModel) -> None:
@@ -247,21 +264,20 @@ def check_assets_agree(world_name: str, world_config: Any, bundle_path: Path, ma
     through walls), and the frame size of the bundle, the map's node frames and the world. Reads
     only attributes, so it is cheap enough to run before anything else.
     """
-    import json
-
     import h5py
 
     from scaleframe.data.format import plain
 
-    bundle_info = Path(bundle_path) / "dataset.json"
-    recorded = json.loads(bundle_info.read_text()) if bundle_info.is_file() else {}
-    size = recorded.get("image_size")
-    bundle_size = int(size[0]) if isinstance(size, list) else (int(size) if size else None)
+    recorded = bundle_header(bundle_path)
+    bundle_size = bundle_image_size(bundle_path)
     if not Path(map_path).is_file() or not h5py.is_hdf5(map_path):
         return  # TopologicalMap.load says what is wrong with the file
-    with h5py.File(map_path, "r") as f:
-        attrs = {k: plain(v) for k, v in f.attrs.items()}
-        map_size = int(f["rgb"].shape[1]) if "rgb" in f else None
+    try:
+        with h5py.File(map_path, "r") as f:
+            attrs = {k: plain(v) for k, v in f.attrs.items()}
+            map_size = int(f["rgb"].shape[1]) if "rgb" in f else None
+    except (OSError, KeyError, ValueError, RuntimeError) as exc:  # h5py's errors on a torn file
+        raise damaged_map(map_path, exc) from None
     world_size = world_config.image_size if isinstance(world_config, FrameSettings) else None
     # a real robot's world has no layout to compare
     simulated = isinstance(world_config, SimulatedWorldSettings)
@@ -284,6 +300,42 @@ def check_assets_agree(world_name: str, world_config: Any, bundle_path: Path, ma
         shown = ", ".join(f"{k} {v}x{v}" for k, v in known.items())
         raise ConfigError(f"frame sizes differ ({shown}): bundle {bundle_path}, map {map_path} and the world must "
                           f"see the same frames; set world.image_size or use a bundle and map made together")
+
+
+def damaged_map(map_path: Path, exc: BaseException) -> ConfigError:
+    """The one line for a map file that cannot be read (truncated by a full disk or a copy cut
+    short, or damaged)."""
+    reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return ConfigError(f"map {map_path} cannot be read ({reason}): the file is truncated or damaged; build it "
+                       "again with `scaleframe map` or copy it again")
+
+
+def bundle_header(bundle_path: Path) -> dict[str, Any]:
+    """What a bundle's ``dataset.json`` records (its data, world and frame size), read without
+    loading the bundle: empty when the file is absent; ConfigError (one line) when it is not JSON."""
+    import json
+
+    path = Path(bundle_path) / "dataset.json"
+    if not path.is_file():
+        return {}
+    try:
+        recorded = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError, OSError) as exc:
+        raise ConfigError(f"bundle file {path} cannot be read ({type(exc).__name__}: {str(exc).splitlines()[0]}); "
+                          "the bundle is damaged: restore it or train it again") from None
+    if not isinstance(recorded, dict):
+        raise ConfigError(f"bundle file {path} is not a bundle's dataset.json (a JSON object); restore the bundle "
+                          "or train it again")
+    return recorded
+
+
+def bundle_image_size(bundle_path: Path) -> int | None:
+    """The frame size a bundle was trained on, as its header records it (None where it does not)."""
+    size = bundle_header(bundle_path).get("image_size")
+    try:
+        return int(size[0]) if isinstance(size, list) else (int(size) if size else None)
+    except (TypeError, ValueError):
+        return None
 
 
 def _show(value: Any) -> str:

@@ -7,8 +7,6 @@ import argparse
 import json
 
 from scaleframe.commands.options import check_output
-from scaleframe.data import OfflineDataset, tools
-from scaleframe.data.convert import convert_single_file
 from scaleframe.plugins import ScaleframePluginManager
 
 
@@ -40,6 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _info(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    from scaleframe.data import OfflineDataset, tools  # OpenCV and h5py: not for --help
+
     dataset = OfflineDataset.open(args.path)
     summary = tools.summary(dataset)
     if not args.no_coverage:
@@ -53,6 +53,8 @@ def _info(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
 
 def _sheet(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    from scaleframe.data import OfflineDataset, tools
+
     check_output(args.out)
     ds = OfflineDataset.open(args.path)
     tools.write_png(args.out, tools.contact_sheet(ds, args.columns, args.rows))
@@ -61,6 +63,8 @@ def _sheet(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
 
 def _export(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    from scaleframe.data import OfflineDataset, tools
+
     check_output(args.out_dir, "OUT_DIR", folder=True)
     folders = tools.export_vint(OfflineDataset.open(args.path), args.out_dir)
     print(f"wrote {len(folders)} trajectories to {args.out_dir}")
@@ -68,6 +72,8 @@ def _export(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
 
 def _convert(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    from scaleframe.data.convert import convert_single_file
+
     counts = convert_single_file(args.path, args.new_dir)
     line = (f"{args.new_dir}: {counts['copied']} trajectories copied ({counts['frames']} frames) from "
             f"{args.path}, {counts['already_there']} were already there; {args.path} is unchanged")

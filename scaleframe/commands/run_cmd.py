@@ -5,18 +5,20 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import time
 from pathlib import Path
-from typing import Any
-
-import cv2
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from scaleframe.commands.options import add_config_options, check_output, config_from_args, count
-from scaleframe.deployment import method_label
 from scaleframe.errors import ConfigError
 from scaleframe.plugins import ScaleframePluginManager
 
-__all__ = ["method_label", "register", "run_navigation"]
+if TYPE_CHECKING:  # torch, OpenCV and the navigation stack are imported when a run starts, not for --help
+    import numpy as np
+
+    from scaleframe.navigation.trial import TrialResult
+
+__all__ = ["register", "run_navigation"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -69,30 +71,24 @@ def parse_pose(text: str, flag: str) -> tuple[float, float, float]:
     return values[0], values[1], values[2] if len(values) == 3 else 0.0
 
 
-def read_goal_image(path: str, size: int) -> np.ndarray:
+def read_goal_image(path: str, size: int | None) -> np.ndarray:
+    """The goal image as ``uint8 [size, size, 3]`` RGB; ConfigError (one line) when it is missing,
+    not an image or not ``size`` x ``size`` (any size when ``size`` is None)."""
+    import cv2
+
     if not Path(path).is_file():
         raise ConfigError(f"--goal-image {path}: no such file")
     bgr = cv2.imread(path, cv2.IMREAD_COLOR)
     if bgr is None:
         raise ConfigError(f"--goal-image {path}: not a readable image file")
-    if bgr.shape[:2] != (size, size):
+    if size is not None and bgr.shape[:2] != (size, size):
         raise ConfigError(f"--goal-image {path} is {bgr.shape[1]}x{bgr.shape[0]}, the bundle sees {size}x{size}; "
                           "resize it or render the goal at that size")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
 def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
-    from scaleframe.deployment import (
-        TrialRequest,
-        build_navigator,
-        check_assets_agree,
-        check_frame_size,
-        default_assets,
-        reset_options,
-        run_document,
-    )
-    from scaleframe.navigation.console import ConsoleReporter
-    from scaleframe.navigation.trial import run_trial
+    from scaleframe.deployment import check_assets_agree, default_assets
 
     check_output(args.out)
     check_output(args.static_html, "--static-html")
@@ -104,28 +100,65 @@ def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int
         args.set.append(f"seed={args.seed}")
     config = config_from_args(args, pm)
     _refuse_oracle_off_simulation(config)
+    bundle_path, map_path = default_assets(args.bundle, args.map_path)
+    world_sel = config["world"]
+    # everything the arguments and the files' headers can refuse is refused before anything is built
+    check_assets_agree(world_sel.name, world_sel.config, bundle_path, map_path)
+    start = parse_pose(args.start, "--start") if args.start else None
+    goal = parse_pose(args.goal, "--goal") if args.goal else None
+    goal_rgb = _goal_image(args.goal_image, bundle_path) if args.goal_image else None
+    preflight = getattr(world_sel.info.component.factory, "preflight", None)
+    if preflight is not None:  # a world that can say cheaply that it cannot be built (no GL library)
+        preflight(world_sel.config)
+    if not args.quiet:
+        print(_announce(args, config, bundle_path, map_path), flush=True)
+    return _navigate(args, pm, config, bundle_path, map_path, start, goal, goal_rgb)
+
+
+def _navigate(args: argparse.Namespace, pm: ScaleframePluginManager, config: Any, bundle_path: Path,
+              map_path: Path, start: tuple[float, float, float] | None, goal: tuple[float, float, float] | None,
+              goal_rgb: np.ndarray | None) -> int:
+    """Build the world and the navigator, drive the trial, print its outcome (after every check)."""
+    import torch
+
+    from scaleframe.deployment import (
+        TrialRequest,
+        build_navigator,
+        check_frame_size,
+        method_label,
+        reset_options,
+        run_document,
+    )
+    from scaleframe.navigation.console import ConsoleReporter
+    from scaleframe.navigation.trial import run_trial
+
+    # one thread, as each of eval's workers runs: the same float sums as its rows, and on networks
+    # this small a second thread spends more CPU waiting than it saves (a third of the start-up)
+    torch.set_num_threads(1)
+    say = None if args.quiet else print
+
+    def progress(line: str) -> None:
+        if say is not None:
+            say(f"[run] {line}")
+
+    world_sel = config["world"]
     viz = None
     if args.viz or args.static_html:  # registered before the navigator, so it keeps the candidates
         from scaleframe.viz.visualizer import Visualizer
 
         viz = Visualizer.start(serve=args.viz, host=args.viz_host, static_html=args.static_html)
         pm.register(viz, name="visualizer")
-    bundle_path, map_path = default_assets(args.bundle, args.map_path)
-    world_sel = config["world"]
-    check_assets_agree(world_sel.name, world_sel.config, bundle_path, map_path)
-    if not args.quiet:
-        print(_announce(args, config, bundle_path, map_path), flush=True)
+    began = time.process_time()
     world = config.build("world")
+    progress(f"world {world_sel.name}: built ({time.process_time() - began:.1f} s of CPU)")
     try:
-        navigator, bundle, tmap = build_navigator(config, bundle_path, map_path, pm,
-                                                  say=None if args.quiet else print, world=world,
-                                                  world_name=world_sel.name)
+        navigator, bundle, tmap = build_navigator(config, bundle_path, map_path, pm, say=say, world=world,
+                                                  world_name=world_sel.name, progress=progress,
+                                                  keep_precomputed=True)
         check_frame_size(world, world_sel.name, bundle)
-        request = TrialRequest(
-            start=parse_pose(args.start, "--start") if args.start else None, start_off_path=args.start_off_path,
-            goal=parse_pose(args.goal, "--goal") if args.goal else None,
-            goal_rgb=read_goal_image(args.goal_image, bundle.image_size) if args.goal_image else None,
-            difficulty=args.difficulty, lighting=args.lighting, slip=args.slip, obstacles=args.obstacles)
+        request = TrialRequest(start=start, start_off_path=args.start_off_path, goal=goal, goal_rgb=goal_rgb,
+                               difficulty=args.difficulty, lighting=args.lighting, slip=args.slip,
+                               obstacles=args.obstacles)
         options = reset_options(world, world_sel.name, request, config.core.seed, config)
         rate = float(world.control_rate_hz)
         if not args.quiet:
@@ -145,11 +178,33 @@ def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int
     recoveries = (f"recoveries {result.recoveries_succeeded}/{result.recoveries}" if navigator.recovery is not None
                   else "no recovery")
     print(f"outcome: {'success' if result.success else 'failure'} ({result.reason}), {summary['steps']} steps "
-          f"({summary['steps'] / rate:.1f} s), {result.distance_m:.1f} m driven, lost for "
+          f"({summary['steps'] / rate:.1f} s), {result.distance_m:.1f} m driven, {to_go(result)}, lost for "
           f"{result.time_lost_s:.1f} s, {recoveries}")
     if viz is not None:
         viz.close(hold=True)
     return 0 if result.success else 1
+
+
+def to_go(result: TrialResult) -> str:
+    """How far the robot ended from the goal: along the paths (the world's geodesic distance at
+    the last step) and in a straight line; unknown in a world without ground truth (a robot)."""
+    geodesic = next((r["geodesic_to_goal"] for r in reversed(result.records)
+                     if r.get("geodesic_to_goal") is not None), None)
+    straight = result.final_distance_m
+    if straight is None and geodesic is None:
+        return "distance to the goal unknown (the world has no ground truth)"
+    if geodesic is None:
+        return f"{straight:.1f} m to go in a straight line"
+    line = f" ({straight:.1f} m in a straight line)" if straight is not None else ""
+    return f"{float(geodesic):.1f} m to go along the paths{line}"
+
+
+def _goal_image(path: str, bundle_path: Path) -> np.ndarray:
+    """``--goal-image`` read and checked against the frame size the bundle's header records (where
+    a bundle does not record it, the loaded bundle refuses a goal image of another size)."""
+    from scaleframe.deployment import bundle_image_size
+
+    return read_goal_image(path, bundle_image_size(bundle_path))
 
 
 def _refuse_oracle_off_simulation(config: Any) -> None:

@@ -34,6 +34,7 @@ from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import BeliefTracker, Localization, Localizer, best_of
 from scaleframe.navigation.place_index import PlaceIndex
 from scaleframe.navigation.pose_graph import wrap
+from scaleframe.navigation.precomputed import Precomputed, check_rows, digest_state
 from scaleframe.navigation.recovery import Recovery, RecoveryStep
 from scaleframe.navigation.routing import RouteField, route_field
 from scaleframe.navigation.topological_map import TopologicalMap
@@ -65,8 +66,13 @@ class Navigator:
     """Topological navigation with SCALE's localization recovery (or without, like ReViND/ViNG)."""
 
     def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
-                 recovery: Recovery | None, controller: Controller | None = None) -> None:
+                 recovery: Recovery | None, controller: Controller | None = None,
+                 precomputed: Precomputed | None = None) -> None:
+        """``precomputed``: where the node descriptors and the ground gate's scores made for this
+        map and bundle are kept between runs (:mod:`scaleframe.navigation.precomputed`); None:
+        computed here."""
         self.model, self.map, self.config, self.recovery = model, tmap, config, recovery
+        self.precomputed = precomputed
         if controller is None:  # the value function's own policy, as the paper drives
             from scaleframe_plugins.controllers.policy import PolicyController
 
@@ -88,7 +94,8 @@ class Navigator:
         self.goal_node: int | None = None
         self.novelty_threshold = novelty_threshold(model, tmap, config)
         self.recent_novelty: deque[float] = deque(maxlen=config.lost_novelty_frames)
-        self.ground_threshold = ground_threshold(self.controller, tmap, config.lost_ground_quantile)
+        self.ground_threshold = ground_threshold(self.controller, tmap, config.lost_ground_quantile,
+                                                 precomputed=precomputed)
         self.recent_ground: deque[float] = deque(maxlen=config.lost_ground_frames)
         self.rate_hz = 5.0
         self._clear_route()
@@ -174,9 +181,24 @@ class Navigator:
                 raise ConfigError(f"{setting} needs a map with its node images; build the map again with "
                                   f"`scaleframe map`, or set {fallback}")
             cfg = self.config
-            self._place = PlaceIndex(self.model.describe(self.map.rgb), self.map.trajectory,
-                                     cfg.exact_prefilter_below, cfg.prefilter_dims)
+            self._place = PlaceIndex(self._node_descriptors(), self.map.trajectory, cfg.exact_prefilter_below,
+                                     cfg.prefilter_dims)
         return self._place
+
+    def _node_descriptors(self) -> torch.Tensor:
+        """The place descriptors of the map's node images: kept ones when ``precomputed`` holds
+        them for this map and recognizer, else described now (and kept)."""
+        rgb = self.map.rgb
+        assert rgb is not None
+        recognizer = digest_state(getattr(self.model, "place", None))
+        if self.precomputed is None or recognizer is None:
+            return self.model.describe(rgb)
+        kept = self.precomputed.array(
+            f"place descriptors of the {len(rgb)} map nodes", "place-descriptors",
+            {"images": self.precomputed.images_digest(rgb), "recognizer": recognizer},
+            lambda: self.model.describe(rgb).numpy(), lambda rows: self.model.describe(rgb[rows]).numpy(),
+            check_rows(len(rgb)))
+        return torch.from_numpy(kept)
 
     def place_descriptors(self) -> torch.Tensor:
         """The map nodes' place descriptors ``[M, D]`` (see :meth:`place_index`)."""
@@ -450,11 +472,12 @@ def novelty_threshold(model: DeployedModel, tmap: TopologicalMap, config: Naviga
 
 
 def ground_threshold(controller: Any, tmap: TopologicalMap, q: float | None, sample: int = 2000,
-                     seed: int = 0) -> float | None:
+                     seed: int = 0, precomputed: Precomputed | None = None) -> float | None:
     """The ground novelty above which the robot counts as lost: the ``q`` quantile
     (``navigation.lost_ground_quantile``) of the controller's ``ground_novelty`` on ``sample`` of the
     map's node images, or None when ``q`` is None (the gate is off); ConfigError (one line) when
-    the controller or the map cannot give it."""
+    the controller or the map cannot give it. ``precomputed``: where the sample's scores are kept
+    between runs."""
     if q is None:
         return None
     score = getattr(controller, "ground_novelty", None)
@@ -467,4 +490,16 @@ def ground_threshold(controller: Any, tmap: TopologicalMap, q: float | None, sam
                           "with `scaleframe map`, or set navigation.lost_ground_quantile=off")
     rng = np.random.default_rng([seed, 10])
     pick = np.sort(rng.choice(len(tmap.rgb), size=min(sample, len(tmap.rgb)), replace=False))
-    return float(np.quantile([score(tmap.rgb[i]) for i in pick], q))
+    rgb = tmap.rgb
+
+    def scores(rows: np.ndarray) -> np.ndarray:
+        return np.array([score(rgb[i]) for i in pick[rows]], np.float64)
+
+    everything = np.arange(len(pick))
+    state = digest_state(controller)
+    if precomputed is None or state is None:
+        return float(np.quantile(scores(everything), q))
+    kept = precomputed.array(f"ground novelty of {len(pick)} map node images", "ground-novelty",
+                             {"images": precomputed.images_digest(rgb), "controller": state, "picks": len(pick),
+                              "seed": seed}, lambda: scores(everything), scores, check_rows(len(pick)))
+    return float(np.quantile(kept, q))

@@ -33,6 +33,12 @@ class ScoutWorldFactory:
 
         return ScoutMiniEnv(self.scenario, config)
 
+    def preflight(self, config: ScoutWorldConfig) -> None:
+        """What can be refused before the world is built, in a moment: a missing GL library."""
+        from scaleframe_worlds.mujoco_scout import check_gl_library
+
+        check_gl_library()
+
     def top_down(self, config: ScoutWorldConfig, px_per_m: float | None = None,
                  trials: Sequence[tuple[str, Sequence[float], Sequence[float]]] = ()) -> Any:
         """``uint8 [H, W, 3]`` BGR picture of the layout, framed with axes in metres, a scale bar and a

@@ -6,12 +6,11 @@ import os
 
 import mujoco
 import numpy as np
+from scaleframe_worlds.mujoco_scout import GL_HINT
 
 from scaleframe.errors import ConfigError
 
-#: how to get a headless GL stack, said whenever one cannot be opened
-GL_HINT = ("headless rendering needs Mesa's EGL: `apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri` "
-           "(Debian/Ubuntu) and MUJOCO_GL=egl, or OSMesa (`apt-get install libosmesa6`) and MUJOCO_GL=osmesa")
+__all__ = ["GL_HINT", "make_renderer", "render", "upload_texture"]
 
 
 def make_renderer(model: mujoco.MjModel, size: int) -> mujoco.Renderer:

@@ -179,13 +179,32 @@ def angle_diff(a, b):
     return math.atan2(math.sin(a - b), math.cos(a - b))
 
 
+def settled(driver, timeout_s: float = 10.0) -> None:
+    """Wait until the driver has heard the base report standing still (0x221) and then an 0x311
+    sent no earlier: its counters are the base's last. A fixed sleep is not enough on a loaded
+    machine, where the last frames can come later than any sleep, and the pose read from the base
+    would be ahead of the one its frames have told."""
+    end = time.monotonic() + timeout_s
+    still_since = None
+    while time.monotonic() < end:
+        status = driver.status()
+        if still_since is None and status.motion is not None and (status.motion.linear, status.motion.angular) \
+                == (0.0, 0.0):
+            still_since = time.monotonic()
+        if still_since is not None and status.odometry_age_s is not None and \
+                time.monotonic() - status.odometry_age_s > still_since:
+            return
+        time.sleep(0.01)
+    raise AssertionError("the base never reported standing still")
+
+
 def test_odometry_follows_the_base_driving_straight_and_turning(base):
     with make_driver(base) as driver:
         driver.enable()
         drive(driver, 0.5, 0.0, 0.8)
         drive(driver, 0.3, 1.2, 1.0)
         driver.stop()
-        time.sleep(0.1)  # let the last 0x311 frames arrive
+        settled(driver)
         truth, odom = base.pose, driver.pose
     assert truth[0] > 0.5 and truth[2] > 1.0  # it really drove and turned
     assert math.dist(truth[:2], odom[:2]) < 0.01
@@ -232,7 +251,7 @@ def test_an_opened_bus_is_driven_in_this_process_and_decodes_the_same(request):
         driver.enable()
         drive(driver, 0.5, 0.0, 0.5)
         driver.stop()
-        time.sleep(0.1)
+        settled(driver)
         assert math.dist(base.pose[:2], driver.pose[:2]) < 0.01
         assert driver.status().motion.linear == 0.0
 
@@ -242,3 +261,28 @@ def test_a_real_interface_gets_a_sender_process_and_a_bus_cannot_go_to_one():
         ScoutCanDriver("nocan0", "socketcan")  # opened in the sender process, which says why not
     with pytest.raises(ValueError, match="thread mode only"):
         ScoutCanDriver("x", "virtual", bus=object(), sender="process")
+
+
+def test_the_thread_mode_is_refused_on_a_real_interface():
+    with pytest.raises(ValueError, match="sender='thread' on the 'socketcan' interface.*sender process"):
+        ScoutCanDriver("can0", "socketcan", sender="thread")
+
+
+def test_a_version_1_status_frame_mid_drive_stops_the_robot_and_refuses_commands(request):
+    channel = unique_channel(request.node.name)
+    with ScoutBaseSim(channel) as base, ScoutCanDriver(channel, "virtual", connect_timeout_s=0.5) as driver, \
+            can.Bus(channel=channel, interface="virtual") as intruder:
+        driver.enable()
+        driver.command(0.4, 0.0)
+        time.sleep(0.05)
+        intruder.send(can.Message(arbitration_id=p.V1_MOTION_STATE, data=p.encode_motion_state(0.4, 0.0),
+                                  is_extended_id=False))
+        time.sleep(0.05)  # well inside the 0.5 s after which a missing frame would be a fault
+        t_fault = time.monotonic()
+        with pytest.raises(DriveRefused, match=r"version 1 frame \(0x151.*among the robot's version 2 frames"):
+            driver.command(0.4, 0.0)
+        time.sleep(0.05)
+        later = [(v, w) for t, v, w in base.motion_commands() if t > t_fault]
+        assert later and all(c == (0.0, 0.0) for c in later)
+        with pytest.raises(DriveRefused, match="0x151"):  # refused again until the world is reset
+            driver.command(0.4, 0.0)

@@ -65,6 +65,20 @@ def test_odometry_integrates_straight_and_turning_motion():
     assert abs(x) < 1e-3 and abs(y) < 1e-3 and yaw == pytest.approx(math.pi / 2, abs=2e-3)
 
 
+def test_odometry_is_exact_over_a_long_gap_between_frames():
+    """One 0x311 after a second of driving an arc (a stalled reader): the counters cover the
+    whole arc, and the pose lands where the arc ends, not a chord's worth short of it."""
+    track, v, w, seconds = 0.42, 0.3, 1.2, 1.0
+    odo = DifferentialDriveOdometry(track_width=track)
+    odo.update(0, 0)
+    left, right = 1000 * (v - 0.5 * w * track) * seconds, 1000 * (v + 0.5 * w * track) * seconds
+    odo.update(round(left), round(right))
+    yaw = w * seconds
+    end = (v / w * math.sin(yaw), v / w * (1.0 - math.cos(yaw)))  # the arc's end from the origin
+    assert math.dist(odo.pose[:2], end) < 0.002  # the mid-heading rule is 17 mm off here
+    assert odo.pose[2] == pytest.approx(yaw, abs=0.005)
+
+
 def test_odometry_survives_counter_wraparound():
     odo = DifferentialDriveOdometry(track_width=0.42)
     top = 2**31 - 1

@@ -13,9 +13,14 @@ dead-man, faults, odometry), which runs in one of two places:
   by default ``can.Bus(channel, interface)``.
 - **thread mode**: in the caller's process, on ``bus`` (an already opened python-can bus) or on
   the ``virtual`` interface without a factory (python-can's virtual buses only connect buses in
-  one process, so a child's bus would hear nobody). The same dead-man holds while the caller's
-  interpreter runs, but a hang that holds the GIL stops the stream too: then only the robot's
-  own 500 ms timeout protects it. For tests and decoding, not for a robot.
+  one process, so a child's bus would hear nobody). It exists for that alone: tests on a virtual
+  bus, and decoding a bus someone else drives. It is not safe on a robot: its receiver and
+  50 Hz sender are threads under the caller's GIL, so a caller stuck in a C call that holds the
+  GIL sends nothing at all (measured: no frame for 1.6-1.8 s), a busy thread beside them drops
+  the stream to about 45 Hz (the robot needs 50), and then only the robot's own 500 ms timeout
+  stops it. It is therefore never chosen for a real interface: ``sender="thread"`` with any
+  interface but ``virtual`` is refused unless an opened ``bus`` is given, whose owner takes that
+  risk knowingly.
 
 The dead-man: the sender sends the last command while commands keep coming and zero once none
 has come for ``command_timeout_s`` (200 ms, counted from the caller's ``time.monotonic()`` when
@@ -141,6 +146,10 @@ class ScoutCanDriver:
                 else "process"
         if sender not in ("process", "thread"):
             raise ValueError(f"sender must be 'process' or 'thread', got {sender!r}")
+        if sender == "thread" and bus is None and interface != "virtual":
+            raise ValueError(f"sender='thread' on the {interface!r} interface: the thread mode stops sending while "
+                             "the caller holds its GIL and is for virtual buses only; drive a robot with the "
+                             "sender process (sender='process', the default)")
         if bus is not None and (sender == "process" or bus_factory is not None):
             raise ValueError("an opened bus= is driven in thread mode only (a process cannot take "
                              "it over); pass bus_factory= to open the bus in the sender process")

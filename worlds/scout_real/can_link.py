@@ -182,6 +182,8 @@ class CanLink:
         self._cond = threading.Condition()
         self._protocol: int | None = None
         self._rx_stamp: float | None = None  # time.monotonic() of the last frame of any kind
+        # the last version-1 frame (0x151) heard on a bus that spoke version 2 first
+        self._v1_stamp: float | None = None
         self._system: p.SystemState | None = None
         self._system_count = 0  # 0x211 frames received, to wait for a fresh one
         self._system_stamp: float | None = None
@@ -399,6 +401,10 @@ class CanLink:
                 f"{where} speaks CAN protocol version 1 (it sends 0x151; older firmware); "
                 "scaleframe supports version 2 only: update the robot's firmware (see the vendor "
                 "manual)")
+        with self._cond:
+            mixed = self._v1_stamp is not None and self._v1_stamp >= start
+        if mixed:
+            raise DriveRefused(self._mixed_protocols())
         if not missing:
             return
         if last_rx is None:
@@ -471,6 +477,12 @@ class CanLink:
             return (f"the robot left CAN command mode (control mode "
                     f"'{system.control_mode_name}'): {REMOTE_HINT}, then reset the world")
         return None
+
+    def _mixed_protocols(self) -> str:
+        return (f"a CAN protocol version 1 frame (0x151, older firmware) came on {self.channel} among the "
+                "robot's version 2 frames: another device or a second robot shares the bus, or the "
+                f"robot's firmware was changed; stopped: check the bus (`candump {self.channel}`), "
+                "then reset the world")
 
     def _fault_now(self, now: float) -> str | None:
         # Called with the lock held, only while enabled (enable saw every frame fresh).
@@ -571,6 +583,13 @@ class CanLink:
                 elif can_id in p.V1_MARKERS:
                     self._protocol = 1
                     self._event("protocol", version=1)
+            elif self._protocol == 2 and can_id in p.V1_MARKERS:
+                # the frames can no longer be trusted to be this robot's: refused mid-drive at once
+                self._v1_stamp = now
+                self._event("protocol", version=1, among="version 2")
+                sender = self._sender
+                if sender is not None and sender.is_alive():
+                    self._latch(self._mixed_protocols())
             try:
                 if can_id == p.SYSTEM_STATE:
                     system = p.decode_system_state(data)

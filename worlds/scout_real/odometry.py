@@ -6,10 +6,16 @@ left and right wheels travel d_l and d_r; the base moves
     d = (d_r + d_l) / 2        (along its heading)
     dtheta = (d_r - d_l) / b   (counter-clockwise positive)
 
-and the pose is advanced along the mid-heading of the step (second-order, exact for arcs of
-small dtheta at 50 Hz):
+and the pose is advanced along the chord of that arc, exact for any constant (v, w) between the
+two frames, however far apart they are:
 
-    x += d * cos(theta + dtheta / 2);  y += d * sin(theta + dtheta / 2);  theta += dtheta
+    c = d * sin(dtheta / 2) / (dtheta / 2)      (the chord; c = d when dtheta = 0)
+    x += c * cos(theta + dtheta / 2);  y += c * sin(theta + dtheta / 2);  theta += dtheta
+
+Frames are 20 ms apart, but not always: a busy bus or a late reader brings one 0x311 after a gap,
+and the counters it carries cover all of it. Taking the arc's length for its chord, as the
+mid-heading rule does, is off by about d * dtheta^2 / 24 (18 mm after one second of turning at
+1.2 rad/s and 0.3 m/s).
 
 A skid-steer base slips its wheels sideways when it turns, so its effective track is larger than
 the wheel spacing: calibrate ``track_width`` by turning in place (measured yaw vs. wheel travel).
@@ -53,9 +59,11 @@ class DifferentialDriveOdometry:
         self._last = (left_mm, right_mm)
         d = 0.5 * (d_r + d_l)
         dtheta = (d_r - d_l) / self.track_width
-        heading = self.yaw + 0.5 * dtheta
-        self.x += d * math.cos(heading)
-        self.y += d * math.sin(heading)
+        half = 0.5 * dtheta
+        chord = d * (math.sin(half) / half if abs(half) > 1e-6 else 1.0 - half * half / 6.0)
+        heading = self.yaw + half
+        self.x += chord * math.cos(heading)
+        self.y += chord * math.sin(heading)
         self.yaw = math.atan2(math.sin(self.yaw + dtheta), math.cos(self.yaw + dtheta))
 
     @property

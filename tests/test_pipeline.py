@@ -124,15 +124,35 @@ def test_eval_of_four_methods_killed_and_resumed_runs_every_trial_exactly_once(a
     assert (out / "success_by_difficulty.png").is_file() and (out / "trajectories_garden.png").is_file()
 
 
-def test_ray_and_local_executors_give_the_same_trials(assets):
+def two_methods(root, bundle, tmap) -> list[str]:
+    return ["--methods", "scale,ving", "--bundle", f"scale={bundle}", "--map", f"scale={tmap}",
+            "--bundle", f"ving={root / 'ving'}", "--map", f"ving={root / 'ving.h5'}"]
+
+
+@pytest.fixture(scope="module")
+def two_workers(assets) -> str:
+    """The rows of two methods on two trials, run by two local worker processes."""
+    root, bundle, tmap = assets
+    cli("eval", *two_methods(root, bundle, tmap), *EVAL, "--out", str(root / "local"), "--workers", "2", "--quiet")
+    return (root / "local" / "trials.jsonl").read_text()
+
+
+def test_same_seed_evaluations_give_identical_rows_with_one_worker_and_with_two(assets, two_workers):
+    # one worker runs the four trials one after another on its cached navigators; two workers share
+    # them out: a trial that leaks state into the next one, or any unseeded draw, changes a row
+    root, bundle, tmap = assets
+    cli("eval", *two_methods(root, bundle, tmap), *EVAL, "--out", str(root / "one"), "--workers", "1", "--quiet")
+    rows = [json.loads(line) for line in two_workers.splitlines()]
+    assert len(rows) == 4 and sum(r["steps"] for r in rows) > 10  # the robots drove
+    assert (root / "one" / "trials.jsonl").read_text() == two_workers
+
+
+def test_ray_and_local_executors_give_the_same_trials(assets, two_workers):
     pytest.importorskip("ray", reason="Ray is the optional extra scaleframe[ray]")
     root, bundle, tmap = assets
-    methods = ["--methods", "scale,ving", "--bundle", f"scale={bundle}", "--map", f"scale={tmap}",
-               "--bundle", f"ving={root / 'ving'}", "--map", f"ving={root / 'ving.h5'}"]
-    cli("eval", *methods, *EVAL, "--out", str(root / "local"), "--workers", "2", "--quiet")
-    cli("eval", *methods, *EVAL, "--out", str(root / "ray"), "--executor", "ray", "--workers", "2", "--quiet")
-    local = (root / "local" / "trials.jsonl").read_text()
-    assert local.count("\n") == 4 and (root / "ray" / "trials.jsonl").read_text() == local
+    cli("eval", *two_methods(root, bundle, tmap), *EVAL, "--out", str(root / "ray"), "--executor", "ray",
+        "--workers", "2", "--quiet")
+    assert two_workers.count("\n") == 4 and (root / "ray" / "trials.jsonl").read_text() == two_workers
 
 
 def test_eval_collects_trains_and_maps_what_is_missing(tmp_path):

@@ -301,3 +301,14 @@ def test_a_reset_sets_the_episode_time_limit_that_truncates(plaza: ScoutMiniEnv)
     assert not plaza.step(np.zeros(2, np.float32))[3] and plaza.config.max_steps > 2
     with pytest.raises(ConfigError, match="max_steps"):
         plaza.reset(options={"max_steps": 0})
+
+
+def test_world_show_legend_shows_every_colour_the_wayfinding_markers_have(tmp_path) -> None:
+    from scaleframe_worlds.mujoco_scout.layout import MARKER_COLOURS
+
+    out = tmp_path / "garden.png"
+    assert main(["world", "show", "garden", "--out", str(out), "--set", "world.scale=0.2"]) == 0
+    legend = cv2.imread(str(out))[-60:].reshape(-1, 3).astype(int)  # below the map: the axis and the legend
+    for rgb in MARKER_COLOURS:
+        bgr = np.array([round(255 * c) for c in rgb[::-1]])
+        assert (np.abs(legend - bgr).max(axis=1) <= 2).sum() >= 20, f"no legend swatch of colour {rgb}"

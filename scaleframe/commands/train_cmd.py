@@ -16,7 +16,7 @@ from scaleframe.training.config import preset_names
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser("train", help="train a method on a dataset into a bundle (Algorithm 1)")
     parser.add_argument("--dataset", required=True, metavar="PATH",
-                        help="HDF5 dataset from `scaleframe collect`")
+                        help="dataset folder from `scaleframe collect` (or an older single-file dataset, .h5)")
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="bundle folder to write, e.g. bundles/garden")
     parser.add_argument("--stage", default="all", choices=["1", "2", "3", "4", "5", "all"],

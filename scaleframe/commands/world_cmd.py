@@ -127,9 +127,6 @@ def show_world(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
         from scaleframe.world_record import world_layout
 
         extra["trials"] = read_trial_marks(args.trials, selection.name, world_layout(selection.name, selection.config))
-        note = trial_spec_world_note(args.trials, selection.name)
-        if note is not None:
-            print(note, file=sys.stderr)
     import cv2  # only this command needs OpenCV
 
     out = Path(args.out)
@@ -138,5 +135,8 @@ def show_world(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     if not cv2.imwrite(str(out), image):
         raise ConfigError(f"cannot write {out}; use a path ending in .png in a writable folder")
     drawn = f", {len(extra['trials'])} trials" if extra else ""
+    note = trial_spec_world_note(args.trials, selection.name) if args.trials is not None else None
+    if note is not None:  # said once the picture is drawn: a refusal stays one line
+        print(note, file=sys.stderr)
     print(f"wrote {out} ({image.shape[1]} x {image.shape[0]} px{drawn})")
     return 0

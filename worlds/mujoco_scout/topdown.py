@@ -178,6 +178,15 @@ def _text_w(text: str) -> int:
     return cv2.getTextSize(text, FONT, FONT_SCALE, 1)[0][0]
 
 
+#: the legend's swatch of the wayfinding markers: one box of this width per marker colour
+MARKER_SWATCH_PX = 8
+
+
+def _swatch_w(kind: str) -> int:
+    """Pixels from a legend entry's left edge to its text."""
+    return 2 + MARKER_SWATCH_PX * len(MARKER_COLOURS) + 6 if kind == "markers" else 22
+
+
 def _text(img: np.ndarray, text: str, org: tuple[int, int], halo: bool = False) -> None:
     if halo:  # readable on any background
         cv2.putText(img, text, org, FONT, FONT_SCALE, PAPER, 3, cv2.LINE_AA)
@@ -321,7 +330,8 @@ class TopDownFigure:
         entries.append(("centre", "route network", CENTRE_LINE))
         present = [(lay.buildings, "box", "building", _building_color(0)), (lay.trees, "dot", "tree", TREE),
                    (lay.hedges, "box", "hedge", HEDGE), (lay.benches, "box", "bench", BENCH),
-                   (lay.lamps, "dot", "lamp", LAMP), (lay.markers, "box", "wayfinding marker", (217, 89, 38)),
+                   (lay.lamps, "dot", "lamp", LAMP),
+                   (lay.markers, "markers", f"wayfinding marker (upper colour, one of {len(MARKER_COLOURS)})", INK),
                    (lay.fountains, "dot", "fountain", (180, 130, 80))]
         entries += [(kind, name, colour) for items, kind, name, colour in present if items]
         if lay.bus_loop is not None:
@@ -335,7 +345,7 @@ class TopDownFigure:
         rows: list[list[tuple[str, str, Color]]] = [[]]
         used = 6
         for entry in entries:
-            need = 22 + _text_w(entry[1]) + 14
+            need = _swatch_w(entry[0]) + _text_w(entry[1]) + 14
             if rows[-1] and used + need > width:
                 rows.append([])
                 used = 6
@@ -348,8 +358,8 @@ class TopDownFigure:
             c, mid = 6, top + i * LINE_H + LINE_H // 2
             for kind, name, colour in row:
                 self._swatch(canvas, kind, colour, (c, mid))
-                _text(canvas, name, (c + 22, mid + 4))
-                c += 22 + _text_w(name) + 14
+                _text(canvas, name, (c + _swatch_w(kind), mid + 4))
+                c += _swatch_w(kind) + _text_w(name) + 14
 
     @staticmethod
     def _swatch(canvas: np.ndarray, kind: str, colour: Color, at: tuple[int, int]) -> None:
@@ -361,6 +371,12 @@ class TopDownFigure:
                 cv2.line(canvas, (c, m), (c + 17, m), colour, 1)
         elif kind == "box":
             cv2.rectangle(canvas, (c + 2, m - 5), (c + 14, m + 5), colour, -1)
+        elif kind == "markers":  # every colour a marker can show, as the map draws them
+            for i, rgb in enumerate(MARKER_COLOURS):
+                x = c + 2 + MARKER_SWATCH_PX * i
+                cv2.rectangle(canvas, (x, m - 5), (x + MARKER_SWATCH_PX - 2, m + 5),
+                              tuple(int(255 * v) for v in rgb[::-1]), -1)
+                cv2.rectangle(canvas, (x, m - 5), (x + MARKER_SWATCH_PX - 2, m + 5), colour, 1)
         elif kind == "dot":
             cv2.circle(canvas, (c + 8, m), 5, colour, -1, cv2.LINE_AA)
         elif kind == "thin":

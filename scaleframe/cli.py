@@ -9,7 +9,9 @@ line on stderr and its exit code (``--debug`` adds the traceback); Ctrl-C exits 
 from __future__ import annotations
 
 import argparse
+import difflib
 import functools
+import re
 import sys
 import traceback
 import warnings
@@ -24,11 +26,54 @@ from scaleframe.plugins import PluginLoadWarning, load_plugins, set_plugin_manag
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse that reports a bad command line in one line (exit 2) instead of usage + error."""
+    """argparse that reports a bad command line in one line (exit 2) instead of usage + error,
+    with the nearest valid name where one was misspelt, and the help of the command it was given to."""
 
     def error(self, message: str) -> NoReturn:  # type: ignore[override]
+        choice = re.match(r"argument (\S+): invalid choice: '([^']*)' \(choose from (.*)\)$", message)
+        if choice:
+            given, valid = choice.group(2), re.findall(r"'([^']*)'", choice.group(3))
+            message += _nearest(given, valid)
         self.exit(2, f"{self.prog}: {message} (see `{self.prog} --help`)\n")
 
+    def parse_args(self, args: Sequence[str] | None = None,  # type: ignore[override]
+                   namespace: argparse.Namespace | None = None) -> argparse.Namespace:
+        """As argparse, but an unknown option is reported by the (sub)command it was given to,
+        with its nearest option: ``scaleframe run: unrecognized argument --planer: did you mean
+        --planner? (see `scaleframe run --help`)``."""
+        parsed, extras = self.parse_known_args(args, namespace)
+        if extras:
+            chain = _command_chain(self, parsed)
+            unknown = next((e for e in extras if e.startswith("-")), extras[0])
+            if unknown.startswith("-"):
+                flag = unknown.split("=", 1)[0]
+                # the innermost command's options first; then those of the commands around it
+                for command in reversed(chain):
+                    near = _nearest(flag, [o for a in command._actions for o in a.option_strings if o.startswith("--")])
+                    if near:
+                        command.error(f"unrecognized argument {flag}{near}")
+                chain[-1].error(f"unrecognized argument {flag}")
+            chain[-1].error(f"unrecognized argument{'s' if len(extras) > 1 else ''}: {' '.join(extras)}")
+        return parsed
+
+
+def _nearest(given: str, valid: Sequence[str]) -> str:
+    """``: did you mean X?`` for the valid name nearest a misspelt one, or nothing when none is near."""
+    near = difflib.get_close_matches(given, list(valid), n=1, cutoff=0.6)
+    return f": did you mean {near[0]}?" if near else ""
+
+
+def _command_chain(parser: argparse.ArgumentParser, parsed: argparse.Namespace) -> list[argparse.ArgumentParser]:
+    """The parsers of the (sub)commands ``parsed`` chose, outermost first (``scaleframe``,
+    ``scaleframe map``, ``scaleframe map info``)."""
+    chain = [parser]
+    while True:
+        subparsers = [a for a in chain[-1]._actions if isinstance(a, argparse._SubParsersAction)]
+        chosen = next((a.choices[getattr(parsed, a.dest)] for a in subparsers
+                       if getattr(parsed, a.dest, None) in a.choices), None)
+        if chosen is None:
+            return chain
+        chain.append(chosen)
 
 
 

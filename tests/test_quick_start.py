@@ -6,7 +6,9 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from scaleframe.cli import build_parser, main
@@ -43,3 +45,152 @@ def test_map_info_help_names_the_hop_the_map_module_counts():
     info = build_parser()._subparsers._group_actions[0].choices["map"]  # type: ignore[union-attr]
     text = info._subparsers._group_actions[0].choices["info"].format_help()  # type: ignore[union-attr]
     assert f"over {FAR_M:g} m" in " ".join(text.split())
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["run", "--planer", "mppi"], "scaleframe run: unrecognized argument --planer: did you mean --planner? "
+                                  "(see `scaleframe run --help`)"),
+    (["run", "--max-stesp=3"], "scaleframe run: unrecognized argument --max-stesp: did you mean --max-steps? "
+                               "(see `scaleframe run --help`)"),
+    (["map", "info", "m.h5", "--jsno"], "scaleframe map info: unrecognized argument --jsno: did you mean --json? "
+                                        "(see `scaleframe map info --help`)"),
+    (["--debgu", "run"], "scaleframe: unrecognized argument --debgu: did you mean --debug? (see `scaleframe --help`)"),
+    (["rnu"], "did you mean run? (see `scaleframe --help`)"),
+])
+def test_a_misspelt_flag_is_one_line_naming_the_nearest_and_the_commands_help(argv, says, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].endswith(says), err
+
+
+# -- checks before anything is built ----------------------------------------------------------
+
+@pytest.fixture
+def nothing_built(monkeypatch):
+    """Building the world, loading the bundle or the map fails the test: a bad input must be
+    refused before any of them."""
+    from scaleframe_worlds.mujoco_scout.plugin import ScoutWorldFactory
+
+    from scaleframe import bundle, deployment
+    from scaleframe.navigation.topological_map import TopologicalMap
+
+    def built(*args, **kwargs):
+        raise AssertionError("built before the bad input was refused")
+
+    monkeypatch.setattr(ScoutWorldFactory, "__call__", built)
+    monkeypatch.setattr(bundle, "load_bundle", built)
+    monkeypatch.setattr(deployment, "build_navigator", built)
+    monkeypatch.setattr(TopologicalMap, "load", classmethod(built))
+
+
+def _png(path: Path, size: int) -> Path:
+    import cv2
+
+    cv2.imwrite(str(path), np.zeros((size, size, 3), np.uint8))
+    return path
+
+
+def _bad_run_input(case: str, tmp: Path) -> list[str]:
+    if case == "goal image of another size":
+        return ["--goal-image", str(_png(tmp / "goal.png", 32))]
+    if case == "goal image absent":
+        return ["--goal-image", str(tmp / "absent.png")]
+    if case == "goal image not an image":
+        (tmp / "text.png").write_text("not an image")
+        return ["--goal-image", str(tmp / "text.png")]
+    if case == "goal pose":
+        return ["--start", "1,2,3", "--goal", "4,x"]
+    if case == "start pose":
+        return ["--start", "nan,1"]
+    assert case == "out is a folder"
+    return ["--out", str(tmp)]
+
+
+@pytest.mark.parametrize("case, says", [
+    ("goal image of another size", "is 32x32, the bundle sees 64x64; resize it or render the goal at that size"),
+    ("goal image absent", "absent.png: no such file"),
+    ("goal image not an image", "not a readable image file"),
+    ("goal pose", "--goal '4,x': expected x,y or x,y,yaw"),
+    ("start pose", "--start 'nan,1': expected x,y or x,y,yaw"),
+    ("out is a folder", "is a folder; give a file name"),
+])
+def test_a_bad_run_input_is_refused_before_the_world_bundle_or_map_is_built(case, says, tmp_path, capsys,
+                                                                              nothing_built):
+    assert main(["run", "--max-steps", "1", *_bad_run_input(case, tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0], err
+
+
+def test_a_missing_gl_library_is_refused_before_the_world_is_built(monkeypatch, capsys, nothing_built):
+    import ctypes
+    import ctypes.util
+
+    monkeypatch.setenv("MUJOCO_GL", "osmesa")
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
+
+    def absent(name, *args, **kwargs):
+        raise OSError(f"{name}: cannot open shared object file")
+
+    monkeypatch.setattr(ctypes, "CDLL", absent)
+    assert main(["run", "--max-steps", "1", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "MUJOCO_GL=osmesa: the library libOSMesa.so.8 is not installed" in err[0], err
+    assert "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri" in err[0]
+
+
+# -- damaged files ----------------------------------------------------------------------------
+
+def _truncated(source: Path, to: Path, keep: float = 0.5) -> Path:
+    data = source.read_bytes()
+    to.write_bytes(data[:int(len(data) * keep)])
+    return to
+
+
+@pytest.mark.parametrize("keep", [0.5, 0.001])
+def test_a_truncated_map_is_one_line_and_exit_2_for_run_and_map_info(keep, tmp_path, capsys):
+    from scaleframe.deployment import PACKAGED
+
+    broken = _truncated(PACKAGED / "garden-map.h5", tmp_path / "map.h5", keep)
+    for argv in (["run", "--map", str(broken), "--max-steps", "1", "--quiet"], ["map", "info", str(broken)]):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and str(broken) in err[0] and ("truncated" in err[0] or "not" in err[0]), err
+
+
+def test_a_truncated_bundle_file_is_one_line_and_exit_2(tmp_path, capsys):
+    import shutil
+
+    from scaleframe.bundle import write_manifest
+    from scaleframe.deployment import PACKAGED
+
+    bundle = tmp_path / "bundle"
+    shutil.copytree(PACKAGED / "garden-bundle", bundle)
+    _truncated(bundle / "value.safetensors", bundle / "value.safetensors")
+    argv = ["run", "--bundle", str(bundle), "--max-steps", "1", "--quiet"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "value.safetensors has been changed since training" in err[0], err
+    write_manifest(bundle)  # the manifest made to agree: the weights themselves are unreadable
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "value.safetensors cannot be read as safetensors" in err[0], err
+    _truncated(bundle / "dataset.json", bundle / "dataset.json")
+    write_manifest(bundle)
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "dataset.json cannot be read" in err[0], err
+
+
+def test_a_truncated_dataset_file_is_one_line_and_exit_2(tmp_path, capsys):
+    from data_fixtures import ATTRS, make_trajectory
+
+    from scaleframe.data import DatasetWriter
+
+    with DatasetWriter(tmp_path / "data", ATTRS) as writer:
+        for i in range(2):
+            writer.write(make_trajectory(i, 12))
+    first = sorted((tmp_path / "data").glob("traj_*.h5"))[0]
+    _truncated(first, first)
+    assert main(["data", "info", str(tmp_path / "data"), "--no-coverage"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and first.name in err[0] and "truncated" in err[0], err

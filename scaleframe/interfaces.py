@@ -20,7 +20,7 @@ component that does not (:class:`CodeCachingEncoder`, :class:`IQLValue`,
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
@@ -413,7 +413,7 @@ class SimulatedWorld(World, Protocol):
 Pose = tuple[float, float, float]  # (x, y, yaw): metres and radians, world frame
 
 #: the names a world may list in ``EvaluationWorld.ground_truth``
-GROUND_TRUTH = frozenset({"pose", "paths", "occupancy"})
+GROUND_TRUTH = frozenset({"pose", "paths", "occupancy", "movers"})
 
 
 @runtime_checkable
@@ -466,8 +466,9 @@ class EvaluationWorld(SimulatedWorld, Protocol):
     route: Route | None  # the route reset sampled (``difficulty``), else None
     grid: PathNetwork  # the static layout's
     #: what of the ground truth the world lets an evaluation's diagnostic rows read, by name
-    #: (:data:`GROUND_TRUTH`): ``"pose"`` (``pose()``, ``goal``), ``"paths"`` (``grid``) and
-    #: ``"occupancy"`` (``occupancy``); an oracle refuses a world that does not declare what it reads
+    #: (:data:`GROUND_TRUTH`): ``"pose"`` (``pose()``, ``goal``), ``"paths"`` (``grid``),
+    #: ``"occupancy"`` (``occupancy``) and ``"movers"`` (a world with moving things that is also a
+    #: :class:`MovingThings`); an oracle refuses a world that does not declare what it reads
     ground_truth: frozenset[str]
 
     @property
@@ -487,6 +488,17 @@ class EvaluationWorld(SimulatedWorld, Protocol):
         ``"obstacles"`` (a seen lighting, a novel obstacle in view) and ``"unvisited"`` (off-path
         places at least ``min_distance`` m from every pose of the data); ``seen_lighting``: the
         data's presets. The episode is reset on the way."""
+        ...
+
+
+@runtime_checkable
+class MovingThings(Protocol):
+    """An evaluation world whose moving things (vehicles, pedestrians) keep to known paths: the
+    ground truth ``"movers"``, which the geometric driver of the ``oracle-drive`` row gives way by."""
+
+    def movers(self, ahead_s: Sequence[float]) -> np.ndarray:
+        """Where the moving things will be ``ahead_s`` seconds from now: ``float [T, K, 5]``
+        (x, y, yaw, half length, half width) of their footprints."""
         ...
 
 

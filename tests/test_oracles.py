@@ -22,7 +22,15 @@ from scaleframe.cli import main
 from scaleframe.commands.eval_cmd import _per_method, parse_methods
 from scaleframe.errors import ConfigError
 from scaleframe.evaluation.metrics import paired_all, summarize
-from scaleframe.evaluation.oracles import CorridorPlanner, DrivePlan, NodeTruth, oracle_navigator
+from scaleframe.evaluation.oracles import (
+    GIVE_WAY_CLEARANCE_M,
+    CorridorPlanner,
+    DrivePlan,
+    GiveWay,
+    NodeTruth,
+    footprint_distance,
+    oracle_navigator,
+)
 from scaleframe.evaluation.report import DIAGNOSTICS_TITLE, table_markdown
 from scaleframe.evaluation.runner import map_diagnostics
 from scaleframe.navigation.config import NavigationConfig
@@ -284,6 +292,57 @@ def test_oracle_drive_reaches_the_goal_on_a_map_of_the_worlds_route_around_novel
         assert result.success, (result.reason, result.final_distance_m)
     finally:
         world.close()
+
+
+class Bus:
+    """A 10 x 2.5 m vehicle driving +x along y = 5 at 4 m/s, its front at x = ``front`` now."""
+
+    def __init__(self, front: float) -> None:
+        self.front = front
+
+    def movers(self, ahead_s) -> np.ndarray:
+        t = np.asarray(ahead_s, np.float64)
+        out = np.zeros((len(t), 1, 5))
+        out[:, 0, 0], out[:, 0, 1], out[:, 0, 3], out[:, 0, 4] = self.front - 5.0 + 4.0 * t, 5.0, 5.0, 1.25
+        return out
+
+
+def test_footprint_distance_is_zero_inside_and_the_gap_outside_a_turned_footprint():
+    movers = np.array([[[0.0, 0.0, math.pi / 2, 5.0, 1.0]]])  # 10 m long along y, 2 m wide
+    points = np.array([[0.5, 4.0], [3.0, 0.0], [0.0, 8.0], [4.0, 9.0]])
+    d = footprint_distance(np.repeat(movers, 4, 0), points)[:, 0]
+    np.testing.assert_allclose(d, [0.0, 2.0, 3.0, 5.0], atol=1e-9)
+
+
+def test_oracle_drive_steps_off_the_line_of_a_vehicle_coming_at_it_and_drives_on_once_it_has_passed():
+    grid = Grid()
+    bus = Bus(front=2.0)
+    way = GiveWay(bus, lambda: grid, dt=0.1)
+    robot = np.array([10.0, 5.0])
+    ahead = robot + np.array([[0.25 * k, 0.0] for k in range(1, 25)])
+    # the bus will come over where the robot stands: it steps off the bus's line, to a free place
+    aside = way.target(robot, ahead)
+    assert aside is not None and grid.is_free(aside)
+    assert abs(aside[1] - 5.0) >= 1.25 + GIVE_WAY_CLEARANCE_M and abs(aside[0] - robot[0]) < 1e-9
+    # standing there, it waits while the bus goes by along the way it would drive on ...
+    for front in np.arange(2.4, 19.0, 0.4):  # its rear reaches the robot's way ahead at about 20
+        bus.front = front
+        assert way.target(aside, ahead) is not None
+    # ... and once the bus has passed and nothing has come near for a second, it drives on
+    bus.front = 60.0
+    results = [way.target(aside, ahead) for _ in range(10)]
+    assert all(r is not None for r in results[:9]) and results[-1] is None
+    # nothing near: no give-way at all
+    assert GiveWay(Bus(front=-200.0), lambda: grid, dt=0.1).target(robot, ahead) is None
+
+
+def test_oracle_drive_waits_for_a_vehicle_crossing_its_path_ahead_without_leaving_its_place():
+    grid = Grid()
+    way = GiveWay(Bus(front=4.0), lambda: grid, dt=0.1)
+    robot = np.array([12.0, 1.0])  # beside the bus's line, heading across it
+    ahead = robot + np.array([[0.0, 0.25 * k] for k in range(1, 25)])
+    target = way.target(robot, ahead)
+    assert target is not None and np.allclose(target, robot)
 
 
 # -- rows, labels and tables ------------------------------------------------------------------------------

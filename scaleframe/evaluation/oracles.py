@@ -20,7 +20,10 @@ the recorder, the judge and the events treat it as any other:
   straight segment joining them, ``margin_m`` clear of what is blocked where it can; an edge that
   joins two places with no such path (a "wormhole": places far apart that looked alike) is driven
   straight, and fails as the map would make a robot fail. The first leg (from an off-path start)
-  and the final approach (from the last node to the goal pose) are planned the same way.
+  and the final approach (from the last node to the goal pose) are planned the same way. Where the
+  world declares its moving things (ground truth ``"movers"``: the shuttle bus and pedestrians
+  on their known paths), it gives way to them as a careful driver would (:class:`GiveWay`): what
+  it measures is the map, not the bus's timetable.
 
 A true node is the nearest map node by ground truth (``gt_pose``), preferring one facing the
 pose's way (:class:`NodeTruth`); a map without ``gt_pose`` cannot serve an oracle.
@@ -29,6 +32,7 @@ pose's way (:class:`NodeTruth`); a map without ``gt_pose`` cannot serve an oracl
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import cv2
@@ -39,7 +43,14 @@ from scipy.sparse.csgraph import dijkstra
 
 from scaleframe.errors import ConfigError
 from scaleframe.evaluation.config import DIAGNOSTICS, DiagnosticMethodConfig
-from scaleframe.interfaces import Controller, DeployedModel, EvaluationWorld, PathNetwork, SimulatedWorldSettings
+from scaleframe.interfaces import (
+    Controller,
+    DeployedModel,
+    EvaluationWorld,
+    MovingThings,
+    PathNetwork,
+    SimulatedWorldSettings,
+)
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import Localization
 from scaleframe.navigation.navigator import Decision, Navigator
@@ -450,6 +461,78 @@ class DrivePlan:
         self.arc = np.concatenate([[0.0], np.cumsum(seg)])
 
 
+#: how far ahead the geometric driver watches the moving things (s), and the gap it keeps between
+#: their footprints and the robot's centre (m: the robot's half diagonal, 0.42, and half a metre)
+GIVE_WAY_AHEAD_S = np.arange(1, 25) * 0.25
+GIVE_WAY_CLEARANCE_M = 0.95
+GIVE_WAY_CLEAR_S = 1.0  # it drives on once nothing has come near for this long
+
+
+def footprint_distance(movers: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``[T, K]``: from each of ``points [T, 2]`` to the footprints ``movers [T, K, 5]`` at the
+    same time (x, y, yaw, half length, half width), 0 inside one."""
+    c, s = np.cos(movers[..., 2]), np.sin(movers[..., 2])
+    dx, dy = points[:, None, 0] - movers[..., 0], points[:, None, 1] - movers[..., 1]
+    local = np.stack([c * dx + s * dy, c * dy - s * dx], -1)  # in the mover's own frame
+    outside = np.maximum(np.abs(local) - movers[..., 3:5], 0.0)
+    return np.linalg.norm(outside, axis=-1)
+
+
+class GiveWay:
+    """The geometric driver's care for the moving things, by ground truth (``"movers"``): where the
+    path ahead would come within :data:`GIVE_WAY_CLEARANCE_M` of a vehicle or pedestrian in the
+    next few seconds, it waits; where that one would reach the robot where it stands, it steps off
+    that one's line to the nearest free point beside its path, and drives on once clear."""
+
+    def __init__(self, world: MovingThings, free: Callable[[], PathNetwork], dt: float) -> None:
+        self.world, self.free = world, free
+        self.clear_steps = max(1, round(GIVE_WAY_CLEAR_S / dt))
+        self.aside: np.ndarray | None = None  # the point it steps to, while giving way
+        self.clear_for = 0  # control steps since anything came near
+
+    def reset(self) -> None:
+        self.aside, self.clear_for = None, 0
+
+    def target(self, xy: np.ndarray, ahead: np.ndarray) -> np.ndarray | None:
+        """None to drive on; else where to be now (``xy`` itself: wait). ``ahead [T, 2]``: where
+        the robot would be at each of :data:`GIVE_WAY_AHEAD_S` if it drove on."""
+        movers = np.asarray(self.world.movers(GIVE_WAY_AHEAD_S), np.float64)
+        if movers.ndim != 3 or movers.shape[1] == 0:
+            return None
+        stay = np.broadcast_to(xy, (len(GIVE_WAY_AHEAD_S), 2))
+        at_stay = footprint_distance(movers, stay)
+        near = min(at_stay.min(), footprint_distance(movers, ahead).min()) < GIVE_WAY_CLEARANCE_M
+        if self.aside is None and not near:
+            return None
+        if near:
+            self.clear_for = 0
+        else:
+            self.clear_for += 1
+            if self.clear_for >= self.clear_steps:
+                self.aside = None
+                return None
+        if at_stay.min() >= GIVE_WAY_CLEARANCE_M:  # it passes by ahead: wait where it is safe
+            return self.aside if self.aside is not None else np.asarray(xy, np.float64)
+        if self.aside is None or footprint_distance(movers, np.broadcast_to(self.aside, stay.shape)).min() \
+                < GIVE_WAY_CLEARANCE_M:
+            self.aside = self._beside(xy, movers, at_stay)
+        return self.aside
+
+    def _beside(self, xy: np.ndarray, movers: np.ndarray, at_stay: np.ndarray) -> np.ndarray:
+        t, k = np.unravel_index(int(np.argmin(at_stay)), at_stay.shape)
+        x, y, yaw, _, half_w = movers[t, k]
+        normal = np.array([-math.sin(yaw), math.cos(yaw)])
+        side = 1.0 if float(normal @ (xy - (x, y))) >= 0 else -1.0
+        for sign in (side, -side):  # off its line on the robot's side first
+            for extra in (0.0, 0.5, 1.0, 1.5):
+                offset = half_w + GIVE_WAY_CLEARANCE_M + 0.3 + extra - sign * float(normal @ (xy - (x, y)))
+                point = xy + sign * normal * max(offset, 0.0)
+                clear = footprint_distance(movers, np.broadcast_to(point, (len(movers), 2))).min()
+                if self.free().is_free(point) and clear >= GIVE_WAY_CLEARANCE_M:
+                    return point
+        return np.asarray(xy, np.float64)
+
+
 class OracleDriveNavigator(OracleGoalNavigator):
     """True start and goal nodes, the map's route, a geometric driver (see the module doc)."""
 
@@ -464,10 +547,15 @@ class OracleDriveNavigator(OracleGoalNavigator):
         self.drive_plan: DrivePlan | None = None
         self._progress = 0
         self._planners: dict[int, tuple[PathNetwork, CorridorPlanner]] = {}
+        self.give_way: GiveWay | None = None
+        if "movers" in world.ground_truth and isinstance(world, MovingThings):
+            self.give_way = GiveWay(world, lambda: world.occupancy, 1.0 / float(world.control_rate_hz))
 
     def reset(self, *args: Any, **kwargs: Any) -> None:
         super().reset(*args, **kwargs)
         self.oracle_route, self.drive_plan, self._progress = (), None, 0
+        if self.give_way is not None:
+            self.give_way.reset()
 
     def _planner(self, grid: PathNetwork) -> CorridorPlanner:
         cached = self._planners.get(id(grid))
@@ -527,7 +615,18 @@ class OracleDriveNavigator(OracleGoalNavigator):
             return Decision(np.zeros(2, np.float32), "arrived", loc, None, ())
         t = int(np.searchsorted(plan.arc, plan.arc[self._progress] + self.settings.lookahead_m))
         target = plan.points[min(max(t, self._progress + 1), n - 1)]
-        v, w = self._pursue(pose, target, math.dist(xy, plan.points[-1]))
+        aside = None
+        if self.give_way is not None:
+            s = self.settings
+            along = plan.arc[self._progress] + s.speed_m_s * np.minimum(GIVE_WAY_AHEAD_S, 3.0)
+            ahead = plan.points[np.minimum(np.searchsorted(plan.arc, along), n - 1)]
+            aside = self.give_way.target(xy, ahead)
+        if aside is None:
+            v, w = self._pursue(pose, target, math.dist(xy, plan.points[-1]))
+        elif math.dist(xy, aside) < 0.3:  # waiting
+            v, w = 0.0, 0.0
+        else:
+            v, w = self._pursue(pose, aside, math.dist(xy, aside))
         k = int(plan.leg[min(self._progress + 1, n - 1)])  # the target this stretch leads to
         waypoint = self.oracle_route[k - 1] if k - 1 < len(self.oracle_route) else self.goal_node
         route = self.oracle_route[min(k - 1, len(self.oracle_route) - 1):]

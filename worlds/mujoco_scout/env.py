@@ -73,7 +73,7 @@ class ScoutMiniEnv(gymnasium.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
     data_lighting: tuple[str, ...] = DATA_LIGHTING
     #: the ground truth an evaluation's diagnostic rows may read (scaleframe.interfaces.GROUND_TRUTH)
-    ground_truth: frozenset[str] = frozenset({"pose", "paths", "occupancy"})
+    ground_truth: frozenset[str] = frozenset({"pose", "paths", "occupancy", "movers"})
 
     def __init__(self, scenario: str = "garden", config: ScoutWorldConfig | None = None,
                  render_mode: str | None = None, **settings: Any) -> None:

@@ -68,9 +68,15 @@ def swap_novelty(bundle: Any, config: Config, tmap: TopologicalMap) -> str | Non
     with calling(wanted.info, "fit()"):
         estimator.fit(tmap.latents, torch.Generator().manual_seed(config.core.seed))
     bundle.replace_novelty(estimator, wanted.info)
-    return (f"novelty: the bundle was trained with {trained!r}; {wanted.name!r} was fitted now on the map's "
+    note = (f"novelty: the bundle was trained with {trained!r}; {wanted.name!r} was fitted now on the map's "
             f"{tmap.num_nodes} node latents (frozen latents of training frames) in "
             f"{time.perf_counter() - began:.1f} s")
+    from scaleframe.navigation.recovery import novelty_scale_warning
+
+    with torch.no_grad(), calling(wanted.info, "novelty()"):  # its scale enters the recovery cost as it is
+        familiar = estimator.novelty(tmap.latents[:: max(1, tmap.num_nodes // 2000)])
+    warning = novelty_scale_warning(wanted.name, familiar, config.core.recovery.weight_novelty)
+    return note if warning is None else f"{note}\n{warning}"
 
 
 def deployed_controller(bundle: Any, config: Config) -> tuple[Any, str | None]:

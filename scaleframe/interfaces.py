@@ -104,7 +104,19 @@ class NoveltyEstimator(Protocol):
         ...
 
     def novelty(self, z: torch.Tensor) -> torch.Tensor:
-        """``float32 [B, D]`` -> ``float32 [B]``, larger for less familiar latents."""
+        """``float32 [B, D]`` -> ``float32 [B]``, larger for less familiar latents.
+
+        The scale matters: recovery adds ``recovery.weight_novelty`` (1) times this value, as it
+        is, to the cost of a plan, beside ``-0.2 log p(u)`` summed over the K = 4 steps (about
+        50-75 for likely codes) and the reach hinges (steps of V). The default RND scores the
+        latents it was fitted on about 10-50 (the shipped garden map's nodes: 14-33 from the 10th
+        to the 90th percentile, median 22) and latents one standard deviation away from them
+        about 150. Return values of that order, tens on familiar latents and more on unfamiliar
+        ones, or say in the estimator's docs which ``recovery.weight_novelty`` to set; an
+        estimator whose median on the latents it was fitted on is below 0.1 or above 1000 is
+        named with the weight that would bring it to this scale when it is fitted at start-up
+        (:func:`scaleframe.navigation.recovery.novelty_scale_warning`).
+        """
         ...
 
     def state_dict(self) -> dict[str, torch.Tensor]: ...

@@ -208,3 +208,15 @@ def test_the_ground_gate_is_refused_in_one_line_without_a_ground_model_or_node_i
     with pytest.raises(ConfigError, match="node images"):
         Navigator(StubModel(), line_map(), cfg, None, GroundPolicy())
     assert Navigator(StubModel(), line_map(), NavigationConfig(), None).ground_threshold is None
+
+
+def test_a_novelty_estimator_orders_of_magnitude_off_the_cost_s_scale_is_named_with_the_weight_to_set():
+    from scaleframe.navigation.recovery import novelty_scale_warning
+
+    assert novelty_scale_warning("rnd", torch.tensor([14.0, 22.0, 33.0]), 1.0) is None  # the default RND's
+    assert novelty_scale_warning("knn", torch.tensor([11.0, 13.0, 15.0]), 1.0) is None  # tens: as the cost's terms
+    tiny = novelty_scale_warning("ensemble", torch.full((5,), 0.001), 1.0)
+    assert tiny is not None and "'ensemble' scores the latents it was fitted on 0.001 (median)" in tiny
+    assert "hardly count" in tiny and "recovery.weight_novelty (now 1) to about 2.2e+04" in tiny
+    huge = novelty_scale_warning("big", torch.full((5,), 5e4), 2.0)
+    assert huge is not None and "decide alone" in huge and "to about 0.00088" in huge

@@ -79,6 +79,28 @@ def cost_terms(model: DeployedModel, z_t: torch.Tensor, history: torch.Tensor, c
     return CostTerms(novelty, goal, reach, prior, aggressive, subgoals)
 
 
+#: what a novelty estimator should score the latents of the data it was fitted on (its median):
+#: the term enters the cost above as it is, beside -w_prior log p(u) summed over the horizon (about
+#: 50-75 at the default weights and K = 4) and the reach hinges (steps of V). The default RND gives
+#: 14-33 on the shipped garden map's node latents (10th to 90th percentile, median 22) and about
+#: 150 on latents one standard deviation away from them.
+NOVELTY_FAMILIAR_RANGE = (0.1, 1000.0)
+
+
+def novelty_scale_warning(name: str, familiar: torch.Tensor, weight: float) -> str | None:
+    """A line saying that the novelty estimator ``name`` scores the latents it was fitted on
+    (``familiar``, ``float32 [N]`` of its novelty) orders of magnitude away from what the cost's
+    other terms are (:data:`NOVELTY_FAMILIAR_RANGE`), and how to rescale it; None when it does not."""
+    median = float(familiar.median()) if familiar.numel() else float("nan")
+    low, high = NOVELTY_FAMILIAR_RANGE
+    if low <= median <= high:
+        return None
+    return (f"novelty: {name!r} scores the latents it was fitted on {median:.3g} (median); recovery adds it "
+            f"unscaled to a cost whose other terms are tens (the default RND gives about 22), so it will "
+            f"{'hardly count' if median < low else 'decide alone'}: set recovery.weight_novelty (now {weight:g}) "
+            f"to about {weight * 22 / median:.3g}, or return values between {low:g} and {high:g}")
+
+
 def make_cost(model: DeployedModel, z_t: torch.Tensor, history: torch.Tensor, z_goal: torch.Tensor | None,
               cfg: RecoveryConfig, v_loc: float) -> Callable[[torch.Tensor], torch.Tensor]:
     """The batched cost the planner minimises: ``[N, K, U] -> [N]``."""

@@ -55,6 +55,17 @@ class LocalizedEvent:
     node: int
     value: float  # V(z_t, z_node) of the best node
     recovered: bool = False
+    # the signal the localization is decided by: "value" (V >= V_loc), "place" (the recent frames'
+    # mean best place match ``place`` >= ``place_threshold``) or "truth" (a diagnostic reading the
+    # simulator's pose); the gates' values where they are on
+    by: str = "value"
+    v_loc: float | None = None
+    place: float | None = None
+    place_threshold: float | None = None
+    novelty: float | None = None
+    novelty_threshold: float | None = None
+    ground: float | None = None
+    ground_threshold: float | None = None
 
 
 @dataclass(frozen=True)
@@ -73,6 +84,11 @@ class LostEvent:
     # set when the ground gate (navigation.lost_ground_quantile) found the robot lost
     ground: float | None = None
     ground_threshold: float | None = None
+    # the signals that found the robot lost ("value", "place", "novelty", "ground"), and the place
+    # likelihood's recent mean best match and its threshold (``navigation.belief_likelihood = "place"``)
+    lost_by: tuple[str, ...] = ()
+    place: float | None = None
+    place_threshold: float | None = None
 
 
 @dataclass(frozen=True)

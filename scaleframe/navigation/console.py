@@ -45,15 +45,7 @@ class ConsoleReporter:
     def scaleframe_lost(self, event: LostEvent) -> None:
         if self.lost_since is None:
             self.lost_since = event.t
-            if event.ground is not None and event.ground_threshold is not None:
-                self._say(f"  {self._when(event.t)}  LOST: the ground ahead is unlike the ground the data drove on "
-                          f"({event.ground:.2f} > {event.ground_threshold:.2f}); best node {event.best_node}")
-            elif event.best_value < event.threshold or event.novelty is None:
-                self._say(f"  {self._when(event.t)}  LOST: best node {event.best_node} has V = {event.best_value:.1f} "
-                          f"< V_loc = {event.threshold:.0f}")
-            else:
-                self._say(f"  {self._when(event.t)}  LOST: the frames look novel ({event.novelty:.1f} > "
-                          f"{event.novelty_threshold:.1f}); best node {event.best_node}, V = {event.best_value:.1f}")
+            self._say(f"  {self._when(event.t)}  LOST: {lost_reasons(event)}")
 
     @hookimpl
     def scaleframe_plan_chosen(self, event: PlanChosenEvent) -> None:
@@ -66,7 +58,7 @@ class ConsoleReporter:
         if event.recovered or self.lost_since is not None:
             since = self.lost_since if self.lost_since is not None else event.t
             what = "RECOVERED: localized" if self.recovery else "localized again"
-            self._say(f"  {self._when(event.t)}  {what} at node {event.node} (V = {event.value:.1f}) "
+            self._say(f"  {self._when(event.t)}  {what} at node {event.node}: {localized_reasons(event)}, "
                       f"after {self._span(event.t - since)} lost")
             self.lost_since = None
 
@@ -98,3 +90,41 @@ class ConsoleReporter:
         tail = "" if not replans else f"; route planned again {replans} time(s)"
         self._say(f"[{event.trial_id}] {outcome} after {self._span(event.steps)}, "
                   f"{event.distance_m:.1f} m driven{tail}")
+
+
+def lost_reasons(event: LostEvent) -> str:
+    """What found the robot lost, in words: each signal of ``event.lost_by`` with its value and
+    threshold, then the best node (an event without ``lost_by`` is read by its values)."""
+    by = event.lost_by or (("ground",) if event.ground is not None and event.ground_threshold is not None else
+                           ("value",) if event.best_value < event.threshold or event.novelty is None else ("novelty",))
+    said = []
+    for signal in by:
+        if signal == "place" and event.place is not None and event.place_threshold is not None:
+            said.append(f"the place match {event.place:.3f} < {event.place_threshold:.3f} (below what the map's "
+                        f"own frames reach)")
+        elif signal == "novelty" and event.novelty is not None and event.novelty_threshold is not None:
+            said.append(f"the frames look novel ({event.novelty:.1f} > {event.novelty_threshold:.1f})")
+        elif signal == "ground" and event.ground is not None and event.ground_threshold is not None:
+            said.append(f"the ground ahead is unlike the ground the data drove on ({event.ground:.2f} > "
+                        f"{event.ground_threshold:.2f})")
+        elif signal == "value":
+            said.append(f"V = {event.best_value:.1f} < V_loc = {event.threshold:.0f}")
+    return "; ".join(said or ["localization failed"]) + f"; best node {event.best_node}"
+
+
+def localized_reasons(event: LocalizedEvent) -> str:
+    """What says the robot is localized, in words: the signal the localization is decided by,
+    and each gate that is on, with their thresholds."""
+    if event.by == "place" and event.place is not None and event.place_threshold is not None:
+        said = [f"the place match {event.place:.3f} >= {event.place_threshold:.3f}"]
+    elif event.by == "truth":
+        said = ["by the simulator's true pose (a diagnostic)"]
+    elif event.v_loc is not None:
+        said = [f"V = {event.value:.1f} >= V_loc = {event.v_loc:.0f}"]
+    else:
+        said = [f"V = {event.value:.1f}"]
+    if event.novelty is not None and event.novelty_threshold is not None:
+        said.append(f"novelty {event.novelty:.1f} <= {event.novelty_threshold:.1f}")
+    if event.ground is not None and event.ground_threshold is not None:
+        said.append(f"ground {event.ground:.2f} <= {event.ground_threshold:.2f}")
+    return ", ".join(said)

@@ -47,6 +47,21 @@ class Localization:
     # the recent frames' ground novelty, when ``navigation.lost_ground_quantile`` gates "lost" on it
     ground: float | None = None
     ground_threshold: float | None = None
+    # the recent frames' mean best place match: what is compared with ``place_threshold``
+    place_mean: float | None = None
+    # the signals that found the robot lost, in the order checked: "place" (the place match) or
+    # "value" (V against V_loc), whichever localizes, then "novelty" and "ground" (the gates); set
+    # by the navigator, empty while localized
+    lost_by: tuple[str, ...] = ()
+
+    @property
+    def signal(self) -> str:
+        """The signal this localization itself is decided by: "place" (the place likelihood's
+        match against its calibrated threshold), "value" (V of the best node against V_loc), or
+        "truth" (a diagnostic that reads the simulator's pose)."""
+        if self.searched.startswith("truth"):
+            return "truth"
+        return "place" if self.place_threshold is not None else "value"
 
     @property
     def novel(self) -> bool:
@@ -282,4 +297,4 @@ class BeliefTracker:
         self.recent_best.append(best)
         recent = sum(self.recent_best) / len(self.recent_best)
         return Localization(node, value, recent < self.place_threshold, searched, place_similarity=best,
-                            place_threshold=self.place_threshold)
+                            place_threshold=self.place_threshold, place_mean=recent)

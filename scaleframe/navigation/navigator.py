@@ -262,6 +262,7 @@ class Navigator:
         self._frame_odom = None if odom is None else np.asarray(odom, np.float64)
         loc = self.localize(z_t, self._frame_place)
         loc = self._held_prior(loc)
+        own_lost = loc.lost  # what the localization itself says, before the gates
         if self.novelty_threshold is not None:
             self.recent_novelty.append(float(self.model.novelty(z_t[None])[0]))
             novelty = sum(self.recent_novelty) / len(self.recent_novelty)
@@ -272,6 +273,9 @@ class Navigator:
             ground = sum(self.recent_ground) / len(self.recent_ground)
             loc = dataclasses.replace(loc, ground=ground, ground_threshold=self.ground_threshold)
             loc = dataclasses.replace(loc, lost=loc.lost or loc.off_ground)
+        lost_by = ((loc.signal,) if own_lost else ()) + (("novelty",) if loc.novel else ()) + \
+            (("ground",) if loc.off_ground else ())
+        loc = dataclasses.replace(loc, lost_by=lost_by)
         v_goal = float(self.model.value(z_t[None], self.z_goal[None])[0])
 
         if loc.lost and self.recovery is not None:

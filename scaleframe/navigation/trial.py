@@ -95,7 +95,8 @@ def _tell_decision(hook: Any, trial_id: str, t: int, decision: Decision, v_loc: 
     if loc.lost or decision.mode == "recover":
         hook.scaleframe_lost(event=LostEvent(trial_id, t, loc.node, loc.value, v_loc, loc.novelty,
                                              loc.novelty_threshold, loc.ground if loc.off_ground else None,
-                                             loc.ground_threshold if loc.off_ground else None))
+                                             loc.ground_threshold if loc.off_ground else None, loc.lost_by,
+                                             loc.place_mean, loc.place_threshold))
     if decision.mode == "recover":
         step = decision.recovery
         assert step is not None
@@ -104,4 +105,6 @@ def _tell_decision(hook: Any, trial_id: str, t: int, decision: Decision, v_loc: 
             step.plan.candidate_codes.numpy(), step.plan.candidate_costs.numpy(),
             None if step.candidate_subgoals is None else step.candidate_subgoals.numpy()))
     elif not loc.lost:
-        hook.scaleframe_localized(event=LocalizedEvent(trial_id, t, loc.node, loc.value, decision.recovered))
+        hook.scaleframe_localized(event=LocalizedEvent(
+            trial_id, t, loc.node, loc.value, decision.recovered, loc.signal, v_loc, loc.place_mean,
+            loc.place_threshold, loc.novelty, loc.novelty_threshold, loc.ground, loc.ground_threshold))

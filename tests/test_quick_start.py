@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from scaleframe.cli import build_parser, main
 
@@ -194,3 +195,108 @@ def test_a_truncated_dataset_file_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["data", "info", str(tmp_path / "data"), "--no-coverage"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and first.name in err[0] and "truncated" in err[0], err
+
+
+# -- what a run keeps for the next ------------------------------------------------------------
+
+def _line_setup():
+    from navigation_stubs import frame_at
+    from test_place_localization import PlaceStub, line_map
+
+    from scaleframe.navigation.topological_map import TopologicalMap
+
+    class Recognizer(torch.nn.Module):
+        """The stub's place recognizer as a component with weights (its digest names it)."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.scale = torch.nn.Parameter(torch.ones(1))
+
+    class Model(PlaceStub):
+        described = 0
+
+        def __init__(self) -> None:
+            self.place = Recognizer()
+
+        def describe(self, rgb):
+            Model.described += len(rgb)
+            return super().describe(rgb) * self.place.scale.detach()
+
+    tmap = line_map()
+    rgb = np.stack([frame_at(float(x), float(y)) for x, y in tmap.latents.tolist()])
+    return Model, TopologicalMap(tmap.latents, tmap.frames, tmap.trajectory, tmap.odom, None, tmap.edges,
+                                 tmap.weights, rgb=rgb)
+
+
+
+def test_a_runs_node_descriptors_are_kept_and_served_only_to_the_same_map_and_recognizer(tmp_path):
+    from scaleframe.navigation.config import NavigationConfig
+    from scaleframe.navigation.navigator import Navigator
+    from scaleframe.navigation.precomputed import Precomputed
+
+    Model, tmap = _line_setup()
+    cfg = NavigationConfig(belief_likelihood="place", place_motion="graph", belief_stay=0.2)
+    said: list[str] = []
+    store = Precomputed([tmp_path / "beside", tmp_path / "cache"], said.append)
+    fresh = Navigator(Model(), tmap, cfg, None).place_descriptors()
+    first = Navigator(Model(), tmap, cfg, None, precomputed=store).place_descriptors()
+    Model.described = 0
+    again = Navigator(Model(), tmap, cfg, None, precomputed=store).place_descriptors()
+    assert torch.equal(first, fresh) and torch.equal(again, fresh)
+    assert Model.described == 6  # only the rows checked against the kept result
+    assert "computed" in said[0] and f"kept in {tmp_path / 'cache'}" in said[0] and "read from" in said[1]
+    other = Model()
+    with torch.no_grad():
+        other.place.scale.fill_(0.5)  # another recognizer: not served the first one's descriptors
+    assert torch.equal(Navigator(other, tmap, cfg, None, precomputed=store).place_descriptors(), fresh * 0.5)
+    kept = sorted((tmp_path / "cache").glob("place-descriptors-*.npy"))
+    assert len(kept) == 2
+    for path in kept:  # kept results that no longer agree with what describes now: computed again
+        np.save(path, np.load(path) + 1.0)
+    said.clear()
+    assert torch.equal(Navigator(Model(), tmap, cfg, None, precomputed=store).place_descriptors(), fresh)
+    assert "computed" in said[0]
+
+
+def test_a_cache_folder_that_cannot_be_written_only_costs_the_time(tmp_path):
+    from scaleframe.navigation.config import NavigationConfig
+    from scaleframe.navigation.navigator import Navigator
+    from scaleframe.navigation.precomputed import Precomputed
+
+    Model, tmap = _line_setup()
+    (tmp_path / "file").write_text("a file where the cache folder would be")
+    said: list[str] = []
+    cfg = NavigationConfig(belief_likelihood="place", place_motion="graph", belief_stay=0.2)
+    nav = Navigator(Model(), tmap, cfg, None, precomputed=Precomputed([tmp_path / "file" / "cache"], said.append))
+    assert torch.equal(nav.place_descriptors(), Navigator(Model(), tmap, cfg, None).place_descriptors())
+    assert said[0].startswith("place descriptors of the 20 map nodes: computed in") and "kept" not in said[0]
+
+
+@pytest.mark.slow
+def test_the_shipped_maps_precomputed_results_are_those_of_the_shipped_bundle(tmp_path, monkeypatch):
+    """Rebuilding the shipped map or retraining the shipped bundle needs them made again:
+    ``SCALEFRAME_CACHE_DIR=scaleframe/assets/garden-map.precomputed scaleframe run --max-steps 1``."""
+    from scaleframe.config import load_config
+    from scaleframe.deployment import PACKAGED, build_navigator
+    from scaleframe.plugins import load_plugins
+
+    monkeypatch.setenv("SCALEFRAME_CACHE_DIR", str(tmp_path))
+    said: list[str] = []
+    pm = load_plugins()
+    build_navigator(load_config(pm), PACKAGED / "garden-bundle", PACKAGED / "garden-map.h5", pm,
+                    progress=said.append, keep_precomputed=True)
+    assert [line for line in said if "read from" in line and "garden-map.precomputed" in line] == said[2:4], said
+    assert not list(tmp_path.iterdir())
+
+
+def test_the_outcome_says_how_far_the_goal_still_is():
+    from scaleframe.commands.run_cmd import to_go
+    from scaleframe.navigation.recorder import TrialResult
+
+    def result(final, records):
+        return TrialResult("run", False, "no_progress", 3, 4.0, 0.0, 0, 0, final, records)
+
+    along = [{"geodesic_to_goal": 33.0}, {"geodesic_to_goal": 31.04}, {"geodesic_to_goal": None}]
+    assert to_go(result(28.7, along)) == "31.0 m to go along the paths (28.7 m in a straight line)"
+    assert to_go(result(28.7, [])) == "28.7 m to go in a straight line"
+    assert to_go(result(None, [])) == "distance to the goal unknown (the world has no ground truth)"

@@ -133,7 +133,10 @@ class Precomputed:
                 np.save(f, value, allow_pickle=False)
             tmp.replace(path)
         except OSError:  # a read-only or full cache folder: the next run computes it again
-            tmp.unlink(missing_ok=True)
+            try:
+                tmp.unlink(missing_ok=True)
+            except OSError:  # its folder could not be made either
+                pass
             return None
         return path
 

@@ -262,6 +262,35 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+def check_asset_kinds(bundle_path: Path, map_path: Path) -> None:
+    """Refuse, in one line and before anything is loaded, a bundle that is not a bundle folder and
+    a map that is not a map file (a folder, a dataset, another HDF5 file), from their headers."""
+    import h5py
+
+    bundle, tmap = Path(bundle_path), Path(map_path)
+    if not bundle.is_dir():
+        what = "is a file, not a bundle folder" if bundle.exists() else "does not exist"
+        raise ConfigError(f"bundle {bundle} {what}; give the folder `scaleframe train --out` wrote")
+    if not (bundle / "manifest.json").is_file() and not (bundle / "config.toml").is_file():
+        raise ConfigError(f"bundle {bundle} is a folder but not a bundle (no manifest.json or config.toml); give "
+                          "the folder `scaleframe train --out` wrote")
+    if not tmap.is_file():
+        what = "is a folder, not a map file" if tmap.is_dir() else "does not exist"
+        raise ConfigError(f"map {tmap} {what}; build one with `scaleframe map`")
+    if not h5py.is_hdf5(tmap):
+        raise ConfigError(f"map {tmap} is not a map file (not HDF5); build one with `scaleframe map`")
+    try:
+        with h5py.File(tmap, "r") as f:
+            is_map = "edges" in f and "latents" in f
+            is_dataset = "rgb" in f and "action" in f or any(str(k).startswith("traj_") for k in f)
+    except (OSError, KeyError, ValueError, RuntimeError) as exc:  # h5py's errors on a torn file
+        raise damaged_map(tmap, exc) from None
+    if not is_map:
+        kind = "a dataset file" if is_dataset else "an HDF5 file but not a map"
+        raise ConfigError(f"map {tmap} is {kind} (it has no edges and node latents); give the file `scaleframe "
+                          "map --out` wrote")
+
+
 def check_assets_agree(world_name: str, world_config: Any, bundle_path: Path, map_path: Path) -> None:
     """Refuse, in one line, a bundle, map and world that were not made for each other.
 

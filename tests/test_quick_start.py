@@ -103,6 +103,22 @@ def _bad_run_input(case: str, tmp: Path) -> list[str]:
         return ["--start", "1,2,3", "--goal", "4,x"]
     if case == "start pose":
         return ["--start", "nan,1"]
+    if case == "map is a folder":
+        return ["--map", str(tmp)]
+    if case == "map is a dataset file":
+        import h5py
+
+        with h5py.File(tmp / "traj_00000.h5", "w") as f:
+            f["rgb"], f["action"] = np.zeros((2, 64, 64, 3), np.uint8), np.zeros((2, 2))
+        return ["--map", str(tmp / "traj_00000.h5")]
+    if case == "map is not HDF5":
+        (tmp / "map.h5").write_text("not a map")
+        return ["--map", str(tmp / "map.h5")]
+    if case == "bundle is a file":
+        (tmp / "bundle").write_text("not a bundle")
+        return ["--bundle", str(tmp / "bundle")]
+    if case == "bundle is another folder":
+        return ["--bundle", str(tmp)]
     assert case == "out is a folder"
     return ["--out", str(tmp)]
 
@@ -114,6 +130,11 @@ def _bad_run_input(case: str, tmp: Path) -> list[str]:
     ("goal pose", "--goal '4,x': expected x,y or x,y,yaw"),
     ("start pose", "--start 'nan,1': expected x,y or x,y,yaw"),
     ("out is a folder", "is a folder; give a file name"),
+    ("map is a folder", "is a folder, not a map file; build one with `scaleframe map`"),
+    ("map is a dataset file", "is a dataset file (it has no edges and node latents)"),
+    ("map is not HDF5", "is not a map file (not HDF5)"),
+    ("bundle is a file", "is a file, not a bundle folder"),
+    ("bundle is another folder", "is a folder but not a bundle (no manifest.json or config.toml)"),
 ])
 def test_a_bad_run_input_is_refused_before_the_world_bundle_or_map_is_built(case, says, tmp_path, capsys,
                                                                               nothing_built):

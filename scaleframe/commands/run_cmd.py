@@ -88,7 +88,7 @@ def read_goal_image(path: str, size: int | None) -> np.ndarray:
 
 
 def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
-    from scaleframe.deployment import check_assets_agree, default_assets
+    from scaleframe.deployment import check_asset_kinds, check_assets_agree, default_assets
 
     check_output(args.out)
     check_output(args.static_html, "--static-html")
@@ -104,6 +104,7 @@ def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int
     world_sel = config["world"]
     # everything the arguments and the files' headers can refuse is refused before anything is built
     check_assets_agree(world_sel.name, world_sel.config, bundle_path, map_path)
+    check_asset_kinds(bundle_path, map_path)
     start = parse_pose(args.start, "--start") if args.start else None
     goal = parse_pose(args.goal, "--goal") if args.goal else None
     goal_rgb = _goal_image(args.goal_image, bundle_path) if args.goal_image else None

@@ -469,7 +469,8 @@ class EvaluationWorld(SimulatedWorld, Protocol):
     trial sets its own).
     ``info`` of ``step`` has ``pose`` (ground truth, ``float [3]``), ``collision`` (bool) and,
     with a goal, ``geodesic_to_goal`` (m around the obstacles); ``left_world`` (bool) when the
-    robot left the ground.
+    robot left the ground; on a collision, optionally ``collided_with`` (a short name of what it
+    hit, e.g. "bus", "pedestrian", "obstacle", "scenery"), which a trial's row keeps.
     """
 
     scenario: str  # the layout's name, e.g. "garden"

@@ -375,7 +375,7 @@ def row(method: str, i: int, success: bool, condition: str, diagnostic: str | No
 def test_the_table_splits_every_row_by_condition_and_puts_diagnostics_below_a_rule():
     conditions = ["nominal", "nominal", "unseen_lighting", "obstacles", "active_init"]
     rows = [row("scale", i, i < 2, c) for i, c in enumerate(conditions)]
-    rows += [row("oracle-drive", i, i != 3, c, "drive") for i, c in enumerate(conditions)]
+    rows += [row("oracle-drive", i, i != 3, c, "drive", collided_with="bus") for i, c in enumerate(conditions)]
     rows += [row("old", i, i == 0, c, "drive", component="oracle-drive", route_reaches_goal=i != 4)
              for i, c in enumerate(conditions)]
     summary = summarize(rows)
@@ -388,6 +388,9 @@ def test_the_table_splits_every_row_by_condition_and_puts_diagnostics_below_a_ru
     assert "| SCALE w/ recovery | 2/2 | 0/1 | 0/1 | 0/1 | 0.50 | 3.0 | 0.4 | 0 | collision 3, goal 2 |" in methods
     assert f"## {DIAGNOSTICS_TITLE}" in diagnostics
     assert "| oracle-drive (diagnostic: the map) | 4/5 | 0.80 |" in diagnostics
+    # what the collisions hit, where the rows say
+    assert summary["oracle-drive"]["collided_with"] == {"bus": 1} and summary["scale"]["collided_with"] == {}
+    assert "| goal 4, collision 1 (bus 1) |" in diagnostics
     assert "| old (oracle-drive) | 1/2 | 0/1 | 0/1 | 0/1 | 0.50 | 3.0 | 0.4 | 1 | collision 4, goal 1 |" in diagnostics
     # never paired with the methods
     assert set(paired_all(rows + [row("ving", 0, True, "nominal")], 200)) == {"scale__vs__ving", "ving__vs__scale"}

@@ -128,8 +128,25 @@ def test_driving_into_a_building_is_a_collision() -> None:
             hit = k
             break
     assert hit is not None and terminated and reward == -10.0
+    assert info["collided_with"] == "scenery"
     assert abs(info["pose"][0] - (b.x - b.sx / 2 - 0.305)) < 0.1  # stopped at the wall
     env.close()
+
+
+def test_standing_on_the_bus_loop_the_bus_hits_the_robot_and_the_step_says_so() -> None:
+    env = ScoutMiniEnv("office_park", scale=0.2, pedestrians=0, shuttle=True)
+    try:
+        env.reset(seed=0)
+        x, y, yaw = env.movers([1.5])[0, 0, :3]  # where the bus will be in 1.5 s, on its loop
+        env.reset(seed=0, options={"start": (float(x), float(y), float(yaw) + np.pi / 2)})
+        info = {"collision": False}
+        for _ in range(40):  # 4 m/s: it arrives within 2 s
+            _, _, terminated, _, info = env.step(np.zeros(2, np.float32))
+            if info["collision"]:
+                break
+        assert info["collision"] and terminated and info["collided_with"] == "bus"
+    finally:
+        env.close()
 
 
 def test_lighting_changes_at_reset_without_a_recompile(plaza: ScoutMiniEnv) -> None:

@@ -60,6 +60,8 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
             "diagnostic": diagnostic,
             "conditions": dict(conditions),
             "reasons": dict(reasons.most_common()),
+            "collided_with": dict(Counter(str(r["collided_with"]) for r in rs
+                                          if r.get("reason") == "collision" and r.get("collided_with")).most_common()),
             "right_place_share": _mean(r.get("right_place_share") for r in rs),
             "route_longest_hop_m": _median(r.get("route_longest_hop_m") for r in rs),
             "goal_node_m": _median(r.get("goal_node_m") for r in rs),

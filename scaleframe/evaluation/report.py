@@ -85,7 +85,9 @@ def _by_condition(summary: dict[str, Any], names: list[str], first: str) -> list
         for c in conditions:
             cell = s.get("conditions", {}).get(c)
             cells.append(f"{cell['success']}/{cell['trials']}" if cell else "-")
-        endings = ", ".join(f"{reason} {n}" for reason, n in s.get("reasons", {}).items())
+        hits = ", ".join(f"{what} {n}" for what, n in s.get("collided_with", {}).items())
+        endings = ", ".join(f"{reason} {n}" + (f" ({hits})" if reason == "collision" and hits else "")
+                            for reason, n in s.get("reasons", {}).items())
         lines.append("| " + " | ".join([display_name(m, s), *cells, _number(s.get("right_place_share"), ".2f"),
                                         _number(s.get("route_longest_hop_m"), ".1f"),
                                         _number(s.get("goal_node_m"), ".1f"),

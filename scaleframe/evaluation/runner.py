@@ -166,7 +166,8 @@ def trial_row(task: Task, result: Any, extra: dict[str, Any] | None = None) -> d
         "method": task.method, "trial_id": spec.trial_id, "scenario": spec.scenario,
         "difficulty": spec.difficulty, "condition": spec.condition, "seed": spec.seed,
         "route_length_m": round(spec.route_length_m, 3),
-        "success": bool(result.success), "reason": result.reason, "steps": result.steps,
+        "success": bool(result.success), "reason": result.reason, "collided_with": result.collided_with,
+        "steps": result.steps,
         "distance_m": round(result.distance_m, 3),
         # until the first intervention: a trial ends at its first intervention, so it is the trial's distance
         "distance_until_intervention_m": round(result.distance_m, 3),

@@ -29,6 +29,7 @@ class Verdict:
 
     reason: str
     success: bool
+    collided_with: str | None = None  # what a collision hit, where the world says (``info["collided_with"]``)
 
 
 class TrialJudge:
@@ -51,7 +52,8 @@ class TrialJudge:
                    truncated: bool) -> Verdict | None:
         """The verdict once step ``t`` (from 0) has been driven, or None to drive on."""
         if info.get("collision"):
-            return Verdict("collision", False)
+            hit = info.get("collided_with")
+            return Verdict("collision", False, None if hit is None else str(hit))
         if self.goal is not None and pose is not None and self.goal_radius_m is not None \
                 and math.dist(pose[:2], self.goal[:2]) <= self.goal_radius_m:
             return Verdict("goal", True)

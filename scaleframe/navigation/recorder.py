@@ -33,6 +33,7 @@ class TrialResult:
     wall_s: float = 0.0
     replans: int = 0  # routes planned again after the first (off the route, recovered, an edge failed)
     failed_edges: list[tuple[int, int]] = field(default_factory=list)  # marked failed, in order
+    collided_with: str | None = None  # what a collision hit, where the world says
 
     def summary(self) -> dict[str, Any]:
         return {k: v for k, v in self.__dict__.items() if k != "records"}
@@ -104,4 +105,4 @@ class TrialRecorder:
         final = None if self.last_pose is None or goal is None else math.dist(self.last_pose[:2], goal[:2])
         return TrialResult(trial_id, verdict.success, verdict.reason, steps, self.distance_m,
                            self.lost_steps / rate_hz, self.recoveries, self.recovered, final, self.records,
-                           wall_s, self.replans, list(self.failed_edges))
+                           wall_s, self.replans, list(self.failed_edges), verdict.collided_with)

@@ -220,6 +220,8 @@ class ScoutMiniEnv(gymnasium.Env):
 
         obs = self._observe()
         info = self._info(collision)
+        if collision:
+            info["collided_with"] = self._touched()
         reached = self.goal is not None and math.dist(info["pose"][:2], self.goal[:2]) \
             <= self.config.goal_radius
         if collision:
@@ -389,6 +391,21 @@ class ScoutMiniEnv(gymnasium.Env):
         if self._goal_field is not None:
             info["geodesic_to_goal"] = self.geodesic_to_goal()
         return info
+
+    def _touched(self) -> str:
+        """What the chassis touches now: "bus", "pedestrian", "obstacle" (a novel one) or
+        "scenery" (buildings, walls, trees and benches); several joined by "+"."""
+        d, m = self.data, self.model
+        kinds = set()
+        for k in range(d.ncon):
+            for geom in (d.contact[k].geom1, d.contact[k].geom2):
+                name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[geom])) or ""
+                if name.startswith("scout_mini"):
+                    continue
+                leaf = name.rsplit("/", 1)[-1]
+                kinds.add("bus" if leaf == "bus" else "pedestrian" if leaf.startswith("walker")
+                          else "obstacle" if leaf.startswith("obstacle") else "scenery")
+        return "+".join(sorted(kinds)) or "scenery"
 
     def _move_mocaps(self, t: float) -> None:
         d = self.data

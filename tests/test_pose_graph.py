@@ -11,7 +11,14 @@ from navigation_stubs import StubModel, frame_at
 from scaleframe.data import OfflineDataset
 from scaleframe.evaluation.oracles import trial_routes
 from scaleframe.navigation.config import MapConfig
-from scaleframe.navigation.pose_graph import FRAME_JUMP_M, in_first_frame, relative_pose, solve
+from scaleframe.navigation.pose_graph import (
+    FRAME_JUMP_M,
+    PoseGraphConfig,
+    _keyframes,
+    in_first_frame,
+    relative_pose,
+    solve,
+)
 from scaleframe.navigation.routing import route_field
 from scaleframe.navigation.topological_map import CROSS, build_map
 
@@ -82,6 +89,27 @@ def turn_on_the_spot_dataset() -> tuple[OfflineDataset, np.ndarray]:
     ds = OfflineDataset.from_arrays(rgb, lengths, np.zeros((n, 2), np.float32), np.zeros(n, bool),
                                     np.asarray(odom, np.float32), ["morning"] * len(lengths))
     return ds, np.asarray(gt, np.float32)
+
+
+def test_the_solve_at_keyframes_agrees_with_the_solve_at_every_node():
+    # A and B drive a gently curving 60 m line, B's odometry drifting; matched every 7th node
+    a, b = _drive(60, 1.0, 0.01), _drive(60, 1.0, 0.025)
+    odom = np.vstack([a, b])
+    links = np.array([[i, i + 1] for i in range(119) if i != 59])
+    closures = np.array([[i, 60 + i] for i in range(0, 60, 7)])
+    converged = dict(step_iterations=30, relative_tolerance=1e-7)
+    every = solve(odom, links, closures, PoseGraphConfig(keyframe_every=1, **converged))
+    keyed = solve(odom, links, closures, PoseGraphConfig(keyframe_every=5, **converged))
+    assert np.abs(keyed.pose[:, :2] - every.pose[:, :2]).max() < 0.05
+    assert np.abs(np.angle(np.exp(1j * (keyed.pose[:, 2] - every.pose[:, 2])))).max() < 0.01
+    assert (keyed.weight > 0.5).all() and (every.weight > 0.5).all()
+    # the solve kept the runs' ends, the matched nodes and every fifth node: 40 of 120
+    key, reduced, variance = _keyframes(120, links, closures, odom, PoseGraphConfig(keyframe_every=5))
+    assert {0, 59, 60, 119} <= set(key.tolist()) and set(closures.ravel().tolist()) <= set(key.tolist())
+    assert len(key) == 40 and len(reduced) == len(key) - 2  # one link per gap, none across the two drives
+    # a link's variance is the sum of the links it stands for
+    full = _keyframes(120, links, closures, odom, PoseGraphConfig(keyframe_every=1))[2]
+    assert np.allclose(variance.sum(0), full.sum(0))
 
 
 def test_a_turn_on_the_spot_no_sequence_verifies_is_joined_through_the_pose_graph():

@@ -93,6 +93,10 @@ class PoseGraphConfig:
     # and a loose tolerance reject the same closures in a fraction of the time (results/)
     step_iterations: int = 5
     relative_tolerance: float = 1e-3
+    # the solve keeps every keyframe_every-th node of a run of odometry links (and every node a
+    # closure or another link touches); the nodes between follow their odometry, the solved
+    # keyframes' correction spread along them
+    keyframe_every: int = 5
 
 
 @dataclass
@@ -115,32 +119,33 @@ def solve(odom: np.ndarray, links: np.ndarray, closures: np.ndarray,
     ``links`` [L, 2] (node pairs of one recording, their relative pose by odometry) and the loop
     ``closures`` [C, 2] (same place, same heading), by GNC in gtsam with the links as known
     inliers. Each connected part of the links and closures has its own frame, its first node at
-    its odometry pose."""
+    its odometry pose. Runs of links between consecutive nodes are solved at their keyframes
+    (``config.keyframe_every``) and filled in between by odometry."""
     import gtsam
     odom = np.asarray(odom, np.float64)
     m = len(odom)
     links = np.asarray(links, np.int64).reshape(-1, 2)
     closures = np.asarray(closures, np.int64).reshape(-1, 2)
-    z = relative_rows(odom[links[:, 0]], odom[links[:, 1]]) if len(links) else np.zeros((0, 3))
-    length = np.linalg.norm(z[:, :2], axis=1)
-    sigma = np.stack([config.step_xy_m + config.step_xy_per_m * length] * 2
-                     + [config.step_yaw_rad + config.step_yaw_per_rad * np.abs(z[:, 2])], 1)
+    key, reduced, variance = _keyframes(m, links, closures, odom, config)
+    index = np.full(m, -1, np.int64)
+    index[key] = np.arange(len(key))
+    z = relative_rows(odom[reduced[:, 0]], odom[reduced[:, 1]]) if len(reduced) else np.zeros((0, 3))
     graph = gtsam.NonlinearFactorGraph()
-    for (i, j), zk, sk in zip(links.tolist(), z, sigma, strict=True):
-        graph.add(gtsam.BetweenFactorPose2(i, j, gtsam.Pose2(*zk), gtsam.noiseModel.Diagonal.Sigmas(sk)))
+    for (i, j), zk, vk in zip(index[reduced].tolist(), z, variance, strict=True):
+        graph.add(gtsam.BetweenFactorPose2(i, j, gtsam.Pose2(*zk), gtsam.noiseModel.Diagonal.Variances(vk)))
     odometry_parts = _components(m, links)
     roots = np.unique(odometry_parts, return_index=True)[1]
     anchor = gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-3, 1e-3, 1e-4]))
     for r in roots.tolist():  # each recording's gauge; a closure joining two moves one of them
-        graph.add(gtsam.PriorFactorPose2(r, gtsam.Pose2(*odom[r]), anchor if r == roots[0] else
+        graph.add(gtsam.PriorFactorPose2(int(index[r]), gtsam.Pose2(*odom[r]), anchor if r == roots[0] else
                                          gtsam.noiseModel.Diagonal.Sigmas(np.array([1e4, 1e4, 1e2]))))
     known = list(range(graph.size()))
     match_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([config.match_xy_m, config.match_xy_m,
                                                              config.match_yaw_rad]))
-    for i, j in closures.tolist():
+    for i, j in index[closures].tolist():
         graph.add(gtsam.BetweenFactorPose2(i, j, gtsam.Pose2(0.0, 0.0, 0.0), match_noise))
     initial = gtsam.Values()
-    for k, p in enumerate(_initial(odom, odometry_parts, closures)):
+    for k, p in enumerate(_initial(odom, odometry_parts, closures)[key]):
         initial.insert(k, gtsam.Pose2(*p))
     if len(closures):
         params = gtsam.GncLMParams()
@@ -157,12 +162,78 @@ def solve(odom: np.ndarray, links: np.ndarray, closures: np.ndarray,
         weight = np.asarray(optimizer.getWeights(), np.float64)[len(known):]
     else:
         result, weight = initial, np.zeros(0)
-    pose = np.array([[p.x(), p.y(), p.theta()] for p in map(result.atPose2, range(m))]).reshape(m, 3)
+    solved = np.array([[p.x(), p.y(), p.theta()] for p in map(result.atPose2, range(len(key)))]).reshape(-1, 3)
+    pose = _fill_between(odom, key, solved, links)
     kept = closures[weight > 0.5] if len(closures) else closures
     component = _components(m, np.concatenate([links, kept]))
     # parts that no kept closure joins keep their own frame: each from its first node's odometry
     pose = _reanchor(pose, odom, component)
     return PoseGraphSolution(pose=pose, component=component, weight=weight)
+
+
+def _link_variance(odom: np.ndarray, links: np.ndarray, config: PoseGraphConfig) -> np.ndarray:
+    """``[L, 3]`` variances of the links' odometry: a base plus a share of the length and turn."""
+    z = relative_rows(odom[links[:, 0]], odom[links[:, 1]]) if len(links) else np.zeros((0, 3))
+    length = np.linalg.norm(z[:, :2], axis=1)
+    sigma = np.stack([config.step_xy_m + config.step_xy_per_m * length] * 2
+                     + [config.step_yaw_rad + config.step_yaw_per_rad * np.abs(z[:, 2])], 1)
+    return sigma ** 2
+
+
+def _keyframes(m: int, links: np.ndarray, closures: np.ndarray, odom: np.ndarray,
+               config: PoseGraphConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The nodes the solve keeps (sorted), its links between them and their variances: a run of
+    links i -> i + 1 becomes links between its kept nodes, whose variances add up along it."""
+    variance = _link_variance(odom, links, config)
+    chain = links[:, 1] == links[:, 0] + 1
+    has_next = np.zeros(m, bool)
+    has_next[links[chain, 0]] = True
+    has_prev = np.zeros(m, bool)
+    has_prev[links[chain, 1]] = True
+    keep = ~(has_next & has_prev)  # ends of runs, and nodes no run passes through
+    keep[closures.reshape(-1)] = True
+    keep[links[~chain].reshape(-1)] = True
+    every = max(1, int(config.keyframe_every))
+    if every > 1:
+        start_of = np.maximum.accumulate(np.where(has_next & ~has_prev, np.arange(m), 0))
+        keep |= ((np.arange(m) - start_of) % every == 0) & (has_next | has_prev)
+    else:
+        keep[:] = True
+    key = np.flatnonzero(keep)
+    # per-node variance of the chain link leaving it, summed between consecutive kept nodes
+    out_var = np.zeros((m, 3))
+    out_var[links[chain, 0]] = variance[chain]
+    cumulative = np.vstack([np.zeros((1, 3)), np.cumsum(out_var, 0)])
+    a, b = key[:-1], key[1:]
+    joined = np.zeros(len(a), bool)
+    if len(a):
+        # consecutive kept nodes of one run: every node from a to b - 1 has its next link
+        gaps = np.cumsum(~has_next)  # count of nodes without a next link up to each node
+        joined = (gaps[b - 1] - np.r_[0, gaps][a]) == 0
+    reduced = np.concatenate([np.stack([a[joined], b[joined]], 1), links[~chain]]).reshape(-1, 2)
+    reduced_var = np.concatenate([cumulative[b[joined]] - cumulative[a[joined]], variance[~chain]]).reshape(-1, 3)
+    return key, reduced, reduced_var
+
+
+def _fill_between(odom: np.ndarray, key: np.ndarray, solved: np.ndarray, links: np.ndarray) -> np.ndarray:
+    """Every node's pose: the kept ones as solved; one between two kept nodes of a run by its
+    odometry from each, blended by how far along it lies (by node)."""
+    m = len(odom)
+    pose = odom.copy()
+    pose[key] = solved
+    missing = np.setdiff1d(np.arange(m), key)
+    if len(missing) == 0:
+        return pose
+    at = np.searchsorted(key, missing)  # the kept nodes before and after each missing one
+    a, b = key[at - 1], key[at]
+    sa, sb = solved[at - 1], solved[at]
+    from_a = compose_rows(sa, relative_rows(odom[a], odom[missing]))
+    from_b = compose_rows(sb, relative_rows(odom[b], odom[missing]))
+    w = ((missing - a) / (b - a))[:, None]
+    xy = (1 - w) * from_a[:, :2] + w * from_b[:, :2]
+    yaw = np.angle((1 - w[:, 0]) * np.exp(1j * from_a[:, 2]) + w[:, 0] * np.exp(1j * from_b[:, 2]))
+    pose[missing] = np.column_stack([xy, yaw])
+    return pose
 
 
 def _components(m: int, pairs: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal, get_args
+from typing import Any, Literal, Protocol, get_args, runtime_checkable
 
 from pydantic import BaseModel, ConfigDict
 
@@ -88,6 +88,23 @@ class Component:
             raise ValueError(f"component {self.kind} {self.name!r}: config must be a pydantic model")
         if self.kind == "method" and not issubclass(self.config, MethodConfig):
             raise ValueError(f"method {self.name!r}: config must subclass MethodConfig")
+
+
+
+@runtime_checkable
+class CheckedWorldFactory(Protocol):
+    """A world component's factory that can say in a moment, before the world is built, that it
+    cannot be (a missing GL library): every command that builds a world calls it first."""
+
+    def preflight(self, config: Any) -> None:
+        """Raise a :class:`scaleframe.errors.ScaleframeError` in one line, or return."""
+        ...
+
+
+def preflight_world(factory: Any, config: Any) -> None:
+    """``factory.preflight(config)`` where the world's factory declares it (:class:`CheckedWorldFactory`)."""
+    if isinstance(factory, CheckedWorldFactory):
+        factory.preflight(config)
 
 
 @dataclass(frozen=True)

@@ -137,3 +137,23 @@ def test_a_missing_gl_library_is_one_line_naming_the_packages_to_install():
     err = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(err) == 1, proc.stderr
     assert "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri" in err[0] and "MUJOCO_GL=egl" in err[0]
+
+
+@pytest.mark.parametrize("command", [["collect", "--minutes", "1", "--out", "{tmp}/data"],
+                                     ["eval", "--methods", "oracle-drive", "--scenarios", "garden", "--trials", "1",
+                                      "--out", "{tmp}/eval", "--yes"]])
+def test_collect_and_eval_refuse_a_missing_gl_library_before_any_work(command, tmp_path):
+    import ctypes.util
+    import os
+
+    if ctypes.util.find_library("OSMesa"):
+        pytest.skip("OSMesa is installed here: the missing-library case cannot be made")
+    env = {**os.environ, "MUJOCO_GL": "osmesa", "PYOPENGL_PLATFORM": "osmesa"}
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in command]
+    proc = subprocess.run([sys.executable, "-m", "scaleframe.cli", *argv, "--quiet"] if command[0] == "eval" else
+                          [sys.executable, "-m", "scaleframe.cli", *argv],
+                          capture_output=True, text=True, timeout=120, env=env)
+    err = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(err) == 1, proc.stderr
+    assert "apt-get install" in err[0] and "MUJOCO_GL=egl" in err[0]
+    assert not any(tmp_path.iterdir())  # nothing written

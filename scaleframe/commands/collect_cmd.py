@@ -33,6 +33,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_collect(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    from scaleframe.components import preflight_world
+
     check_dataset_path(Path(args.out))  # the writer's own check, before any work
     for flag, key in (("minutes", "collect.minutes"), ("workers", "collect.workers"), ("seed", "seed")):
         value = getattr(args, flag)
@@ -42,6 +44,7 @@ def run_collect(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
         return run_teleop(args, pm)
     config = config_from_args(args, pm)
     world_sel = config["world"]
+    preflight_world(world_sel.info.component.factory, world_sel.config)  # e.g. no GL library
     world = collection_world(world_sel.name, world_sel.config.model_dump(), config.to_toml(),
                              tuple(args.disable_plugin))
     rate_hz = float(world.attrs["rate_hz"])

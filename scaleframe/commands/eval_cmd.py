@@ -137,6 +137,7 @@ def _duration(seconds: float) -> str:
 
 
 def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    from scaleframe.components import preflight_world
     from scaleframe.config import load_config
     from scaleframe.evaluation.runner import append_row, execute
     from scaleframe.evaluation.sweep import (
@@ -177,6 +178,9 @@ def run_eval(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
         train_overrides = preset_items(args.train_preset)
     say = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     check_given_assets(pm, methods, scenarios, bundles, maps, args.config, overrides)
+    for sc in scenarios:  # a world that cannot be built (no GL library) is refused before any work
+        world_sel = load_config(pm, files=args.config, overrides=overrides, selections={"world": sc})["world"]
+        preflight_world(world_sel.info.component.factory, world_sel.config)
     if args.resume:  # trials drawn in another world are refused before anything is made
         check_resumed_world(out / "trials_spec.json", world_settings(
             {sc: load_config(pm, files=args.config, overrides=overrides, selections={"world": sc})["world"].config

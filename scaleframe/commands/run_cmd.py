@@ -88,6 +88,7 @@ def read_goal_image(path: str, size: int | None) -> np.ndarray:
 
 
 def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
+    from scaleframe.components import preflight_world
     from scaleframe.deployment import check_asset_kinds, check_assets_agree, default_assets
 
     check_output(args.out)
@@ -108,9 +109,7 @@ def run_navigation(args: argparse.Namespace, pm: ScaleframePluginManager) -> int
     start = parse_pose(args.start, "--start") if args.start else None
     goal = parse_pose(args.goal, "--goal") if args.goal else None
     goal_rgb = _goal_image(args.goal_image, bundle_path) if args.goal_image else None
-    preflight = getattr(world_sel.info.component.factory, "preflight", None)
-    if preflight is not None:  # a world that can say cheaply that it cannot be built (no GL library)
-        preflight(world_sel.config)
+    preflight_world(world_sel.info.component.factory, world_sel.config)  # e.g. no GL library
     if not args.quiet:
         print(_announce(args, config, bundle_path, map_path), flush=True)
     return _navigate(args, pm, config, bundle_path, map_path, start, goal, goal_rgb)

@@ -44,7 +44,7 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from scaleframe.components import KINDS, ComponentInfo, MethodConfig
-from scaleframe.data.collect import CollectConfig
+from scaleframe.data.config import CollectConfig
 from scaleframe.errors import ConfigError, PluginError
 from scaleframe.evaluation.config import EvalConfig
 from scaleframe.navigation.config import MapConfig, NavigationConfig, RecoveryConfig

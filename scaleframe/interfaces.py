@@ -22,13 +22,19 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 import torch
 
 if TYPE_CHECKING:
-    from scaleframe.training.run import TrainingRun
+    from pathlib import Path
+
+    from scaleframe.config import Config
+    from scaleframe.training.config import TrainConfig
+    from scaleframe.training.control import Interrupt, StepCallback
+
+_T = TypeVar("_T")
 
 
 @runtime_checkable
@@ -566,6 +572,42 @@ class CollectingWorld(SimulatedWorld, Protocol):
 # --------------------------------------------------------------------------------------------
 
 
+class StageRun(Protocol):
+    """What a stage receives of its training run (:class:`scaleframe.training.run.TrainingRun` is the
+    one the driver makes); :meth:`TrainsItself.train_stage` says what each member is for."""
+
+    config: Config
+    components: dict[str, Any]
+    train_data: Any
+    heldout_data: Any | None
+    out: Path
+    resume: bool
+    show_progress: bool
+    callback: StepCallback | None
+    interrupt: Interrupt
+    timings: dict[str, dict[str, float]]
+
+    @property
+    def train(self) -> TrainConfig:
+        """The ``[train]`` section of the config."""
+        ...
+
+    def generator(self, stage: int) -> torch.Generator:
+        ...
+
+    def checkpoint_path(self, stage: int, part: str = "") -> Path:
+        ...
+
+    def log_dir(self) -> Path | None:
+        ...
+
+    def label(self, kind: str) -> str:
+        ...
+
+    def require(self, kind: str, protocol: type[_T], by: str, module: bool = True) -> _T:
+        ...
+
+
 @runtime_checkable
 class TrainsItself(Protocol):
     """A component that brings its own training for one or more stages of Algorithm 1.
@@ -592,10 +634,11 @@ class TrainsItself(Protocol):
     (``plugins/values/ving.py``).
     """
 
-    def train_stage(self, stage: int, run: TrainingRun) -> dict[str, float] | None:
+    def train_stage(self, stage: int, run: StageRun) -> dict[str, float] | None:
         """Train ``stage`` (1 to 5) of ``run``, or return ``None`` to leave it to the next in line.
 
-        ``run`` (:class:`scaleframe.training.run.TrainingRun`) carries everything a stage reads:
+        ``run`` (:class:`StageRun`, a :class:`scaleframe.training.run.TrainingRun`) carries everything a
+        stage reads:
 
         - ``run.config``: the resolved config; ``run.config[kind].config`` is a component's own
           settings, ``run.train`` the ``[train]`` section (steps, batch size, lr, checkpoints);

@@ -43,11 +43,11 @@ import queue
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
+from scaleframe.data.config import CollectConfig
 from scaleframe.data.format import DatasetError, group_name
 from scaleframe.data.writer import DatasetWriter, Trajectory
 from scaleframe.errors import ConfigError, ScaleframeError
@@ -59,22 +59,6 @@ if TYPE_CHECKING:  # the protocols import torch; a collection does not need it
 BACKOFF_LIMIT_S = 30.0
 #: a collision chunk may run this much past its planned length while the driver gets to its obstacle
 CRASH_GRACE_S = 30.0
-
-
-class CollectConfig(BaseModel):
-    """Settings of ``scaleframe collect``; the ``[collect]`` section of the config."""
-
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
-
-    minutes: float = Field(35.0, gt=0, description="simulated minutes to collect (the paper's 35), "
-                                                   "shared out equally among the recordings")
-    # seconds of each chunk of a recording (one dataset trajectory), drawn per chunk
-    trajectory_seconds: tuple[float, float] = (40.0, 110.0)
-    collision_share: float = Field(0.1, ge=0, le=1,
-                                   description="share of chunks that end in a collision")
-    workers: int = Field(1, ge=1, description="worker processes, one recording each")
-    # the label of teleoperated trajectories (a simulated collection records one per world preset)
-    lighting: Literal["morning", "afternoon"] | None = None
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,9 @@ DIAGNOSTICS_NOTE = ("Each replaces one part of a method with the simulator's gro
                     "oracle-localize (true localization, the method's controller) fails, the controller's "
                     "estimates; if oracle-goal (the true goal node) fails, localization.")
 
+#: the title of each sweep's table (``scaleframe eval``, ``scaleframe ablate``)
+TITLES = {"eval": "Table I: navigation in simulation", "ablate": "Table II: ablations in simulation"}
+
 
 def display_name(method: str, summary: dict[str, Any] | None = None) -> str:
     """A row's name in a table: the method's, or ``label (method)`` for a labelled one, with the
@@ -205,7 +208,7 @@ def rerender_table(out: Path, title: str) -> str:
     import json
 
     from scaleframe.evaluation.metrics import summarize
-    from scaleframe.evaluation.sweep import TITLES, read_trial_spec
+    from scaleframe.evaluation.trials import read_trial_spec
 
     rows = [json.loads(line) for line in (out / "trials.jsonl").read_text().splitlines() if line.strip()]
     old = json.loads((out / "summary.json").read_text())

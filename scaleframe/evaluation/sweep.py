@@ -21,11 +21,9 @@ from scaleframe.config import load_config
 from scaleframe.errors import ConfigError, ScaleframeError
 from scaleframe.evaluation.config import EvalConfig
 from scaleframe.evaluation.runner import Task, read_rows, write_sorted
-from scaleframe.evaluation.trials import TRIAL_SPEC_VERSION, TrialSpec, make_trials
+from scaleframe.evaluation.trials import TRIAL_SPEC_VERSION, TrialSpec, make_trials, read_trial_spec
 from scaleframe.evaluation.world import check_simulated, evaluation_world
 from scaleframe.plugins import ScaleframePluginManager
-
-TITLES = {"eval": "Table I: navigation in simulation", "ablate": "Table II: ablations in simulation"}
 
 
 @dataclass(frozen=True)
@@ -151,12 +149,6 @@ def trial_spec_document(specs: list[TrialSpec], ecfg: EvalConfig, data: dict[str
     return doc
 
 
-def read_trial_spec(path: Path) -> dict[str, Any]:
-    """A ``trials_spec.json``: version 2 (an object) or version 1 (a bare list of trials)."""
-    doc = json.loads(path.read_text())
-    return doc if isinstance(doc, dict) else {"version": 1, "trials": doc}
-
-
 def keep_trial_spec(out: Path, specs: list[TrialSpec], resume: bool, doc: dict[str, Any] | None = None) -> None:
     """Write ``trials_spec.json`` (``doc``: :func:`trial_spec_document`; by default a version-1 list);
     a resumed sweep must meet the trials it was started with."""
@@ -250,7 +242,7 @@ def write_reports(out: Path, rows: list[dict[str, Any]], tasks: Sequence[Task], 
     spec_file = out / "trials_spec.json"
     spec_version = read_trial_spec(spec_file)["version"] if spec_file.is_file() else None
     from scaleframe.evaluation.metrics import paired_all, summarize
-    from scaleframe.evaluation.report import success_plot, table_markdown, trajectory_plots
+    from scaleframe.evaluation.report import TITLES, success_plot, table_markdown, trajectory_plots
 
     keys = {t.key for t in tasks}
     rows = [r for r in rows if (r["method"], r["trial_id"]) in keys]

@@ -15,9 +15,11 @@ meets the rule is the same as in version 1.
 
 from __future__ import annotations
 
+import json
 import math
 import zlib
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -63,6 +65,12 @@ class TrialSpec:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> TrialSpec:
         return cls(**{**d, "start": tuple(d["start"]), "goal": tuple(d["goal"])})
+
+
+def read_trial_spec(path: Path) -> dict[str, Any]:
+    """A ``trials_spec.json``: version 2 (an object) or version 1 (a bare list of trials)."""
+    doc = json.loads(path.read_text())
+    return doc if isinstance(doc, dict) else {"version": 1, "trials": doc}
 
 
 def condition_schedule(n: int, cfg: EvalConfig, rng: np.random.Generator) -> list[str]:

@@ -24,7 +24,7 @@ from scaleframe.bundle import WEIGHTS, Bundle, read_weights, write_manifest, wri
 from scaleframe.config import METHOD_NAVIGATION_FIELDS, Config
 from scaleframe.errors import ConfigError
 from scaleframe.interfaces import Encoder, LatentSized, TrainsItself, missing_members
-from scaleframe.training.loop import StepCallback
+from scaleframe.training.control import StepCallback
 from scaleframe.training.run import TrainingRun
 from scaleframe.training.stage1 import train_stage1
 from scaleframe.training.stage2 import train_stage2

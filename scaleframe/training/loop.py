@@ -14,13 +14,10 @@ run resumes from exactly that step.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import signal
-import threading
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -28,11 +25,12 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import nn
 
+# the run's controls, also importable from here as before
+from scaleframe.training.control import Interrupt as Interrupt
+from scaleframe.training.control import StepCallback as StepCallback
+
 if TYPE_CHECKING:
     from scaleframe.training.run import TrainingRun
-
-#: called after every update with (stage, step, metrics); may raise KeyboardInterrupt to stop
-StepCallback = Callable[[int, int, dict[str, float]], None]
 
 
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
@@ -47,28 +45,6 @@ def load_checkpoint(path: Path) -> dict[str, Any] | None:
     if not path.exists():
         return None
     return torch.load(path, weights_only=True)
-
-
-class Interrupt:
-    """Turns SIGINT into a flag the loop checks between updates (main thread only)."""
-
-    def __init__(self) -> None:
-        self.requested = False
-
-    @contextlib.contextmanager
-    def installed(self) -> Iterator[Interrupt]:
-        if threading.current_thread() is not threading.main_thread():
-            yield self
-            return
-
-        def handler(signum: int, frame: object) -> None:
-            self.requested = True
-
-        previous = signal.signal(signal.SIGINT, handler)
-        try:
-            yield self
-        finally:
-            signal.signal(signal.SIGINT, previous)
 
 
 class StageLogger:

@@ -13,7 +13,7 @@ from scaleframe.boundary import ComponentError, component_label
 from scaleframe.config import Config
 from scaleframe.interfaces import missing_members
 from scaleframe.training.config import TrainConfig
-from scaleframe.training.loop import Interrupt, StepCallback
+from scaleframe.training.control import Interrupt, StepCallback
 
 T = TypeVar("T")
 

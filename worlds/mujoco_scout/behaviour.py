@@ -38,13 +38,34 @@ Like a human operator it sees where the robot is (ground truth); nothing learned
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from scaleframe_worlds.mujoco_scout.config import BehaviourConfig
 
 if TYPE_CHECKING:
-    from scaleframe_worlds.mujoco_scout.env import ScoutMiniEnv
+    from scaleframe_worlds.mujoco_scout.config import ScoutWorldConfig
+    from scaleframe_worlds.mujoco_scout.layout import Layout
+    from scaleframe_worlds.mujoco_scout.routes import OccupancyGrid, PathTour, RoutePlanner
+
+
+class TouredWorld(Protocol):
+    """What the behaviour reads of the world it drives (the simulated Scout's ``ScoutMiniEnv``)."""
+
+    config: ScoutWorldConfig
+    control_rate_hz: float
+    layout: Layout
+    grid: OccupancyGrid
+    planner: RoutePlanner
+    v_max: float
+    w_max: float
+
+    def path_tour(self) -> PathTour:
+        ...
+
+    def movers(self, ahead_s: Sequence[float]) -> np.ndarray:
+        ...
 
 REACH_M = 0.7  # a turning point of the tour counts as reached this close
 STOP_TIMEOUT_S = 10.0  # ... or passed when the driver could not reach it in this long
@@ -71,7 +92,7 @@ class RouteFollowingBehaviour:
     and goes back to its route where it left it.
     """
 
-    def __init__(self, env: ScoutMiniEnv, rng: np.random.Generator, config: BehaviourConfig) -> None:
+    def __init__(self, env: TouredWorld, rng: np.random.Generator, config: BehaviourConfig) -> None:
         self.env, self.rng, self.cfg = env, rng, config
         self.dt = 1.0 / env.control_rate_hz
         self.v_cruise = float(rng.uniform(*config.speed_range))

@@ -12,16 +12,28 @@ Three sets, each rendered in the dataset's own layout:
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import Any, Protocol
 
 import numpy as np
-from scaleframe_worlds.mujoco_scout.routes import sample_pose
-
-if TYPE_CHECKING:
-    from scaleframe_worlds.mujoco_scout.env import ScoutMiniEnv
+from scaleframe_worlds.mujoco_scout.routes import OccupancyGrid, sample_pose
 
 
-def unseen_condition_frames(env: ScoutMiniEnv, data_poses: np.ndarray, seen_lighting: list[str], count: int,
+class RenderingWorld(Protocol):
+    """What the frames are made with (the simulated Scout's ``ScoutMiniEnv``)."""
+
+    grid: OccupancyGrid
+    obstacles: list[tuple[str, tuple[float, float, float]]]  # (name, pose) of the placed obstacles
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        ...
+
+    def render_at(self, pose: Sequence[float]) -> np.ndarray:
+        ...
+
+
+def unseen_condition_frames(env: RenderingWorld, data_poses: np.ndarray, seen_lighting: list[str], count: int,
                             seed: int, lighting: str, min_distance: float) -> dict[str, np.ndarray]:
     """``{lighting, "obstacles", "unvisited"}`` -> ``uint8 [N, S, S, 3]`` (see the module doc);
     ``data_poses [M, 3]``: the dataset's ground-truth poses; ``seen_lighting``: its presets."""

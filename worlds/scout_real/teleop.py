@@ -37,7 +37,25 @@ from scaleframe.data.writer import DatasetWriter, Trajectory
 from scaleframe.errors import ConfigError
 
 if TYPE_CHECKING:
-    from scaleframe_worlds.scout_real.world import ScoutRealWorld
+    from scaleframe_worlds.scout_real.can_driver import ScoutCanDriver
+    from scaleframe_worlds.scout_real.config import ScoutRealConfig
+
+
+class TeleoperatedWorld(Protocol):
+    """What a session drives (:class:`scaleframe_worlds.scout_real.world.ScoutRealWorld`)."""
+
+    config: ScoutRealConfig
+
+    @property
+    def driver(self) -> ScoutCanDriver:
+        ...
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        ...
+
+    def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        ...
 
 #: the labels of a teleoperated trajectory's lighting (``collect.lighting``): the time of day, named
 #: as the simulated data's two presets are, so negatives of the same condition pair alike
@@ -390,7 +408,7 @@ def status_text(state: TeleopState, recorder: TrajectoryRecorder, written: int,
 
 
 def teleop_session(
-    world: ScoutRealWorld,
+    world: TeleoperatedWorld,
     out: str | Path,
     attrs: Mapping[str, Any],
     *,

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal, Protocol, get_args, runtime_checkable
+from typing import Any, ClassVar, Literal, Protocol, get_args, runtime_checkable
 
 from pydantic import BaseModel, ConfigDict
 
@@ -52,6 +52,19 @@ class MethodConfig(ComponentConfig):
     # navigation.lost_ground_quantile unless the configuration sets it itself (with a controller
     # that models the ground)
     lost_ground_quantile: OptionalQuantile = None
+
+
+@runtime_checkable
+class RuntimeSettings(Protocol):
+    """A component's settings some of whose fields are the run's to set, not the bundle's (how the
+    pose controller drives): ``runtime_fields`` names them. Settings without it have none."""
+
+    runtime_fields: ClassVar[tuple[str, ...]]
+
+
+def runtime_fields(config: type[BaseModel]) -> tuple[str, ...]:
+    """The fields of the settings class ``config`` that are the run's to set (:class:`RuntimeSettings`)."""
+    return tuple(config.runtime_fields) if isinstance(config, RuntimeSettings) else ()
 
 
 def method_composition(config: MethodConfig) -> MethodConfig:
@@ -105,6 +118,38 @@ def preflight_world(factory: Any, config: Any) -> None:
     """``factory.preflight(config)`` where the world's factory declares it (:class:`CheckedWorldFactory`)."""
     if isinstance(factory, CheckedWorldFactory):
         factory.preflight(config)
+
+
+@runtime_checkable
+class DrawnWorldFactory(Protocol):
+    """A world component's factory that draws the world's layout from above without building it
+    (``scaleframe world``). Optional."""
+
+    def top_down(self, config: Any, px_per_m: float | None = None) -> Any:
+        """``uint8 [H, W, 3]`` BGR picture of the layout; a factory may also take ``trials``
+        (label, start, goal) to mark."""
+        ...
+
+
+@runtime_checkable
+class TrajectoryDrawingWorldFactory(Protocol):
+    """A world component's factory that draws trajectories on the layout from above (the
+    evaluation report's pictures). Optional."""
+
+    def top_down_trajectories(self, config: Any, trajectories: Any, colors: Any, px_per_m: float | None = None) -> Any:
+        """The top-down picture (BGR) with each trajectory (poses x, y[, yaw]) drawn in its BGR colour."""
+        ...
+
+
+@runtime_checkable
+class PathSamplingWorldFactory(Protocol):
+    """A world component's factory that says where the world's paths are without building it
+    (the dataset's path coverage). Optional."""
+
+    def path_samples(self, config: Any, spacing_m: float = 1.0) -> Any:
+        """``float64 [N, 4]`` (x, y, dx, dy): points every ``spacing_m`` along the paths, with the
+        unit direction of travel there, in m."""
+        ...
 
 
 @dataclass(frozen=True)

@@ -44,11 +44,13 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from scaleframe.components import KINDS, ComponentInfo, MethodConfig
+from scaleframe.controller_extras import ModelsGround
 from scaleframe.data.config import CollectConfig
 from scaleframe.errors import ConfigError, PluginError
 from scaleframe.evaluation.config import EvalConfig
 from scaleframe.navigation.config import MapConfig, NavigationConfig, RecoveryConfig
 from scaleframe.plugins import ScaleframePluginManager
+from scaleframe.retired import retired_fields
 from scaleframe.training.config import TrainConfig, preset_path, read_preset
 
 #: Component picked for a kind when neither the user nor the method names one (if installed).
@@ -339,7 +341,9 @@ def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
     core = _methods_take_away(core, method_cfg)
     navigation_raw = core_raw.get("navigation")
     controller = components.get("controller")
-    models_ground = controller is not None and hasattr(controller.info.component.factory, "ground_novelty")
+    factory = None if controller is None else controller.info.component.factory
+    # a controller that models the ground: its factory is a class implementing ModelsGround
+    models_ground = isinstance(factory, type) and issubclass(factory, ModelsGround)
     for field in METHOD_NAVIGATION_FIELDS:  # the method's word, unless the configuration has its own
         if field == "lost_ground_quantile" and not models_ground:
             continue  # the method's ground gate needs a controller that models the ground (the pose one)
@@ -437,7 +441,7 @@ def _check_unknown(
     for key, value in values.items():
         path = prefix + (key,)
         field = model.model_fields.get(key)
-        if field is None and key in getattr(model, "retired_fields", {}):
+        if field is None and key in retired_fields(model):
             continue  # the model's own validator reads it as its old default or refuses it
         if field is None:
             dotted = ".".join(path)

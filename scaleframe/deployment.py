@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from scaleframe.boundary import calling
+from scaleframe.components import runtime_fields
 from scaleframe.config import Config, Selection
 from scaleframe.errors import ConfigError
 from scaleframe.interfaces import (
@@ -89,7 +90,7 @@ def deployed_controller(bundle: Any, config: Config) -> tuple[Any, str | None]:
         # how it drives is the run's to set (the fields its config names ``runtime_fields``); what
         # it learned, and how, is the bundle's
         own = bundle.config["controller"].config
-        runtime = [f for f in getattr(type(own), "runtime_fields", ()) if f in type(own).model_fields]
+        runtime = [f for f in runtime_fields(type(own)) if f in type(own).model_fields]
         if not runtime:
             return bundle.controller, None
         merged = own.model_copy(update={f: getattr(wanted.config, f) for f in runtime})

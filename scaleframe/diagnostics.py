@@ -37,10 +37,15 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
+
+from scaleframe.interfaces import ModelsGround
+
+if TYPE_CHECKING:
+    from scaleframe.bundle import Bundle
 
 #: the targets each figure is judged against
 TARGETS = {"value_spearman": (">=", 0.9), "negatives_below_v_loc": (">=", 0.95),
@@ -387,12 +392,13 @@ def ground_novelty(controller: Any, frames: np.ndarray) -> np.ndarray | None:
     """``uint8 [N, S, S, 3]`` -> ``[N]`` by the controller's ``ground_novelty`` (the ``pose``
     controller's: how unlike the ground the data drove on the ground just ahead is), or None for a
     controller without it."""
-    score = getattr(controller, "ground_novelty", None)
-    return None if score is None else np.asarray([score(frame) for frame in frames], np.float64)
+    if not isinstance(controller, ModelsGround):
+        return None
+    return np.asarray([controller.ground_novelty(frame) for frame in frames], np.float64)
 
 
 @torch.no_grad()
-def lost_detection(bundle: Any, tmap: Any, world: Any, seen_lighting: list[str], count: int = 200, seed: int = 0,
+def lost_detection(bundle: Bundle, tmap: Any, world: Any, seen_lighting: list[str], count: int = 200, seed: int = 0,
                    unseen_lighting: str = "dusk", quantile: float = 0.02,
                    ground_quantile: float | None = None) -> dict[str, float]:
     """Lost detection by the best place similarity (see the module doc); ``world``: the map's
@@ -422,13 +428,13 @@ def lost_detection(bundle: Any, tmap: Any, world: Any, seen_lighting: list[str],
             frames.append(world.render_at(tuple(float(v) for v in pose)))
         rgb = np.stack(frames)
         sims = bundle.describe(rgb) @ index.descriptors.T
-        return sims.max(1).values.numpy(), ground_novelty(getattr(bundle, "controller", None), rgb)
+        return sims.max(1).values.numpy(), ground_novelty(bundle.controller, rgb)
 
     out: dict[str, float] = {"lost_threshold": threshold, "lost_near_frames": float(len(near)),
                              "lost_far_frames": float(len(far))}
-    controller = getattr(bundle, "controller", None)
+    controller = bundle.controller
     ground_at = None
-    if ground_quantile is not None and getattr(controller, "ground_novelty", None) is not None:
+    if ground_quantile is not None and isinstance(controller, ModelsGround):
         ground_at = ground_threshold(controller, tmap, ground_quantile)
         out["lost_ground_threshold"] = ground_at
     for suffix, lighting in (("", None), ("_" + unseen_lighting, unseen_lighting)):

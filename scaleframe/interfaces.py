@@ -27,6 +27,12 @@ from typing import TYPE_CHECKING, Any, Protocol, TypeVar, runtime_checkable
 import numpy as np
 import torch
 
+# what a controller may offer beyond :class:`Controller`, declared in a module of its own so
+# that the configuration, which the interfaces refer to, can check for it too
+from scaleframe.controller_extras import HoldsMapPose as HoldsMapPose
+from scaleframe.controller_extras import ModelsGround as ModelsGround
+from scaleframe.controller_extras import TakesPoseSource as TakesPoseSource
+
 if TYPE_CHECKING:
     from pathlib import Path
 
@@ -246,21 +252,9 @@ class Controller(Protocol):
     ``state_dict`` is saved in the bundle (``controller.safetensors``); one without (the value
     function's own policy) has an empty ``state_dict``.
 
-    A controller may also offer ``map_pose() -> float [3] | None``: where it holds the robot in the
-    map's pose-graph frame (``TopologicalMap.metric_pose``), or None while it holds nothing. The
-    navigator then takes it as a prior against localization that jumps far from it
-    (``navigation.held_prior_m``).
-
-    A controller that estimates where its targets are may offer ``use_pose_source(source)``: from
-    then on it drives on ``source(ids) -> float [K, 3]``, the targets' (dx, dy, dyaw) in the
-    robot's frame (ids as ``ControlInput.ahead_ids``, -1 the goal image), instead of its own
-    estimates; ``None`` restores them. Only the ``oracle-pose`` diagnostic calls it, with the
-    simulator's truth, to measure the controller's driving apart from its estimates.
-
-    A controller that models the ground the data drove on may offer ``ground_novelty(rgb uint8
-    [S, S, 3]) -> float``: larger where the ground just ahead is unlike it. The navigator then
-    counts the robot as lost while it is above its calibrated threshold
-    (``navigation.lost_ground_quantile``).
+    A controller may also offer more, each declared as a protocol of its own: where it holds the
+    robot in the map's frame (:class:`HoldsMapPose`), driving on poses given to it
+    (:class:`TakesPoseSource`), and a model of the ground the data drove on (:class:`ModelsGround`).
     """
 
     horizon: int
@@ -317,6 +311,8 @@ class DeployedModel(Protocol):
     image_size:  frames are ``uint8 [image_size, image_size, 3]`` RGB (the encoder's input).
     d_max:       the largest goal offset, in steps, the value function was trained on.
     v_min:       V of a goal nowhere near, ``-(d_max + 1)``: the floor of every value.
+    place:       the place recognizer (:class:`PlaceRecognizer`), or None for a model without one;
+                 ``describe`` then raises.
     """
 
     latent_dim: int
@@ -325,9 +321,15 @@ class DeployedModel(Protocol):
     image_size: int
     d_max: int
     v_min: float
+    place: PlaceRecognizer | None
 
     def encode(self, rgb: np.ndarray | torch.Tensor) -> torch.Tensor:
         """``uint8 [B, S, S, 3]`` RGB -> ``float32 [B, D]`` latents z_t."""
+        ...
+
+    def describe(self, rgb: np.ndarray | torch.Tensor) -> torch.Tensor:
+        """Place descriptors: ``uint8 [B, S, S, 3]`` RGB -> ``float32 [B, descriptor_dim]``, rows of
+        unit norm (the place recognizer's); raises where ``place`` is None."""
         ...
 
     def value(self, z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:

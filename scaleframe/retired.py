@@ -8,7 +8,19 @@ old default (and drops it) or refuses any other value in one line naming what re
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar, Protocol, runtime_checkable
+
+
+@runtime_checkable
+class RetiresFields(Protocol):
+    """A settings model that lists its retired fields (module doc)."""
+
+    retired_fields: ClassVar[dict[str, tuple[Any, str]]]
+
+
+def retired_fields(model: type) -> dict[str, tuple[Any, str]]:
+    """``model``'s retired fields, ``{name: (old default, what replaced it)}``; none where it lists none."""
+    return model.retired_fields if isinstance(model, RetiresFields) else {}
 
 
 def _is_off(value: Any) -> bool:

@@ -12,17 +12,26 @@ is still read: what it does not record is unknown, and the command says so inste
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 #: what a record holds, in the order a message names them
 KEYS = ("scenario", "world_seed", "scale")
+
+
+@runtime_checkable
+class LaidOutSettings(Protocol):
+    """The fields of :class:`scaleframe.interfaces.SimulatedWorldSettings` that fix a layout,
+    declared here so that reading them does not import torch."""
+
+    world_seed: int
+    scale: float
 
 
 def world_layout(scenario: str, settings: Any) -> dict[str, Any] | None:
     """``{"scenario", "world_seed", "scale"}`` of a simulated world's settings; None for a world
     without a layout to compare (the real robot). Read as
     :class:`scaleframe.interfaces.SimulatedWorldSettings` is (its fields), without importing torch."""
-    if not all(hasattr(settings, k) for k in ("world_seed", "scale")):
+    if not isinstance(settings, LaidOutSettings):
         return None
     return {"scenario": str(scenario), "world_seed": int(settings.world_seed), "scale": float(settings.scale)}
 

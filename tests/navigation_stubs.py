@@ -28,10 +28,14 @@ class StubModel:
     image_size = 8
     d_max = 29
     v_min = -30.0
+    place = None  # no place recognizer
 
     def encode(self, rgb) -> torch.Tensor:
         rgb = torch.as_tensor(np.asarray(rgb)).float()
         return rgb[..., :2].mean(dim=(1, 2)) / 10.0
+
+    def describe(self, rgb) -> torch.Tensor:
+        raise ValueError("the stub has no place recognizer")
 
     def value(self, z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
         return -2.0 * (z - z_goal).norm(dim=-1)

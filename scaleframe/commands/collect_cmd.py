@@ -6,7 +6,9 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
 
 from scaleframe.commands.options import add_config_options, config_from_args
 from scaleframe.data.collect import collect, collection_world
@@ -74,21 +76,38 @@ def run_collect(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     return 0
 
 
+@runtime_checkable
+class KeyboardDrivenWorld(Protocol):
+    """A world that drives itself from the keyboard and records what it drives (``collect --teleop``;
+    the real Scout's)."""
+
+    def teleop(self, out: str | Path, attrs: Mapping[str, Any], *, lighting: str | None = None) -> dict[str, int]:
+        """Record trajectories into ``out`` with the root attributes ``attrs``; the counts written."""
+        ...
+
+    def dataset_attrs(self) -> dict[str, Any]: ...
+
+
+@runtime_checkable
+class Closable(Protocol):
+    """What ``collect --teleop`` asks of any built world: to be closed at the end."""
+
+    def close(self) -> None: ...
+
+
 def run_teleop(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     """``collect --teleop``: the world drives itself from the keyboard through its ``teleop`` method."""
     config = config_from_args(args, pm)
     lighting = config.core.collect.lighting
     world = config.build("world")
     try:
-        teleop = getattr(world, "teleop", None)
-        if not callable(teleop) or not hasattr(world, "dataset_attrs"):
+        if not isinstance(world, KeyboardDrivenWorld):
             raise ConfigError(f"world {config['world'].name!r} has no teleoperation; use scout-real")
         attrs = {**world.dataset_attrs(), "collect_config": config.to_toml()}
-        counts = teleop(args.out, attrs, lighting=lighting)
+        counts = world.teleop(args.out, attrs, lighting=lighting)
     finally:
-        close = getattr(world, "close", None)  # a world without teleoperation may be no World at all
-        if callable(close):
-            close()
+        if isinstance(world, Closable):  # a world without teleoperation may be no World at all
+            world.close()
     print(f"{args.out}: {counts['written']} trajectories written ({counts['frames']} frames), "
           f"{counts['already_there']} were already there")
     return 0

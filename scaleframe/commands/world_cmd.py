@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from scaleframe.commands.options import add_config_options, check_output, config_from_args
+from scaleframe.components import DrawnWorldFactory
 from scaleframe.errors import ConfigError
 from scaleframe.plugins import ScaleframePluginManager
 
@@ -116,13 +117,13 @@ def show_world(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
         args.select_world = args.name
     selection = config_from_args(args, pm)["world"]
     # a world that can be drawn offers top_down(config) on its factory (no model is built)
-    top_down = getattr(selection.info.component.factory, "top_down", None)
-    if top_down is None:
+    factory = selection.info.component.factory
+    if not isinstance(factory, DrawnWorldFactory):
         raise ConfigError(f"world {selection.name!r} has no top-down view; pick a simulated "
                           "world (see `scaleframe plugins`)")
     extra: dict[str, Any] = {}
     if args.trials is not None:
-        if "trials" not in inspect.signature(top_down).parameters:
+        if "trials" not in inspect.signature(factory.top_down).parameters:
             raise ConfigError(f"world {selection.name!r} cannot draw trials on its top-down view; leave out --trials")
         from scaleframe.world_record import world_layout
 
@@ -130,7 +131,7 @@ def show_world(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     import cv2  # only this command needs OpenCV
 
     out = Path(args.out)
-    image = top_down(selection.config, args.px_per_m, **extra)
+    image = factory.top_down(selection.config, args.px_per_m, **extra)
     out.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out), image):
         raise ConfigError(f"cannot write {out}; use a path ending in .png in a writable folder")

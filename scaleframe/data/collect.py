@@ -43,7 +43,7 @@ import queue
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -203,8 +203,20 @@ def _back_off(world: Any, policy: Any, obs: dict[str, Any], info: dict[str, Any]
                           f"in {BACKOFF_LIMIT_S:g} s (at {pose}); collect with another --seed")
 
 
+@runtime_checkable
+class SkipsRendering(Protocol):
+    """A collecting world that can step without rendering (see
+    :class:`scaleframe.interfaces.CollectingWorld`): while ``render_frames`` is False, step and
+    reset leave ``obs["rgb"]`` as it was; ``observe()`` renders the current observation now.
+    Declared here, not among the protocols, as a collection does not import torch."""
+
+    render_frames: bool
+
+    def observe(self) -> dict[str, np.ndarray]: ...
+
+
 def _can_skip_rendering(world: Any) -> bool:
-    return hasattr(world, "render_frames") and callable(getattr(world, "observe", None))
+    return isinstance(world, SkipsRendering)
 
 
 def _check_behaviour_signature(world: Any) -> None:

@@ -48,6 +48,7 @@ def path_coverage(samples: np.ndarray, poses: np.ndarray, lighting: list[str] | 
 def dataset_coverage(dataset: Any, pm: Any, spacing_m: float = 1.0) -> dict[str, Any] | None:
     """:func:`path_coverage` of an opened dataset in the world it was collected in, or None when that
     world cannot say where its paths are (the real robot; a scenario no plugin provides)."""
+    from scaleframe.components import PathSamplingWorldFactory
     from scaleframe.errors import ConfigError
     from scaleframe.evaluation.world import dataset_world_config
 
@@ -55,10 +56,10 @@ def dataset_coverage(dataset: Any, pm: Any, spacing_m: float = 1.0) -> dict[str,
         _, info, config = dataset_world_config(dataset.attrs, pm)
     except ConfigError:
         return None
-    samples_of = getattr(info.component.factory, "path_samples", None)
-    if samples_of is None:
+    factory = info.component.factory
+    if not isinstance(factory, PathSamplingWorldFactory):
         return None
-    samples = samples_of(config, spacing_m)
+    samples = factory.path_samples(config, spacing_m)
     poses = dataset.load_gt_pose()
     lighting = np.repeat([t.lighting for t in dataset.trajectories], [t.length for t in dataset.trajectories])
     per = path_coverage(samples, poses, lighting)

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import cv2
 import numpy as np
@@ -50,6 +50,7 @@ from scaleframe.interfaces import (
     MovingThings,
     PathNetwork,
     SimulatedWorldSettings,
+    TakesPoseSource,
 )
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import Localization
@@ -248,6 +249,14 @@ class OracleLocalizeNavigator(OracleGoalNavigator):
         return tuple(route_field(self.map, self.goal_node).route(start, limit))
 
 
+@runtime_checkable
+class PosesSetting(Protocol):
+    """A diagnostic's settings that say where the route's nodes are (``oracle-pose``'s ``poses``:
+    "truth" or "map"); settings without it mean "truth"."""
+
+    poses: str
+
+
 class OraclePoseNavigator(OracleLocalizeNavigator):
     """oracle-localize, and the controller drives on the true relative poses of its targets (the
     route nodes by ``gt_pose``, the goal image at the episode's goal): what is left of its misses
@@ -265,16 +274,15 @@ class OraclePoseNavigator(OracleLocalizeNavigator):
                  recovery: Recovery | None, world: EvaluationWorld, settings: DiagnosticMethodConfig,
                  gt_pose: np.ndarray, controller: Controller | None = None) -> None:
         super().__init__(model, tmap, config, recovery, world, settings, gt_pose, controller)
-        use = getattr(self.controller, "use_pose_source", None)
-        if use is None:
+        if not isinstance(self.controller, TakesPoseSource):
             raise ConfigError(f"oracle-pose needs a controller that estimates where its targets are (the pose "
                               f"controller); {type(self.controller).__name__} does not: use oracle-localize")
-        self.poses = str(getattr(settings, "poses", "truth"))
+        self.poses = str(settings.poses) if isinstance(settings, PosesSetting) else "truth"
         if self.poses == "map" and tmap.metric_pose is None:
             raise ConfigError("oracle-pose-map needs a map with a pose graph (metric_pose); build it again with "
                               "`scaleframe map`, or use oracle-pose")
         self._gt = np.asarray(gt_pose, np.float64)
-        use(self.map_relative_poses if self.poses == "map" else self.true_relative_poses)
+        self.controller.use_pose_source(self.map_relative_poses if self.poses == "map" else self.true_relative_poses)
 
     def true_relative_poses(self, ids: Any) -> np.ndarray:
         """``[K, 3]``: map nodes ``ids`` (-1: the goal) in the robot's frame, by ground truth."""

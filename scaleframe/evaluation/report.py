@@ -179,11 +179,13 @@ def trajectory_plots(rows: list[dict[str, Any]], methods: list[str], scenarios: 
     """Top-down pictures per scenario with every method's paths (one colour per method)."""
     import cv2
 
+    from scaleframe.components import TrajectoryDrawingWorldFactory
+
     written = []
     for sc in scenarios:
         info = pm.get("world", sc)
-        draw = getattr(info.component.factory, "top_down_trajectories", None)
-        if draw is None:
+        factory = info.component.factory
+        if not isinstance(factory, TrajectoryDrawingWorldFactory):
             continue
         paths, colors = [], []
         for i, m in enumerate(methods):
@@ -191,7 +193,7 @@ def trajectory_plots(rows: list[dict[str, Any]], methods: list[str], scenarios: 
                 if r["method"] == m and r["scenario"] == sc:
                     paths.append(r["path"])
                     colors.append(PALETTE[i % len(PALETTE)])
-        img = draw(world_configs[sc], paths, colors)
+        img = factory.top_down_trajectories(world_configs[sc], paths, colors)
         for i, m in enumerate(methods):  # a legend
             cv2.putText(img, NAMES.get(m, m), (8, 18 + 16 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                         PALETTE[i % len(PALETTE)], 1, cv2.LINE_AA)

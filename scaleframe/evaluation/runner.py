@@ -16,13 +16,16 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from scaleframe.evaluation.metrics import spl
 from scaleframe.evaluation.trials import TrialSpec
 from scaleframe.hookspecs import hookimpl
+
+if TYPE_CHECKING:
+    from scaleframe.navigation.topological_map import TopologicalMap
 
 
 @dataclass(frozen=True)
@@ -115,9 +118,7 @@ class TrialRunner:
                                  "recovery": navigator.recovery is not None}
         extra |= map_diagnostics(navigator.map, result.records, self.start.start_pose, self.start.route,
                                  navigator.goal_node, task.spec.goal)
-        notes = getattr(navigator, "notes", None)
-        if callable(notes):
-            extra |= notes()
+        extra |= navigator.notes()
         return trial_row(task, result, extra), time.time() - started
 
 
@@ -125,7 +126,7 @@ class TrialRunner:
 RIGHT_PLACE_M = 3.0
 
 
-def map_diagnostics(tmap: Any, records: list[dict[str, Any]], start_pose: Any, start_route: Sequence[int],
+def map_diagnostics(tmap: TopologicalMap, records: list[dict[str, Any]], start_pose: Any, start_route: Sequence[int],
                     goal_node: int | None, goal: Any) -> dict[str, Any]:
     """Per trial, where the map has ground-truth node poses (``gt_pose``), for every method:
 
@@ -138,7 +139,7 @@ def map_diagnostics(tmap: Any, records: list[dict[str, Any]], start_pose: Any, s
     All None without ``gt_pose``.
     """
     keys = ("right_place_share", "route_longest_hop_m", "route_reaches_goal", "goal_node_m")
-    gt = getattr(tmap, "gt_pose", None)
+    gt = tmap.gt_pose
     if gt is None:
         return dict.fromkeys(keys)
     from scaleframe.navigation.topological_map import route_hops

@@ -13,7 +13,6 @@ in topological navigation code).
 
 from __future__ import annotations
 
-import dataclasses
 from collections import deque
 from dataclasses import dataclass
 
@@ -140,9 +139,13 @@ class Localizer:
 
 def particle_settings(config: NavigationConfig) -> ParticleSettings:
     """The particle belief's settings: the ``navigation.particle*`` fields."""
-    names = {f.name for f in dataclasses.fields(ParticleSettings)}
-    return ParticleSettings(particles=config.particles, **{
-        name: getattr(config, f"particle_{name}") for name in names - {"particles"}})
+    return ParticleSettings(
+        particles=config.particles, temperature=config.particle_temperature, near_m=config.particle_near_m,
+        near_rad=config.particle_near_rad, node_m=config.particle_node_m,
+        similarity_m=config.particle_similarity_m, inject=config.particle_inject,
+        candidates=config.particle_candidates, noise_m=config.particle_noise_m,
+        noise_per_m=config.particle_noise_per_m, noise_rad=config.particle_noise_rad,
+        noise_per_rad=config.particle_noise_per_rad, seed=config.particle_seed)
 
 
 def node_step_distance(tmap: TopologicalMap) -> float:

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from scaleframe.errors import ConfigError
-from scaleframe.interfaces import ControlInput, Controller, DeployedModel
+from scaleframe.interfaces import ControlInput, Controller, DeployedModel, HoldsMapPose, ModelsGround
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import BeliefTracker, Localization, Localizer, best_of
 from scaleframe.navigation.place_index import PlaceIndex
@@ -174,7 +174,7 @@ class Navigator:
                 "navigation.goal_lookup = 'place'"
             fallback = "navigation.belief_likelihood=value" if self.localizes_by_place else \
                 "navigation.goal_lookup=value"
-            if getattr(self.model, "place", None) is None:
+            if self.model.place is None:
                 raise ConfigError(f"{setting} needs a bundle with a place recognizer; add one with `scaleframe "
                                   f"train --stage 5 --resume`, or set {fallback}")
             if self.map.rgb is None:
@@ -190,7 +190,7 @@ class Navigator:
         them for this map and recognizer, else described now (and kept)."""
         rgb = self.map.rgb
         assert rgb is not None
-        recognizer = digest_state(getattr(self.model, "place", None))
+        recognizer = digest_state(self.model.place)
         if self.precomputed is None or recognizer is None:
             return self.model.describe(rgb)
         kept = self.precomputed.array(
@@ -215,6 +215,11 @@ class Navigator:
     def route_from(self, node: int, limit: int = 50) -> tuple[int, ...]:
         """The next ``limit`` nodes of the route from ``node`` (the whole route is never needed)."""
         return tuple(self.field.route(node, limit)) if self.field is not None else (node,)
+
+    def notes(self) -> dict[str, Any]:
+        """What a trial's row says of this navigator beyond the common columns (none here; a
+        diagnostic navigator adds its own)."""
+        return {}
 
     @torch.no_grad()
     def planned_route(self, rgb: np.ndarray, limit: int = 50) -> tuple[int, ...]:
@@ -363,8 +368,9 @@ class Navigator:
         """``loc``, or where it is far from the pose the controller holds in the map's frame (and
         has not stayed far ``held_prior_frames`` frames), the same at the node nearest that pose."""
         cfg = self.config
-        held = getattr(self.controller, "map_pose", None)
-        pose = held() if cfg.held_prior_m > 0 and callable(held) and self.map.metric_pose is not None else None
+        held = self.controller if isinstance(self.controller, HoldsMapPose) else None
+        pose = held.map_pose() if cfg.held_prior_m > 0 and held is not None and self.map.metric_pose is not None \
+            else None
         if pose is None or loc.lost:
             self._held_far = 0
             return loc
@@ -484,8 +490,7 @@ def ground_threshold(controller: Any, tmap: TopologicalMap, q: float | None, sam
     between runs."""
     if q is None:
         return None
-    score = getattr(controller, "ground_novelty", None)
-    if score is None:
+    if not isinstance(controller, ModelsGround):
         raise ConfigError(f"navigation.lost_ground_quantile needs a controller that models the ground the data "
                           f"drove on (ground_novelty), and {type(controller).__name__} does not; use the pose "
                           "controller (--controller pose), or set navigation.lost_ground_quantile=off")
@@ -497,7 +502,7 @@ def ground_threshold(controller: Any, tmap: TopologicalMap, q: float | None, sam
     rgb = tmap.rgb
 
     def scores(rows: np.ndarray) -> np.ndarray:
-        return np.array([score(rgb[i]) for i in pick[rows]], np.float64)
+        return np.array([controller.ground_novelty(rgb[i]) for i in pick[rows]], np.float64)
 
     everything = np.arange(len(pick))
     state = digest_state(controller)

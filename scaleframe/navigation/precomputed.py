@@ -25,10 +25,11 @@ import os
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
+from pydantic import BaseModel
 
 #: how many of a kept result's rows are computed again before it is used
 CHECK_ROWS = 6
@@ -49,20 +50,34 @@ def beside(map_path: str | Path) -> Path:
     return path.with_name(path.stem + ".precomputed")
 
 
+@runtime_checkable
+class Weighted(Protocol):
+    """A component with weights and buffers (every component protocol with weights declares it)."""
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+
+@runtime_checkable
+class Configured(Protocol):
+    """A component that keeps its settings (its :class:`scaleframe.components.ComponentConfig`)."""
+
+    config: Any
+
+
 def digest_state(module: Any) -> str | None:
     """sha256 of a component's weights and buffers (its ``state_dict``) and its settings, or None
     when it has neither (then nothing it computes is kept)."""
-    state = getattr(module, "state_dict", None)
-    settings = getattr(module, "config", None)
-    if state is None and settings is None:
+    weighted = isinstance(module, Weighted)
+    settings = module.config if isinstance(module, Configured) else None
+    if not weighted and settings is None:
         return None
     h = hashlib.sha256()
-    for key, value in sorted((state() if state is not None else {}).items()):
+    for key, value in sorted((module.state_dict() if weighted else {}).items()):
         h.update(key.encode())
         if isinstance(value, torch.Tensor):
             h.update(str((value.dtype, tuple(value.shape))).encode())
             h.update(value.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
-    if settings is not None and hasattr(settings, "model_dump_json"):
+    if isinstance(settings, BaseModel):
         h.update(settings.model_dump_json().encode())
     return h.hexdigest()
 

@@ -357,7 +357,7 @@ def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, 
     # same stretch of one recording ...
     descriptors = None
     if config.match_by == "place" or config.propose_by != "latent":
-        if getattr(model, "place", None) is None:
+        if model.place is None:
             raise MapError("map.match_by = 'place' and map.propose_by = 'place' or 'both' need a bundle with a "
                            "place recognizer; add one with `scaleframe train --stage 5 --resume`, or set "
                            "map.match_by=value and map.propose_by=latent")

@@ -21,6 +21,7 @@ import torch
 
 from scaleframe.boundary import ComponentError, calling, component_label
 from scaleframe.bundle import WEIGHTS, Bundle, read_weights, write_manifest, write_weights
+from scaleframe.components import runtime_fields
 from scaleframe.config import METHOD_NAVIGATION_FIELDS, Config
 from scaleframe.errors import ConfigError
 from scaleframe.interfaces import Encoder, LatentSized, TrainsItself, missing_members
@@ -206,8 +207,7 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
             raise ConfigError(f"{out} was trained on another dataset (fingerprint {state['fingerprint']}, "
                               f"this one {fingerprint}); use another --out or --force")
         free = _free_kinds(state, stages, resume)
-        runtime = {kind: tuple(getattr(type(sel.config), "runtime_fields", ()))
-                   for kind, sel in config.components.items()}
+        runtime = {kind: runtime_fields(type(sel.config)) for kind, sel in config.components.items()}
         if _comparable(state["config"], free, runtime) != _comparable(config, free, runtime):
             raise ConfigError(f"{out / 'config.toml'} differs from this run's config outside [train]; use "
                               "the same settings to resume, or another --out, or --force")
@@ -229,7 +229,7 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
             components[kind].load_state_dict(read_weights(path))
     (out / "config.toml").write_text(config.to_toml())
     dataset_info = {
-        "fingerprint": fingerprint, "path": str(getattr(dataset, "path", "") or ""),
+        "fingerprint": fingerprint, "path": str(dataset.path or ""),
         "image_size": list(dataset.image_size), "num_frames": int(dataset.num_frames),
         # the world the data came from, so that run and eval can refuse a bundle from another one
         **{k: dataset.attrs[k] for k in ("scenario", "world_seed", "scale") if k in dataset.attrs},

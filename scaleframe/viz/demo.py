@@ -36,6 +36,7 @@ class GroundTruthStandIn:
     image_size = 64
     d_max = 29  # V about -2 a metre: goals beyond 15 m are "nowhere near", V_min = -30
     v_min = -30.0
+    place = None  # no place recognizer: the demo localizes by V
 
     def __init__(self, world: EvaluationWorld, goal_rgb: np.ndarray, goal_xy: np.ndarray, nodes_xy: np.ndarray) -> None:
         self.world, self.goal_rgb = world, goal_rgb
@@ -46,6 +47,9 @@ class GroundTruthStandIn:
         here = torch.tensor(self.world.pose()[:2], dtype=torch.float32)
         # the goal image is the one frame that does not show where the robot is
         return torch.stack([self.goal_xy if np.array_equal(img, self.goal_rgb) else here for img in np.asarray(rgb)])
+
+    def describe(self, rgb: Any) -> torch.Tensor:
+        raise ValueError("the ground-truth stand-in has no place recognizer")
 
     def value(self, z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
         return -2.0 * (z - z_goal).norm(dim=-1)  # about two steps a metre

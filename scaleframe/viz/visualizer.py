@@ -31,6 +31,7 @@ from scaleframe.viz.world_geometry import WorldGeometry, body_matrix, world_geom
 
 if TYPE_CHECKING:
     from scaleframe.interfaces import World
+    from scaleframe.navigation.topological_map import TopologicalMap
 
 #: the page's playback rate of a trial told without its world (``TrialStart.world_object`` None)
 UNKNOWN_WORLD_RATE_HZ = 5.0
@@ -46,11 +47,11 @@ def scene_for_world(world: Any) -> WorldGeometry | None:
     return world_geometry(model, data)
 
 
-def map_node_poses(tmap: Any) -> np.ndarray | None:
+def map_node_poses(tmap: TopologicalMap | None) -> np.ndarray | None:
     """Where to draw the nodes: their recorded ground-truth poses (odometry if none were recorded)."""
     if tmap is None:
         return None
-    poses = tmap.gt_pose if getattr(tmap, "gt_pose", None) is not None else getattr(tmap, "odom", None)
+    poses = tmap.gt_pose if tmap.gt_pose is not None else tmap.odom
     return None if poses is None else np.asarray(poses, np.float64)
 
 
@@ -79,7 +80,7 @@ class Visualizer:
         self.recording: Recording | None = None
         self.scene: RunScene | None = None
         self._world: Any = None
-        self._tmap: Any = None
+        self._tmap: TopologicalMap | None = None
         self._geometry: WorldGeometry | None = None
         self._locator: SubgoalLocator | None = None
         self._plan: PlanView | None = None
@@ -111,11 +112,12 @@ class Visualizer:
         self._world, self._tmap = event.world_object, event.map_object
         self._geometry = scene_for_world(self._world)
         nodes = map_node_poses(self._tmap)
-        edges = getattr(self._tmap, "edges", None)
-        latents = getattr(self._tmap, "latents", None)
+        tmap = self._tmap
+        edges = None if tmap is None else tmap.edges
+        latents = None if tmap is None else tmap.latents
         self._locator = SubgoalLocator(latents) if latents is not None and len(latents) else None
         self.scene = RunScene(self._geometry, nodes, edges, event.goal_pose, event.start_pose,
-                              getattr(self._tmap, "weights", None))
+                              None if tmap is None else tmap.weights)
         title = f"{event.method} in {event.world} — trial {event.trial_id}"
         info = trial_info(title, self._world, self._geometry, nodes, event.goal_rgb)
         self.recording = Recording(info, b64(self.scene.static_commands()), b64(self.scene.reset_commands()))
@@ -177,7 +179,7 @@ class Visualizer:
 
     def _new_images(self, node: int | None) -> dict[int, str]:
         """The localized node's image, the first time it is shown (the page keeps it)."""
-        rgb = getattr(self._tmap, "rgb", None)
+        rgb = None if self._tmap is None else self._tmap.rgb
         if node is None or rgb is None or node in self._images_sent or not 0 <= node < len(rgb):
             return {}
         self._images_sent.add(node)

@@ -21,7 +21,7 @@ import torch
 from scaleframe.boundary import calling
 from scaleframe.components import runtime_fields
 from scaleframe.config import Config, Selection
-from scaleframe.errors import ConfigError
+from scaleframe.errors import ConfigError, one_line, read_json_object
 from scaleframe.interfaces import (
     DeployedModel,
     EvaluationWorld,
@@ -341,28 +341,18 @@ def check_assets_agree(world_name: str, world_config: Any, bundle_path: Path, ma
 def damaged_map(map_path: Path, exc: BaseException) -> ConfigError:
     """The one line for a map file that cannot be read (truncated by a full disk or a copy cut
     short, or damaged)."""
-    reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-    return ConfigError(f"map {map_path} cannot be read ({reason}): the file is truncated or damaged; build it "
+    return ConfigError(f"map {map_path} cannot be read ({one_line(exc)}): the file is truncated or damaged; build it "
                        "again with `scaleframe map` or copy it again")
 
 
 def bundle_header(bundle_path: Path) -> dict[str, Any]:
     """What a bundle's ``dataset.json`` records (its data, world and frame size), read without
     loading the bundle: empty when the file is absent; ConfigError (one line) when it is not JSON."""
-    import json
 
     path = Path(bundle_path) / "dataset.json"
     if not path.is_file():
         return {}
-    try:
-        recorded = json.loads(path.read_text())
-    except (ValueError, UnicodeDecodeError, OSError) as exc:
-        raise ConfigError(f"bundle file {path} cannot be read ({type(exc).__name__}: {str(exc).splitlines()[0]}); "
-                          "the bundle is damaged: restore it or train it again") from None
-    if not isinstance(recorded, dict):
-        raise ConfigError(f"bundle file {path} is not a bundle's dataset.json (a JSON object); restore the bundle "
-                          "or train it again")
-    return recorded
+    return read_json_object(path, ConfigError, "the bundle is damaged: restore it or train it again")
 
 
 def bundle_image_size(bundle_path: Path) -> int | None:

@@ -40,6 +40,7 @@ from scaleframe.data.format import (
     is_temporary,
     plain,
 )
+from scaleframe.errors import one_line, read_json_object
 
 
 @dataclass(frozen=True)
@@ -325,15 +326,7 @@ def read_attrs(folder: Path) -> dict[str, Any]:
     if not where.exists():
         raise DatasetError(f"{folder} is a folder but not a scaleframe dataset (it has no {ATTRS_FILE}); "
                            "datasets are written by `scaleframe collect`")
-    try:
-        attrs = json.loads(where.read_text())
-    except (OSError, ValueError) as exc:
-        raise DatasetError(f"{where} cannot be read ({one_line(exc)}); restore it from a trajectory file's "
-                           "attributes or collect again") from None
-    if not isinstance(attrs, dict):
-        raise DatasetError(f"{where} holds {type(attrs).__name__}, not the dataset's attributes; "
-                           "restore it or collect again")
-    return attrs
+    return read_json_object(where, DatasetError, "restore it from a trajectory file's attributes or collect again")
 
 
 def _check_attrs(path: Path, attrs: dict[str, Any], version: int) -> None:
@@ -354,11 +347,6 @@ def dataset_image_size(path: Path, attrs: dict[str, Any]) -> tuple[int, int]:
     if len(size) not in (1, 2):
         raise DatasetError(f"{path}: image_size = {attrs['image_size']} is not [H, W]; collect again")
     return (size * 2) if len(size) == 1 else (size[0], size[1])
-
-
-def one_line(exc: BaseException) -> str:
-    """An exception's message on one line (HDF5's may span several)."""
-    return " ".join(str(exc).split())
 
 
 def _open_h5(path: Path) -> h5py.File:

@@ -21,13 +21,11 @@ belief's step on 100k nodes <= 5 ms.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import platform
 import statistics
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -121,7 +119,7 @@ def main() -> None:
     compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),
             ("navigation_step_policy_controller_ms", lambda: nav.decide(frame[0])), args.pairs, args.block)
     # the pose controller's own step: 8 route nodes, the patch novelty of the frame and the way round
-    # (blocked points in front, so the field, the arcs and the window are searched as well)
+    # (blocked points in front, so the field, and where it finds none the arcs and the window, are searched)
     from scaleframe.interfaces import ControlInput
 
     ids = np.arange(1000, 1008)
@@ -130,29 +128,8 @@ def main() -> None:
     pose.obstacles.scale.fill_(1e-3)  # untrained: every patch novel, the worst case for the search
     pose.reset()
 
-    def variant(**update: str) -> Any:
-        """The same controller, weights and all, with ``update`` to its config."""
-        other = type(pose)(pose.config.model_copy(update=update))
-        other.load_state_dict(pose.state_dict())
-        other.eval()
-        other.reset()
-        return other
-
-    # against the same with the track estimate: the robot's pose in the map's frame, every node
-    # placed by the map's poses (here the nodes' odometry stands in for the pose graph's)
-    track = variant(estimate="track")
-    tracked = dataclasses.replace(step, ahead_pose=tmap.odom[ids].astype(np.float64))
-    compare(results, comparisons, ("controller_step_ms", lambda: pose.act(step)),
-            ("controller_step_track_ms", lambda: track.act(tracked)), args.pairs, args.block)
-    # and with the particles estimate (a particle filter over the pose graph)
-    particles = variant(estimate="particles")
-    compare(results, comparisons, ("controller_step_ms", lambda: pose.act(step)),
-            ("controller_step_particles_ms", lambda: particles.act(tracked)), args.pairs, args.block)
-    # the way round by the field (the default: a Dijkstra over the window every frame here) against
-    # the arcs alone
-    arcs = variant(avoid_planner="arcs")
-    compare(results, comparisons, ("controller_step_ms", lambda: pose.act(step)),
-            ("controller_step_arcs_ms", lambda: arcs.act(step)), args.pairs, args.block)
+    results["controller_step_ms"] = round(1e3 * statistics.median(
+        block_seconds(lambda: pose.act(step), args.block) for _ in range(args.pairs)), 3)
     # the same under lighting unlike the data's: the frame is normalized to the data's colours and
     # encoded again before the network and the obstacle check read it (statistics set so that it is)
     for name, value in (("rgb_mean", [230.0, 60.0, 60.0]), ("rgb_std", [50.0, 50.0, 50.0]),

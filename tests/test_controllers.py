@@ -22,7 +22,6 @@ from scaleframe_plugins.controllers.obstacles import (
     ObstacleMemory,
     ObstacleModel,
     blocked_points,
-    driven_patches,
     familiar_points,
     to_odom,
     to_robot,
@@ -40,7 +39,7 @@ from scaleframe_plugins.controllers.pose import (
 from scaleframe.config import load_config
 from scaleframe.deployment import deployed_controller
 from scaleframe.errors import ConfigError
-from scaleframe.interfaces import ControlInput, Controller, ControlOutput
+from scaleframe.interfaces import ControlInput, Controller
 from scaleframe.navigation.pose_graph import compose
 from scaleframe.plugins import get_plugin_manager
 
@@ -200,31 +199,6 @@ def test_the_pose_controller_stops_short_of_a_hedge_in_front(small_garden, avoid
     assert hit is not avoid, ("drove into the hedge" if hit else "the unchecked drive missed the hedge", env.pose())
 
 
-def test_pixels_and_ground_points_are_inverse():
-    cam = Camera(64, 69.0, 0.4, 0.2, 5.0)
-    rows, cols = np.array([63.5, 50.0, 40.5, 36.0]), np.array([2.0, 32.0, 60.0, 20.0])
-    x, y = cam.ground(rows, cols)
-    back = cam.pixel(x, y)
-    assert np.allclose(back[0], rows) and np.allclose(back[1], cols)
-    assert np.isnan(cam.pixel(np.array([0.1]), np.array([0.0]))[0][0])  # behind the camera
-
-
-def test_driven_patches_follow_the_track_ahead_and_stop_before_a_collision():
-    cam = Camera(64, 69.0, 0.4, 0.2, 5.0)
-    n = 40  # one straight trajectory, 0.2 m a frame
-    odom = np.stack([np.arange(n) * 0.2, np.zeros(n), np.zeros(n)], -1)
-    last = np.full(n, n - 1)
-    rows = near_rows(64, None)
-    clear = driven_patches(np.array([0, n - 1]), odom, last, np.zeros(n, bool), cam, rows, 5.0, 0.25)
-    assert clear[0, :, 3:5].all()  # the centre columns, every near row: where it drove
-    assert not clear[0, :, [0, 7]].any()  # the frame's edges are beside its track
-    assert not clear[1].any()  # the last frame: nothing driven after it
-    hit = np.zeros(n, bool)
-    hit[12] = True  # a collision 2.4 m on: the track ends guard_frames (1 m) before it
-    early = driven_patches(np.array([0]), odom, last, hit, cam, rows, 5.0, 0.25, guard_frames=5)
-    assert early[0].sum() < clear[0].sum() and early[0, -1, 3:5].all() and not early[0, 0].any()
-
-
 @pytest.mark.slow
 def test_a_frame_under_unseen_lighting_is_brought_to_the_data_colours(small_garden):
     env, samples = small_garden
@@ -255,117 +229,39 @@ def test_a_frame_under_unseen_lighting_is_brought_to_the_data_colours(small_gard
 def test_beside_an_obstacle_a_turn_on_the_spot_gives_way_to_a_clear_command_toward_the_target():
     """The target lies beyond an obstacle on the right (pursuit would turn on the spot to face it,
     and the obstacle check turn it away again): the controller drives on, clear of the obstacle;
-    with nothing in the way it turns on the spot as pursuit says. (The ``arcs`` planner's rule; the
-    ``field`` planner's own way round is tested below.)"""
+    with nothing in the way it turns on the spot as pursuit says. (The ``arcs`` rule, where the
+    field finds no way round; the field's own way round is tested below.)"""
     novelty = np.zeros((4, 8))
     novelty[1, 4:] = 10.0  # the right half of the frame blocked, about 1.1 m ahead
     step = ControlInput(np.zeros((64, 64, 3), np.uint8), torch.zeros(D), (0.0, 0.0, 0.0), torch.zeros(1, D),
                         np.zeros(1, np.int64), None, None, None, None, False, None, -3.0, 3)  # type: ignore[arg-type]
     goal = np.array([3.0, -3.0])  # ahead on the right, beyond the blocked points
-    ctl = PoseController(PoseControllerConfig(latent_dim=D, avoid_planner="arcs"))
+    ctl = PoseController(PoseControllerConfig(latent_dim=D))
     ctl.reset()
     ctl.obstacles.novelty = lambda rgb, rows: novelty  # type: ignore[method-assign]
+    ctl._field_command = lambda *args: None  # type: ignore[method-assign]
     v, w, count = ctl._avoid(step, 0.0, -2.0, goal)
     assert count > 0 and v > 0.0  # it drives: a turn on the spot would face the obstacle again
     path = unicycle(np.array([[v, w]]), ctl.config.check_s, 10)[0][0]
     blocked = ctl._blocked.update(ctl._t, np.empty((0, 2)), (0.0, 0.0, 0.0))
     assert np.hypot(*(path[:, None, :] - blocked[None]).transpose(2, 0, 1)).min() >= ctl.config.clearance_m
     assert np.hypot(*(goal - path[-1])) < np.hypot(*goal)  # and it gets nearer the target
-    free = PoseController(PoseControllerConfig(latent_dim=D, avoid_planner="arcs"))
+    free = PoseController(PoseControllerConfig(latent_dim=D))
     free.reset()
     free.obstacles.novelty = lambda rgb, rows: np.zeros((4, 8))  # type: ignore[method-assign]
     assert free._avoid(step, 0.0, -2.0, goal)[:2] == (0.0, -2.0)
 
 
-def test_the_obstacle_reference_of_driven_ground_holds_only_driven_patches():
-    rng = np.random.default_rng(0)
-    rgb = rng.integers(0, 256, (6, 64, 64, 3), dtype=np.uint8)
-    rgb[:, 32:, :32] = (90, 90, 90)  # the left half of the near field: grey paving, driven over
-    rows = near_rows(64, None)
-    driven = np.zeros((6, len(rows), 8), bool)
-    driven[:, :, :4] = True
-    model = ObstacleModel(200)
-    model.fit(rgb, rows, np.random.default_rng(1), driven=driven)
-    novelty = model.novelty(rgb[0], rows)
-    assert (novelty[:, :4] < 1.5).all() and (novelty[:, 4:] > 1.5).all()  # the rest is blocked
-    with pytest.raises(ConfigError, match="driven ground"):
-        ObstacleModel(200).fit(rgb, rows, np.random.default_rng(1), driven=np.zeros_like(driven))
-
-
-class _PresetPose(PoseController):
-    """The pose controller with its network replaced by a preset: each target latent holds the
-    estimate of its (dx, dy) in its first two entries, whatever the frame."""
-
-    def forward(self, z: torch.Tensor, z_node: torch.Tensor) -> torch.Tensor:
-        n = len(z_node)
-        return torch.cat([z_node[:, :2], torch.zeros(n, 1), torch.ones(n, 1)], -1)
-
-
-def test_chain_places_the_node_after_a_cross_edge_by_the_map_pose_graph():
-    # node 0 is seen 1 m ahead; node 1, on another trajectory, is where the route turns right, 2 m
-    # to the side, and its view (not the current one) fools the network into 5 m straight ahead
-    ctl = _PresetPose(PoseControllerConfig(latent_dim=D, estimate="chain", fuse=1.0, avoid_obstacles=False))
-    targets = _targets([(1.0, 0.0), (5.0, 0.0)])
-    ids = np.array([0, 1])
-
-    def step(ahead_pose: np.ndarray | None) -> ControlInput:
-        return ControlInput(np.zeros((64, 64, 3), np.uint8), torch.zeros(D), (0.0, 0.0, 0.0), targets, ids,
-                            np.zeros((2, 3)), np.array([0, 1]), None, None, False, None, -3.0, 3,  # type: ignore[arg-type]
-                            ahead_pose)
-
-    ctl.reset()
-    by_map = ctl.act(step(np.array([[10.0, 10.0, 0.0], [11.0, 8.0, -math.pi / 2]])))  # node 1 1 m on, 2 m right
-    assert by_map.info["target_dx"] == pytest.approx(2.0) and by_map.info["target_dy"] == pytest.approx(-2.0)
-    assert by_map.action[1] < 0  # it turns right
-    ctl.reset()
-    by_network = ctl.act(step(None))  # without the map's poses, the network across the cross edge
-    assert by_network.info["target_dy"] == pytest.approx(0.0) and by_network.info["target_dx"] > 5.0  # straight on
-
-
-def test_track_turns_on_the_spot_toward_a_node_behind_that_the_network_cannot_see():
-    # the route turns around where the robot stands: nodes 0 and 1 (0.5 m and 1 m ahead, facing
-    # the robot's way) place it; nodes 2-4 face back and the network, which cannot see their
-    # views, puts them 3-4 m straight ahead; the map puts node 3 1.5 m behind
-    poses = np.array([[0.5, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.0, math.pi], [-1.5, 0.0, math.pi],
-                      [-2.5, 0.0, math.pi]])
-    targets = _targets([(0.5, 0.0), (1.0, 0.0), (3.0, 0.0), (3.5, 0.0), (4.0, 0.0)])
-    ids = np.arange(5)
-
-    def step(ahead_pose: np.ndarray) -> ControlInput:
-        return ControlInput(np.zeros((64, 64, 3), np.uint8), torch.zeros(D), (0.0, 0.0, 0.0), targets, ids,
-                            np.zeros((5, 3)), ids, None, None, False, None, -3.0, 3, ahead_pose)  # type: ignore[arg-type]
-
-    def drive(estimate: str, **settings: float) -> tuple[PoseController, ControlOutput]:
-        ctl = _PresetPose(PoseControllerConfig(latent_dim=D, estimate=estimate, fuse=1.0, avoid_obstacles=False,
-                                               **settings))
-        ctl.reset()
-        for _ in range(3):  # a pose is taken up once the nodes agree on it three frames in a row
-            out = ctl.act(step(poses))
-        return ctl, out
-
-    ctl, tracked = drive("track")
-    assert tracked.info["tracked"] == 1.0
-    assert tracked.info["target_dx"] == pytest.approx(-1.5) and tracked.info["target_dy"] == pytest.approx(0.0)
-    assert tracked.action[0] == 0.0 and abs(tracked.action[1]) > 1.0  # it turns on the spot
-    _, direct = drive("direct")
-    assert direct.action[0] > 0.5  # the network alone drives on, away from the route
-    # localization jumps 10 m: the held pose is dropped, and the nodes there agree on a pose that
-    # steers (not yet confirmed)
-    jumped = poses + np.array([10.0, 0.0, 0.0])
-    assert ctl.act(step(jumped)).info["tracked"] == 0.0 and ctl._tracker.pose is None
-    ctl, _ = drive("track", track_far_frames=3)  # kept two such frames (the network drives), dropped at the third
-    for tracked, held in ((-1.0, True), (-1.0, True), (0.0, False)):
-        out = ctl.act(step(jumped))
-        assert out.info["tracked"] == tracked and (ctl._tracker.pose is not None) == held
-
-
-def _drive_past_a_car(planner: str, car: tuple[float, float, float, float], steps: int = 150):
+def _drive_past_a_car(car: tuple[float, float, float, float], arcs_only: bool = False, steps: int = 150):
     """A kinematic robot on a straight route (nodes every metre to 8 m on) with a box ``car``
     (centre x, y; size along the route, across it) in the way, seen by a stand-in for the patch
     novelty: a patch is novel where its ray to the ground meets the box. Returns how it ended
-    ("goal", "collision", "timeout"), the steps, and how often it reversed a turn on the spot."""
+    ("goal", "collision", "timeout"), the steps, and how often it reversed a turn on the spot.
+    ``arcs_only``: the field never takes over (its fallback, the arcs' rule, alone)."""
     cx, cy, sx, sy = car
-    ctl = PoseController(PoseControllerConfig(latent_dim=D, avoid_planner=planner))
+    ctl = PoseController(PoseControllerConfig(latent_dim=D))
+    if arcs_only:
+        ctl._field_command = lambda *args: None  # type: ignore[method-assign]
     ctl.reset()
     cam, rows = Camera(64, 69.0, 0.4, 0.2, 5.0), near_rows(64, None)
     pose = np.zeros(3)
@@ -412,9 +308,9 @@ def test_the_field_planner_goes_round_a_car_across_the_route_where_the_arcs_turn
     """A parked car (or a barrier) across the route, wider than the clear arcs can see past: the
     field's way round leads past it to the route's end without reversing a turn on the spot; the
     arcs alone, checking two seconds ahead, turn back and forth before it."""
-    ended, steps, reversals = _drive_past_a_car("field", car)
+    ended, steps, reversals = _drive_past_a_car(car)
     assert ended == "goal" and reversals == 0, (ended, steps, reversals)
-    ended, _, reversals = _drive_past_a_car("arcs", car)
+    ended, _, reversals = _drive_past_a_car(car, arcs_only=True)
     assert ended != "goal" and reversals > 10, (ended, reversals)
 
 
@@ -480,3 +376,29 @@ def test_ground_novelty_is_high_where_the_ground_in_view_is_unlike_the_datas():
     # kept for the step's frame (the obstacle check reads it next), not across a refitted model
     ctl.obstacles.fit(np.stack([lawn] * 4), near_rows(64, ctl.config.near_rows_from), np.random.default_rng(1))
     assert ctl.ground_novelty(lawn) < float(fresh.min())
+
+
+def test_retired_pose_controller_settings_load_at_their_old_default_and_are_refused_otherwise():
+    """A config or bundle written before the estimate modes, the arcs planner switch and the driven
+    ground were retired holds them at their defaults: it loads; another value is refused in one
+    line naming what replaced it."""
+    pm = get_plugin_manager()
+    old = {"estimate": "direct", "track_gain": 0.3, "facing_rad": 0.6, "particle_count": 1024,
+           "avoid_planner": "field", "obstacle_ground": "seen", "ground_ahead_m": 5.0}
+    cfg = PoseControllerConfig.model_validate({"latent_dim": D, **old})
+    assert cfg.latent_dim == D and not set(old) & set(cfg.model_dump())
+    loaded = load_config(pm, selections={"method": "scale"}, overrides=[f"controller.{k}={v}" for k, v in old.items()])
+    assert "estimate" not in loaded["controller"].config.model_dump()
+    for key, value, replaced in (("estimate", "track", "estimates each node directly"),
+                                 ("avoid_planner", "arcs", "field planner"),
+                                 ("obstacle_ground", "driven", "every patch of the near rows")):
+        with pytest.raises(ConfigError) as err:
+            load_config(pm, selections={"method": "scale"}, overrides=[f"controller.{key}={value}"])
+        message = str(err.value)
+        assert "\n" not in message and f"controller.{key} is no longer a setting" in message and replaced in message
+    # the shipped bundle's header stores every retired field at its old default
+    shipped = Path(__file__).parents[1] / "scaleframe" / "assets" / "garden-bundle" / "config.toml"
+    header = load_config(pm, files=[shipped])["controller"].config
+    assert isinstance(header, PoseControllerConfig)
+    text = shipped.read_text()
+    assert all(f"\n{key} = " in text for key in PoseControllerConfig.retired_fields)

@@ -15,12 +15,30 @@ from scaleframe.navigation.pose_graph import (
     FRAME_JUMP_M,
     PoseGraphConfig,
     _keyframes,
+    compose,
+    compose_rows,
     in_first_frame,
+    inverse,
     relative_pose,
     solve,
 )
 from scaleframe.navigation.routing import route_field
 from scaleframe.navigation.topological_map import CROSS, build_map
+
+
+def test_compose_and_inverse_undo_each_other():
+    a, b = np.array([1.0, -2.0, 0.7]), np.array([[3.0, 0.5, -2.0], [0.0, 0.0, 3.0]])
+    back = compose(inverse(a), compose(a, b))
+    assert back[:, :2] == pytest.approx(b[:, :2])
+    assert np.cos(back[:, 2] - b[:, 2]) == pytest.approx(np.ones(2))
+
+
+def test_row_wise_compose_matches_the_single_pose_one():
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(size=(5, 3)), rng.normal(size=(5, 3))
+    many = compose_rows(a, b)
+    for k in range(5):
+        assert many[k] == pytest.approx(compose(a[k], b[k]))
 
 
 def _drive(n: int, step: float, yaw_bias: float) -> np.ndarray:

@@ -12,12 +12,12 @@ log has (frames; the camera's mounting). The blocked points are kept in the odom
 ``memory_frames`` frames, so that an obstacle the robot turned away from is still avoided as it
 passes it; a remembered point is forgotten where a later frame shows familiar ground in its place.
 
-How the controller gets round (``avoid_planner``): with ``field`` (the default), while blocked
-points lie within a few metres it follows the :class:`NavigationField`, the cost to go to a route
-node a few metres on around them (Dijkstra on a grid about the robot; the route's corridor costs
-less than the ground off it, and the side of the obstacle it took less than the other, so that it
-does not turn back and forth as it sees more of a car), pursuing the point a metre down it. With
-``arcs`` (and where the field finds nothing clear) it keeps pure pursuit's command while its next
+How the controller gets round: while blocked points lie near the way ahead it follows the
+:class:`NavigationField`, the cost to go to a route node a few metres on around them (Dijkstra on
+a grid about the robot; the route's corridor costs less than the ground off it, and the side of
+the obstacle it took less than the other, so that it does not turn back and forth as it sees more
+of a car), pursuing the point a metre down it. Where the field does not take over or finds nothing
+clear (the ``arcs`` rule) it keeps pure pursuit's command while its next
 ``check_s`` seconds pass ``clearance_m`` clear of every blocked point; otherwise the clear arc
 nearest it, a little slower; otherwise the clear command of a small dynamic window (two slower
 speeds, eleven turn rates) that ends nearest a route node a few metres on, facing it; and when
@@ -35,8 +35,6 @@ import torch
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from torch import nn
-
-from scaleframe.data.format import DatasetError
 
 #: patch size (pixels) of the grid the frame is cut into
 PATCH = 8
@@ -85,55 +83,6 @@ class Camera:
         return (np.where(hits, self.forward + t * dx, np.inf),
                 np.where(hits, -t * right, np.inf))
 
-    def pixel(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Ground points (x ahead, y left; metres) -> the pixel coordinates they are seen at (the
-        inverse of :meth:`ground`); nan for points not in front of the camera."""
-        ahead = np.asarray(x, np.float64) - self.forward
-        s, c = math.sin(self.pitch), math.cos(self.pitch)
-        denom = ahead * c + self.height * s
-        ok = (ahead > 1e-3) & (denom > 1e-9)
-        up = np.where(ok, (ahead * s - self.height * c) / np.where(ok, denom, 1.0), np.nan)
-        t = self.height / (s - up * c)
-        right = -np.asarray(y, np.float64) / t
-        return self.size / 2 - up * self.focal, self.size / 2 + right * self.focal
-
-
-def driven_patches(frames: np.ndarray, odom: np.ndarray, last: np.ndarray, collisions: np.ndarray,
-                   camera: Camera, rows: range, ahead_m: float, half_width_m: float,
-                   guard_frames: int = 5) -> np.ndarray:
-    """``bool [len(frames), len(rows), S/8]``: the patches of each frame showing ground the robot
-    drove over afterwards (its track, ``half_width_m`` either side of its centre, over the next
-    ``ahead_m`` metres by odometry, up to ``guard_frames`` frames before a collision or to the
-    trajectory's last frame ``last[i]``)."""
-    cells = camera.size // PATCH
-    out = np.zeros((len(frames), len(rows), cells), bool)
-    offsets = np.linspace(-half_width_m, half_width_m, 9)
-    for n, i in enumerate(frames):
-        end = int(last[i])
-        hit = np.nonzero(collisions[i:end + 1])[0]
-        if len(hit):
-            end = i + int(hit[0]) - guard_frames
-        if end <= i:
-            continue
-        future = odom[i:end + 1].astype(np.float64)  # from the frame's own pose on
-        rel = to_robot(future[:, :2], odom[i])
-        yaw = np.unwrap(future[:, 2]) - float(odom[i, 2])
-        arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(rel, axis=0).T))])
-        if arc[-1] <= 0.0:
-            continue
-        # the track every 5 cm along, to ahead_m at most
-        at = np.arange(0.0, min(float(arc[-1]), ahead_m) + 1e-9, 0.05)
-        rel = np.stack([np.interp(at, arc, rel[:, 0]), np.interp(at, arc, rel[:, 1])], -1)
-        yaw = np.interp(at, arc, yaw)
-        # the track: points across the body at each pose (its left is (-sin, cos) of its heading)
-        pts = (rel[:, None, :] + offsets[None, :, None] * np.stack([-np.sin(yaw), np.cos(yaw)], -1)[:, None, :])
-        row, col = camera.pixel(pts[..., 0].ravel(), pts[..., 1].ravel())
-        ok = np.isfinite(row) & (row >= rows.start * PATCH) & (row < rows.stop * PATCH) & (col >= 0) & \
-            (col < camera.size)
-        out[n, (row[ok] // PATCH).astype(int) - rows.start, (col[ok] // PATCH).astype(int)] = True
-    return out
-
-
 class ObstacleModel(nn.Module):
     """Patch novelty of the near field against the data's patches (its buffers are saved in the bundle)."""
 
@@ -153,20 +102,12 @@ class ObstacleModel(nn.Module):
             onehot[:, i, :, min(r, self.rows - 1)] = 3.0  # rows past the one-hot's share its last
         return torch.cat([f, onehot], -1)
 
-    def fit(self, rgb: np.ndarray, rows: range, rng: np.random.Generator, k: int = 5,
-            driven: np.ndarray | None = None) -> dict[str, float]:
-        """Reference patches of frames ``rgb`` (already sampled and distorted as wanted) in ``rows``:
-        all of them, or only those ``driven`` marks (``bool [B, len(rows), S/8]``, see
-        :func:`driven_patches`)."""
+    def fit(self, rgb: np.ndarray, rows: range, rng: np.random.Generator, k: int = 5) -> dict[str, float]:
+        """Reference patches of frames ``rgb`` (already sampled and distorted as wanted): every
+        patch of ``rows``."""
         raw = torch.from_numpy(patch_features(rgb, rows))
         self.feature_std.copy_(raw.reshape(-1, 7).std(0).clamp(min=1e-3))
         feats = self._features(rgb, rows, raw).reshape(-1, 7 + self.rows)
-        if driven is not None:
-            feats = feats[torch.from_numpy(driven.reshape(-1))]
-            if len(feats) < 2:
-                raise DatasetError("the obstacle model needs driven ground in the frames: none of their patches "
-                                   "shows ground the robot drove over; check the dataset's odometry and "
-                                   "controller.camera_*, or set controller.obstacle_ground=seen")
         n = len(self.reference)  # a small dataset repeats patches (the buffer's size is the config's)
         pick = rng.permutation(len(feats))[:n] if len(feats) >= n else rng.choice(len(feats), size=n)
         pick = torch.from_numpy(pick)

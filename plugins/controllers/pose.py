@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 import torch
 import torch.nn.functional as F
-from pydantic import Field
+from pydantic import Field, model_validator
 from scaleframe_plugins.controllers.obstacles import (
     PATCH,
     Camera,
@@ -38,18 +38,11 @@ from scaleframe_plugins.controllers.obstacles import (
     ObstacleMemory,
     ObstacleModel,
     blocked_points,
-    driven_patches,
     familiar_points,
     polyline_distance,
     to_odom,
     to_robot,
     unicycle,
-)
-from scaleframe_plugins.controllers.tracking import (
-    MapPoseTracker,
-    ParticlePoseTracker,
-    ParticleSettings,
-    TrackerSettings,
 )
 from scaleframe_plugins.nets import mlp
 from scaleframe_plugins.values.ving import relative_pose
@@ -57,8 +50,7 @@ from torch import nn
 
 from scaleframe.components import ComponentConfig
 from scaleframe.interfaces import ControlInput, ControlOutput
-from scaleframe.navigation.pose_graph import compose, in_first_frame, inverse
-from scaleframe.navigation.pose_graph import relative_pose as pose_between
+from scaleframe.retired import drop_retired
 from scaleframe.training.loop import stage_loop
 
 if TYPE_CHECKING:
@@ -70,12 +62,10 @@ class PoseControllerConfig(ComponentConfig):
     How it drives (``runtime_fields``) is the run's to set; the rest is the bundle's."""
 
     runtime_fields: ClassVar[tuple[str, ...]] = (
-        "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad", "estimate",
-        "track_gain", "track_gate_m", "track_reset_frames", "track_range_m", "track_near_m",
-        "track_far_frames", "particle_count", "particle_outlier",
-        "consensus_m", "facing_rad", "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s",
+        "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad",
+        "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s",
         "max_curvature", "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile",
-        "detour_gain_m", "avoid_planner", "field_radius_m", "field_resolution_m", "forget_free",
+        "detour_gain_m", "field_radius_m", "field_resolution_m", "forget_free",
         "field_margin_m", "corridor_m", "field_lookahead_m")
 
     latent_dim: int = Field(128, ge=1, description="D, must equal encoder.latent_dim")
@@ -101,33 +91,6 @@ class PoseControllerConfig(ComponentConfig):
     speed_m_s: float = Field(1.0, gt=0)
     heading_gain: float = Field(1.8, gt=0, description="rad/s per rad of bearing to the target")
     turn_in_place_rad: float = Field(1.2, gt=0, description="turn on the spot beyond this bearing")
-    # "chain": the robot's pose among the route's nodes from every node's estimate (near nodes in
-    # front weigh most), the nodes placed by the map's odometry between consecutive nodes of one
-    # trajectory (by the network between two nodes' clean frames across a cross edge), so a node
-    # behind the robot is placed as well as the one in front; "direct": each node's own estimate
-    # "track": the robot's pose in the map's pose-graph frame, measured by the nodes its frame sees
-    # and carried by odometry between (scaleframe_plugins.controllers.tracking), and every node
-    # where the map puts it; "direct" where the map has no poses or no node has measured it yet
-    # "particles": as track, the held pose a particle filter (Monte Carlo localization) weighed by the
-    # nodes in view and by the node the robot is localized at (ParticlePoseTracker)
-    estimate: str = Field("direct", pattern="^(chain|direct|track|particles)$")
-    particle_count: int = Field(1024, ge=8, description="particles: how many")
-    particle_outlier: float = Field(0.1, gt=0, le=1, description="particles: a nonsense measurement's "
-                                    "likelihood against 1 at a measurement's peak")
-    track_gain: float = Field(0.3, gt=0, le=1, description="track: the share of the way to a frame's "
-                              "measurement the held pose moves")
-    track_gate_m: float = Field(2.0, gt=0, description="track: measurements farther from the held pose disagree")
-    track_reset_frames: int = Field(8, ge=1, description="track: frames of only disagreeing measurements "
-                                    "that replace the held pose")
-    track_range_m: float = Field(5.0, gt=0, description="track: nodes estimated farther measure nothing")
-    track_near_m: float = Field(4.0, gt=0, description="track: a held pose farther than this from the node "
-                                "the robot is localized at steers nothing (direct), and is dropped after "
-                                "track_far_frames such frames in a row")
-    track_far_frames: int = Field(1, ge=1, description="track: 1 drops it at once (measured best on true "
-                                  "localization: 59 of 90 against 53 with 8)")
-    consensus_m: float = Field(1.0, gt=0, description="chain: estimates of the robot's pose this near agree")
-    facing_rad: float = Field(0.6, gt=0, description="chain, with the map's poses: only the nodes facing "
-                              "within this of the first place the robot")
     arrive_m: float = Field(0.0, ge=0, description="arrived when the goal image is estimated this near "
                             "(0: only V says arrived)")
     fuse: float = Field(0.5, gt=0, le=1, description="weight of this frame's estimate of a node "
@@ -139,12 +102,6 @@ class PoseControllerConfig(ComponentConfig):
     avoid_obstacles: bool = True
     obstacle_frames: int = Field(6000, ge=1)
     obstacle_reference: int = Field(4000, ge=1)
-    # the reference patches: every patch of those rows ("seen"), or only those showing ground the
-    # robot drove over within ground_ahead_m after the frame ("driven": the shuttle bus, walls and
-    # hedges of the data then count as blocked too; measured safer and slower, see results/README.md)
-    obstacle_ground: str = Field("seen", pattern="^(seen|driven)$")
-    ground_ahead_m: float = Field(5.0, gt=0, description="driven: the metres of the track after a frame")
-    ground_half_width_m: float = Field(0.25, gt=0, description="driven: the track's half width")
     near_rows_from: int | None = Field(None, ge=0, description="first row of the patch grid checked "
                                        "(None: the lower half of the frame)")
     novel: float = Field(1.5, gt=0, description="a patch this many times the data's own kNN distance "
@@ -160,11 +117,10 @@ class PoseControllerConfig(ComponentConfig):
     memory_frames: int = Field(50, ge=0, description="blocked points are remembered this long (odometry)")
     forget_free: bool = Field(True, description="a remembered blocked point is forgotten where a frame "
                               "shows familiar ground")
-    # how the way round is found: "field", the cost to go to the node avoid_goal_m on around the
-    # remembered blocked points (NavigationField), pursued field_lookahead_m down, while blocked
-    # points lie within field_radius_m; "arcs", pursuit's command where it passes clear, else the
-    # clear arc nearest it, else the window's command ending nearest that node, else a turn on the spot
-    avoid_planner: str = Field("field", pattern="^(field|arcs)$")
+    # the way round: the cost to go to the node avoid_goal_m on around the remembered blocked
+    # points (NavigationField), pursued field_lookahead_m down, while blocked points lie near the
+    # way ahead; else pursuit's command where it passes clear, else the clear arc nearest it, else
+    # the window's command ending nearest that node, else a turn on the spot
     field_radius_m: float = Field(6.0, gt=0, description="field: half the width of its window")
     field_resolution_m: float = Field(0.2, gt=0, description="field: its cells")
     field_margin_m: float = Field(0.4, ge=0, description="field: cells this far beyond clearance_m of a "
@@ -185,14 +141,29 @@ class PoseControllerConfig(ComponentConfig):
     # |v| m/s, |w| rad/s: training sets them from the dataset's robot limits (the world's action space)
     action_limits: tuple[float, float] = (3.0, 2.52)
 
+    #: settings an experiment retired: (their old default, what replaced them)
+    retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {
+        **{name: (default, "the pose controller estimates each node directly (the estimate modes chain, "
+                           "track and particles are retired)")
+           for name, default in (("estimate", "direct"), ("particle_count", 1024), ("particle_outlier", 0.1),
+                                 ("track_gain", 0.3), ("track_gate_m", 2.0), ("track_reset_frames", 8),
+                                 ("track_range_m", 5.0), ("track_near_m", 4.0), ("track_far_frames", 1),
+                                 ("consensus_m", 1.0), ("facing_rad", 0.6))},
+        "avoid_planner": ("field", "the field planner finds the way round, the arcs' rule where it finds none"),
+        **{name: (default, "the obstacle reference is every patch of the near rows the data saw")
+           for name, default in (("obstacle_ground", "seen"), ("ground_ahead_m", 5.0),
+                                 ("ground_half_width_m", 0.25))},
+    }
+
+    @model_validator(mode="before")
+    @classmethod
+    def _retired(cls, data: Any) -> Any:
+        return drop_retired(data, "controller", cls.retired_fields)
+
 
 #: ``control.avoid`` of the record: pursuit's own command, the field's, the arcs' or window's, a turn
 #: on the spot with nothing clear
 AVOID_NONE, AVOID_FIELD, AVOID_ARCS, AVOID_TURN = 0.0, 1.0, 2.0, 3.0
-#: the estimates that hold the robot's pose in the map's pose-graph frame
-TRACKED = ("track", "particles")
-#: track: the goal image is placed from the goal node by the network up to this far (m)
-GOAL_OFFSET_M = 1.5
 
 
 def augment_frames(rgb: np.ndarray, rng: np.random.Generator, config: PoseControllerConfig) -> np.ndarray:
@@ -287,12 +258,6 @@ def _gaps(paths: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.sqrt((d * d).sum(-1).min(-1)).reshape(paths.shape[:2]).min(-1)
 
 
-def _poses(pred: torch.Tensor) -> np.ndarray:
-    """``[B, 4]`` network outputs -> ``[B, 3]`` (dx, dy, dyaw)."""
-    p = pred.detach().double().numpy()
-    return np.stack([p[:, 0], p[:, 1], np.arctan2(p[:, 2], p[:, 3])], -1)
-
-
 def bearing_errors(pred: torch.Tensor, pose: torch.Tensor) -> np.ndarray:
     """|bearing of the predicted (dx, dy) - true bearing| in rad."""
     d = torch.atan2(pred[:, 1], pred[:, 0]) - torch.atan2(pose[:, 1], pose[:, 0])
@@ -326,18 +291,6 @@ class PoseController(nn.Module):
         self._side = 0.0  # field: the side of the line to the goal it goes round by (1 left, -1 right)
         self._t = 0
         self._pose_source: Callable[[list[int]], np.ndarray] | None = None  # oracle-pose: true target poses
-        self._tracker: MapPoseTracker | ParticlePoseTracker
-        if cfg.estimate == "particles":
-            self._tracker = ParticlePoseTracker(ParticleSettings(
-                count=cfg.particle_count, outlier=cfg.particle_outlier, range_m=cfg.track_range_m,
-                facing_rad=cfg.facing_rad))
-        else:
-            self._tracker = MapPoseTracker(TrackerSettings(
-                gain=cfg.track_gain, gate_m=cfg.track_gate_m, reset_frames=cfg.track_reset_frames,
-                range_m=cfg.track_range_m, facing_rad=cfg.facing_rad, consensus_m=cfg.consensus_m))
-        self._goal_pose: np.ndarray | None = None  # track: the goal image's pose in the map's frame
-        self._far = 0  # track: frames in a row localization put the robot far from the held pose
-        self._last_nodes: tuple[torch.Tensor, np.ndarray] | None = None  # track: the route's last nodes seen
 
     # -- the network -------------------------------------------------------------------------------
 
@@ -354,21 +307,12 @@ class PoseController(nn.Module):
         self._turn_side = 0.0
         self._side = 0.0
         self._t = 0
-        self._tracker.reset()
-        self._goal_pose = None
-        self._last_nodes = None
-        self._far = 0
 
     def use_pose_source(self, source: Callable[[list[int]], np.ndarray] | None) -> None:
         """Drive on ``source(ids) -> float [K, 3]`` (the targets' dx, dy, dyaw in the robot's frame)
-        instead of the network's estimates, neither tracked nor fused (the ``oracle-pose``
-        diagnostic); None: the network's again."""
+        instead of the network's estimates, not fused (the ``oracle-pose`` diagnostic); None: the
+        network's again."""
         self._pose_source = source
-
-    def map_pose(self) -> np.ndarray | None:
-        """``track``: where it holds the robot in the map's pose-graph frame; else None."""
-        pose = self._tracker.pose if self.config.estimate in TRACKED else None
-        return None if pose is None else pose.copy()
 
     def normalized(self, rgb: np.ndarray) -> np.ndarray | None:
         """``uint8 [S, S, 3]`` brought to the data's colour statistics (each channel's mean and
@@ -421,19 +365,12 @@ class PoseController(nn.Module):
         targets, ids = step.ahead, [int(i) for i in step.ahead_ids]
         if not step.final and step.goal_latent is not None and step.at_goal_node(len(ids) - 1):
             targets, ids = torch.cat([targets, step.goal_latent[None]]), ids + [-1]  # then the goal image
-        tracked = None
-        if self._pose_source is not None:  # oracle-pose: the truth, neither tracked nor fused
+        if self._pose_source is not None:  # oracle-pose: the truth, not fused
             xy = np.asarray(self._pose_source(ids), np.float64)[:, :2]
         else:
             pred = self(step.z[None].expand(len(targets), -1), targets).double()
-            tracked = self._tracked(pred, targets, ids, step) if cfg.estimate in TRACKED else None
-            if tracked is not None:
-                xy = tracked
-            elif cfg.estimate == "chain" and len(ids) > 1 and step.ahead_odom is not None:
-                xy = self._chain(pred, targets, ids, step)
-            else:
-                xy = pred[:, :2].numpy()
-            if tracked is None and step.odom is not None and cfg.fuse < 1.0:
+            xy = pred[:, :2].numpy()
+            if step.odom is not None and cfg.fuse < 1.0:
                 xy = self._fused(xy, ids, step.odom)
         self._t += 1
         dist = np.hypot(xy[:, 0], xy[:, 1])
@@ -445,12 +382,6 @@ class PoseController(nn.Module):
         v, w = self._pursue(float(xy[k, 0]), float(xy[k, 1]), to_end)
         info = {"target_dx": round(float(xy[k, 0]), 3), "target_dy": round(float(xy[k, 1]), 3),
                 "normalized": float(rgb is not None)}
-        if cfg.estimate in TRACKED and self._pose_source is None:
-            # 1: by the held map pose, 0: by a pose not yet confirmed, -1: direct
-            info["tracked"] = -1.0 if tracked is None else (1.0 if self._tracker.pose is not None else 0.0)
-            if self._tracker.pose is not None:  # where it holds the robot, in the map's pose-graph frame
-                x, y, yaw = (round(float(v), 3) for v in self._tracker.pose)
-                info.update(track_x=x, track_y=y, track_yaw=yaw)
         if cfg.avoid_obstacles:
             far = next((i for i in range(k, len(xy)) if dist[i] >= cfg.avoid_goal_m), len(xy) - 1)
             v, w, info["blocked_points"] = self._avoid(step, v, w, xy[far], xy[k:far + 1])
@@ -458,107 +389,6 @@ class PoseController(nn.Module):
         # the goal image is here by this estimate: on the final approach, or the route's end in sight
         at_goal = (step.final or ids[-1] == -1) and float(dist[-1]) <= cfg.arrive_m
         return ControlOutput(np.array([v, w], np.float32), min(k, len(step.ahead) - 1), info, at_goal)
-
-    def _tracked(self, pred: torch.Tensor, targets: torch.Tensor, ids: list[int],
-                 step: ControlInput) -> np.ndarray | None:
-        """The nodes in the robot's frame by the map's poses seen from the tracked robot pose
-        (:class:`MapPoseTracker`), or None while it has none (the map has no poses, or no node has
-        measured the robot yet)."""
-        cfg = self.config
-        if step.ahead_pose is not None:
-            poses = np.asarray(step.ahead_pose, np.float64).copy()
-            # a hop longer than any edge: the route left the pose graph's frame, the rest places nothing
-            poses[in_first_frame(poses):] = np.nan
-            if ids[-1] == -1:  # the goal image, placed from the goal node
-                self._goal_pose = self._goal_from_node(poses[len(ids) - 2], targets[-2:])
-                poses = np.vstack([poses, np.full(3, np.nan) if self._goal_pose is None else self._goal_pose])
-            self._last_nodes = (step.ahead, poses[:len(step.ahead)])
-            measure_poses, measured = poses, _poses(pred)
-        elif step.final and self._goal_pose is not None:
-            # the final approach: the goal image, and the route's last nodes still measure the robot
-            poses = self._goal_pose[None]
-            measure_poses, measured = poses, _poses(pred)
-            if self._last_nodes is not None:
-                latents, node_poses = self._last_nodes
-                seen = _poses(self(step.z[None].expand(len(latents), -1), latents).double())
-                measure_poses, measured = np.vstack([node_poses, poses]), np.vstack([seen, measured])
-        else:
-            self._tracker.reset()
-            return None
-        self._tracker.predict(step.odom)
-        if step.ahead_pose is not None and self._tracker.pose is not None and np.isfinite(poses[0]).all() \
-                and math.dist(self._tracker.pose[:2], poses[0, :2]) > cfg.track_near_m:
-            # localization puts the robot at a node the held pose is far from: one of them is wrong,
-            # and the map's poses seen from a wrong pose would steer blind. Such a frame drives on
-            # the network's own estimates; localization that stays there track_far_frames drops
-            # the held pose
-            self._far += 1
-            if self._far < cfg.track_far_frames:
-                return None
-            self._tracker.drop()
-        self._far = 0
-        self._tracker.update(measure_poses, measured, at=poses[0] if step.ahead_pose is not None else None)
-        # seen from the held pose, or from the one the nodes agree on (not yet frame after frame)
-        placed = self._tracker.in_robot_frame(np.nan_to_num(poses, nan=0.0))
-        if placed is None:
-            return None
-        xy = placed[:, :2]
-        lost = ~np.isfinite(poses).all(-1)  # nodes beyond a frame jump: the network's own estimate
-        xy[lost] = pred[lost, :2].numpy()
-        if ids[-1] == -1 and self._goal_pose is not None:
-            # the goal image in view: its own estimate (the map's poses of two trajectories' nodes
-            # can be a metre or two apart at one place; the goal's view is the goal)
-            seen = _poses(pred[-1:])
-            if len(self._tracker.measurements(self._goal_pose[None], seen)[0]):
-                xy[-1] = seen[0, :2]
-        return xy
-
-    def _goal_from_node(self, node_pose: np.ndarray, pair: torch.Tensor) -> np.ndarray | None:
-        """The goal image's map pose from the goal node's (``pair``: their latents): by the network
-        on the two clean frames where it puts the goal near and facing the node's way (the views
-        overlap), else the goal node's own pose (the map's nearest node to the goal)."""
-        if not np.isfinite(node_pose).all():
-            return None
-        offset = _poses(self(pair[:1], pair[1:]).double())[0]
-        if math.hypot(offset[0], offset[1]) <= GOAL_OFFSET_M and abs(offset[2]) <= self.config.facing_rad:
-            return compose(node_pose, offset)
-        return node_pose.copy()
-
-    def _chain(self, pred: torch.Tensor, targets: torch.Tensor, ids: list[int], step: ControlInput) -> np.ndarray:
-        """The nodes in the robot's frame, placed by the chain of the route and the robot's pose among them."""
-        cfg = self.config
-        assert step.ahead_odom is not None and step.ahead_trajectory is not None
-        measured = _poses(pred)  # node k in the robot's frame, [K, 3]
-        k_map = len(step.ahead_ids)
-        steps = np.zeros((len(ids), 3))
-        for k in range(1, len(ids)):
-            if k < k_map and step.ahead_pose is not None:  # the map's pose graph, across cross edges too
-                steps[k] = pose_between(np.asarray(step.ahead_pose, np.float64), np.array([k - 1]), np.array([k]))[0]
-            elif k < k_map and step.ahead_trajectory[k] == step.ahead_trajectory[k - 1]:
-                steps[k] = relative_pose(step.ahead_odom[k - 1:k], step.ahead_odom[k:k + 1])[0].double().numpy()
-            else:  # a cross edge, or the goal image after the goal node: the network on two clean frames
-                steps[k] = _poses(self(targets[k - 1:k], targets[k:k + 1]).double())[0]
-        nodes = np.zeros((len(ids), 3))  # node k in node 0's frame
-        for k in range(1, len(ids)):
-            nodes[k] = compose(nodes[k - 1], steps[k])
-        robot = np.stack([compose(nodes[k], inverse(measured[k])) for k in range(len(ids))])  # in node 0's frame
-        dist = np.hypot(measured[:, 0], measured[:, 1])
-        bearing = np.abs(np.arctan2(measured[:, 1], measured[:, 0]))
-        weight = np.exp(-dist / 2.0) * np.where(bearing < 0.6, 1.0, 0.3)
-        if step.ahead_pose is not None:
-            # a node facing another way than the one the robot is at (a turn on the spot, a junction)
-            # shows a view the frame does not: its estimate places nothing, the map places it
-            facing = np.abs(np.remainder(nodes[:, 2] + math.pi, 2 * math.pi) - math.pi) <= cfg.facing_rad
-            weight = weight * np.where(facing, 1.0, 0.0)
-            weight[0] = max(weight[0], 1e-6)
-        near = np.hypot(*(robot[:, None, :2] - robot[None, :, :2]).transpose(2, 0, 1)) <= cfg.consensus_m
-        best = int(np.argmax(near.astype(float) @ weight))
-        w = weight * near[best]
-        c = np.average(np.cos(robot[:, 2]), weights=w), np.average(np.sin(robot[:, 2]), weights=w)
-        pose = np.array([np.average(robot[:, 0], weights=w), np.average(robot[:, 1], weights=w),
-                         math.atan2(c[1], c[0])])
-        inv = inverse(pose)
-        return np.stack([compose(inv, nodes[k])[:2] for k in range(len(ids))])
 
     def _fused(self, xy: np.ndarray, ids: list[int], odom: tuple[float, float, float]) -> np.ndarray:
         """Each node's estimate averaged over frames in the odometry frame, back in the robot's."""
@@ -595,8 +425,7 @@ class PoseController(nn.Module):
         reach = cfg.check_s * max(v, cfg.avoid_speed_m_s) + cfg.clearance_m
         points = np.unique(remembered[np.hypot(remembered[:, 0], remembered[:, 1]) <= reach + 1e-9], axis=0)
         count = float(len(points))
-        command = self._field_command(remembered, points, goal, route) if cfg.avoid_planner == "field" \
-            else None
+        command = self._field_command(remembered, points, goal, route)
         self._avoided = AVOID_FIELD if command is not None and command != (v, w) else AVOID_NONE
         if command is None:
             command = self._clear_command(points, v, w, goal)
@@ -758,14 +587,7 @@ class PoseController(nn.Module):
         distort = rng.random(len(rgb)) < cfg.augment_share
         rgb[distort] = augment_frames(rgb[distort], rng, cfg)
         rows = near_rows(rgb.shape[1], cfg.near_rows_from)
-        driven = None
-        if cfg.obstacle_ground == "driven":
-            camera = Camera(rgb.shape[1], cfg.camera_hfov_deg, cfg.camera_height_m, cfg.camera_forward_m,
-                            cfg.camera_pitch_deg)
-            last = np.repeat(data.traj_start + data.traj_length - 1, data.traj_length)
-            driven = driven_patches(np.sort(frames), data.odom, last, data.collisions, camera, rows,
-                                    cfg.ground_ahead_m, cfg.ground_half_width_m)
-        metrics.update(self.obstacles.fit(rgb, rows, rng, driven=driven))
+        metrics.update(self.obstacles.fit(rgb, rows, rng))
         if run.heldout_data is not None:
             metrics.update(self.heldout_metrics(encoder, run.heldout_data, run.config.core.seed))
         return metrics

@@ -12,9 +12,8 @@ ground truth, to measure where success is lost (read a table from the bottom up)
 - ``oracle-pose``: that, and the controller drives on the true relative poses of its targets. It
   splits the controller's misses into its estimates (oracle-localize against oracle-pose) and its
   driving (oracle-pose against oracle-drive). ``oracle-pose-map`` puts the route's nodes where
-  the map's pose graph has them, seen from the robot's true pose at the node it is at: it splits
-  the estimates into the pose graph's part (against oracle-pose) and the held pose's (the
-  controller's ``track`` estimate against it).
+  the map's pose graph has them, seen from the robot's true pose at the node it is at: against
+  oracle-pose, what the pose graph costs.
 - ``oracle-goal``: the true goal node, the method's own localization and controller. It measures
   goal localization.
 
@@ -75,8 +74,7 @@ class OraclePoseConfig(_OnScale):
 
 class OraclePoseMapConfig(OraclePoseConfig):
     """oracle-pose-map: the route's nodes where the map's pose graph puts them, seen from the
-    robot's true pose at the node it is at: against oracle-pose, what the pose graph costs; the
-    controller's ``track`` estimate against it, what its held pose costs."""
+    robot's true pose at the node it is at: against oracle-pose, what the pose graph costs."""
 
     poses: Literal["truth", "map"] = "map"
 

@@ -265,10 +265,9 @@ class OraclePoseNavigator(OracleLocalizeNavigator):
     With ``poses = "map"`` (``oracle-pose-map``) the route nodes are where the map's pose graph
     (``metric_pose``) puts them, seen from the robot's true pose registered at the node it is at
     (the route's first node): the truth of the robot's pose among the nodes, the map's own poses
-    for the nodes. What it loses against ``truth`` is the pose graph's; what the ``track``
-    estimate loses against it is the held pose's. Nodes past the first hop of another frame of
-    the pose graph (:func:`~scaleframe.navigation.pose_graph.in_first_frame`) and the goal image
-    stay true."""
+    for the nodes. What it loses against ``truth`` is the pose graph's. Nodes past the first hop
+    of another frame of the pose graph (:func:`~scaleframe.navigation.pose_graph.in_first_frame`)
+    and the goal image stay true."""
 
     def __init__(self, model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig,
                  recovery: Recovery | None, world: EvaluationWorld, settings: DiagnosticMethodConfig,

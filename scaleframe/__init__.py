@@ -1,8 +1,9 @@
 """scaleframe: self-correcting image-goal visual navigation (SCALE) as a plugin framework."""
 
-from scaleframe.components import KINDS, Component, ComponentInfo, Kind
+from scaleframe.components import Component, ComponentInfo, Kind
 from scaleframe.errors import ScaleframeError
 from scaleframe.hookspecs import hookimpl
+from scaleframe.kinds import ComponentKind, declare_kind, kind_names
 
 __version__ = "0.1.0"
 
@@ -20,7 +21,8 @@ def _register_gymnasium_ids() -> None:
 
 _register_gymnasium_ids()
 
-__all__ = ["KINDS", "Component", "ComponentInfo", "Kind", "ScaleframeError", "hookimpl", "load_bundle"]
+__all__ = ["Component", "ComponentInfo", "ComponentKind", "Kind", "ScaleframeError", "declare_kind", "hookimpl",
+           "kind_names", "load_bundle"]
 
 
 def __getattr__(name: str):  # noqa: ANN202 - lazy, so `import scaleframe` does not import torch

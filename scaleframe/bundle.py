@@ -31,13 +31,15 @@ import torch
 from scaleframe.boundary import calling, check_tensor
 from scaleframe.errors import ConfigError
 from scaleframe.interfaces import ValueSettings
+from scaleframe.kinds import optional_kinds, weighted_kinds
 
-WEIGHTS = {kind: f"{kind}.safetensors" for kind in ("encoder", "value", "affordance", "novelty", "controller",
-                                                    "place")}
 MANIFEST = "manifest.json"
-#: a bundle trained before the controller (stage 4) or the place recognizer (stage 5) existed lacks its file
-OPTIONAL = ("controller", "place")
-REQUIRED = ["config.toml", "dataset.json", *(f for k, f in WEIGHTS.items() if k not in OPTIONAL)]
+
+
+def required_files() -> list[str]:
+    """The files every bundle has: its config, its dataset's record and each required kind's weights."""
+    optional = optional_kinds()
+    return ["config.toml", "dataset.json", *(f for k, f in weighted_kinds().items() if k not in optional)]
 
 
 class BundleError(ConfigError):
@@ -89,7 +91,7 @@ def verify_manifest(folder: Path) -> None:
         listed = json.loads(manifest_path.read_text())["files"]
     except (ValueError, KeyError, TypeError):
         raise BundleError(f"bundle file {manifest_path} is not a valid manifest") from None
-    for name in REQUIRED:
+    for name in required_files():
         if name not in listed:
             raise BundleError(f"bundle file {folder / name} is not in the manifest; the bundle is incomplete")
     for name, digest in listed.items():
@@ -108,6 +110,8 @@ class Bundle:
     def __init__(self, config: Any, components: dict[str, Any], dataset_info: dict[str, Any] | None = None,
                  metrics: dict[str, Any] | None = None, path: Path | None = None) -> None:
         self.config = config
+        #: every component by kind, those of kinds a plugin declared too
+        self.components: dict[str, Any] = dict(components)
         self.encoder = components["encoder"]
         self.value_function = components["value"]
         self.affordance = components["affordance"]
@@ -267,8 +271,9 @@ def load_bundle(path: str | Path, image_size: int | None = None, pm: Any = None)
     metrics = json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
     components = {}
     torch.manual_seed(config.core.seed)  # initial weights are overwritten below; keep building quiet
-    for kind, name in WEIGHTS.items():
-        if kind in OPTIONAL and not (folder / name).is_file():
+    optional = optional_kinds()
+    for kind, name in weighted_kinds().items():
+        if kind in optional and not (folder / name).is_file():
             continue
         component = config.build(kind)
         try:

@@ -10,15 +10,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal, Protocol, get_args, runtime_checkable
+from typing import Any, ClassVar, Literal, Protocol, runtime_checkable
 
 from pydantic import BaseModel, ConfigDict
 
+from scaleframe.kinds import kind_names
 from scaleframe.navigation.config import OptionalQuantile
 
-Kind = Literal["encoder", "value", "affordance", "novelty", "planner", "controller", "place", "world",
-               "method"]
-KINDS: tuple[str, ...] = get_args(Kind)
+#: a component kind's name: one of :func:`scaleframe.kinds.kind_names` (declared in :mod:`scaleframe.kinds`)
+Kind = str
 
 
 class ComponentConfig(BaseModel):
@@ -77,7 +77,7 @@ def method_composition(config: MethodConfig) -> MethodConfig:
 class Component:
     """One component a plugin provides.
 
-    kind:        one of :data:`KINDS`.
+    kind:        a declared kind (:func:`scaleframe.kinds.kind_names`).
     name:        what a user types, e.g. ``"rnd"`` in ``--novelty rnd``; unique per kind.
     config:      a :class:`ComponentConfig` subclass; its defaults are the component's defaults.
     factory:     ``factory(config) -> object`` implementing the protocol of the kind
@@ -93,8 +93,9 @@ class Component:
     description: str = ""
 
     def __post_init__(self) -> None:
-        if self.kind not in KINDS:
-            raise ValueError(f"component kind {self.kind!r} is not one of {', '.join(KINDS)}")
+        if self.kind not in kind_names():
+            raise ValueError(f"component kind {self.kind!r} is not one of {', '.join(kind_names())} "
+                             "(a plugin declares a new kind with scaleframe.kinds.declare_kind)")
         if not self.name or not all(c.isalnum() or c in "-_" for c in self.name):
             raise ValueError(f"component name {self.name!r} must be letters, digits, '-' or '_'")
         if not (isinstance(self.config, type) and issubclass(self.config, BaseModel)):

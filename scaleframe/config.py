@@ -43,34 +43,17 @@ from typing import Any
 import tomli_w
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from scaleframe.components import KINDS, ComponentInfo, MethodConfig
+from scaleframe.components import ComponentInfo, MethodConfig
 from scaleframe.controller_extras import ModelsGround
 from scaleframe.data.config import CollectConfig
 from scaleframe.errors import ConfigError, PluginError
 from scaleframe.evaluation.config import EvalConfig
+from scaleframe.kinds import get_kind, kind_names, kinds
 from scaleframe.navigation.config import MapConfig, NavigationConfig, RecoveryConfig
 from scaleframe.plugins import ScaleframePluginManager
 from scaleframe.retired import retired_fields
 from scaleframe.training.config import TrainConfig, preset_path, read_preset
 
-#: Component picked for a kind when neither the user nor the method names one (if installed).
-DEFAULT_COMPONENTS: dict[str, str] = {
-    "method": "scale",
-    "world": "garden",
-    "encoder": "vqvae",
-    "value": "iql",
-    "affordance": "cvae-gru",
-    "novelty": "rnd",
-    "planner": "mppi",
-    # a method that names no controller drives with its value function's own policy
-    "controller": "policy",
-    # a method that names no place recognizer gets the one without weights (it trains nothing)
-    "place": "colour",
-}
-# The order in which kinds are resolved and written: the method first, since it picks the others.
-KIND_ORDER: tuple[str, ...] = ("method", "world", "encoder", "value", "affordance", "novelty",
-                               "planner", "controller", "place")
-assert set(KIND_ORDER) == set(KINDS)
 #: the top-level key that names a preset (``scaleframe/training/presets/NAME.toml``)
 PRESET_KEY = "preset"
 #: navigation settings a method names (MethodConfig fields of the same names), for its variants
@@ -118,13 +101,21 @@ class Config:
         return kind in self.components
 
     def build(self, kind: str) -> Any:
-        """Build the component of ``kind`` with its resolved config."""
+        """Build the component of ``kind`` with its resolved config; one that lacks a member of its
+        kind's protocol (:mod:`scaleframe.kinds`) is refused in one line naming them."""
         selection = self[kind]
-        return selection.info.build(selection.config)
+        component = selection.info.build(selection.config)
+        declared = get_kind(kind)
+        missing = [] if declared is None else declared.missing(component)
+        if missing:
+            protocol = (declared.protocol or "").replace(":", ".")
+            raise PluginError(f"{kind} {selection.name!r} (plugin {selection.info.plugin}) lacks "
+                              f"{', '.join(missing)} ({protocol}); implement them")
+        return component
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = _drop_none(self.core.model_dump(mode="json"))
-        for kind in KIND_ORDER:
+        for kind in kind_names():
             if kind in self.components:
                 sel = self.components[kind]
                 out[kind] = {"name": sel.name, **_drop_none(sel.config.model_dump(mode="json"))}
@@ -287,7 +278,12 @@ def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
     raw = dict(raw)
     moved = _take_moved(raw)
     preset = _Preset(raw.pop(PRESET_KEY, None), pm)
-    core_raw = {k: v for k, v in raw.items() if k not in KINDS}
+    names = kind_names()
+    clash = sorted(set(names) & set(CoreConfig.model_fields))
+    if clash:
+        raise ConfigError(f"component kind {clash[0]!r} has the name of a core section; declare the kind "
+                          "under another name (scaleframe.kinds.declare_kind)")
+    core_raw = {k: v for k, v in raw.items() if k not in names}
     _check_unknown(core_raw, CoreConfig, (), pm)
     try:
         core = CoreConfig(**_layered(preset.core, core_raw))
@@ -296,7 +292,8 @@ def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
 
     components: dict[str, Selection] = {}
     method_cfg: MethodConfig | None = None
-    for kind in KIND_ORDER:
+    for declared in kinds():
+        kind = declared.name
         section = raw.get(kind, {})
         if not isinstance(section, dict):
             section = {"name": section}  # `method = "scale"` is short for [method] name = "scale"
@@ -304,8 +301,8 @@ def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
         explicit = section.get("name")
         from_method = method_cfg.components.get(kind) if method_cfg else None
         name = explicit or from_method
-        if name is None and DEFAULT_COMPONENTS.get(kind) in pm.names(kind):
-            name = DEFAULT_COMPONENTS[kind]
+        if name is None and declared.default is not None and declared.default in pm.names(kind):
+            name = declared.default
         if name is None:
             if fields:
                 choices = ", ".join(pm.names(kind)) or "none installed"
@@ -335,7 +332,7 @@ def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
         if kind == "method":
             assert isinstance(config, MethodConfig)
             for other in config.components:
-                if other not in KINDS or other == "method":
+                if other not in names or other == "method":
                     raise ConfigError(f"method {name!r} names a component of unknown kind {other!r}")
             method_cfg = config
     core = _methods_take_away(core, method_cfg)
@@ -360,8 +357,9 @@ class _Preset:
     def __init__(self, name: Any, pm: ScaleframePluginManager) -> None:
         self.name, self.pm = name, pm
         tables = read_preset(name) if name is not None else {}
-        self.core = {k: v for k, v in tables.items() if k not in KINDS}
-        self.kinds: dict[str, dict[str, Any]] = {k: v for k, v in tables.items() if k in KINDS}
+        names = kind_names()
+        self.core = {k: v for k, v in tables.items() if k not in names}
+        self.kinds: dict[str, dict[str, Any]] = {k: v for k, v in tables.items() if k in names}
         self._checked(lambda: _check_unknown(self.core, CoreConfig, (), pm))
         for kind, sections in self.kinds.items():
             tables = sections.items() if isinstance(sections, dict) else [("", None)]
@@ -405,7 +403,7 @@ def load_config(
 def valid_keys(pm: ScaleframePluginManager) -> list[str]:
     """Every dotted key a config may set, for suggestions (component fields of every component)."""
     keys = [PRESET_KEY, *_model_keys(CoreConfig, ())]
-    for kind in KINDS:
+    for kind in kind_names():
         keys.append(f"{kind}.name")
         for info in pm.components(kind):
             keys += _model_keys(info.component.config, (kind,))
@@ -460,7 +458,7 @@ def _unknown_message(
     pm: ScaleframePluginManager,
 ) -> str:
     here = [".".join(prefix + (f,)) for f in model.model_fields]
-    if prefix and prefix[0] in KINDS:
+    if prefix and get_kind(prefix[0]) is not None:
         here.append(f"{prefix[0]}.name")
         kind, field = prefix[0], dotted.split(".")[1] if dotted.count(".") == 1 else None
         owners = [info.name for info in pm.components(kind) if field in info.component.config.model_fields]
@@ -477,7 +475,7 @@ def _unknown_message(
         close = [tails[near[0]]] if near else []
     hint = f"; did you mean {close[0]}?" if close else (
         f"; valid keys here: {', '.join(sorted(here))}" if prefix else
-        f"; valid sections and keys: {', '.join(sorted(set(KINDS) | set(model.model_fields) | {PRESET_KEY}))}")
+        f"; valid sections and keys: {', '.join(sorted(set(kind_names()) | set(model.model_fields) | {PRESET_KEY}))}")
     return f"unknown config key {dotted}{hint}"
 
 

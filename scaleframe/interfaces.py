@@ -32,6 +32,7 @@ import torch
 from scaleframe.controller_extras import HoldsMapPose as HoldsMapPose
 from scaleframe.controller_extras import ModelsGround as ModelsGround
 from scaleframe.controller_extras import TakesPoseSource as TakesPoseSource
+from scaleframe.kinds import missing_members as missing_members
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -751,13 +752,3 @@ class FitsInSteps(Protocol):
     fit_steps: int
 
 
-def missing_members(obj: object, protocol: type) -> list[str]:
-    """The attributes and methods of ``protocol`` (and the protocols it extends) that ``obj`` lacks."""
-    names: list[str] = []
-    for base in protocol.__mro__:
-        if base is Protocol or not getattr(base, "_is_protocol", False):
-            continue
-        for name in (*base.__dict__.get("__annotations__", {}), *base.__dict__):
-            if not name.startswith("_") and name not in names:
-                names.append(name)
-    return [name for name in names if not hasattr(obj, name)]

@@ -23,8 +23,9 @@ from typing import Any
 import pluggy
 
 from scaleframe import hookspecs
-from scaleframe.components import KINDS, Component, ComponentInfo
+from scaleframe.components import Component, ComponentInfo
 from scaleframe.errors import PluginError
+from scaleframe.kinds import kind_names
 
 ENTRY_POINT_GROUP = "scaleframe"
 DISTRIBUTION = "scaleframe"
@@ -125,8 +126,8 @@ class ScaleframePluginManager:
 
     def get(self, kind: str, name: str) -> ComponentInfo:
         """The component of ``kind`` called ``name``; a clear error listing the choices if none."""
-        if kind not in KINDS:
-            raise PluginError(f"unknown component kind {kind!r}; kinds are {', '.join(KINDS)}")
+        if kind not in kind_names():
+            raise PluginError(f"unknown component kind {kind!r}; kinds are {', '.join(kind_names())}")
         self.components()
         assert self._components is not None
         info = self._components.get((kind, name))

@@ -31,9 +31,10 @@ ALLOWED: dict[tuple[str, str], str] = {
     ("data/writer.py", "name"): "a Trajectory dataclass's own FIELDS, looped over",
     ("data/writer.py", "'_folder'"): "the writer's own lock, unset when __init__ failed before taking it",
     # Python, torch, numpy and plugin-loading internals
-    ("interfaces.py", "'_is_protocol'"): "typing: which bases of a protocol are protocols (missing_members)",
-    ("interfaces.py", "name"): "missing_members: the members a protocol declares, checked on an object",
+    ("kinds.py", "'_is_protocol'"): "typing: which bases of a protocol are protocols (missing_members)",
+    ("kinds.py", "name"): "missing_members: the members a protocol declares, checked on an object",
     ("data/__init__.py", "name"): "the module's lazy __getattr__: a name of the relabel module",
+    ("kinds.py", "cls"): "importlib: a declared kind's protocol class, by the 'module:Class' it names",
     ("plugins.py", "'dist'"): "importlib.metadata: an entry point's distribution, absent on older Pythons",
     ("plugins.py", "'__name__'"): "a plugin object's module name for `scaleframe plugins` (a module or an object)",
     ("deployment.py", "'eval'"): "torch: a controller that is an nn.Module is put in eval mode",

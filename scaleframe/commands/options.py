@@ -9,26 +9,24 @@ from pathlib import Path
 
 from scaleframe.config import Config, load_config
 from scaleframe.errors import ConfigError
+from scaleframe.kinds import shorthand_kinds
 from scaleframe.plugins import ScaleframePluginManager
 
-#: kinds that have a ``--KIND NAME`` shorthand for ``--set KIND.name=NAME``
-SHORTHAND_KINDS = ("method", "world", "encoder", "value", "affordance", "novelty", "planner", "controller", "place")
 
-
-def add_config_options(parser: argparse.ArgumentParser, kinds: tuple[str, ...] = SHORTHAND_KINDS
-                       ) -> None:
-    """``--config FILE``, ``--set KEY=VALUE`` and ``--KIND NAME`` for the given kinds."""
+def add_config_options(parser: argparse.ArgumentParser, kinds: tuple[str, ...] | None = None) -> None:
+    """``--config FILE``, ``--set KEY=VALUE`` and ``--KIND NAME`` for the given kinds (None: every
+    kind with a shorthand, :func:`scaleframe.kinds.shorthand_kinds`)."""
     parser.add_argument("--config", action="append", default=[], metavar="FILE",
                         help="TOML config file (repeatable; later files win)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="set",
                         help="override one field, e.g. --set world.scale=0.2 (repeatable)")
-    for kind in kinds:
+    for kind in shorthand_kinds() if kinds is None else kinds:
         parser.add_argument(f"--{kind}", metavar="NAME", dest=f"select_{kind}",
                             help=f"the {kind} component to use (short for --set {kind}.name=NAME)")
 
 
 def config_from_args(args: argparse.Namespace, pm: ScaleframePluginManager) -> Config:
-    selections = {k: getattr(args, f"select_{k}", None) for k in SHORTHAND_KINDS}
+    selections = {k: getattr(args, f"select_{k}", None) for k in shorthand_kinds()}
     return load_config(pm, files=args.config, overrides=args.set, selections=selections)
 
 

@@ -6,11 +6,19 @@ from __future__ import annotations
 import argparse
 import json
 
-from scaleframe.commands.options import SHORTHAND_KINDS, add_config_options, check_output
+from scaleframe.commands.options import add_config_options, check_output
 from scaleframe.config import PRESET_KEY, Config, load_config
 from scaleframe.errors import ConfigError
+from scaleframe.kinds import shorthand_kinds
 from scaleframe.plugins import ScaleframePluginManager
 from scaleframe.training.config import preset_names
+
+
+def stage_choice(text: str) -> str:
+    """``--stage``: ``all`` or a stage's number (which stages there are, the configuration's kinds say)."""
+    if text == "all" or (text.isdigit() and int(text) >= 1):
+        return text
+    raise argparse.ArgumentTypeError(f"{text!r} is not a stage: give its number (1, 2, ...) or 'all'")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -19,10 +27,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="dataset folder from `scaleframe collect` (or an older single-file dataset, .h5)")
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="bundle folder to write, e.g. bundles/garden")
-    parser.add_argument("--stage", default="all", choices=["1", "2", "3", "4", "5", "all"],
-                        help="run one stage (its predecessors must be done in --out) or all; 4 is the local "
-                        "controller's, 5 the place recognizer's (add one to a bundle trained before it with "
-                        "--stage N --resume)")
+    parser.add_argument("--stage", default="all", type=stage_choice, metavar="N|all",
+                        help="run one stage (its predecessors must be done in --out) or all; 1-3 are Algorithm "
+                        "1's, 4 the local controller's, 5 the place recognizer's, and a plugin's kind may add "
+                        "more (add one to a bundle trained before it with --stage N --resume)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--force", action="store_true", help="start over in an --out that holds a run")
     parser.add_argument("--preset", choices=preset_names(),
@@ -42,19 +50,19 @@ def preset_items(name: str | None) -> list[str]:
 
 
 def config_with_preset(args: argparse.Namespace, pm: ScaleframePluginManager) -> Config:
-    selections = {k: getattr(args, f"select_{k}", None) for k in SHORTHAND_KINDS}
+    selections = {k: getattr(args, f"select_{k}", None) for k in shorthand_kinds()}
     overrides = preset_items(args.preset) + list(args.set)
     return load_config(pm, files=args.config, overrides=overrides, selections=selections)
 
 
 def run_train(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
     from scaleframe.data import OfflineDataset
-    from scaleframe.training.driver import STAGES, train
+    from scaleframe.training.driver import train
 
     check_output(args.out, folder=True)
     config = config_with_preset(args, pm)
     dataset = OfflineDataset.open(args.dataset)  # train() refuses another size than the encoder's
-    stages = STAGES if args.stage == "all" else (int(args.stage),)
+    stages = None if args.stage == "all" else (int(args.stage),)
     if args.resume and args.force:
         raise ConfigError("--resume and --force contradict each other; pass one")
     metrics = train(config, dataset, args.out, stages=stages, resume=args.resume, force=args.force,

@@ -2,7 +2,8 @@
 the dataset (``collect``), the bundle (``train``) and the map (``map``).
 
 Methods that train the same networks share a bundle: the training key is the method's choice of
-encoder, value, affordance and novelty with their settings, and the training settings.
+component for every kind that keeps weights (:func:`scaleframe.kinds.weighted_kinds`) with its
+settings, and the training settings.
 """
 
 from __future__ import annotations
@@ -16,14 +17,14 @@ from typing import Any
 from scaleframe.config import Config, load_config
 from scaleframe.evaluation.world import check_simulated
 from scaleframe.interfaces import FitSettings
+from scaleframe.kinds import weighted_kinds
 from scaleframe.plugins import ScaleframePluginManager
-
-TRAINED_KINDS = ("encoder", "value", "affordance", "novelty")
 
 
 def training_key(config: Config) -> str:
+    """A digest of what training reads: the components that keep weights, the training settings, the seed."""
     d = config.to_dict()
-    keyed = {k: d.get(k) for k in TRAINED_KINDS} | {"train": d.get("train"), "seed": d.get("seed")}
+    keyed = {k: d.get(k) for k in weighted_kinds()} | {"train": d.get("train"), "seed": d.get("seed")}
     return hashlib.sha256(json.dumps(keyed, sort_keys=True).encode()).hexdigest()[:10]
 
 

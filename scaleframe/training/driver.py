@@ -4,9 +4,11 @@
 one. A stage's results are written into the bundle's weight files as soon as it ends, so a later
 stage (or a later ``--stage N`` call) starts from them.
 
-Who trains a stage is declared, not looked up: a component that implements
-:class:`scaleframe.interfaces.TrainsItself` is asked first (in the order of :data:`STAGE_OWNERS`),
-and the stage's default (:data:`DEFAULT_STAGES`) runs when none of them trains it.
+Who trains a stage is declared, not looked up: the kinds (:mod:`scaleframe.kinds`) say which
+stages write their weights and which they may train themselves. A component that implements
+:class:`scaleframe.interfaces.TrainsItself` is asked first (:func:`scaleframe.kinds.stage_owners`),
+and the stage's default (:data:`DEFAULT_STAGES`) runs when none of them trains it; a stage a
+plugin's kind adds has no default, so its component must train it.
 """
 
 from __future__ import annotations
@@ -20,11 +22,13 @@ import numpy as np
 import torch
 
 from scaleframe.boundary import ComponentError, calling, component_label
-from scaleframe.bundle import WEIGHTS, Bundle, read_weights, write_manifest, write_weights
+from scaleframe.bundle import Bundle, read_weights, write_manifest, write_weights
 from scaleframe.components import runtime_fields
 from scaleframe.config import METHOD_NAVIGATION_FIELDS, Config
 from scaleframe.errors import ConfigError
-from scaleframe.interfaces import Encoder, LatentSized, TrainsItself, missing_members
+from scaleframe.interfaces import LatentSized, TrainsItself
+from scaleframe.kinds import stage_outputs, stage_owners, weighted_kinds
+from scaleframe.kinds import stages as all_stages
 from scaleframe.training.control import StepCallback
 from scaleframe.training.run import TrainingRun
 from scaleframe.training.stage1 import train_stage1
@@ -33,12 +37,6 @@ from scaleframe.training.stage3 import train_stage3
 from scaleframe.training.stage4 import train_stage4
 from scaleframe.training.stage5 import train_stage5
 
-STAGES = (1, 2, 3, 4, 5)
-#: the weight files each stage (re)writes
-STAGE_OUTPUTS = {1: ("encoder",), 2: ("encoder", "value", "affordance"), 3: ("novelty",), 4: ("controller",),
-                 5: ("place",)}
-#: the kinds whose component may train a stage itself (``TrainsItself``), asked in this order
-STAGE_OWNERS = {1: ("encoder",), 2: ("value", "encoder"), 3: ("novelty",), 4: ("controller",), 5: ("place",)}
 #: what runs when no owner trains the stage
 DEFAULT_STAGES = {1: train_stage1, 2: train_stage2, 3: train_stage3, 4: train_stage4, 5: train_stage5}
 STATE = "state.json"
@@ -55,12 +53,8 @@ def holdout_split(num_trajectories: int, fraction: float, seed: int) -> tuple[li
 
 def build_components(config: Config) -> dict[str, Any]:
     torch.manual_seed(config.core.seed)  # initial weights come from the seed alone
-    components = {kind: config.build(kind) for kind in WEIGHTS}
+    components = {kind: config.build(kind) for kind in weighted_kinds() if kind in config}
     encoder = components["encoder"]
-    missing = missing_members(encoder, Encoder)
-    if missing:
-        raise ComponentError(f"{component_label(config['encoder'].info)} lacks {', '.join(missing)} "
-                             "(scaleframe.interfaces.Encoder)")
     for kind in ("value", "affordance", "novelty"):
         component = components[kind]
         if isinstance(component, LatentSized) and component.latent_dim != encoder.latent_dim:
@@ -70,10 +64,11 @@ def build_components(config: Config) -> dict[str, Any]:
 
 
 def run_stage(stage: int, run: TrainingRun) -> dict[str, float]:
-    """Train ``stage``: the first owner (:data:`STAGE_OWNERS`) whose ``train_stage`` returns metrics
-    trained it; when none does, the stage's default runs."""
-    for kind in STAGE_OWNERS[stage]:
-        component = run.components[kind]
+    """Train ``stage``: the first owner (:func:`scaleframe.kinds.stage_owners`) whose ``train_stage``
+    returns metrics trained it; when none does, the stage's default runs."""
+    owners = stage_owners(stage)
+    for kind in owners:
+        component = run.components.get(kind)
         if isinstance(component, TrainsItself):
             info = run.config[kind].info
             with calling(info, f"train_stage({stage})"):
@@ -84,6 +79,10 @@ def run_stage(stage: int, run: TrainingRun) -> dict[str, float]:
                 raise ComponentError(f"{component_label(info)}: train_stage({stage}) returned "
                                      f"{type(metrics).__name__}; return a dict of metrics, or None to leave "
                                      "the stage to the next in line")
+    if stage not in DEFAULT_STAGES:
+        raise ComponentError(f"stage {stage} has no default training and no {' or '.join(owners) or 'component'} "
+                             "trained it; its component must implement train_stage "
+                             "(scaleframe.interfaces.TrainsItself) and return its metrics")
     return DEFAULT_STAGES[stage](run)
 
 
@@ -126,10 +125,10 @@ def _free_kinds(state: dict[str, Any], stages: tuple[int, ...], resume: bool) ->
     interrupted stage continues with the settings it began with."""
     if not resume:
         done = set(state["completed"]) - set(stages)
-        return tuple(kind for kind in WEIGHTS if not any(kind in STAGE_OUTPUTS[s] for s in done))
+        return tuple(kind for kind in weighted_kinds() if not any(kind in stage_outputs(s) for s in done))
     done = set(state["completed"])
-    return tuple(kind for kind in WEIGHTS if kind not in state["config"]
-                 and not any(kind in STAGE_OUTPUTS[s] for s in done))
+    return tuple(kind for kind in weighted_kinds() if kind not in state["config"]
+                 and not any(kind in stage_outputs(s) for s in done))
 
 
 def _read_state(out: Path) -> dict[str, Any] | None:
@@ -169,7 +168,7 @@ def use_robot_limits(config: Config, dataset: Any) -> None:
             settings.action_limits = (float(dataset.attrs["v_max"]), float(dataset.attrs["w_max"]))
 
 
-def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...] = STAGES,
+def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...] | None = None,
           resume: bool = False, force: bool = False, callback: StepCallback | None = None,
           show_progress: bool = True) -> dict[str, Any]:
     """Train ``stages`` of ``config`` on ``dataset`` (an OfflineDataset) into the bundle folder ``out``.
@@ -179,6 +178,7 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
     force:    start over in a folder that already holds a run.
     callback: called after every update with (stage, step, metrics); raising KeyboardInterrupt
               there stops the run as Ctrl-C does (a checkpoint is written first).
+    stages:   the stages to run; None: every stage (:func:`scaleframe.kinds.stages`).
     Returns the metrics written to ``metrics.json``.
     """
     out = Path(out)
@@ -186,6 +186,14 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
     torch.set_num_threads(train_cfg.threads)
     use_robot_limits(config, dataset)
     components = build_components(config)
+    # the stages of the configured kinds (a plugin's kind that no configuration selects adds none)
+    every = tuple(s for s in all_stages() if any(kind in components for kind in stage_outputs(s)))
+    if stages is None:
+        stages = every
+    unknown = sorted(set(stages) - set(every))
+    if unknown:
+        raise ConfigError(f"there is no training stage {unknown[0]}; the stages are "
+                          f"{', '.join(str(s) for s in every)}")
     size = int(components["encoder"].image_size)
     if tuple(dataset.image_size) != (size, size):
         h, w = dataset.image_size
@@ -199,7 +207,7 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
             for path in (out / STATE, out / "checkpoints"):
                 shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
             state = None
-        elif stages == STAGES:
+        elif stages == every:
             raise ConfigError(f"{out} already holds a training run; pass --resume to continue it or --force "
                               "to start over")
     if state is not None:
@@ -222,9 +230,9 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
     # earlier stages' results, from the bundle's weight files (not of a kind only the stages run now
     # produce: a stage run again starts from its initial weights, whose shapes its config may change)
     running = [st for st in stages if not (resume and st in state["completed"])]
-    for kind in WEIGHTS:
-        path = out / WEIGHTS[kind]
-        producers = [s for s in STAGES if kind in STAGE_OUTPUTS[s] and s in state["completed"] and s not in running]
+    for kind, file in weighted_kinds().items():
+        path = out / file
+        producers = [s for s in every if kind in stage_outputs(s) and s in state["completed"] and s not in running]
         if producers and path.is_file():
             components[kind].load_state_dict(read_weights(path))
     (out / "config.toml").write_text(config.to_toml())
@@ -246,20 +254,20 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
     for stage in sorted(stages):
         if resume and stage in state["completed"]:
             continue
-        missing = [s for s in range(1, stage) if s not in state["completed"]]
+        missing = [s for s in every if s < stage and s not in state["completed"]]
         if missing:
             raise ConfigError(f"stage {stage} needs stage {missing[0]} first: run `scaleframe train --stage "
                               f"{missing[0]}` (or --stage all) into {out}")
         metrics.update(run_stage(stage, run))
         metrics.setdefault("timings", {}).update(run.timings)
-        for kind in STAGE_OUTPUTS[stage]:
-            write_weights(out / WEIGHTS[kind], components[kind])
+        for kind in (k for k in stage_outputs(stage) if k in components):
+            write_weights(out / weighted_kinds()[kind], components[kind])
         # a stage re-run invalidates the stages after it
         state["completed"] = sorted({s for s in state["completed"] if s < stage} | {stage})
         _write_state(out, state)
         metrics_path.write_text(json.dumps(metrics, indent=2) + "\n")
 
-    if all(s in state["completed"] for s in STAGES):
+    if all(s in state["completed"] for s in every):
         if held_data is not None:
             from scaleframe.diagnostics import diagnose, verdicts
 

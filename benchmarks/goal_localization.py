@@ -42,7 +42,7 @@ def main() -> None:
     parser.add_argument("--near", type=float, default=3.0)
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override one config field, e.g. --set navigation.goal_margin=0.03")
+                        help="override one config field, e.g. --set navigation.prefilter=128")
     args = parser.parse_args()
     torch.set_num_threads(1)
     pm = load_plugins()

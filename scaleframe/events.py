@@ -70,9 +70,9 @@ class LocalizedEvent:
 
 @dataclass(frozen=True)
 class LostEvent:
-    """Localization failed: the best node's value is below the threshold V_loc, or (with
-    ``navigation.lost_novelty_quantile``) the recent frames' novelty is above its threshold, or
-    (with ``navigation.lost_ground_quantile``) the ground just ahead is unlike the data's."""
+    """Localization failed: the best node's value is below the threshold V_loc (or the place
+    match below its threshold), or (with ``navigation.lost_ground_quantile``) the ground just ahead
+    is unlike the data's."""
 
     trial_id: str
     t: int

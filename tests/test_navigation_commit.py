@@ -154,21 +154,19 @@ class TurningNavigator(Navigator):
 
 
 def test_a_robot_that_turned_on_the_spot_keeps_its_route_and_plans_again_once_it_moved_away():
-    def run(keep_route_m: float, moved_m: float) -> list:
+    def run(moved_m: float) -> list:
         nav = TurningNavigator(StubModel(), turning_map(), NavigationConfig(
-            localization="window", window=1, v_reached=-1.0, off_route_frames=2, keep_route_m=keep_route_m), None)
+            localization="window", window=1, v_reached=-1.0, off_route_frames=2), None)
         nav.reset(rate_hz=5.0)
         nav.set_goal(frame_at(9, 0))
         odom = [np.array([3.0, 0.0, 0.0])] * 2 + [np.array([3.0 + moved_m, 0.0, np.pi])] * 4
         return [nav.decide(frame_at(3, 0), o) for o in odom]
 
-    kept = run(3.0, 0.0)  # turned on the spot: the route it has (6 m on) beats W's (12 m round)
+    kept = run(0.0)  # turned on the spot: the route it has (6 m on) beats W's (12 m round)
     assert kept[0].route[0] == 3 and [d.replanned for d in kept[1:]] == [None] * 5
     assert all(d.route[-1] == 9 and d.route[0] == 3 for d in kept)
-    moved = run(3.0, 4.0)  # 4 m from where it was on the route: planned again from where it is
+    moved = run(4.0)  # 4 m from where it was on the route (over KEEP_ROUTE_M): planned again from where it is
     assert "off_route" in [d.replanned for d in moved] and moved[-1].route[0] == 16
-    off = run(0.0, 0.0)  # keep_route_m 0: always the new route, as before
-    assert "off_route" in [d.replanned for d in off] and off[-1].route[0] == 16
 
 
 class BesideNavigator(Navigator):
@@ -188,50 +186,19 @@ def test_on_a_map_with_metric_poses_the_robot_is_at_the_route_node_nearest_its_l
     tmap.edges = np.concatenate([tmap.edges, np.array(extra)])
     tmap.weights = np.concatenate([tmap.weights, np.full(len(extra), 0.5, np.float32)])
     tmap.kinds = np.concatenate([tmap.kinds, np.full(len(extra), CROSS, np.uint8)])
+    poses = tmap.metric_pose
     positions = {}
-    for near_m in (2.0, 0.0):
-        nav = BesideNavigator(StubModel(), tmap, NavigationConfig(localization="window", window=1, v_reached=-1.0,
-                                                                   route_near_m=near_m), None)
+    for with_poses in (True, False):  # without: the window and V place the robot on its route
+        tmap.metric_pose = poses if with_poses else None
+        nav = BesideNavigator(StubModel(), tmap, NavigationConfig(localization="window", window=1, v_reached=-1.0),
+                              None)
         nav.reset(rate_hz=5.0)
         nav.set_goal(frame_at(9, 0))
         nav.decide(frame_at(0, 0))  # localized on B's node 11: the route starts there
-        positions[near_m] = []
+        positions[with_poses] = []
         for x in (1, 2, 3, 4):  # localized on B's node of place x + 1, the frame looking like place x
             nav.decide(frame_at(x, 0))
-            positions[near_m].append(nav.route[nav.position])
+            positions[with_poses].append(nav.route[nav.position])
     # by the poses: A's node beside the localized one; by the window and V: the place behind it
-    assert positions[2.0] == [2, 3, 4, 5]
-    assert [node % 10 for node in positions[0.0]] == [1, 2, 3, 4]
-
-
-class JumpingNavigator(Navigator):
-    """Localizes at the frame's place, except on frames ``jump``: there at place 9 (a look-alike 7 m on)."""
-
-    jump: set[int] = set()
-
-    def localize(self, z_t: torch.Tensor, place: torch.Tensor | None = None) -> Localization:
-        x = 9 if self.t in self.jump else int(round(float(z_t[0])))
-        return Localization(x, 0.0, False, "given")
-
-
-def test_localization_far_from_the_controllers_held_pose_is_taken_where_the_pose_is():
-    from scaleframe_plugins.controllers.policy import PolicyController
-
-    class Holding(PolicyController):
-        def map_pose(self) -> np.ndarray:
-            return np.array([2.1, 0.0, 0.0])  # the controller holds the robot at place 2
-
-    tmap = two_lane_map()
-    tmap.metric_pose = np.array([[i, 0.0, 0.0] for i in range(10)] + [[i, 0.4, 0.0] for i in range(10)], np.float32)
-    nodes = {}
-    for prior_m in (3.0, 0.0):
-        nav = JumpingNavigator(StubModel(), tmap, NavigationConfig(localization="window", window=1, v_reached=-1.0,
-                                                                    held_prior_m=prior_m, held_prior_frames=3),
-                               None, Holding())
-        nav.jump = {1, 2, 3, 4}
-        nav.reset(rate_hz=5.0)
-        nav.set_goal(frame_at(9, 0))
-        nodes[prior_m] = [nav.decide(frame_at(2, 0)).localization.node for _ in range(6)]
-    # the jump is taken at the held pose's node for two frames; the third frame it stays, it is believed
-    assert nodes[3.0] == [2, 2, 2, 9, 9, 2]
-    assert nodes[0.0] == [2, 9, 9, 9, 9, 2]
+    assert positions[True] == [2, 3, 4, 5]
+    assert [node % 10 for node in positions[False]] == [1, 2, 3, 4]

@@ -10,7 +10,7 @@ from navigation_stubs import StubModel, frame_at
 from scaleframe.data import OfflineDataset
 from scaleframe.diagnostics import place_descriptor_recall, place_recognition
 from scaleframe.navigation.config import MapConfig, NavigationConfig
-from scaleframe.navigation.localization import BeliefTracker, Localizer, best_of, node_step_distance
+from scaleframe.navigation.localization import BeliefTracker, Localizer, best_of
 from scaleframe.navigation.routing import route_field
 from scaleframe.navigation.topological_map import (
     CROSS,
@@ -242,19 +242,9 @@ def test_the_belief_keeps_to_the_driven_track_through_an_alias_and_follows_a_kid
     assert lost.lost
 
 
-def test_the_latent_likelihood_tracks_the_driven_track_and_scales_by_the_node_step():
-    tmap = aliased_line_map()
-    assert node_step_distance(tmap) == pytest.approx(1.0)  # consecutive nodes lie 1 latent unit apart
-    cfg = NavigationConfig(v_loc=-10.0, prefilter=20, belief_stay=0.2, belief_likelihood="latent")
-    tracker = BeliefTracker(Localizer(tmap, StubModel(), cfg))
-    modes = [tracker.localize(torch.tensor([float(i), 0.0])).node for i in range(10)]
-    assert modes[3:] == list(range(3, 10))  # through the alias of node 5, as with V
-    lost = tracker.localize(torch.tensor([3.0, 40.0]))  # "lost" is still V's word at the mode
-    assert lost.lost and lost.value < -10.0
-
-
-def test_the_goal_image_is_looked_up_by_its_place_descriptor_when_asked():
+def test_the_goal_image_is_looked_up_by_its_place_descriptor_when_asked(monkeypatch):
     from scaleframe.errors import ConfigError
+    from scaleframe.navigation import navigator
     from scaleframe.navigation.navigator import Navigator
 
     ds = aliased_dataset(bending=False)
@@ -268,12 +258,14 @@ def test_the_goal_image_is_looked_up_by_its_place_descriptor_when_asked():
             return torch.zeros(len(z))
 
     goal = frame_at(6 * 1.2, 20.0)  # the second trajectory's sixth place
-    nav = Navigator(BlindValue(), tmap, NavigationConfig(goal_lookup="place", goal_margin=0.0), None)
+    monkeypatch.setattr(navigator, "GOAL_MARGIN", 0.0)  # the single best match
+    nav = Navigator(BlindValue(), tmap, NavigationConfig(goal_lookup="place"), None)
     loc = nav.set_goal(goal)
     assert loc.searched == "place" and tmap.trajectory[loc.node] == 1 and abs(gt[tmap.frames[loc.node], 0] - 7.2) < 0.1
     assert nav.goal_node == loc.node
     # near matches weighed: the one more of the map has a route to (the look-alike next to it, here)
-    weighed = Navigator(BlindValue(), tmap, NavigationConfig(goal_lookup="place", goal_margin=0.1), None)
+    monkeypatch.setattr(navigator, "GOAL_MARGIN", 0.1)
+    weighed = Navigator(BlindValue(), tmap, NavigationConfig(goal_lookup="place"), None)
     node = weighed.set_goal(goal).node
     reach = lambda n: int(np.isfinite(route_field(tmap, n).distance).sum())  # noqa: E731
     assert tmap.trajectory[node] == 1 and reach(node) >= reach(loc.node)

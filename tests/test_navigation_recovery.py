@@ -121,34 +121,6 @@ def test_a_robot_localized_on_a_dead_end_routes_from_the_same_place_on_a_traject
     assert d.route[:4] == (1, 2, 3, 4) and d.waypoint == 2
 
 
-def gated(frames: int) -> Navigator:
-    cfg = NavigationConfig(window=2, v_reached=-1.0, belief_stay=0.2, lost_novelty_quantile=0.8,
-                           lost_novelty_frames=frames)
-    nav = Navigator(StubModel(), line_map(), cfg, None)
-    nav.set_goal(frame_at(9, 0))
-    return nav
-
-
-def test_the_novelty_gate_finds_a_robot_lost_where_v_alone_is_fooled():
-    nav = gated(frames=1)
-    # the map nodes' novelty is i^2 for i = 0..9: its 0.8 quantile lies between 49 and 64
-    assert nav.novelty_threshold == pytest.approx(float(np.quantile(np.arange(10.0) ** 2, 0.8)))
-    fooled = nav.decide(frame_at(7, 3))  # 3 units beside node 7: V = -6 >= V_loc, novelty 58
-    assert fooled.localization.value >= -10.0 and fooled.localization.lost and fooled.localization.novel
-    plain = navigator(recover=False)
-    assert not plain.decide(frame_at(7, 3)).localization.lost  # V alone counts it as localized
-    back = nav.decide(frame_at(2, 0))
-    assert not back.localization.lost and not back.localization.novel
-
-
-def test_the_novelty_gate_averages_the_recent_frames():
-    nav = gated(frames=3)
-    for _ in range(2):
-        nav.decide(frame_at(2, 0))  # novelty 4
-    one_odd = nav.decide(frame_at(7, 3))  # mean (4 + 4 + 58) / 3 = 22 is below the threshold
-    assert not one_odd.localization.lost and one_odd.localization.novelty == pytest.approx(22.0, abs=1e-4)
-
-
 def test_the_stub_model_is_a_deployed_model_and_a_zero_weight_drops_the_novelty_term():
     from scaleframe.interfaces import DeployedModel
 
@@ -167,15 +139,14 @@ class GroundPolicy(PolicyController):
         return float(rgb[..., 1].mean()) / 10.0
 
 
-def ground_gated(frames: int = 1, recover: bool = True) -> Navigator:
+def ground_gated(recover: bool = True) -> Navigator:
     tmap = line_map()
     tmap.rgb = np.stack([frame_at(i, 0.1 * (i % 3)) for i in range(10)])  # nodes' ground novelty 0, 0.1, 0.2
     model = StubModel()
     recovery = None
     if recover:
         recovery = Recovery(model, load_plugins(autoload=False).build("planner", "mppi"), RecoveryConfig(), -10.0)
-    cfg = NavigationConfig(window=2, v_reached=-1.0, belief_stay=0.2, lost_ground_quantile=0.9,
-                           lost_ground_frames=frames)
+    cfg = NavigationConfig(window=2, v_reached=-1.0, belief_stay=0.2, lost_ground_quantile=0.9)
     nav = Navigator(model, tmap, cfg, recovery, GroundPolicy())
     nav.set_goal(frame_at(9, 0))
     return nav
@@ -192,11 +163,6 @@ def test_the_ground_gate_finds_a_robot_lost_off_the_ground_the_data_drove_on():
     assert off.localization.ground == pytest.approx(0.5)
     back = nav.decide(frame_at(2, 0))
     assert not back.localization.lost and not back.localization.off_ground and back.mode != "recover"
-    averaged = ground_gated(frames=3)
-    for _ in range(2):
-        averaged.decide(frame_at(2, 0))
-    one_odd = averaged.decide(frame_at(7, 0.5))  # mean (0 + 0 + 0.5) / 3 is below the threshold
-    assert not one_odd.localization.lost and one_odd.localization.ground == pytest.approx(0.5 / 3)
 
 
 def test_the_ground_gate_is_refused_in_one_line_without_a_ground_model_or_node_images():

@@ -9,7 +9,7 @@ from navigation_stubs import StubModel
 
 from scaleframe.errors import ConfigError
 from scaleframe.navigation.config import NavigationConfig
-from scaleframe.navigation.localization import BeliefTracker, Localizer, particle_settings
+from scaleframe.navigation.localization import PARTICLE_GAP_SIMILARITY, BeliefTracker, Localizer, particle_settings
 from scaleframe.navigation.particles import ParticleBelief, ParticleSettings
 from scaleframe.navigation.place_index import PlaceIndex
 from scaleframe.navigation.topological_map import TopologicalMap
@@ -61,7 +61,7 @@ def test_the_poses_hold_the_robots_place_through_a_gap_where_the_node_belief_tak
     xs = np.arange(0.0, 27.5, 0.5)
     in_gap = (xs > GAP[0]) & (xs < GAP[1])
     cfg = NavigationConfig()
-    belief = ParticleBelief(tmap.metric_pose, tmap.graph(), cfg.particle_gap_similarity, particle_settings(cfg))
+    belief = ParticleBelief(tmap.metric_pose, tmap.graph(), PARTICLE_GAP_SIMILARITY, particle_settings(cfg))
     held = []  # the weight within 3 m of the robot, every frame
 
     def step(d: torch.Tensor, odom: np.ndarray) -> int:

@@ -166,9 +166,6 @@ def test_place_proposals_keep_the_map_from_joining_look_alike_places():
 
     assert joins_apart(by_latent) > 0 and joins_apart(by_place) == 0
     assert (by_place.kinds == 1).sum() > 0  # the true revisits are still joined
-    by_both = build_map(ds, Sees(), MapConfig(**cfg, propose_by="place", match_by="place", place_edge=0.9,
-                                              place_sequence=0.9))
-    assert joins_apart(by_both) == 0 and (by_both.kinds == 1).sum() > 0
     from scaleframe.navigation.topological_map import MapError
 
     with pytest.raises(MapError) as err:

@@ -39,7 +39,7 @@ class _OnScale(DiagnosticMethodConfig):
 
     components: dict[str, str] = dict(ScaleMethodConfig.model_fields["components"].default)
     goal_lookup: Literal["value", "place"] = ScaleMethodConfig.model_fields["goal_lookup"].default
-    belief_likelihood: Literal["value", "latent", "place"] = \
+    belief_likelihood: Literal["value", "place"] = \
         ScaleMethodConfig.model_fields["belief_likelihood"].default
     lost_ground_quantile: OptionalQuantile = ScaleMethodConfig.model_fields["lost_ground_quantile"].default
 

@@ -18,7 +18,7 @@ class ScaleMethodConfig(MethodConfig):
                                   "novelty": "rnd", "planner": "mppi", "controller": "pose",
                                   "place": "contrastive"}
     goal_lookup: Literal["value", "place"] = "place"
-    belief_likelihood: Literal["value", "latent", "place"] = "place"
+    belief_likelihood: Literal["value", "place"] = "place"
     lost_ground_quantile: OptionalQuantile = 0.99
 
 
@@ -27,7 +27,7 @@ class ScaleVlocMethodConfig(ScaleMethodConfig):
     recognizer unused), lost by V alone."""
 
     goal_lookup: Literal["value", "place"] = "value"
-    belief_likelihood: Literal["value", "latent", "place"] = "value"
+    belief_likelihood: Literal["value", "place"] = "value"
     lost_ground_quantile: OptionalQuantile = None
 
 

@@ -210,9 +210,9 @@ class OracleGoalNavigator(Navigator):
 
 
 def never_lost(config: NavigationConfig) -> NavigationConfig:
-    """``config`` without the gates that find a robot lost by how its frames look (novelty, the
-    ground ahead): a navigator on the simulator's localization knows where it is."""
-    return config.model_copy(update={"lost_novelty_quantile": None, "lost_ground_quantile": None})
+    """``config`` without the gate that finds a robot lost by how its frames look (the ground
+    ahead): a navigator on the simulator's localization knows where it is."""
+    return config.model_copy(update={"lost_ground_quantile": None})
 
 
 class OracleLocalizeNavigator(OracleGoalNavigator):
@@ -228,9 +228,6 @@ class OracleLocalizeNavigator(OracleGoalNavigator):
         node = self.truth.nearest(self.world.pose())
         value = float(self.localizer.values(z_t, np.array([node]))[0])
         return Localization(node, value, False, "truth")
-
-    def _held_prior(self, loc: Localization) -> Localization:
-        return loc  # the truth needs no prior
 
     @torch.no_grad()
     def routable_node(self, z_t: torch.Tensor, loc: Localization) -> int:

@@ -47,10 +47,7 @@ class MapConfig(_Section):
     sequence: int = Field(5, ge=1)
     v_sequence: float = -13.0
     # "both": the nodes before and after must match; "either": one side (trajectories that merge or
-    # part at the place). Measured on the default garden collection and bundle (results/README.md):
-    # "either" with s = 5 at -13 routes 88.9 % of the node pairs ground truth can drive, 0.69 % of its
-    # edges wormholes (s = 4 at -12: 90.1 %, 1.31 %; s = 5 at -11: 36 %, 0.19 %); "both" routed 21 %
-    # on an earlier collection
+    # part at the place)
     sequence_sides: str = Field("either", pattern="^(both|either)$")
     odometry_tolerance_m: float = Field(0.7, gt=0)  # relative motion of the two sequences, per node
     odometry_tolerance_rad: float = Field(0.4, gt=0)
@@ -72,22 +69,11 @@ class MapConfig(_Section):
     # place match (V = -5: 1.25 m more), so no route takes a doubtful jump to save a little driving
     cross_cost_m: float = Field(1.0, ge=0)
     doubt_m_per_step: float = Field(0.25, ge=0)
-    candidates: int = Field(48, ge=1)  # latent nearest neighbours per node scored by V for edges
+    candidates: int = Field(48, ge=1)  # nearest neighbours per node proposed as cross edges
     # which node pairs are proposed as cross edges: each node's ``candidates`` nearest in latent
     # space ("latent"), most similar by the place recognizer's descriptor (the bundle's, on the node
-    # images: "place"), or both. Measured on the default garden collection and bundle (verified by V
-    # as above): "latent" routes 88.9 % of the pairs ground truth can drive with 0.69 % of its edges
-    # wormholes (> 5 m by ground truth) and 17 of the 30 trial routes of results/diagnostics hold a
-    # hop over 5 m; "place" 86.8 %, 0.04 % and 1 of 30 (96 candidates: 88.7 %, 0.06 %, 6 of 30);
-    # "both" is "latent"'s. Verified by place similarity instead (0.8 / 0.6): 54 % routed; (0.7 /
-    # 0.5): 89.7 % with 3.55 % wormholes
+    # images: "place"), or both; V verifies them (v_edge, v_sequence above)
     propose_by: str = Field("place", pattern="^(latent|place|both)$")
-    # what verifies a proposed match and its sequences: V both ways (v_edge, v_sequence above), or
-    # the place similarity, a match at >= place_edge and its sequences at >= place_sequence
-    # (odometry and the rest of the map as above either way; V sets the doubt in the cost)
-    match_by: str = Field("value", pattern="^(value|place)$")
-    place_edge: float = Field(0.85, ge=-1, le=1)
-    place_sequence: float = Field(0.75, ge=-1, le=1)
     # the pose graph (scaleframe.navigation.pose_graph): every node placed in one metric frame from
     # the recordings' odometry and the chosen loop closures by a robust solve (GNC in gtsam); a
     # closure whose two nodes the solve still puts farther apart than metric_reject_m is dropped,
@@ -108,6 +94,9 @@ class MapConfig(_Section):
         "detour_weight": (0.0, "a cross edge costs map.cross_cost_m and its doubt"),
         "metric_cost": (0.0, "a cross edge costs map.cross_cost_m and its doubt"),
         "prune_below": (None, "a map keeps every driven step"),
+        "match_by": ("value", "V verifies every match (map.v_edge, map.v_sequence)"),
+        "place_edge": (0.85, "V verifies every match (map.v_edge)"),
+        "place_sequence": (0.75, "V verifies every match's sequences (map.v_sequence)"),
     }
 
     @model_validator(mode="before")
@@ -130,27 +119,17 @@ class NavigationConfig(_Section):
     # best node by V in a window around the last one, a global search when the window fails
     localization: str = Field("bayes", pattern="^(bayes|window)$")
     # where the goal image is on the map: "value", the node V scores highest among the latent
-    # nearest (the paper), or "place", the node whose place descriptor (the bundle's place
-    # recognizer, on the map's node images) is the most similar
+    # nearest (the paper), or "place", of the goal image's best place matches (the bundle's place
+    # recognizer, on the map's node images) within 0.05 of the best similarity, the one the most
+    # map nodes have a route to (a look-alike node at the end of one trajectory may have none)
     goal_lookup: str = Field("value", pattern="^(value|place)$")
-    # "place": the goal image's best matches within goal_margin of the best similarity (at most
-    # goal_candidates of them) are weighed, and the one the most map nodes have a route to is the
-    # goal node (a look-alike node at the end of one trajectory may have none)
-    goal_candidates: int = Field(8, ge=1)
-    goal_margin: float = Field(0.05, ge=0)
     belief_stay: float = Field(0.8, gt=0, le=1)  # chance of staying at a node from one frame to the next
-    # chance of being anywhere (kidnapping, a wrong belief), and the likelihood's exp(V / temperature),
-    # V in steps. On 6 held-out garden trajectories driven through the map without their own nodes,
-    # the share of frames localized within 3 m: window 0.57, bayes 0.63 (T 2, eps 1e-2) to 0.67 (T 5,
-    # eps 1e-4); T 10, stay 0.6 or 0.9 and a support of 1024 gave 0.66-0.67
-    belief_eps: float = Field(1e-4, ge=0, lt=1)
+    # the likelihood's exp(V / temperature), V in steps
     belief_temperature: float = Field(5.0, gt=0)
     belief_support: int = Field(256, ge=1)  # nodes of the belief's mass that V scores every frame
-    # the belief's likelihood: "value", exp(V(z_t, z_n) / temperature) (the paper localizes by V), or
-    # "latent", exp(-||z_t - z_n|| / (latent_scale * s)) with s the median latent distance between
-    # consecutive nodes of a trajectory; "lost" is V's word at the belief's mode either way
-    belief_likelihood: str = Field("value", pattern="^(value|latent|place)$")
-    belief_latent_scale: float = Field(1.0, gt=0)
+    # the belief's likelihood: "value", exp(V(z_t, z_n) / temperature) (the paper localizes by V);
+    # "lost" is V's word at the belief's mode
+    belief_likelihood: str = Field("value", pattern="^(value|place)$")
     # "place": exp(s(x_t, x_n) / place_temperature), s the place descriptors' similarity (the
     # bundle's place recognizer on the frame and on the map's node images), scored on the belief's
     # support and the place_candidates most similar nodes; the robot is then lost when its best
@@ -163,42 +142,28 @@ class NavigationConfig(_Section):
     route_place_margin: float = Field(0.1, ge=0)
     # on a map with the pose graph's node poses (MapConfig.metric_gate_m), where the robot is on its
     # route is the route node of the stretch ahead whose pose is nearest the localized node's, within
-    # route_near_m and route_near_rad; a map whose places have a dozen nodes on as many trajectories
-    # (the pose graph joins them all) otherwise puts the robot on a node behind it as often as ahead,
-    # and the waypoint with it. 0 keeps the graph's window and V
-    route_near_m: float = Field(2.0, ge=0)
+    # 2 m and route_near_rad; a map whose places have a dozen nodes on as many trajectories (the
+    # pose graph joins them all) otherwise puts the robot on a node behind it as often as ahead,
+    # and the waypoint with it
     route_near_rad: float = Field(0.8, gt=0)
-    # where the controller holds the robot's pose in the map's pose-graph frame (Controller.map_pose,
-    # the pose controller's track estimate), a frame localized more than held_prior_m from it is
-    # taken at the node nearest that pose instead, unless localization stays there for
-    # held_prior_frames frames in a row (then it is believed). 0: localization alone
-    held_prior_m: float = Field(0.0, ge=0)
-    held_prior_frames: int = Field(10, ge=1)
     place_candidates: int = Field(256, ge=1)
     # how the place likelihood's belief moves from frame to frame: "graph", a belief over the nodes
     # moved along the map's edges (BeliefTracker above), or "odometry", poses in the map's
     # pose-graph frame (the map's metric_pose) moved by the frames' wheel odometry and weighed by
     # the place similarity of the nodes near each (scaleframe.navigation.particles): where a drive
     # leaves the other trajectories' coverage the poses hold its place, where the node belief's mass
-    # goes to look-alike nodes. On the garden's 18 held-out trajectories driven through the map
-    # without their own nodes: 0.953 of the frames at the right place against 0.940 (ceiling 0.973)
+    # goes to look-alike nodes. The poses' count, their similarity floor and the share drawn anew
+    # each frame are fixed (scaleframe.navigation.localization.PARTICLES)
     place_motion: str = Field("odometry", pattern="^(graph|odometry)$")
-    # 1,000 put 0.951 / 0.955 of the frames right (training / held-out trajectories), 500 0.951 / 0.953
-    particles: int = Field(500, ge=1)
     particle_temperature: float = Field(0.2, gt=0)  # a pose's likelihood exp((s - s_max) / temperature)
     # s: the best similarity among the nodes within particle_near_m and particle_near_rad of a pose
     particle_near_m: float = Field(1.5, gt=0)
     particle_near_rad: float = Field(0.6, gt=0, le=math.pi)
-    # a pose near no node counts this similarity, and so does one whose nodes the frame matches
-    # worse (a weak match is a look-alike as often as not): chosen on 18 training trajectories
-    # (0.70: 0.948 of the frames right, 0.75: 0.951; the lost threshold's 0.61 without the floor: 0.935)
-    particle_gap_similarity: float = Field(0.75, ge=-1, le=1)
     # the localized node: each pose votes for the node within particle_node_m (and
     # particle_near_rad) nearest it, a turn counted at 0.5 m per rad and each unit of similarity
     # the node falls short of the frame's best match at particle_similarity_m metres
     particle_node_m: float = Field(3.0, gt=0)
     particle_similarity_m: float = Field(5.0, ge=0)
-    particle_inject: float = Field(0.002, ge=0, le=1)  # share of poses drawn anew at the best matches each frame
     particle_candidates: int = Field(64, ge=1)  # the best matches poses are drawn about
     # the odometry's noise per frame: this much, plus this much per metre (and per radian) moved
     particle_noise_m: float = Field(0.03, ge=0)
@@ -207,42 +172,22 @@ class NavigationConfig(_Section):
     particle_noise_per_rad: float = Field(0.05, ge=0)
     particle_seed: int = 0
     lost_place_quantile: float = Field(0.02, gt=0, lt=1)
-    # ... the best match averaged over this many recent frames (an obstacle in view or a turn past a
-    # blank wall dims one frame's match without the robot being anywhere else)
-    lost_place_frames: int = Field(1, ge=1)
-    # the paper's "lost" is V alone, and V is overconfident away from the data: 6 m and more from
-    # any garden node, facing anywhere, the best node's V is -4.3 (median), inside V_loc. When set,
-    # the robot is also lost while the novelty of its frames (the mean over the last
-    # ``lost_novelty_frames``) is above this quantile of the map nodes' own novelty; it then counts
-    # as localized again only once both V and the novelty say so
-    lost_novelty_quantile: float | None = Field(None, gt=0, lt=1)
-    lost_novelty_frames: int = Field(5, ge=1)
     # a robot off the paths may still see the landmarks the paths see (the place recognizer reads
     # the top of the frame); the ground just ahead of it tells: when set, the robot is also lost
-    # while the controller's ground novelty (Controller.ground_novelty, the pose controller's: the
-    # most familiar patch of the nearest ground against the ground the data drove on, the mean
-    # over the last lost_ground_frames) is above this quantile of the map's node images' own. Off
-    # the paths, frames 6 m or more from every garden node, it tells them from frames within 1 m of
-    # a node with an AUROC of 0.96 (0.92 at dusk) against the place similarity's 0.90 (0.57)
-    # (a method may set it: SCALE's 0.99; "off" turns it off, as TOML has no null)
+    # while the controller's ground novelty of the frame (Controller.ground_novelty, the pose
+    # controller's: the most familiar patch of the nearest ground against the ground the data
+    # drove on) is above this quantile of the map's node images' own (a method may set it:
+    # SCALE's 0.99; "off" turns it off, as TOML has no null)
     lost_ground_quantile: OptionalQuantile = None
-    lost_ground_frames: int = Field(1, ge=1)
     v_reached: float = -3.0  # a waypoint counts as reached when V(z_t, z_wp) >= v_reached
     lookahead: int = Field(3, ge=1)  # waypoint at most this many nodes ahead on the route
     # the route is planned once and kept while the robot is localized on or near it (a node of the
     # route ahead, or one of their window); it is planned again after a recovery, after this many
     # frames in a row localized off it, or when a waypoint is not reached within waypoint_budget_s
-    # (that edge is then left out of routes for the rest of the trial)
+    # (that edge is then left out of routes for the rest of the trial). Planned again off the route
+    # within 3 m (odometry) of where it was last on it, the robot keeps the route it has when that
+    # costs no more by the map than the new one (scaleframe.navigation.navigator.KEEP_ROUTE_M)
     off_route_frames: int = Field(3, ge=1)
-    # ... and, where the world gives odometry, once the robot has moved this far from where it was
-    # last on the route (turning on the spot toward a waypoint behind changes the view, not the place)
-    off_route_m: float = Field(0.0, ge=0)
-    # planned again off the route within keep_route_m (odometry) of where it was last on it, the
-    # robot keeps the route it has when that costs no more by the map than the new one: the
-    # committed route's cost from the node it was last on plus the distance since (a robot that
-    # turned toward an obstacle sees a place facing the other way, whose own route can be far
-    # longer); farther, or 0, it always takes the new route
-    keep_route_m: float = Field(3.0, ge=0)
     waypoint_budget_s: float = Field(20.0, gt=0)
     # after the goal node, a final approach drives on the goal image until V says the goal is here
     v_arrive: float = -2.0  # arrived when V(z_t, z_g) >= v_arrive at the goal node or on the final approach
@@ -250,6 +195,32 @@ class NavigationConfig(_Section):
     no_progress_s: float = Field(30.0, gt=0)  # intervention: no progress toward the goal for this long
     # success is judged within the world's own goal radius (world.goal_radius, 1 m), the one radius
     # the judge reads (no setting here)
+
+    #: settings an experiment retired: (their old default, what replaced them)
+    retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {
+        "goal_candidates": (8, "the goal's place matches within 0.05 of the best are weighed, at most 8"),
+        "goal_margin": (0.05, "the goal's place matches within 0.05 of the best are weighed"),
+        "belief_eps": (1e-4, "the belief's chance of being anywhere is fixed at 1e-4"),
+        "belief_latent_scale": (1.0, "the belief weighs V (navigation.belief_likelihood = value) or the place "
+                                     "similarity (= place)"),
+        "route_near_m": (2.0, "the robot is on its route within 2 m by the map's node poses"),
+        "held_prior_m": (0.0, "localization alone places the robot on the map"),
+        "held_prior_frames": (10, "localization alone places the robot on the map"),
+        "particles": (500, "the place belief holds 500 poses"),
+        "particle_gap_similarity": (0.75, "a pose near no node counts a similarity of 0.75"),
+        "particle_inject": (0.002, "0.2 % of the poses are drawn anew each frame"),
+        "lost_place_frames": (1, "lost by the frame's own best place match (navigation.lost_place_quantile)"),
+        "lost_novelty_quantile": (None, "lost by the ground ahead (navigation.lost_ground_quantile)"),
+        "lost_novelty_frames": (5, "lost by the ground ahead (navigation.lost_ground_quantile)"),
+        "lost_ground_frames": (1, "the ground gate reads each frame by itself (navigation.lost_ground_quantile)"),
+        "off_route_m": (0.0, "off the route after navigation.off_route_frames frames"),
+        "keep_route_m": (3.0, "within 3 m of the route the robot keeps it unless the new one is cheaper"),
+    }
+
+    @model_validator(mode="before")
+    @classmethod
+    def _retired(cls, data: Any) -> Any:
+        return drop_retired(data, "navigation", cls.retired_fields)
 
 
 class RecoveryConfig(_Section):

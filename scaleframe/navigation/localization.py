@@ -13,7 +13,6 @@ in topological navigation code).
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,20 +35,21 @@ class Localization:
     # "window", "global", "belief", "particles" (the place likelihood's poses carried by odometry),
     # or "place" (the goal image, by its place descriptor)
     searched: str
-    # the recent frames' mean novelty, when ``navigation.lost_novelty_quantile`` gates "lost" on it
+    # a novelty and its threshold: the trial's events and rows keep these columns, which no
+    # navigator fills since the novelty gate was retired (issue #41)
     novelty: float | None = None
     novelty_threshold: float | None = None
     # the place likelihood's best match anywhere on the map, and the similarity below which the
     # robot counts as lost (``navigation.belief_likelihood = "place"``)
     place_similarity: float | None = None
     place_threshold: float | None = None
-    # the recent frames' ground novelty, when ``navigation.lost_ground_quantile`` gates "lost" on it
+    # the frame's ground novelty, when ``navigation.lost_ground_quantile`` gates "lost" on it
     ground: float | None = None
     ground_threshold: float | None = None
-    # the recent frames' mean best place match: what is compared with ``place_threshold``
+    # the best place match compared with ``place_threshold`` (the frame's own)
     place_mean: float | None = None
     # the signals that found the robot lost, in the order checked: "place" (the place match) or
-    # "value" (V against V_loc), whichever localizes, then "novelty" and "ground" (the gates); set
+    # "value" (V against V_loc), whichever localizes, then "ground" (the gate); set
     # by the navigator, empty while localized
     lost_by: tuple[str, ...] = ()
 
@@ -137,25 +137,25 @@ class Localizer:
         return Localization(node, value, value < v_loc, "global")
 
 
+#: the place belief's poses: how many, the similarity a pose near no node counts (and one whose
+#: nodes the frame matches worse: a weak match is a look-alike as often as not), and the share
+#: drawn anew each frame about the frame's best matches (the start, a kidnapped robot)
+PARTICLES = 500
+PARTICLE_GAP_SIMILARITY = 0.75
+PARTICLE_INJECT = 0.002
+#: the node belief's chance of being anywhere each frame (kidnapping, a wrong belief)
+BELIEF_EPS = 1e-4
+
+
 def particle_settings(config: NavigationConfig) -> ParticleSettings:
-    """The particle belief's settings: the ``navigation.particle*`` fields."""
+    """The particle belief's settings: the ``navigation.particle*`` fields and the fixed ones above."""
     return ParticleSettings(
-        particles=config.particles, temperature=config.particle_temperature, near_m=config.particle_near_m,
+        particles=PARTICLES, temperature=config.particle_temperature, near_m=config.particle_near_m,
         near_rad=config.particle_near_rad, node_m=config.particle_node_m,
-        similarity_m=config.particle_similarity_m, inject=config.particle_inject,
+        similarity_m=config.particle_similarity_m, inject=PARTICLE_INJECT,
         candidates=config.particle_candidates, noise_m=config.particle_noise_m,
         noise_per_m=config.particle_noise_per_m, noise_rad=config.particle_noise_rad,
         noise_per_rad=config.particle_noise_per_rad, seed=config.particle_seed)
-
-
-def node_step_distance(tmap: TopologicalMap) -> float:
-    """The median latent distance between consecutive nodes of one trajectory (1.0 if none)."""
-    same = tmap.trajectory[1:] == tmap.trajectory[:-1]
-    if not same.any():
-        return 1.0
-    lat = tmap.latents.float()
-    step = (lat[1:][torch.from_numpy(same)] - lat[:-1][torch.from_numpy(same)]).norm(dim=1)
-    return max(float(step.median()), 1e-6)
 
 
 class BeliefTracker:
@@ -166,8 +166,9 @@ class BeliefTracker:
     consistent as the robot moves, while the true one moves along the map's edges with it. The
     belief b over nodes is therefore carried from frame to frame:
 
-    - predict: b <- (1 - eps) * T^T b + eps / M, where T stays at a node with ``stay`` and moves to
-      each successor along an edge with the rest (the robot covers a 1 m node in about 5 frames);
+    - predict: b <- (1 - eps) * T^T b + eps / M (eps: ``BELIEF_EPS``), where T stays at a node
+      with ``stay`` and moves to each successor along an edge with the rest (the robot covers a
+      1 m node in about 5 frames);
     - update: b <- b * exp(V(z_t, z_n) / temperature), V evaluated in one batch on the nodes that
       hold the belief's mass (its ``support`` largest) and the latent prefilter's candidates;
       every other node gets the likelihood of V_min (it looks like nowhere in particular).
@@ -199,9 +200,7 @@ class BeliefTracker:
         stay = np.where(out_degree > 0, cfg.belief_stay, 1.0)
         self.transition_t = (sp.diags(move) @ adj + sp.diags(stay)).T.tocsr()  # column-stochastic
         self.belief: np.ndarray | None = None
-        self.latent_step = node_step_distance(localizer.map) if cfg.belief_likelihood == "latent" else 1.0
         self.place_threshold: float | None = None
-        self.recent_best: deque[float] = deque(maxlen=cfg.lost_place_frames)  # the place likelihood's best matches
         if cfg.belief_likelihood == "place":
             if localizer.place is None:
                 raise ValueError("the place likelihood needs the map's place descriptors (Localizer.place)")
@@ -213,12 +212,10 @@ class BeliefTracker:
                 raise ConfigError("navigation.place_motion = 'odometry' needs the map's pose-graph node poses "
                                   "(metric_pose); build the map again with `scaleframe map` (map.metric_gate_m > 0), "
                                   "or set navigation.place_motion=graph")
-            self.particles = ParticleBelief(tmap.metric_pose, adj, cfg.particle_gap_similarity,
-                                            particle_settings(cfg))
+            self.particles = ParticleBelief(tmap.metric_pose, adj, PARTICLE_GAP_SIMILARITY, particle_settings(cfg))
 
     def reset(self) -> None:
         self.belief = None
-        self.recent_best.clear()
         if self.particles is not None:
             self.particles.reset()
 
@@ -238,27 +235,20 @@ class BeliefTracker:
         if self.belief is None:
             prior = np.full(self.m, 1.0 / self.m)
         else:
-            prior = (1.0 - cfg.belief_eps) * (self.transition_t @ self.belief) + cfg.belief_eps / self.m
+            prior = (1.0 - BELIEF_EPS) * (self.transition_t @ self.belief) + BELIEF_EPS / self.m
         support = min(cfg.belief_support, self.m)
         held = np.argpartition(-prior, support - 1)[:support] if self.belief is not None else np.zeros(0, np.int64)
         cand = np.union1d(held, self.localizer.nearest(z, cfg.prefilter))
-        values = None
-        if cfg.belief_likelihood == "latent":  # V is needed at the mode only
-            dist = (self.localizer.latents[torch.from_numpy(cand)] - z.reshape(1, -1)).norm(dim=1).numpy()
-            scaled = dist.astype(np.float64) / (cfg.belief_latent_scale * self.latent_step)
-            log_like = np.full(self.m, -float(scaled.max()))  # elsewhere: as far as the farthest candidate
-            log_like[cand] = -scaled
-        else:
-            values = self.localizer.values(z, cand).numpy().astype(np.float64)
-            log_like = np.full(self.m, self.v_min / cfg.belief_temperature)
-            log_like[cand] = np.maximum(values, self.v_min) / cfg.belief_temperature
+        values = self.localizer.values(z, cand).numpy().astype(np.float64)
+        log_like = np.full(self.m, self.v_min / cfg.belief_temperature)
+        log_like[cand] = np.maximum(values, self.v_min) / cfg.belief_temperature
         log_post = np.log(np.maximum(prior, 1e-300)) + log_like
         log_post -= log_post.max()
         post = np.exp(log_post)
         self.belief = post / post.sum()
         node = int(np.argmax(self.belief))
         at = np.searchsorted(cand, node)
-        value = float(values[at]) if values is not None and at < len(cand) and cand[at] == node else \
+        value = float(values[at]) if at < len(cand) and cand[at] == node else \
             float(self.localizer.values(z, np.array([node]))[0])
         return Localization(node, value, value < cfg.v_loc, "belief")
 
@@ -267,7 +257,7 @@ class BeliefTracker:
         cfg = self.config
         if self.belief is None:
             return np.full(self.m, 1.0 / self.m), np.zeros(0, np.int64)
-        prior = (1.0 - cfg.belief_eps) * (self.transition_t @ self.belief) + cfg.belief_eps / self.m
+        prior = (1.0 - BELIEF_EPS) * (self.transition_t @ self.belief) + BELIEF_EPS / self.m
         support = min(cfg.belief_support, self.m)
         return prior, np.argpartition(-prior, support - 1)[:support]
 
@@ -293,11 +283,9 @@ class BeliefTracker:
         return self._placed(z, node, best, "particles")
 
     def _placed(self, z: torch.Tensor, node: int, best: float, searched: str) -> Localization:
-        """The place likelihood's localization at ``node`` (V there), lost while the frames' best
-        match anywhere (``best`` this frame), averaged over the recent ones, is below the threshold."""
+        """The place likelihood's localization at ``node`` (V there), lost while the frame's best
+        match anywhere (``best``) is below the threshold."""
         assert self.place_threshold is not None
         value = float(self.localizer.values(z, np.array([node]))[0])
-        self.recent_best.append(best)
-        recent = sum(self.recent_best) / len(self.recent_best)
-        return Localization(node, value, recent < self.place_threshold, searched, place_similarity=best,
-                            place_threshold=self.place_threshold, place_mean=recent)
+        return Localization(node, value, best < self.place_threshold, searched, place_similarity=best,
+                            place_threshold=self.place_threshold, place_mean=best)

@@ -6,9 +6,8 @@ drives a world with it.
 
 It commits to a route: planned once from where the robot is first localized, kept while the robot
 is localized on or near it, and planned again only when the robot is localized off it for
-``off_route_frames`` frames (and, with odometry, has moved ``off_route_m`` since it was last on it:
-a robot turning on the spot sees other places' views) and, within ``keep_route_m`` of that
-place, only when the new route costs less than the committed one from where it was on it plus the
+``off_route_frames`` frames and, within ``KEEP_ROUTE_M`` (odometry) of where it was last on it,
+only when the new route costs less than the committed one from where it was on it plus the
 distance driven since (a robot turned toward an obstacle sees the place facing the other way, whose
 own route may lead far round), after a recovery, or when a waypoint is not reached within
 ``waypoint_budget_s`` (that edge is then marked failed and left out for the rest of the trial).
@@ -20,7 +19,6 @@ goal node, a final approach drives on the goal image until V says the goal is he
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections import deque
 from dataclasses import dataclass
 from typing import Any
@@ -29,7 +27,7 @@ import numpy as np
 import torch
 
 from scaleframe.errors import ConfigError
-from scaleframe.interfaces import ControlInput, Controller, DeployedModel, HoldsMapPose, ModelsGround
+from scaleframe.interfaces import ControlInput, Controller, DeployedModel, ModelsGround
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import BeliefTracker, Localization, Localizer, best_of
 from scaleframe.navigation.place_index import PlaceIndex
@@ -39,6 +37,15 @@ from scaleframe.navigation.recovery import Recovery, RecoveryStep
 from scaleframe.navigation.routing import RouteField, route_field
 from scaleframe.navigation.topological_map import TopologicalMap
 
+#: the goal image's place matches weighed: at most this many, within this much of the best similarity
+GOAL_CANDIDATES = 8
+GOAL_MARGIN = 0.05
+#: planned again off the route within this distance (odometry) of where it was last on it, the robot
+#: keeps its route when that costs no more by the map than the new one
+KEEP_ROUTE_M = 3.0
+#: on a map with node poses, the route node nearest the localized node's pose within this distance
+#: (and ``navigation.route_near_rad``) is where the robot is on its route
+ROUTE_NEAR_M = 2.0
 
 @dataclass
 class Decision:
@@ -80,8 +87,6 @@ class Navigator:
         self.controller = controller
         self._place: PlaceIndex | None = None  # the map nodes' place descriptors, made once
         self._component: np.ndarray | None = None  # the map's connected parts (its pose graph's frames)
-        self._held_tree: Any = None  # a KD-tree of the map's node poses (held_prior_m)
-        self._held_far = 0  # frames in a row localized far from the controller's held pose
         self._frame_place: torch.Tensor | None = None  # this frame's place descriptor (place likelihood)
         self._frame_odom: np.ndarray | None = None  # this frame's odometry (the particle belief's motion)
         self.localizer = Localizer(tmap, model, config, self.place_index() if self.localizes_by_place else None)
@@ -92,11 +97,8 @@ class Navigator:
         self.field: RouteField | None = None
         self.z_goal: torch.Tensor | None = None
         self.goal_node: int | None = None
-        self.novelty_threshold = novelty_threshold(model, tmap, config)
-        self.recent_novelty: deque[float] = deque(maxlen=config.lost_novelty_frames)
         self.ground_threshold = ground_threshold(self.controller, tmap, config.lost_ground_quantile,
                                                  precomputed=precomputed)
-        self.recent_ground: deque[float] = deque(maxlen=config.lost_ground_frames)
         self.rate_hz = 5.0
         self._clear_route()
 
@@ -117,10 +119,7 @@ class Navigator:
             self.rate_hz = float(rate_hz)
         self._clear_route()
         self.history.clear()
-        self.recent_novelty.clear()
-        self.recent_ground.clear()
         self.last_node, self.lost = None, False
-        self._held_far = 0
         self.controller.reset()
         if self.tracker is not None:
             self.tracker.reset()
@@ -146,13 +145,12 @@ class Navigator:
         return loc
 
     def _place_goal(self, goal_rgb: np.ndarray) -> tuple[int, RouteField]:
-        """The goal node by the place descriptor: of the best matches within ``goal_margin`` of the
-        best (at most ``goal_candidates``), the one the most nodes have a route to; and its routes."""
-        cfg = self.config
-        nodes, sims = self.place_index().search(self.model.describe(goal_rgb[None])[0], cfg.goal_candidates)
+        """The goal node by the place descriptor: of the best matches within ``GOAL_MARGIN`` of the
+        best (at most ``GOAL_CANDIDATES``), the one the most nodes have a route to; and its routes."""
+        nodes, sims = self.place_index().search(self.model.describe(goal_rgb[None])[0], GOAL_CANDIDATES)
         chosen, chosen_field, chosen_reach = -1, None, -1
         for sim, node in zip(sims.tolist(), nodes.tolist(), strict=True):
-            if sim < sims[0].item() - cfg.goal_margin:
+            if sim < sims[0].item() - GOAL_MARGIN:
                 break
             field = route_field(self.map, int(node))
             reach = int(np.isfinite(field.distance).sum())
@@ -266,20 +264,12 @@ class Navigator:
         self._frame_place = self.model.describe(rgb[None])[0] if self.localizes_by_place else None
         self._frame_odom = None if odom is None else np.asarray(odom, np.float64)
         loc = self.localize(z_t, self._frame_place)
-        loc = self._held_prior(loc)
-        own_lost = loc.lost  # what the localization itself says, before the gates
-        if self.novelty_threshold is not None:
-            self.recent_novelty.append(float(self.model.novelty(z_t[None])[0]))
-            novelty = sum(self.recent_novelty) / len(self.recent_novelty)
-            loc = dataclasses.replace(loc, novelty=novelty, novelty_threshold=self.novelty_threshold)
-            loc = dataclasses.replace(loc, lost=loc.lost or loc.novel)
+        own_lost = loc.lost  # what the localization itself says, before the gate
         if self.ground_threshold is not None:
-            self.recent_ground.append(float(self.controller.ground_novelty(rgb)))  # type: ignore[attr-defined]
-            ground = sum(self.recent_ground) / len(self.recent_ground)
+            ground = float(self.controller.ground_novelty(rgb))  # type: ignore[attr-defined]
             loc = dataclasses.replace(loc, ground=ground, ground_threshold=self.ground_threshold)
             loc = dataclasses.replace(loc, lost=loc.lost or loc.off_ground)
-        lost_by = ((loc.signal,) if own_lost else ()) + (("novelty",) if loc.novel else ()) + \
-            (("ground",) if loc.off_ground else ())
+        lost_by = ((loc.signal,) if own_lost else ()) + (("ground",) if loc.off_ground else ())
         loc = dataclasses.replace(loc, lost_by=lost_by)
         v_goal = float(self.model.value(z_t[None], self.z_goal[None])[0])
 
@@ -353,52 +343,24 @@ class Navigator:
         return float(np.hypot(*(self.odom[:2] - self.on_route_odom[:2])))
 
     def _committed_is_cheaper(self, start: int, strayed: float | None) -> bool:
-        """Whether the robot, within ``keep_route_m`` (odometry) of where it was last on the committed
+        """Whether the robot, within ``KEEP_ROUTE_M`` (odometry) of where it was last on the committed
         route, does better to keep it: the committed route from the node it was last on, plus the
         distance ``strayed`` since, costs no more than the route from ``start``, where it is now."""
         assert self.field is not None and self.route is not None
         if strayed is None or self.route[-1] != self.goal_node:
             return False
-        if self.config.keep_route_m <= 0 or strayed > self.config.keep_route_m:
+        if strayed > KEEP_ROUTE_M:
             return False
         committed = float(self.field.distance[self.route[self.position]]) + strayed
         return committed <= float(self.field.distance[start])
 
-    def _held_prior(self, loc: Localization) -> Localization:
-        """``loc``, or where it is far from the pose the controller holds in the map's frame (and
-        has not stayed far ``held_prior_frames`` frames), the same at the node nearest that pose."""
-        cfg = self.config
-        held = self.controller if isinstance(self.controller, HoldsMapPose) else None
-        pose = held.map_pose() if cfg.held_prior_m > 0 and held is not None and self.map.metric_pose is not None \
-            else None
-        if pose is None or loc.lost:
-            self._held_far = 0
-            return loc
-        metric = self.map.metric_pose
-        if math.dist(metric[loc.node, :2], pose[:2]) <= cfg.held_prior_m:
-            self._held_far = 0
-            return loc
-        self._held_far += 1
-        if self._held_far >= cfg.held_prior_frames:
-            return loc  # localization stayed there: believed (the controller drops its pose)
-        if self._held_tree is None:
-            from scipy.spatial import cKDTree
-
-            self._held_tree = cKDTree(metric[:, :2])
-        near = np.asarray(self._held_tree.query_ball_point(pose[:2], cfg.route_near_m), np.int64)
-        if len(near) == 0:
-            return loc
-        d, turn = _pose_gaps(metric[near], pose)
-        node = int(near[np.argmin(d + 0.5 * turn)])
-        return dataclasses.replace(loc, node=node, searched=f"{loc.searched}+held")
-
     def _metrically_near(self, node: int, stretch: np.ndarray) -> np.ndarray:
-        """The nodes of ``stretch`` within ``route_near_m`` and ``route_near_rad`` of ``node`` by the
+        """The nodes of ``stretch`` within ``ROUTE_NEAR_M`` and ``route_near_rad`` of ``node`` by the
         map's pose-graph poses, nearest first (a turn counted at 0.5 m per rad)."""
         assert self.map.metric_pose is not None
         pose = self.map.metric_pose
         d, turn = _pose_gaps(pose[stretch], pose[node])
-        ok = (d <= self.config.route_near_m) & (turn <= self.config.route_near_rad)
+        ok = (d <= ROUTE_NEAR_M) & (turn <= self.config.route_near_rad)
         if self._component is None:
             from scipy.sparse.csgraph import connected_components
 
@@ -420,7 +382,7 @@ class Navigator:
         # where on the route the robot is: its node, or the route node V prefers among those near it
         lo, hi = max(0, self.position - 2), min(len(self.route), self.position + cfg.lookahead + cfg.window + 1)
         stretch = np.asarray(self.route[lo:hi])
-        metric = self.map.metric_pose is not None and cfg.route_near_m > 0
+        metric = self.map.metric_pose is not None
         if loc.node in self.route[lo:hi]:
             self.position, self.off_route = lo + self.route[lo:hi].index(loc.node), 0
             self.on_route_odom = self.odom
@@ -442,12 +404,9 @@ class Navigator:
                 self.on_route_odom = self.odom
             else:
                 self.off_route += 1
-                # a robot turning on the spot sees another place's view, not another place: with
-                # odometry, it is off the route only once it also moved off_route_m from where it was on it
-                strayed = self._strayed_m()
-                if self.off_route >= cfg.off_route_frames and (strayed is None or strayed >= cfg.off_route_m):
+                if self.off_route >= cfg.off_route_frames:
                     start = self.routable_node(z_t, loc)
-                    if self._committed_is_cheaper(start, strayed):
+                    if self._committed_is_cheaper(start, self._strayed_m()):
                         self.off_route = 0  # and it counts off the route afresh from here
                         return None, None
                     self._plan(z_t, loc, start)
@@ -468,17 +427,6 @@ class Navigator:
 def _pose_gaps(poses: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``[N, 3]`` poses against one ``pose``: their distances (m) and their turns (rad, absolute)."""
     return np.hypot(*(poses[:, :2] - pose[:2]).T), np.abs(wrap(poses[:, 2] - pose[2]))
-
-
-@torch.no_grad()
-def novelty_threshold(model: DeployedModel, tmap: TopologicalMap, config: NavigationConfig) -> float | None:
-    """The novelty above which the robot counts as lost (``lost_novelty_quantile`` of the map
-    nodes' own novelty), or None when the gate is off."""
-    q = config.lost_novelty_quantile
-    if q is None:
-        return None
-    novelty = torch.cat([model.novelty(chunk) for chunk in tmap.latents.split(8192)]).double()
-    return float(torch.quantile(novelty, q))
 
 
 def ground_threshold(controller: Any, tmap: TopologicalMap, q: float | None, sample: int = 2000,

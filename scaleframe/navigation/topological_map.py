@@ -34,9 +34,8 @@ them. Edges are of two kinds (``kinds``):
 Costs are metres of driving, so a route is the shortest drive the data vouches for. Candidate pairs
 come from each node's nearest neighbours in latent space (O(M k) value evaluations, not O(M^2)).
 The place recognizer can propose pairs too (``propose_by``: each node's most similar nodes by
-place descriptor, instead of or beside the latent ones) and verify them (``match_by = "place"``:
-a match at similarity >= ``place_edge`` and its sequences at >= ``place_sequence``); V at the
-match still sets its doubt.
+place descriptor, instead of or beside the latent ones); V verifies every proposal and sets its
+doubt.
 
 Maps of format 1 (edges wherever V vouched, costs -V in steps) still load and route.
 """
@@ -228,12 +227,12 @@ def pairwise_similarity(descriptors: torch.Tensor, pairs: np.ndarray) -> np.ndar
 
 
 def verify_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray, odom: np.ndarray,
-                   pairs: np.ndarray, config: MapConfig, descriptors: torch.Tensor | None = None) -> np.ndarray:
+                   pairs: np.ndarray, config: MapConfig) -> np.ndarray:
     """Which place matches ``pairs`` [N, 2] (node i, node j) are verified by their sequences (see the
     module docstring): bool [N]. A side (the ``sequence`` nodes before, or after) counts only when
-    every offset stays on both nodes' trajectories, every pair matches (by V, or with
-    ``descriptors`` by place similarity >= ``place_sequence``), and the relative motion agrees by
-    odometry; ``sequence_sides`` says whether one side or both must count."""
+    every offset stays on both nodes' trajectories, every pair matches by V (>= ``v_sequence``),
+    and the relative motion agrees by odometry; ``sequence_sides`` says whether one side or both
+    must count."""
     m, s = len(latents), config.sequence
     sides = []
     for offsets in (range(-s, 0), range(1, s + 1)):
@@ -247,9 +246,7 @@ def verify_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray
             xy_b, yaw_b = _relative(odom, pairs[:, 1], b)
             ok &= np.linalg.norm(xy_a - xy_b, axis=1) <= config.odometry_tolerance_m
             ok &= np.abs(np.angle(np.exp(1j * (yaw_a - yaw_b)))) <= config.odometry_tolerance_rad
-            if ok.any() and descriptors is not None:
-                ok[ok] = pairwise_similarity(descriptors, np.stack([a[ok], b[ok]], 1)) >= config.place_sequence
-            elif ok.any():  # V only where the cheaper tests still pass
+            if ok.any():  # V only where the cheaper tests still pass
                 ok[ok] = pairwise_values(model, latents, np.stack([a[ok], b[ok]], 1), config.batch) >= config.v_sequence
         sides.append(ok)
     return (sides[0] & sides[1]) if config.sequence_sides == "both" else (sides[0] | sides[1])
@@ -356,11 +353,10 @@ def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, 
     # cross edges: nearest neighbours (in latent space, or by place descriptor) that are not the
     # same stretch of one recording ...
     descriptors = None
-    if config.match_by == "place" or config.propose_by != "latent":
+    if config.propose_by != "latent":
         if model.place is None:
-            raise MapError("map.match_by = 'place' and map.propose_by = 'place' or 'both' need a bundle with a "
-                           "place recognizer; add one with `scaleframe train --stage 5 --resume`, or set "
-                           "map.match_by=value and map.propose_by=latent")
+            raise MapError("map.propose_by = 'place' or 'both' needs a bundle with a place recognizer; add one "
+                           "with `scaleframe train --stage 5 --resume`, or set map.propose_by=latent")
         descriptors = torch.cat([model.describe(dataset.rgb[nodes[s:s + 512]]) for s in range(0, len(nodes), 512)])
     knns = []
     if config.propose_by in ("latent", "both"):
@@ -373,22 +369,13 @@ def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, 
     near = np.unique(np.sort(near, 1), axis=0)
     near = near[(recording[near[:, 0]] != recording[near[:, 1]])
                 | (np.abs(near[:, 0] - near[:, 1]) > 2 * config.sequence)]
-    # ... whose place matches (both ways by V, or by place similarity) ...
-    if config.match_by == "place":
-        assert descriptors is not None
-        near = near[pairwise_similarity(descriptors, near) >= config.place_edge]
-        v_ij = pairwise_values(model, latents, near, config.batch)
-        v_ji = pairwise_values(model, latents, near[:, ::-1].copy(), config.batch)
-        v_place = np.minimum(v_ij, v_ji)
-    else:
-        v_ij = pairwise_values(model, latents, near, config.batch)
-        v_ji = pairwise_values(model, latents, near[:, ::-1].copy(), config.batch)
-        place = (v_ij >= config.v_edge) & (v_ji >= config.v_edge)
-        near, v_place = near[place], np.minimum(v_ij, v_ji)[place]
+    # ... whose place matches both ways by V ...
+    v_ij = pairwise_values(model, latents, near, config.batch)
+    v_ji = pairwise_values(model, latents, near[:, ::-1].copy(), config.batch)
+    place = (v_ij >= config.v_edge) & (v_ji >= config.v_edge)
+    near, v_place = near[place], np.minimum(v_ij, v_ji)[place]
     # ... whose sequences and odometry agree ...
-    verified = verify_matches(model, latents, recording, odom, near, config,
-                              descriptors if config.match_by == "place" else None) if len(near) else \
-        np.zeros(0, bool)
+    verified = verify_matches(model, latents, recording, odom, near, config) if len(near) else np.zeros(0, bool)
     near, v_place = near[verified], v_place[verified]
     n_verified = len(near)
     # ... and that are consistent with the rest of the data: one hypothesis per matched stretch,

@@ -379,19 +379,21 @@ def test_ground_novelty_is_high_where_the_ground_in_view_is_unlike_the_datas():
 
 
 def test_retired_pose_controller_settings_load_at_their_old_default_and_are_refused_otherwise():
-    """A config or bundle written before the estimate modes, the arcs planner switch and the driven
-    ground were retired holds them at their defaults: it loads; another value is refused in one
-    line naming what replaced it."""
+    """A config or bundle written before the estimate modes, the arcs planner switch, the driven
+    ground and the fixed fusion weight and turn threshold were retired holds them at their
+    defaults: it loads; another value is refused in one line naming what replaced it."""
     pm = get_plugin_manager()
     old = {"estimate": "direct", "track_gain": 0.3, "facing_rad": 0.6, "particle_count": 1024,
-           "avoid_planner": "field", "obstacle_ground": "seen", "ground_ahead_m": 5.0}
+           "avoid_planner": "field", "obstacle_ground": "seen", "ground_ahead_m": 5.0, "fuse": 0.5,
+           "turn_in_place_rad": 1.2}
     cfg = PoseControllerConfig.model_validate({"latent_dim": D, **old})
     assert cfg.latent_dim == D and not set(old) & set(cfg.model_dump())
     loaded = load_config(pm, selections={"method": "scale"}, overrides=[f"controller.{k}={v}" for k, v in old.items()])
     assert "estimate" not in loaded["controller"].config.model_dump()
     for key, value, replaced in (("estimate", "track", "estimates each node directly"),
                                  ("avoid_planner", "arcs", "field planner"),
-                                 ("obstacle_ground", "driven", "every patch of the near rows")):
+                                 ("obstacle_ground", "driven", "every patch of the near rows"),
+                                 ("fuse", 0.3, "the weight FUSE")):
         with pytest.raises(ConfigError) as err:
             load_config(pm, selections={"method": "scale"}, overrides=[f"controller.{key}={value}"])
         message = str(err.value)

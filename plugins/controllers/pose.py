@@ -12,10 +12,10 @@ waypoints the same way (supervised by odometry) and follow them with a simple co
 
 Driving (:meth:`PoseController.act`): every route node ahead gets an estimate each frame; with
 odometry, estimates of one node are fused across frames in the odometry frame (an exponential
-average, ``fuse`` the weight of the new one), so one bad frame does not jerk the robot. The target
+average, :data:`FUSE` the weight of the new one), so one bad frame does not jerk the robot. The target
 is the first node at least ``lookahead_m`` away (the goal image after the goal node, and alone on
 the final approach); pure pursuit steers ``heading_gain`` rad/s per rad of bearing, slows in bends
-and turns on the spot when the target is more than ``turn_in_place_rad`` off the heading (a
+and turns on the spot when the target is more than :data:`TURN_IN_PLACE_RAD` off the heading (a
 waypoint beside or behind the robot).
 """
 
@@ -62,8 +62,8 @@ class PoseControllerConfig(ComponentConfig):
     How it drives (``runtime_fields``) is the run's to set; the rest is the bundle's."""
 
     runtime_fields: ClassVar[tuple[str, ...]] = (
-        "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain", "turn_in_place_rad",
-        "fuse", "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s",
+        "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain",
+        "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s",
         "max_curvature", "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile",
         "detour_gain_m", "field_radius_m", "field_resolution_m", "forget_free",
         "field_margin_m", "corridor_m", "field_lookahead_m")
@@ -90,11 +90,8 @@ class PoseControllerConfig(ComponentConfig):
     lookahead_m: float = Field(1.5, gt=0, description="the target: the first node at least this far")
     speed_m_s: float = Field(1.0, gt=0)
     heading_gain: float = Field(1.8, gt=0, description="rad/s per rad of bearing to the target")
-    turn_in_place_rad: float = Field(1.2, gt=0, description="turn on the spot beyond this bearing")
     arrive_m: float = Field(0.0, ge=0, description="arrived when the goal image is estimated this near "
                             "(0: only V says arrived)")
-    fuse: float = Field(0.5, gt=0, le=1, description="weight of this frame's estimate of a node "
-                        "(1: no fusion across frames)")
     fuse_frames: int = Field(10, ge=1, description="an estimate older than this many frames is replaced")
     # not driving into what it can see (scaleframe_plugins.controllers.obstacles): the data's patches
     # of the lower image (rows near_rows_from.. of the grid of 8 x 8 patches) from obstacle_frames frames (half
@@ -149,6 +146,8 @@ class PoseControllerConfig(ComponentConfig):
                                  ("track_gain", 0.3), ("track_gate_m", 2.0), ("track_reset_frames", 8),
                                  ("track_range_m", 5.0), ("track_near_m", 4.0), ("track_far_frames", 1),
                                  ("consensus_m", 1.0), ("facing_rad", 0.6))},
+        "fuse": (0.5, "estimates of a node are fused across frames with the weight FUSE (0.5)"),
+        "turn_in_place_rad": (1.2, "pursuit turns on the spot beyond TURN_IN_PLACE_RAD (1.2 rad) of bearing"),
         "avoid_planner": ("field", "the field planner finds the way round, the arcs' rule where it finds none"),
         **{name: (default, "the obstacle reference is every patch of the near rows the data saw")
            for name, default in (("obstacle_ground", "seen"), ("ground_ahead_m", 5.0),
@@ -164,6 +163,10 @@ class PoseControllerConfig(ComponentConfig):
 #: ``control.avoid`` of the record: pursuit's own command, the field's, the arcs' or window's, a turn
 #: on the spot with nothing clear
 AVOID_NONE, AVOID_FIELD, AVOID_ARCS, AVOID_TURN = 0.0, 1.0, 2.0, 3.0
+#: the weight of this frame's estimate of a node, fused with the earlier ones in the odometry frame
+FUSE = 0.5
+#: pursuit turns on the spot where the target's bearing is beyond this (rad)
+TURN_IN_PLACE_RAD = 1.2
 
 
 def augment_frames(rgb: np.ndarray, rng: np.random.Generator, config: PoseControllerConfig) -> np.ndarray:
@@ -370,7 +373,7 @@ class PoseController(nn.Module):
         else:
             pred = self(step.z[None].expand(len(targets), -1), targets).double()
             xy = pred[:, :2].numpy()
-            if step.odom is not None and cfg.fuse < 1.0:
+            if step.odom is not None:
                 xy = self._fused(xy, ids, step.odom)
         self._t += 1
         dist = np.hypot(xy[:, 0], xy[:, 1])
@@ -397,7 +400,7 @@ class PoseController(nn.Module):
         for n, node in enumerate(ids):
             old = self._memory.get(node)
             if old is not None and self._t - old[1] <= cfg.fuse_frames:
-                world[n] = (1.0 - cfg.fuse) * old[0] + cfg.fuse * world[n]
+                world[n] = (1.0 - FUSE) * old[0] + FUSE * world[n]
             self._memory[node] = (world[n].copy(), self._t)
         return to_robot(world, odom)
 
@@ -545,7 +548,7 @@ class PoseController(nn.Module):
         cfg = self.config
         bearing = math.atan2(dy, dx)
         w = cfg.heading_gain * bearing
-        v = cfg.speed_m_s * max(0.0, math.cos(bearing)) if abs(bearing) < cfg.turn_in_place_rad else 0.0
+        v = cfg.speed_m_s * max(0.0, math.cos(bearing)) if abs(bearing) < TURN_IN_PLACE_RAD else 0.0
         v = min(v, 0.3 + to_end_m)
         v_max, w_max = cfg.action_limits
         return float(np.clip(v, -v_max, v_max)), float(np.clip(w, -w_max, w_max))

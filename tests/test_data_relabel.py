@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from scaleframe.data import OfflineDataset, RelabelConfig, RelabelledPairs, RelabelledSampler
@@ -46,11 +47,10 @@ def test_negatives_on_other_trajectories_share_the_frames_condition_unless_it_ha
     assert (light[dst][morning] == "morning").all()  # never the afternoon trajectory
     assert set(np.unique(dst[src == 0])) == {2, 3}  # both other morning trajectories are drawn
     assert (light[dst][~morning] == "morning").all()  # the lone afternoon one falls back to any other
-    # off: any other trajectory, the afternoon one included
-    b = RelabelledSampler(ds, RelabelConfig(d_max=29, negative_fraction=0.9, other_trajectory_share=1.0,
-                                            other_same_condition=False), seed=3).sample(6000)
-    neg = b["negative"].numpy()
-    assert 1 in set(ds.traj_id[b["goal"].numpy()[neg]][ds.traj_id[b["t"].numpy()[neg]] == 0])
+    # the retired switch loads at its old value only
+    assert RelabelConfig(other_same_condition=True) == RelabelConfig()
+    with pytest.raises(ValueError, match="relabel.other_same_condition is no longer a setting"):
+        RelabelConfig(other_same_condition=False)
 
 
 def test_negatives_are_beyond_d_max_or_on_another_trajectory():

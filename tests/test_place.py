@@ -128,8 +128,9 @@ def test_branches_join_into_one_unit_descriptor_and_one_normalization_is_one_bra
     assert one.descriptor_dim == 32 and not list(one.other_nets.parameters())  # a bundle's older weights load
     with pytest.raises(ValueError, match="at least one normalization"):
         ContrastivePlaceConfig(normalize_colour=())
-    with pytest.raises(ValueError, match="must be odd.*use 9"):
-        ContrastivePlaceConfig(local_px=8)
+    with pytest.raises(ValueError, match="place.local_px is no longer a setting: the local normalization reads"):
+        ContrastivePlaceConfig(local_px=9)
+    assert ContrastivePlaceConfig(local_px=7) == ContrastivePlaceConfig()  # an old bundle's value loads
 
 
 def test_each_branch_may_have_its_own_width_and_a_width_per_branch_must_name_every_branch():
@@ -299,7 +300,7 @@ def test_the_stage_is_resumable_to_the_same_weights(tiny_garden, tmp_path):
 
 
 def test_branches_trained_apart_are_two_recognizers_trained_alone_and_joined(tiny_garden, tmp_path):
-    """branch_training = "apart": the same weights as a one-branch recognizer of each normalization,
+    """Branches learn apart: the same weights as a one-branch recognizer of each normalization,
     built from the same seed and trained by itself, then joined (join_recognizers)."""
     from scaleframe_plugins.place.contrastive import join_recognizers
 
@@ -318,14 +319,10 @@ def test_branches_trained_apart_are_two_recognizers_trained_alone_and_joined(tin
         return place
 
     both = trained(tmp_path / "both", 'place.normalize_colour=["gain", "local"]')
-    assert both.config.branch_training == "apart"
     joined = join_recognizers(trained(tmp_path / "gain", "place.normalize_colour=gain"),
                               trained(tmp_path / "local", "place.normalize_colour=local"))
     mine, theirs = both.state_dict(), joined.state_dict()
     assert mine.keys() == theirs.keys() and all(torch.equal(mine[k], theirs[k]) for k in mine)
-    together = trained(tmp_path / "together", 'place.normalize_colour=["gain", "local"]',
-                       "place.branch_training=together")
-    assert not torch.equal(together.state_dict()["other_nets.0.head.weight"], mine["other_nets.0.head.weight"])
 
 
 def test_an_odometry_sampler_without_motion_says_what_to_change():

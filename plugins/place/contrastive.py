@@ -8,9 +8,8 @@ dot product of two descriptors, their similarity, is the mean of the branches' s
 default has two: one reads colour divided by each channel's mean (``"gain"``: the colour of a
 surface is kept, and it tells look-alike places apart across the recorded lightings), the other
 each pixel against its neighbourhood (``"local"``: light that changes across the frame, as dusk's,
-is removed). Each branch learns apart, exactly as a recognizer of that normalization alone would
-(``branch_training``), so a two-branch recognizer is the join of two one-branch ones
-(:func:`join_recognizers`).
+is removed). Each branch learns apart, exactly as a recognizer of that normalization alone would,
+so a two-branch recognizer is the join of two one-branch ones (:func:`join_recognizers`).
 
 How it learns, from what a real robot's log has (frames, wheel odometry, trajectory order; never
 the simulator's ground truth):
@@ -38,7 +37,7 @@ import copy
 import itertools
 import math
 import time
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 import torch
@@ -47,12 +46,15 @@ from pydantic import Field, field_validator, model_validator
 from torch import nn
 
 from scaleframe.components import ComponentConfig
+from scaleframe.retired import drop_retired
 from scaleframe.training.loop import stage_loop
 
 if TYPE_CHECKING:
     from scaleframe.training.run import TrainingRun
 
 STAGE = 5
+#: the ``local`` normalization's window: each pixel against the 7 x 7 square about it
+LOCAL_PX = 7
 
 
 NormalizeMode = Literal["none", "gain", "standardize", "local"]
@@ -84,30 +86,31 @@ class ContrastivePlaceConfig(ComponentConfig):
     # how the crop is normalized before a network reads it: each colour channel divided by its mean
     # ("gain": a lighting that scales the channels changes the input little), also brought to zero
     # mean and unit spread ("standardize"), each pixel brought to zero mean and unit spread over the
-    # ``local_px`` square about it ("local", the patch normalization of SeqSLAM: light that changes
+    # LOCAL_PX square about it ("local", the patch normalization of SeqSLAM: light that changes
     # slowly across the frame, as dusk's does, is removed too, and so is the flat colour of a
     # surface), or left ("none"). Several: one network (a branch) for each, and the descriptor joins
     # theirs. The default has two: "gain" tells look-alike places apart by their colours, "local"
-    # holds under light that changes across the frame (results/README.md)
+    # holds under light that changes across the frame. Several branches learn apart: each exactly
+    # as a recognizer of its normalization alone would (the same initial weights, its own updates,
+    # loop closures mined by its own descriptor), one after the other
     normalize_colour: tuple[NormalizeMode, ...] = ("gain", "local")
-    local_px: int = Field(7, ge=3)  # odd; the "local" normalization's window
-    # how several branches learn. "apart": each exactly as a recognizer of its normalization alone
-    # would (the same initial weights, its own updates, loop closures mined by its own descriptor),
-    # one after the other; "together": side by side in one loop on the same pairs, the closures
-    # mined by the joined descriptor
-    branch_training: Literal["apart", "together"] = "apart"
+
+    #: settings an experiment retired: (their old default, what replaced them)
+    retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {
+        "local_px": (7, "the local normalization reads a 7 x 7 window"),
+        "branch_training": ("apart", "several branches always learn apart, each as a recognizer of its "
+                                     "normalization alone"),
+    }
+
+    @model_validator(mode="before")
+    @classmethod
+    def _retired(cls, data: Any) -> Any:
+        return drop_retired(data, "place", cls.retired_fields)
 
     @field_validator("normalize_colour", mode="before")
     @classmethod
     def _one_or_several(cls, value: Any) -> Any:
         return (value,) if isinstance(value, str) else value
-
-    @field_validator("local_px")
-    @classmethod
-    def _odd(cls, value: int) -> int:
-        if value % 2 == 0:
-            raise ValueError(f"the window must be odd, so that it centres on its pixel; use {value + 1}")
-        return value
 
     @field_validator("normalize_colour")
     @classmethod
@@ -319,11 +322,10 @@ class ContrastivePlace(nn.Module):
         # the first branch keeps the name a one-branch recognizer's weights have always had
         widths = self.config.widths
         # trained apart, every branch starts from the initial weights it would have as the only one
-        replay = torch.random.get_rng_state() if self.config.branch_training == "apart" else None
+        replay = torch.random.get_rng_state()
 
         def branch(width: int) -> PlaceNet:
-            if replay is not None:
-                torch.random.set_rng_state(replay)
+            torch.random.set_rng_state(replay)
             return PlaceNet(width, self.config.descriptor_dim)
 
         self.net = branch(widths[0])
@@ -363,9 +365,9 @@ class ContrastivePlace(nn.Module):
         return (x / x.mean((2, 3), keepdim=True).clamp(min=0.02) - 1.0) / 0.5
 
     def _local(self, x: torch.Tensor) -> torch.Tensor:
-        """Each pixel less the mean of the ``local_px`` square about it (clipped at the border),
+        """Each pixel less the mean of the ``LOCAL_PX`` square about it (clipped at the border),
         over that square's spread."""
-        mean, mean_sq = box_mean(torch.cat([x, x * x], 1), self.config.local_px).chunk(2, 1)
+        mean, mean_sq = box_mean(torch.cat([x, x * x], 1), LOCAL_PX).chunk(2, 1)
         return (x - mean) / (mean_sq - mean * mean).clamp(min=0).add(1e-4).sqrt().clamp(min=0.02)
 
     @torch.no_grad()
@@ -418,11 +420,11 @@ class ContrastivePlace(nn.Module):
 
     def train_stage(self, stage: int, run: TrainingRun) -> dict[str, float] | None:
         """Stage 5: InfoNCE on odometry positives, then on verified loop closures as well (several
-        branches: apart, one after the other, or together; ``branch_training``)."""
+        branches: apart, one after the other)."""
         if stage != STAGE:
             return None
         cfg = self.config
-        if cfg.branch_training == "apart" and len(self.branches) > 1:
+        if len(self.branches) > 1:
             metrics: dict[str, float] = {}
             for k, (mode, net) in enumerate(self.branches):
                 alone = ContrastivePlace(cfg.model_copy(update={"normalize_colour": (mode,), "width": cfg.widths[k]}))
@@ -438,8 +440,9 @@ class ContrastivePlace(nn.Module):
         return metrics
 
     def _train(self, run: TrainingRun, part: str = "") -> dict[str, float]:
-        """Every branch's updates side by side (``part``: the checkpoint's name, see :func:`stage_loop`);
-        their metrics, the held-out figure left to :meth:`train_stage`."""
+        """The updates of a one-branch recognizer (:meth:`train_stage` trains several apart, one by
+        one; ``part``: the checkpoint's name, see :func:`stage_loop`); their metrics, the held-out
+        figure left to :meth:`train_stage`."""
         cfg = self.config
         data = run.train_data
         frames = Trajectories(data)
@@ -540,9 +543,9 @@ def mine_closures(model: ContrastivePlace, rgb: np.ndarray, frames: Trajectories
 def join_recognizers(first: ContrastivePlace, second: ContrastivePlace) -> ContrastivePlace:
     """One recognizer whose branches are ``first``'s, then ``second``'s, with their weights: what
     training them side by side would give, from two recognizers trained apart (each stage 5 with
-    its own ``normalize_colour``). Their crop, descriptor size and ``local_px`` must agree."""
+    its own ``normalize_colour``). Their crop and descriptor size must agree."""
     a, b = first.config, second.config
-    for name in ("rows", "descriptor_dim", "local_px"):
+    for name in ("rows", "descriptor_dim"):
         if getattr(a, name) != getattr(b, name):
             raise ValueError(f"the recognizers differ in place.{name} ({getattr(a, name)} and {getattr(b, name)}); "
                              "only recognizers of the same crop and descriptor size join")

@@ -9,8 +9,8 @@ trajectory; the learner regresses V (and Q) on them to V_min = -(d_max + 1). A p
 always shares its frame's recording condition (lighting); if negatives from other trajectories
 came from any condition, "the goal is lit differently" would mark a negative for certain, and V
 would learn that shortcut instead of places: then a robot driving in the afternoon would never
-recognise the map's morning nodes. By default they come from trajectories recorded under the same
-condition (``other_same_condition``), from any when the frame's condition has no other trajectory.
+recognise the map's morning nodes. So they come from trajectories recorded under the same
+condition, from any when the frame's condition has no other trajectory.
 
 Everything is returned as **frame indices** into the dataset's global frame index, so the learner
 looks up cached features instead of decoding images.
@@ -18,11 +18,14 @@ looks up cached features instead of decoding images.
 
 from __future__ import annotations
 
+from typing import Any, ClassVar
+
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from scaleframe.data.reader import OfflineDataset
+from scaleframe.retired import drop_retired
 
 
 class RelabelConfig(BaseModel):
@@ -34,12 +37,21 @@ class RelabelConfig(BaseModel):
     negative_fraction: float = Field(0.5, ge=0.0, lt=1.0, description="share of negatives in a batch")
     other_trajectory_share: float = Field(
         0.5, ge=0.0, le=1.0, description="share of negatives whose goal is on another trajectory")
-    other_same_condition: bool = Field(
-        True, description="negatives on other trajectories come from ones of the same condition")
     history: int = Field(4, ge=1, description="H, latents in the affordance GRU's history")
     goal_reward: float = 0.0
     step_reward: float = -1.0
     collision_reward: float = -10.0
+
+    #: settings an experiment retired: (their old default, what replaced them)
+    retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {
+        "other_same_condition": (True, "negatives on other trajectories always come from ones of the same "
+                                       "condition where there are any"),
+    }
+
+    @model_validator(mode="before")
+    @classmethod
+    def _retired(cls, data: Any) -> Any:
+        return drop_retired(data, "relabel", cls.retired_fields)
 
     @property
     def v_min(self) -> float:
@@ -62,7 +74,7 @@ class RelabelledSampler:
         self.candidates = np.flatnonzero(dataset.step < dataset.traj_length[dataset.traj_id] - 1)
         if len(self.candidates) == 0:
             raise ValueError("the dataset has no transition: every trajectory has a single frame")
-        self.pools = ConditionPools(dataset) if self.config.other_same_condition else None
+        self.pools = ConditionPools(dataset)
 
     def sample(self, batch_size: int) -> dict[str, torch.Tensor]:
         return sample_relabelled(self.dataset, self.config, self.rng, self.candidates, batch_size, self.pools)
@@ -109,7 +121,7 @@ class ConditionPools:
 
 
 def sample_relabelled(dataset: OfflineDataset, cfg: RelabelConfig, rng: np.random.Generator,
-                      candidates: np.ndarray, batch_size: int, pools: ConditionPools | None = None
+                      candidates: np.ndarray, batch_size: int, pools: ConditionPools
                       ) -> dict[str, torch.Tensor]:
     """One batch of relabelled samples (see the module docstring for the rules)."""
     t = candidates[rng.integers(0, len(candidates), batch_size)]
@@ -136,15 +148,15 @@ def sample_relabelled(dataset: OfflineDataset, cfg: RelabelConfig, rng: np.rando
     # negatives on another trajectory: uniform over the frames outside this one
     r_other = np.floor(rng.random(batch_size) * np.maximum(dataset.num_frames - length, 1)).astype(np.int64)
     other_goal = np.where(r_other >= start, r_other + length, r_other)
-    if pools is not None:  # the same, inside the pool of the frame's own condition
-        cond = pools.traj_condition[traj]
-        pool_size = pools.offset[cond + 1] - pools.offset[cond]
-        room = pool_size - length
-        r_pool = np.floor(rng.random(batch_size) * np.maximum(room, 1)).astype(np.int64)
-        own = pools.traj_position[traj]
-        in_pool = pools.frames[pools.offset[cond] + np.where(r_pool >= own, r_pool + length, r_pool)
-                               .clip(0, np.maximum(pool_size - 1, 0))]
-        other_goal = np.where(room > 0, in_pool, other_goal)
+    # the same inside the pool of the frame's own condition, where it holds another trajectory
+    cond = pools.traj_condition[traj]
+    pool_size = pools.offset[cond + 1] - pools.offset[cond]
+    room = pool_size - length
+    r_pool = np.floor(rng.random(batch_size) * np.maximum(room, 1)).astype(np.int64)
+    own = pools.traj_position[traj]
+    in_pool = pools.frames[pools.offset[cond] + np.where(r_pool >= own, r_pool + length, r_pool)
+                           .clip(0, np.maximum(pool_size - 1, 0))]
+    other_goal = np.where(room > 0, in_pool, other_goal)
     neg_goal = np.where(other, other_goal, same_goal)
     possible = other | (n_same > 0)  # a short lone trajectory may have no negative at all
     negative &= possible

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from scaleframe.errors import ConfigError
+from scaleframe.retired import drop_retired
 
 #: ``presets/NAME.toml``: the preset NAME (``--preset NAME``, or ``preset = "NAME"`` in a config)
 PRESET_DIR = Path(__file__).with_name("presets")
@@ -27,10 +28,9 @@ class TrainConfig(BaseModel):
     batch_size: int = Field(64, ge=1, description="every stage (official stage 2: 32 positives + 32 negatives)")
     lr: float = Field(3e-4, gt=0.0, description="AdamW learning rate, every stage")
     weight_decay: float = Field(1e-4, ge=0.0)
+    # negatives from other trajectories come from ones recorded under the same condition (lighting),
+    # so the condition alone never tells a negative (scaleframe.data.relabel)
     negative_fraction: float = Field(0.5, ge=0.0, lt=1.0, description="share of negatives in a batch")
-    negatives_same_condition: bool = Field(
-        True, description="negatives from other trajectories come from ones recorded under the same "
-                          "condition (lighting), so the condition alone never tells a negative")
     holdout_fraction: float = Field(0.2, ge=0.0, lt=1.0,
                                     description="share of trajectories held out for diagnostics")
     checkpoint_every: int = Field(1000, ge=1, description="steps between checkpoints")
@@ -41,6 +41,17 @@ class TrainConfig(BaseModel):
     diagnostic_anchors: int = Field(300, ge=1, description="held-out anchor frames for the diagnostics")
     novelty_frames: int = Field(100, ge=0, description="frames per unseen set the simulated world renders "
                                 "for the novelty AUROC (0: skip; needs a dataset of a simulated world)")
+
+    #: settings an experiment retired: (their old default, what replaced them)
+    retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {
+        "negatives_same_condition": (True, "negatives on other trajectories always come from ones recorded "
+                                           "under the same condition where there are any"),
+    }
+
+    @model_validator(mode="before")
+    @classmethod
+    def _retired(cls, data: Any) -> Any:
+        return drop_retired(data, "train", cls.retired_fields)
 
 
 def preset_names() -> list[str]:

@@ -45,8 +45,7 @@ def relabel_config(run: TrainingRun, by: str = DEFAULT) -> RelabelConfig:
     value = run.require("value", GoalHorizon, by, module=False)
     affordance = run.require("affordance", AffordanceModel, by, module=False)
     return RelabelConfig(d_max=int(value.d_max), history=int(affordance.history_len),
-                         negative_fraction=run.train.negative_fraction,
-                         other_same_condition=run.train.negatives_same_condition)
+                         negative_fraction=run.train.negative_fraction)
 
 
 def n_step_targets(batch: dict[str, torch.Tensor], collisions: np.ndarray, n: int, gamma: float,

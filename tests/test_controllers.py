@@ -10,6 +10,7 @@ frame shows, from the frame's pixels alone.
 from __future__ import annotations
 
 import math
+import tomllib
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -398,9 +399,8 @@ def test_retired_pose_controller_settings_load_at_their_old_default_and_are_refu
             load_config(pm, selections={"method": "scale"}, overrides=[f"controller.{key}={value}"])
         message = str(err.value)
         assert "\n" not in message and f"controller.{key} is no longer a setting" in message and replaced in message
-    # the shipped bundle's header stores every retired field at its old default
+    # the shipped bundle's header stores every retired field at its old default, and its controller loads
     shipped = Path(__file__).parents[1] / "scaleframe" / "assets" / "garden-bundle" / "config.toml"
-    header = load_config(pm, files=[shipped])["controller"].config
-    assert isinstance(header, PoseControllerConfig)
-    text = shipped.read_text()
-    assert all(f"\n{key} = " in text for key in PoseControllerConfig.retired_fields)
+    section = {k: v for k, v in tomllib.loads(shipped.read_text())["controller"].items() if k != "name"}
+    assert set(PoseControllerConfig.retired_fields) <= set(section)
+    assert PoseControllerConfig.model_validate(section).latent_dim == section["latent_dim"]

@@ -90,10 +90,9 @@ def main() -> None:
     pose = config.build("controller")  # the pose controller, untrained: the same arithmetic
     pose.eval()
     steps = {}
-    # scale's default (the belief weighing place similarity) against V's belief (scale-vloc) and the window
-    # and without the ground gate (lost where the ground ahead is unlike the data's: scale's default)
-    variants = {"bayes": {"localization": "bayes"}, "value": {"localization": "bayes", "belief_likelihood": "value"},
-                "window": {"localization": "window"}, "no_ground": {"lost_ground_quantile": None}}
+    # scale's default (the belief weighing place similarity) against V's belief (scale-vloc) and
+    # without the ground gate (lost where the ground ahead is unlike the data's: scale's default)
+    variants = {"bayes": {}, "value": {"belief_likelihood": "value"}, "no_ground": {"lost_ground_quantile": None}}
     for mode, update in variants.items():
         nav = Navigator(bundle, tmap, config.core.navigation.model_copy(update=update), None, pose)
         nav.z_goal = tmap.latents[1999]
@@ -101,8 +100,6 @@ def main() -> None:
         nav.last_node = 1000
         nav.decide(frame[0], (0.0, 0.0, 0.0))  # the belief's first frame is a global one
         steps[mode] = lambda nav=nav: nav.decide(frame[0], (0.0, 0.0, 0.0))
-    compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),
-            ("navigation_step_window_ms", steps["window"]), args.pairs, args.block)
     compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),
             ("navigation_step_value_belief_ms", steps["value"]), args.pairs, args.block)
     compare(results, comparisons, ("navigation_step_ms", steps["bayes"]),

@@ -61,7 +61,7 @@ def main() -> None:
         name, _, sets = spec.partition("=")
         config = load_config(pm, overrides=[s for s in sets.split(",") if s])
         nav_cfg = config.core.navigation
-        uses_place = nav_cfg.localization == "bayes" and nav_cfg.belief_likelihood == "place"
+        uses_place = nav_cfg.belief_likelihood == "place"
         if uses_place and node_places is None:
             node_places = bundle.describe(tmap.rgb)
         start = time.time()

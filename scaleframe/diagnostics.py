@@ -479,7 +479,7 @@ def localization_along(bundle: Any, tmap: Any, dataset: Any, gt: np.ndarray, tra
     from scaleframe.navigation.localization import BeliefTracker, Localizer
     from scaleframe.navigation.place_index import PlaceIndex
 
-    uses_place = config.localization == "bayes" and config.belief_likelihood == "place"
+    uses_place = config.belief_likelihood == "place"
     if uses_place and node_places is None:
         node_places = bundle.describe(tmap.rgb)
     frames = right = covered = localized = switches = 0
@@ -492,17 +492,14 @@ def localization_along(bundle: Any, tmap: Any, dataset: Any, gt: np.ndarray, tra
             place = PlaceIndex(node_places[torch.from_numpy(tmap.trajectory != t)], sub.trajectory,
                                config.exact_prefilter_below, config.prefilter_dims)
         localizer = Localizer(sub, bundle, config, place)
-        tracker = BeliefTracker(localizer) if config.localization == "bayes" else None
+        tracker = BeliefTracker(localizer)
         info = dataset.trajectories[t]
         rgb = dataset.rgb[info.start:info.start + info.length]
         z_all = bundle.encode(rgb)
         d_all = bundle.describe(rgb) if uses_place else None
         last = None
         for k in range(info.length):
-            if tracker is not None:
-                loc = tracker.localize(z_all[k], None if d_all is None else d_all[k], dataset.odom[info.start + k])
-            else:
-                loc = localizer.localize(z_all[k], last)
+            loc = tracker.localize(z_all[k], None if d_all is None else d_all[k], dataset.odom[info.start + k])
             switches += last is not None and sub.trajectory[loc.node] != sub.trajectory[last]
             last = loc.node
             pose = gt[info.start + k]

@@ -28,9 +28,17 @@ def two_lane_map() -> TopologicalMap:
                           kinds=kinds)
 
 
+class WindowNavigator(Navigator):
+    """Localizes every frame by the best node by V in the window around the last node (a global
+    search when that fails), so that the stub's frames land on the nodes these tests name."""
+
+    def localize(self, z_t: torch.Tensor, place: torch.Tensor | None = None) -> Localization:
+        return self.localizer.localize(z_t, self.last_node)
+
+
 def navigator(**kw) -> Navigator:
-    cfg = NavigationConfig(localization="window", window=1, v_reached=-1.0, **kw)
-    nav = Navigator(StubModel(), two_lane_map(), cfg, None)
+    cfg = NavigationConfig(window=1, v_reached=-1.0, **kw)
+    nav = WindowNavigator(StubModel(), two_lane_map(), cfg, None)
     nav.reset(rate_hz=5.0)
     return nav
 
@@ -101,7 +109,7 @@ def one_way_map() -> TopologicalMap:
 
 
 def test_with_no_route_to_the_goal_the_robot_stops_instead_of_driving_at_the_goal_image():
-    nav = Navigator(StubModel(), one_way_map(), NavigationConfig(localization="window", window=1, v_reached=-1.0),
+    nav = WindowNavigator(StubModel(), one_way_map(), NavigationConfig(window=1, v_reached=-1.0),
                     None)
     nav.reset(rate_hz=5.0)
     nav.set_goal(frame_at(0, 0))
@@ -121,7 +129,7 @@ def test_a_route_that_does_not_reach_the_goal_does_not_replace_one_that_does():
     tmap = two_lane_map()
     keep = [i for i, (a, b) in enumerate(tmap.edges) if not (a >= 10 and b < 10)]  # lane B cannot cross back
     tmap.edges, tmap.weights, tmap.kinds = tmap.edges[keep], tmap.weights[keep], tmap.kinds[keep]
-    nav = OffRouteNavigator(StubModel(), tmap, NavigationConfig(localization="window", window=1, v_reached=-1.0),
+    nav = OffRouteNavigator(StubModel(), tmap, NavigationConfig(window=1, v_reached=-1.0),
                             None)
     nav.reset(rate_hz=5.0)
     nav.set_goal(frame_at(9, 0))  # the goal: lane A's end, which lane B's end (node 19) cannot reach
@@ -156,7 +164,7 @@ class TurningNavigator(Navigator):
 def test_a_robot_that_turned_on_the_spot_keeps_its_route_and_plans_again_once_it_moved_away():
     def run(moved_m: float) -> list:
         nav = TurningNavigator(StubModel(), turning_map(), NavigationConfig(
-            localization="window", window=1, v_reached=-1.0, off_route_frames=2), None)
+            window=1, v_reached=-1.0, off_route_frames=2), None)
         nav.reset(rate_hz=5.0)
         nav.set_goal(frame_at(9, 0))
         odom = [np.array([3.0, 0.0, 0.0])] * 2 + [np.array([3.0 + moved_m, 0.0, np.pi])] * 4
@@ -190,7 +198,7 @@ def test_on_a_map_with_metric_poses_the_robot_is_at_the_route_node_nearest_its_l
     positions = {}
     for with_poses in (True, False):  # without: the window and V place the robot on its route
         tmap.metric_pose = poses if with_poses else None
-        nav = BesideNavigator(StubModel(), tmap, NavigationConfig(localization="window", window=1, v_reached=-1.0),
+        nav = BesideNavigator(StubModel(), tmap, NavigationConfig(window=1, v_reached=-1.0),
                               None)
         nav.reset(rate_hz=5.0)
         nav.set_goal(frame_at(9, 0))

@@ -139,7 +139,7 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
             if lost_skipped:
                 report["lost_detection_skipped"] = lost_skipped
         nav = config.core.navigation
-        by_place = nav.localization == "bayes" and nav.belief_likelihood == "place"
+        by_place = nav.belief_likelihood == "place"
         if not (same and ids and not args.all_trajectories):
             report["localization_skipped"] = "no held-out trajectories of the bundle's dataset to drive"
         elif by_place and (bundle.place is None or tmap.rgb is None):
@@ -150,7 +150,7 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
             # each held-out trajectory driven through the navigation's localizer (the method's)
             out.update(localization_along(bundle, tmap, dataset, gt, ids, nav))
             motion = f", moved by {nav.place_motion}" if by_place else ""
-            report["localization"] = (f"{nav.localization}, {nav.belief_likelihood} likelihood{motion}, "
+            report["localization"] = (f"bayes, {nav.belief_likelihood} likelihood{motion}, "
                                       f"{len(ids)} trajectories")
         out.update({f"map_{k}": v for k, v in map_quality(tmap).items()})
     report.update({"metrics": out, "pass": verdicts(out)})

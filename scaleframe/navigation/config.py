@@ -115,14 +115,12 @@ class NavigationConfig(_Section):
     # traffic); smaller ones use exact latent distances
     exact_prefilter_below: int = Field(20_000, ge=1)
     prefilter_dims: int = Field(32, ge=1)
-    # "bayes": a belief over the nodes carried from frame to frame (BeliefTracker); "window": the
-    # best node by V in a window around the last one, a global search when the window fails
-    localization: str = Field("bayes", pattern="^(bayes|window)$")
     # where the goal image is on the map: "value", the node V scores highest among the latent
     # nearest (the paper), or "place", of the goal image's best place matches (the bundle's place
     # recognizer, on the map's node images) within 0.05 of the best similarity, the one the most
     # map nodes have a route to (a look-alike node at the end of one trajectory may have none)
     goal_lookup: str = Field("value", pattern="^(value|place)$")
+    # every frame is localized by a belief over the nodes carried from frame to frame (BeliefTracker)
     belief_stay: float = Field(0.8, gt=0, le=1)  # chance of staying at a node from one frame to the next
     # the likelihood's exp(V / temperature), V in steps
     belief_temperature: float = Field(5.0, gt=0)
@@ -198,6 +196,7 @@ class NavigationConfig(_Section):
 
     #: settings an experiment retired: (their old default, what replaced them)
     retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {
+        "localization": ("bayes", "a belief over the nodes localizes every frame (navigation.belief_*)"),
         "goal_candidates": (8, "the goal's place matches within 0.05 of the best are weighed, at most 8"),
         "goal_margin": (0.05, "the goal's place matches within 0.05 of the best are weighed"),
         "belief_eps": (1e-4, "the belief's chance of being anywhere is fixed at 1e-4"),

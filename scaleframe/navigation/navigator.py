@@ -90,7 +90,7 @@ class Navigator:
         self._frame_place: torch.Tensor | None = None  # this frame's place descriptor (place likelihood)
         self._frame_odom: np.ndarray | None = None  # this frame's odometry (the particle belief's motion)
         self.localizer = Localizer(tmap, model, config, self.place_index() if self.localizes_by_place else None)
-        self.tracker = BeliefTracker(self.localizer) if config.localization == "bayes" else None
+        self.tracker = BeliefTracker(self.localizer)
         self.history: deque[torch.Tensor] = deque(maxlen=max(1, int(model.history_len)))
         self.last_node: int | None = None
         self.lost = False
@@ -121,8 +121,7 @@ class Navigator:
         self.history.clear()
         self.last_node, self.lost = None, False
         self.controller.reset()
-        if self.tracker is not None:
-            self.tracker.reset()
+        self.tracker.reset()
         if self.recovery is not None:
             self.recovery.reset()
 
@@ -162,7 +161,7 @@ class Navigator:
     @property
     def localizes_by_place(self) -> bool:
         """Whether the belief weighs the frames' place descriptors (``belief_likelihood = "place"``)."""
-        return self.config.localization == "bayes" and self.config.belief_likelihood == "place"
+        return self.config.belief_likelihood == "place"
 
     def place_index(self) -> PlaceIndex:
         """The map nodes' place descriptors (the bundle's place recognizer on the node images),
@@ -204,11 +203,8 @@ class Navigator:
 
     def localize(self, z_t: torch.Tensor, place: torch.Tensor | None = None) -> Localization:
         """Where frame latent ``z_t`` (place descriptor ``place``, for the place likelihood) is on
-        the map (the belief's mode, or the window's best); a diagnostic that knows the robot's node
-        overrides this."""
-        if self.tracker is not None:
-            return self.tracker.localize(z_t, place, self._frame_odom)
-        return self.localizer.localize(z_t, self.last_node)
+        the map (the belief's mode); a diagnostic that knows the robot's node overrides this."""
+        return self.tracker.localize(z_t, place, self._frame_odom)
 
     def route_from(self, node: int, limit: int = 50) -> tuple[int, ...]:
         """The next ``limit`` nodes of the route from ``node`` (the whole route is never needed)."""
@@ -238,7 +234,7 @@ class Navigator:
             return loc.node
         if self.localizes_by_place and self._frame_place is not None:
             # the place likelihood's word: the most similar node with a route that still counts as here
-            index, threshold = self.place_index(), self.tracker.place_threshold if self.tracker else None
+            index, threshold = self.place_index(), self.tracker.place_threshold
             cand = np.union1d(self.localizer.window(loc.node), index.search(self._frame_place,
                                                                             self.config.place_candidates)[0])
             cand = cand[np.isfinite(self.field.distance[cand])]

@@ -2,8 +2,8 @@
 
 Two recognizers trained apart, each with its own normalization (``place.normalize_colour``), join
 into one whose descriptor holds both and whose similarity is the mean of theirs. Stage 5 makes the
-same recognizer by itself when the config names both normalizations (``place.branch_training =
-"apart"``, the default: the same weights, bit for bit); this tool joins recognizers already
+same recognizer by itself when the config names both normalizations (its branches learn apart:
+the same weights, bit for bit); this tool joins recognizers already
 trained, e.g. a bundle's one-branch recognizer and a ``local`` one trained after it:
 
     cp -rL bundles/garden-gain bundles/garden-local && scaleframe train --dataset data/garden \\

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, model_validator
 
 from scaleframe.kinds import kind_names
-from scaleframe.navigation.config import OptionalQuantile
 
 #: a component kind's name: one of :func:`scaleframe.kinds.kind_names` (declared in :mod:`scaleframe.kinds`)
 Kind = str
@@ -27,31 +26,66 @@ class ComponentConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
 
-class MethodConfig(ComponentConfig):
-    """Settings of a method: which component of each kind it uses, plus its own fields.
+#: the method fields of before a method's settings had one place: (the section and field they set,
+#: their old default); an old config's value is read where it agrees with what the method now sets
+OLD_METHOD_FIELDS: dict[str, tuple[str, str, Any]] = {
+    "recovery": ("recovery", "enabled", True),
+    "novelty_cost": ("recovery", "weight_novelty", True),
+    "goal_lookup": ("navigation", "goal_lookup", "value"),
+    "belief_likelihood": ("navigation", "belief_likelihood", "value"),
+    "lost_ground_quantile": ("navigation", "lost_ground_quantile", None),
+}
 
-    ``components`` maps a kind to a component name, e.g. ``{"planner": "mppi"}``; ``overrides``
-    maps a kind to field values for that component, e.g. ``{"value": {"goal_embedding": "absolute"}}``.
-    A user's explicit choice (TOML or ``--set``) always wins over the method's.
+OLD_SECTIONS = {section for section, _, _ in OLD_METHOD_FIELDS.values()}
+
+
+class MethodConfig(ComponentConfig):
+    """Settings of a method: which component of each kind it uses, and what it sets of theirs and
+    of the core's. This is the one place a method's defaults live (``scaleframe config show
+    --method M`` marks them).
+
+    ``components`` maps a kind to a component name, e.g. ``{"planner": "mppi"}``. ``overrides``
+    maps a kind, or a core section, to field values, e.g. ``{"value": {"goal_embedding":
+    "absolute"}}`` or ``{"navigation": {"goal_lookup": "place"}}``: a user's explicit choice (TOML,
+    ``--set`` or a preset) wins over these. ``takes_away`` maps a core section to values a user's
+    cannot bring back, for what the method does not have: ``{"recovery": {"enabled": False}}``.
     """
 
     components: dict[str, str] = {}
     overrides: dict[str, dict[str, Any]] = {}
-    # what the method takes away; each maps onto the one setting deployment reads (config.resolve):
-    recovery: bool = True  # recover when lost (Algorithm 2); false sets recovery.enabled = false
-    novelty_cost: bool = True  # the novelty term of the recovery cost; false sets recovery.weight_novelty = 0
-    # how the goal image is looked up on the map ("value": by V, as the paper; "place": by the place
-    # recognizer); sets navigation.goal_lookup unless the configuration sets it itself
-    goal_lookup: Literal["value", "place"] = "value"
-    # what the localizer's belief weighs ("value": V, as the paper; "place": the place recognizer's
-    # similarity, lost by its calibrated threshold); sets navigation.belief_likelihood unless the
-    # configuration sets it itself
-    belief_likelihood: Literal["value", "latent", "place"] = "value"
-    # lost also where the ground just ahead is unlike the ground the data drove on (the quantile of
-    # the map's node images it must exceed; None or "off": not so); sets
-    # navigation.lost_ground_quantile unless the configuration sets it itself (with a controller
-    # that models the ground)
-    lost_ground_quantile: OptionalQuantile = None
+    takes_away: dict[str, dict[str, Any]] = {}
+    #: the config loader lets these through to :meth:`_old_fields` (scaleframe.retired)
+    retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {
+        key: (default, f"set {section}.{field}") for key, (section, field, default) in OLD_METHOD_FIELDS.items()}
+
+    @model_validator(mode="before")
+    @classmethod
+    def _old_fields(cls, data: Any) -> Any:
+        """An old config's ``recovery``, ``novelty_cost``, ``goal_lookup``, ... (see
+        :data:`OLD_METHOD_FIELDS`) is read where it says what the method now sets, and refused in one
+        line naming the setting to use where it says otherwise."""
+        if not isinstance(data, dict) or not set(data) & set(OLD_METHOD_FIELDS):
+            return data
+        out = dict(data)
+        # an old config's overrides name kinds only: the method's own core sections join them
+        overrides, takes_away = cls.model_fields["overrides"].default, cls.model_fields["takes_away"].default
+        if isinstance(out.get("overrides"), dict):
+            out["overrides"] = {**{k: v for k, v in overrides.items() if k in OLD_SECTIONS}, **out["overrides"]}
+        for key, (section, field, default) in OLD_METHOD_FIELDS.items():
+            if key not in out:
+                continue
+            value = out.pop(key)
+            if isinstance(value, str) and value.strip().lower() in ("off", "none"):
+                value = None
+            if key in ("recovery", "novelty_cost"):
+                taken = (takes_away.get(section) or {}).get(field)
+                now = taken is None or (bool(taken) if key == "recovery" else float(taken) != 0.0)
+            else:
+                now = (overrides.get(section) or {}).get(field, default)
+            if value != now:
+                raise ValueError(f"method.{key} is no longer a setting: set {section}.{field} instead "
+                                 f"(the method's own value is in method.overrides or method.takes_away)")
+        return out
 
 
 @runtime_checkable

@@ -56,9 +56,6 @@ from scaleframe.training.config import TrainConfig, preset_path, read_preset
 
 #: the top-level key that names a preset (``scaleframe/training/presets/NAME.toml``)
 PRESET_KEY = "preset"
-#: navigation settings a method names (MethodConfig fields of the same names), for its variants
-#: (scale against scale-vloc) to differ in them
-METHOD_NAVIGATION_FIELDS = ("goal_lookup", "belief_likelihood", "lost_ground_quantile")
 
 
 class CoreConfig(BaseModel):
@@ -257,20 +254,26 @@ def _put_moved(kind: str, values: dict[str, Any], model: type[BaseModel],
         values.setdefault(field, value)
 
 
-def _methods_take_away(core: CoreConfig, method: MethodConfig | None) -> CoreConfig:
-    """A method without recovery (``method.recovery = false``) or without the novelty term
-    (``method.novelty_cost = false``) sets the one setting deployment reads for it,
-    ``recovery.enabled`` or ``recovery.weight_novelty``: what a method takes away stays away."""
+def _method_core(method: MethodConfig | None, name: str, models_ground: bool
+                 ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The core sections' values ``method`` sets (under the configuration's) and those it takes away
+    (over it), checked to name core sections. The method's ground gate
+    (``navigation.lost_ground_quantile``) needs a controller that models the ground: with another
+    it is not set."""
     if method is None:
-        return core
-    update: dict[str, Any] = {}
-    if not method.recovery:
-        update["enabled"] = False
-    if not method.novelty_cost:
-        update["weight_novelty"] = 0.0
-    if not update:
-        return core
-    return core.model_copy(update={"recovery": core.recovery.model_copy(update=update)})
+        return {}, {}
+    sections = set(CoreConfig.model_fields)
+    for key in (*method.overrides, *method.takes_away):
+        if key not in sections and get_kind(key) is None:
+            raise ConfigError(f"method {name!r} sets {key!r}, which is neither a core section nor a kind of "
+                              "component")
+    for key in method.takes_away:
+        if key not in sections:
+            raise ConfigError(f"method {name!r} takes away {key!r}: takes_away names core sections only")
+    sets = {k: dict(v) for k, v in method.overrides.items() if k in sections}
+    if not models_ground and "lost_ground_quantile" in sets.get("navigation", {}):
+        sets["navigation"].pop("lost_ground_quantile")
+    return sets, {k: dict(v) for k, v in method.takes_away.items()}
 
 
 def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
@@ -335,19 +338,17 @@ def resolve(raw: Mapping[str, Any], pm: ScaleframePluginManager) -> Config:
                 if other not in names or other == "method":
                     raise ConfigError(f"method {name!r} names a component of unknown kind {other!r}")
             method_cfg = config
-    core = _methods_take_away(core, method_cfg)
-    navigation_raw = core_raw.get("navigation")
     controller = components.get("controller")
     factory = None if controller is None else controller.info.component.factory
     # a controller that models the ground: its factory is a class implementing ModelsGround
     models_ground = isinstance(factory, type) and issubclass(factory, ModelsGround)
-    for field in METHOD_NAVIGATION_FIELDS:  # the method's word, unless the configuration has its own
-        if field == "lost_ground_quantile" and not models_ground:
-            continue  # the method's ground gate needs a controller that models the ground (the pose one)
-        if method_cfg is not None and not (isinstance(navigation_raw, dict) and field in navigation_raw) \
-                and field not in (preset.core.get("navigation") or {}):
-            core = core.model_copy(update={"navigation": core.navigation.model_copy(
-                update={field: getattr(method_cfg, field)})})
+    method_name = components["method"].name if "method" in components else ""
+    sets, takes_away = _method_core(method_cfg, method_name, models_ground)
+    if sets or takes_away:  # the method's values under the preset's and the user's; what it takes away over
+        try:
+            core = CoreConfig(**_layered(_layered(_layered(sets, preset.core), core_raw), takes_away))
+        except ValidationError as exc:
+            raise ConfigError(f"method {method_name!r}: {_validation_error(exc, CoreConfig, ())}") from None
     return Config(core, components)
 
 

@@ -13,17 +13,6 @@ import numpy as np
 
 
 @runtime_checkable
-class HoldsMapPose(Protocol):
-    """A controller that holds the robot in the map's pose-graph frame (``TopologicalMap.metric_pose``).
-    The navigator takes the held pose as a prior against localization that jumps far from it
-    (``navigation.held_prior_m``). Optional."""
-
-    def map_pose(self) -> np.ndarray | None:
-        """``float [3]``: where it holds the robot, or None while it holds nothing."""
-        ...
-
-
-@runtime_checkable
 class TakesPoseSource(Protocol):
     """A controller that estimates where its targets are and can drive on poses given instead.
     Only the ``oracle-pose`` diagnostic calls it, with the simulator's truth, to measure the

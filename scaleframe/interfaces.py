@@ -29,7 +29,6 @@ import torch
 
 # what a controller may offer beyond :class:`Controller`, declared in a module of its own so
 # that the configuration, which the interfaces refer to, can check for it too
-from scaleframe.controller_extras import HoldsMapPose as HoldsMapPose
 from scaleframe.controller_extras import ModelsGround as ModelsGround
 from scaleframe.controller_extras import TakesPoseSource as TakesPoseSource
 from scaleframe.kinds import missing_members as missing_members
@@ -253,9 +252,9 @@ class Controller(Protocol):
     ``state_dict`` is saved in the bundle (``controller.safetensors``); one without (the value
     function's own policy) has an empty ``state_dict``.
 
-    A controller may also offer more, each declared as a protocol of its own: where it holds the
-    robot in the map's frame (:class:`HoldsMapPose`), driving on poses given to it
-    (:class:`TakesPoseSource`), and a model of the ground the data drove on (:class:`ModelsGround`).
+    A controller may also offer more, each declared as a protocol of its own: driving on poses
+    given to it (:class:`TakesPoseSource`), and a model of the ground the data drove on
+    (:class:`ModelsGround`).
     """
 
     horizon: int

@@ -183,7 +183,7 @@ def test_revind_resolves_to_iql_with_the_absolute_goal_embedding_and_no_recovery
     assert config["encoder"].name == "conv" and config["value"].name == "iql"
     assert config["value"].config.goal_embedding == "absolute"
     assert config["value"].config.expectile == 0.9 and config["value"].config.inverse_temperature == 1.0
-    assert config["method"].config.recovery is False
+    assert config.core.recovery.enabled is False
     mine = load_config(load_plugins(), overrides=["value.goal_embedding=relative"], selections={"method": "revind"})
     assert mine["value"].config.goal_embedding == "relative"  # the user's choice wins
 
@@ -192,7 +192,7 @@ def test_ving_resolves_to_the_distance_regressor_on_the_vqvae_encoder_without_re
     config = load_config(load_plugins(), selections={"method": "ving"})
     assert (config["encoder"].name, config["value"].name) == ("vqvae", "ving")
     assert {config["affordance"].name, config["novelty"].name} == {"cvae-gru", "rnd"}  # complete bundle
-    assert config["method"].config.recovery is False
+    assert config.core.recovery.enabled is False
 
 
 # --------------------------------------------------------------------------------------------

@@ -117,7 +117,7 @@ def test_scale_is_lost_off_the_ground_the_data_drove_on_only_with_a_controller_t
     from scaleframe_plugins.methods.plugin import ScaleMethodConfig
 
     full = load_plugins()
-    gate = ScaleMethodConfig().lost_ground_quantile
+    gate = ScaleMethodConfig().overrides["navigation"]["lost_ground_quantile"]
     assert gate is not None
     assert load_config(full).core.navigation.lost_ground_quantile == gate  # scale, pose controller
     assert load_config(full, selections={"method": "scale-vloc"}).core.navigation.lost_ground_quantile is None
@@ -136,3 +136,28 @@ def test_a_retired_map_setting_loads_at_its_old_default_and_is_refused_otherwise
     assert "detour_max_m" not in cfg.core.map.model_dump()
     with pytest.raises(ConfigError, match="map.detour_max_m is no longer a setting: loop closures are chosen"):
         load_config(pm, overrides=["map.detour_max_m=3"])
+
+
+def test_a_methods_settings_live_in_one_place_that_config_show_marks(capsys):
+    from scaleframe.cli import main
+
+    assert main(["config", "show", "--method", "scale-no-rnd", "--set", "navigation.goal_lookup=value"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert 'belief_likelihood = "place"  # method scale-no-rnd' in lines  # the method's own value
+    assert 'goal_lookup = "value"' in lines  # the user's wins, and is not the method's
+    assert "weight_novelty = 0.0  # method scale-no-rnd, fixed" in lines
+    assert 'name = "cvae-gru"  # method scale-no-rnd' in lines
+
+
+def test_a_method_field_of_before_loads_where_it_says_what_the_method_sets_and_is_refused_otherwise():
+    pm = load_plugins()
+    old = {"name": "scale", "recovery": True, "novelty_cost": True, "goal_lookup": "place",
+           "belief_likelihood": "place", "lost_ground_quantile": 0.99, "overrides": {}}
+    config = resolve({"method": old}, pm)
+    assert config.core.navigation.goal_lookup == "place" and config.core.navigation.lost_ground_quantile == 0.99
+    assert config["method"].config.overrides["navigation"]["belief_likelihood"] == "place"
+    assert resolve({"method": {"name": "scale-norecovery", "recovery": False}}, pm).core.recovery.enabled is False
+    with pytest.raises(ConfigError, match="method.goal_lookup is no longer a setting: set navigation.goal_lookup"):
+        resolve({"method": {**old, "goal_lookup": "value"}}, pm)
+    with pytest.raises(ConfigError, match="method.recovery is no longer a setting: set recovery.enabled"):
+        resolve({"method": {"name": "scale", "recovery": False}}, pm)

@@ -25,7 +25,6 @@ ALLOWED: dict[tuple[str, str], str] = {
     ("commands/options.py", "f'select_{k}'"): "argparse: the --<kind> shorthand flags the parser adds",
     ("commands/train_cmd.py", "f'select_{k}'"): "argparse: the --<kind> shorthand flags the parser adds",
     # pydantic models and dataclasses read by their own declared field names
-    ("config.py", "field"): "the MethodConfig fields named in METHOD_NAVIGATION_FIELDS, declared on it",
     ("config.py", "'model_fields'"): "pydantic: walking a field's annotation, which may be no model at all",
     ("deployment.py", "f"): "the fields the settings class declares in runtime_fields, copied by name",
     ("data/writer.py", "name"): "a Trajectory dataclass's own FIELDS, looped over",
@@ -83,7 +82,7 @@ def test_the_optional_members_are_declared_protocols() -> None:
     import numpy as np
 
     from scaleframe.components import RuntimeSettings, runtime_fields
-    from scaleframe.interfaces import DeployedModel, HoldsMapPose, ModelsGround, TakesPoseSource
+    from scaleframe.interfaces import DeployedModel, ModelsGround, TakesPoseSource
     from scaleframe.retired import retired_fields
 
     class Ground:
@@ -91,7 +90,7 @@ def test_the_optional_members_are_declared_protocols() -> None:
             return 0.0
 
     assert isinstance(Ground(), ModelsGround) and issubclass(Ground, ModelsGround)
-    assert not isinstance(Ground(), HoldsMapPose) and not isinstance(Ground(), TakesPoseSource)
+    assert not isinstance(Ground(), TakesPoseSource)
     assert not isinstance(object(), RuntimeSettings) and runtime_fields(object) == ()
     assert retired_fields(object) == {}
     assert {"place", "describe"} <= set(DeployedModel.__annotations__) | set(vars(DeployedModel))

@@ -31,6 +31,9 @@ class ToyPlanner:
     def __init__(self, config: ToyPlannerConfig) -> None:
         self.config = config
 
+    def plan(self, cost, horizon, code_dim, generator, warm_start=None):  # the Planner protocol's member
+        raise NotImplementedError("the toy planner is built, never asked to plan")
+
 
 class ToyPlugin:
     @hookimpl

@@ -8,6 +8,8 @@ and follows the route from there, as ReViND and ViNG do.
 
 from __future__ import annotations
 
+from typing import Any
+
 from scaleframe_plugins.methods.plugin import ScaleMethodConfig
 
 from scaleframe.components import Component, method_composition
@@ -19,26 +21,26 @@ _NO_GRU = {**ScaleMethodConfig().components, "affordance": "cvae"}
 class NoRecoveryConfig(ScaleMethodConfig):
     """SCALE w/o recovery: the same networks, lost means best node anyway."""
 
-    recovery: bool = False
+    takes_away: dict[str, dict[str, Any]] = {"recovery": {"enabled": False}}
 
 
 class NoAffordanceConfig(ScaleMethodConfig):
     """w/o affordance: no imagined trajectories, hence no recovery (Table II, last row)."""
 
-    recovery: bool = False
+    takes_away: dict[str, dict[str, Any]] = {"recovery": {"enabled": False}}
 
 
 class NoRnnNoRndConfig(ScaleMethodConfig):
     """w/o RNN and RND: the affordance sees only the current latent; the cost has no novelty term."""
 
     components: dict[str, str] = _NO_GRU
-    novelty_cost: bool = False
+    takes_away: dict[str, dict[str, Any]] = {"recovery": {"weight_novelty": 0.0}}
 
 
 class NoRndConfig(ScaleMethodConfig):
     """w/o RND: the GRU affordance, but a recovery cost without the novelty term."""
 
-    novelty_cost: bool = False
+    takes_away: dict[str, dict[str, Any]] = {"recovery": {"weight_novelty": 0.0}}
 
 
 class NoRnnConfig(ScaleMethodConfig):

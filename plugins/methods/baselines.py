@@ -23,7 +23,7 @@ class ViNGMethodConfig(MethodConfig):
 
     components: dict[str, str] = {"encoder": "vqvae", "value": "ving", "affordance": "cvae-gru",
                                   "novelty": "rnd", "planner": "mppi", "controller": "policy"}
-    recovery: bool = False
+    takes_away: dict[str, dict[str, Any]] = {"recovery": {"enabled": False}}
 
 
 class ReViNDMethodConfig(MethodConfig):
@@ -37,7 +37,7 @@ class ReViNDMethodConfig(MethodConfig):
     overrides: dict[str, dict[str, Any]] = {
         # ReViND is one-step IQL (Eq. 1 as printed), whatever scaleframe's own IQL default is
         "value": {"goal_embedding": "absolute", "expectile": 0.9, "inverse_temperature": 1.0, "n_step": 1}}
-    recovery: bool = False
+    takes_away: dict[str, dict[str, Any]] = {"recovery": {"enabled": False}}
 
 
 @hookimpl

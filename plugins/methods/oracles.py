@@ -24,31 +24,27 @@ The navigators are in :mod:`scaleframe.evaluation.oracles`.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 from scaleframe_plugins.methods.plugin import ScaleMethodConfig
 
 from scaleframe.components import Component, method_composition
 from scaleframe.evaluation.config import DiagnosticMethodConfig
 from scaleframe.hookspecs import hookimpl
-from scaleframe.navigation.config import OptionalQuantile
 
 
 class _OnScale(DiagnosticMethodConfig):
     """A diagnostic on SCALE's components (its bundle and map, unless others are given)."""
 
     components: dict[str, str] = dict(ScaleMethodConfig.model_fields["components"].default)
-    goal_lookup: Literal["value", "place"] = ScaleMethodConfig.model_fields["goal_lookup"].default
-    belief_likelihood: Literal["value", "place"] = \
-        ScaleMethodConfig.model_fields["belief_likelihood"].default
-    lost_ground_quantile: OptionalQuantile = ScaleMethodConfig.model_fields["lost_ground_quantile"].default
+    overrides: dict[str, dict[str, Any]] = dict(ScaleMethodConfig.model_fields["overrides"].default)
 
 
 class OracleDriveConfig(_OnScale):
     """oracle-drive: ground-truth localization and goal node, a geometric driver on the route."""
 
     diagnostic: Literal["drive"] = "drive"
-    recovery: bool = False  # never lost: it knows where it is
+    takes_away: dict[str, dict[str, Any]] = {"recovery": {"enabled": False}}  # never lost: it knows where it is
 
 
 class OracleLocalizeConfig(_OnScale):

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any
 
 from scaleframe.components import Component, MethodConfig, method_composition
 from scaleframe.hookspecs import hookimpl
-from scaleframe.navigation.config import OptionalQuantile
 
 
 class ScaleMethodConfig(MethodConfig):
@@ -17,18 +16,17 @@ class ScaleMethodConfig(MethodConfig):
     components: dict[str, str] = {"encoder": "vqvae", "value": "iql", "affordance": "cvae-gru",
                                   "novelty": "rnd", "planner": "mppi", "controller": "pose",
                                   "place": "contrastive"}
-    goal_lookup: Literal["value", "place"] = "place"
-    belief_likelihood: Literal["value", "place"] = "place"
-    lost_ground_quantile: OptionalQuantile = 0.99
+    # the goal image and every frame placed by the place recognizer; lost also where the ground just
+    # ahead is unlike the ground the data drove on (with a controller that models the ground)
+    overrides: dict[str, dict[str, Any]] = {
+        "navigation": {"goal_lookup": "place", "belief_likelihood": "place", "lost_ground_quantile": 0.99}}
 
 
 class ScaleVlocMethodConfig(ScaleMethodConfig):
     """SCALE localizing as the paper does: by V, the goal image and every frame (the place
     recognizer unused), lost by V alone."""
 
-    goal_lookup: Literal["value", "place"] = "value"
-    belief_likelihood: Literal["value", "place"] = "value"
-    lost_ground_quantile: OptionalQuantile = None
+    overrides: dict[str, dict[str, Any]] = {}
 
 
 class ScaleAwrMethodConfig(ScaleMethodConfig):

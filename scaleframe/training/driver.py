@@ -23,12 +23,13 @@ import torch
 
 from scaleframe.boundary import ComponentError, calling, component_label
 from scaleframe.bundle import Bundle, read_weights, write_manifest, write_weights
-from scaleframe.components import runtime_fields
-from scaleframe.config import METHOD_NAVIGATION_FIELDS, Config
+from scaleframe.components import OLD_METHOD_FIELDS, runtime_fields
+from scaleframe.config import Config
 from scaleframe.errors import ConfigError
 from scaleframe.interfaces import LatentSized, TrainsItself
 from scaleframe.kinds import stage_outputs, stage_owners, weighted_kinds
 from scaleframe.kinds import stages as all_stages
+from scaleframe.retired import retired_fields
 from scaleframe.training.control import StepCallback
 from scaleframe.training.run import TrainingRun
 from scaleframe.training.stage1 import train_stage1
@@ -90,9 +91,6 @@ def run_stage(stage: int, run: TrainingRun) -> dict[str, float]:
 #: (``train``: step counts may grow; the rest only matter after training, or before it: the
 #: dataset's own fingerprint stands for how it was collected)
 NOT_TRAINING = ("train", "collect", "map", "navigation", "recovery", "eval", "world", "planner")
-#: a method's own fields that only deployment reads (``MethodConfig``): a bundle trained before one
-#: of them was added resumes, and runs a stage again, under the method's new default
-METHOD_DEPLOYMENT_FIELDS = ("recovery", "novelty_cost", *METHOD_NAVIGATION_FIELDS)
 
 
 def _comparable(config: Config | dict[str, Any], without: tuple[str, ...] = (),
@@ -104,7 +102,15 @@ def _comparable(config: Config | dict[str, Any], without: tuple[str, ...] = (),
     for section in NOT_TRAINING + without:
         out.pop(section, None)
     if isinstance(out.get("method"), dict):
-        out["method"] = {k: v for k, v in out["method"].items() if k not in METHOD_DEPLOYMENT_FIELDS}
+        # what the method sets of the sections training does not read, and the fields it had before
+        # they moved there (a bundle's record of an older run)
+        method = {k: v for k, v in out["method"].items() if k not in OLD_METHOD_FIELDS}
+        for key in ("overrides", "takes_away"):
+            if isinstance(method.get(key), dict):
+                method[key] = {k: v for k, v in method[key].items() if k not in NOT_TRAINING}
+        if not method.get("takes_away"):
+            method.pop("takes_away", None)
+        out["method"] = method
     for kind, fields in (runtime or {}).items():
         if isinstance(out.get(kind), dict):
             out[kind] = {k: v for k, v in out[kind].items() if k not in fields}
@@ -215,7 +221,9 @@ def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...]
             raise ConfigError(f"{out} was trained on another dataset (fingerprint {state['fingerprint']}, "
                               f"this one {fingerprint}); use another --out or --force")
         free = _free_kinds(state, stages, resume)
-        runtime = {kind: runtime_fields(type(sel.config)) for kind, sel in config.components.items()}
+        # what only deployment reads, and the fields retired since the record was written, may differ
+        runtime = {kind: (*runtime_fields(type(sel.config)), *retired_fields(type(sel.config)))
+                   for kind, sel in config.components.items()}
         if _comparable(state["config"], free, runtime) != _comparable(config, free, runtime):
             raise ConfigError(f"{out / 'config.toml'} differs from this run's config outside [train]; use "
                               "the same settings to resume, or another --out, or --force")

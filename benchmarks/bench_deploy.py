@@ -157,17 +157,14 @@ def main() -> None:
                 (f"place_match_exact_{n}_ms", lambda nodes=nodes: int(torch.argmax(nodes @ query))),
                 (f"place_match_{n}_ms", lambda index=index: index.search(query, 1)), args.pairs, args.block)
         # the belief's whole step with the place likelihood (its V at the mode included): the poses
-        # carried by odometry (default), and the belief over the nodes
+        # carried by odometry, against the search for the frame's best matches alone
         tmap_n = synthetic_map(n, d, rng)
         tracker = BeliefTracker(Localizer(tmap_n, bundle, place_cfg, index))
-        nodes_only = BeliefTracker(Localizer(tmap_n, bundle, place_cfg.model_copy(update={"place_motion": "graph"}),
-                                             index))
         odom = np.zeros(3)
         tracker.localize(z, query, odom)
-        nodes_only.localize(z, query)
         compare(results, comparisons,
                 (f"localize_place_{n}_ms", lambda t=tracker, o=odom: t.localize(z, query, o)),
-                (f"localize_place_node_belief_{n}_ms", lambda t=nodes_only: t.localize(z, query)),
+                (f"localize_place_search_only_{n}_ms", lambda index=index: index.search(query, 64)),
                 args.pairs, args.block)
 
     # localization alone, global search (the window fails), on growing maps, against the belief

@@ -37,8 +37,9 @@ def test_lost_and_localized_again_name_the_place_match_when_it_decided_not_v():
     lat = line_map().latents
     tmap = line_map()
     tmap = TopologicalMap(tmap.latents, tmap.frames, tmap.trajectory, tmap.odom, None, tmap.edges, tmap.weights,
-                          rgb=np.stack([frame_at(float(x), float(y)) for x, y in lat.tolist()]))
-    cfg = NavigationConfig(belief_likelihood="place", place_motion="graph", belief_stay=0.2, lost_place_quantile=0.5)
+                          rgb=np.stack([frame_at(float(x), float(y)) for x, y in lat.tolist()]),
+                          metric_pose=np.c_[tmap.latents.numpy(), np.zeros(len(tmap.latents))].astype(np.float32))
+    cfg = NavigationConfig(belief_likelihood="place", lost_place_quantile=0.5)
     nav = Navigator(FarValueStub(), tmap, cfg, None)
     nav.set_goal(frame_at(9.0, 0.0), goal_node=9)
     nav.tracker.place_threshold = 0.9  # below the mapped places' own match (1), above a far frame's

@@ -1,4 +1,4 @@
-"""The place likelihood's poses carried by odometry (``navigation.place_motion = "odometry"``)."""
+"""The place likelihood's poses carried by odometry (``navigation.belief_likelihood = "place"``)."""
 
 from __future__ import annotations
 
@@ -73,17 +73,12 @@ def test_the_poses_hold_the_robots_place_through_a_gap_where_the_node_belief_tak
     errors = np.array(drive(step, tmap, desc))
     assert (errors[~in_gap] <= 1.0).all()  # on the path, its node; right after the gap too
     assert min(np.array(held)[in_gap]) > 0.8  # in the gap the weight stays with the robot, carried by odometry
-    # the node belief over the map's edges, on the same frames, takes the look-alike 50 m off
-    cfg = NavigationConfig(belief_likelihood="place", place_motion="graph")
-    tracker = BeliefTracker(Localizer(tmap, StubModel(), cfg, index))
-    graph = np.array(drive(lambda d, o: tracker.localize(torch.zeros(2), d, o).node, tmap, desc))
-    assert (graph[in_gap] > 40.0).mean() > 0.5
 
 
 def test_the_particle_belief_is_repeatable_starts_afresh_on_reset_and_finds_a_kidnapped_robot():
     tmap, desc = gap_map()
     index = PlaceIndex(desc, tmap.trajectory)
-    cfg = NavigationConfig(belief_likelihood="place")  # place_motion = "odometry", the default
+    cfg = NavigationConfig(belief_likelihood="place")
     tracker = BeliefTracker(Localizer(tmap, StubModel(), cfg, index))
     first = [tracker.localize(torch.zeros(2), desc[i], tmap.metric_pose[i]) for i in range(8)]
     assert [loc.node for loc in first] == list(range(8)) and {loc.searched for loc in first} == {"particles"}
@@ -97,12 +92,12 @@ def test_the_particle_belief_is_repeatable_starts_afresh_on_reset_and_finds_a_ki
     assert found[0] == 7 and found[-1] == 3
 
 
-def test_odometry_motion_needs_the_maps_pose_graph_and_says_so_in_one_line():
+def test_the_place_likelihood_needs_the_maps_pose_graph_and_says_so_in_one_line():
     tmap, desc = gap_map()
     tmap.metric_pose = None
     with pytest.raises(ConfigError) as err:
         BeliefTracker(Localizer(tmap, StubModel(), NavigationConfig(belief_likelihood="place"),
                                 PlaceIndex(desc, tmap.trajectory)))
-    assert "\n" not in str(err.value) and "place_motion=graph" in str(err.value)
+    assert "\n" not in str(err.value) and "belief_likelihood=value" in str(err.value)
     with pytest.raises(ValueError, match="pose-graph pose"):
         ParticleBelief(np.full((3, 3), np.nan), tmap.graph(), 0.6, ParticleSettings())

@@ -76,18 +76,20 @@ def test_the_lost_threshold_is_what_the_map_reaches_against_other_trajectories()
 
 def test_the_place_belief_follows_the_robot_where_v_is_blind_and_says_lost_far_from_every_node():
     tmap = line_map(offset=0.3)
+    tmap.metric_pose = np.c_[tmap.latents.numpy(), np.zeros(len(tmap.latents))].astype(np.float32)
     model = PlaceStub()
-    cfg = NavigationConfig(belief_likelihood="place", place_motion="graph", belief_stay=0.2, place_temperature=0.02,
-                           lost_place_quantile=0.5)
+    cfg = NavigationConfig(belief_likelihood="place", lost_place_quantile=0.5)
     index = PlaceIndex(descriptor_of(tmap.latents), tmap.trajectory)
     tracker = BeliefTracker(Localizer(tmap, model, cfg, index))
     modes = []
     for i in range(10):
         z = torch.tensor([float(i), 0.1])
-        loc = tracker.localize(z, descriptor_of(z))
+        loc = tracker.localize(z, descriptor_of(z), np.array([float(i), 0.0, 0.0]))  # with its odometry
         modes.append(int(tmap.latents[loc.node, 0]))
         assert not loc.lost and loc.place_similarity is not None and loc.place_threshold is not None
-    assert modes == list(range(10))  # V scores every node alike; the place likelihood tells them apart
+    # V scores every node alike; the place likelihood tells them apart (from the second frame: the
+    # first frame's poses are drawn about its best matches, and the stub's places look alike 1 m apart)
+    assert modes[1:] == list(range(1, 10))
     z = torch.tensor([5.0, 9.0])  # 9 m off the line
     far = tracker.localize(z, descriptor_of(z))
     assert far.lost and far.place_similarity < far.place_threshold
@@ -103,8 +105,9 @@ def test_the_navigator_localizes_by_place_when_asked_and_says_in_one_line_what_i
 
     tmap = line_map(offset=0.3)
     tmap = TopologicalMap(tmap.latents, tmap.frames, tmap.trajectory, tmap.odom, None, tmap.edges, tmap.weights,
-                          rgb=np.stack([frame_at(float(x), float(y)) for x, y in tmap.latents.tolist()]))
-    cfg = NavigationConfig(belief_likelihood="place", place_motion="graph", belief_stay=0.2, lost_place_quantile=0.5)
+                          rgb=np.stack([frame_at(float(x), float(y)) for x, y in tmap.latents.tolist()]),
+                          metric_pose=np.c_[tmap.latents.numpy(), np.zeros(len(tmap.latents))].astype(np.float32))
+    cfg = NavigationConfig(belief_likelihood="place", lost_place_quantile=0.5)
     nav = Navigator(PlaceStub(), tmap, cfg, None)
     assert nav.localizes_by_place and nav.localizer.place is not None
     nav.set_goal(frame_at(9.0, 0.0))
@@ -125,13 +128,10 @@ def test_localization_along_a_trajectory_drives_it_through_the_map_less_its_own_
                                     ["morning", "afternoon", "morning"])
     gt = np.c_[odom[:, 0], np.repeat([0.0, 0.2, 0.4], 8), np.zeros(24)].astype(np.float32)
     tmap = build_map(ds, StubModel(), MapConfig(propose_by="latent", v_edge=-3.0, candidates=6), gt_pose=gt)
-    cfg = NavigationConfig(belief_likelihood="place", place_motion="graph", belief_stay=0.2)
-    out = localization_along(PlaceStub(), tmap, ds, gt, [0, 1], cfg, near_m=1.0)
-    assert out["localization_frames"] == 16 and out["localization_ceiling"] == 1.0
-    assert out["localization_share"] == 1.0
-    assert tmap.metric_pose is not None  # the poses carried by the trajectory's odometry find it too
+    assert tmap.metric_pose is not None  # the poses carried by the trajectory's odometry find it
     carried = localization_along(PlaceStub(), tmap, ds, gt, [0, 1], NavigationConfig(belief_likelihood="place"),
                                  near_m=1.0)
+    assert carried["localization_frames"] == 16 and carried["localization_ceiling"] == 1.0
     assert carried["localization_share"] >= 0.9  # (15 of 16 frames: the stub's places look alike 1.2 m apart)
     blind = localization_along(PlaceStub(), tmap, ds, gt, [0, 1], NavigationConfig(), near_m=1.0)
     assert blind["localization_share"] < 0.5  # V that cannot tell places apart cannot localize
@@ -204,8 +204,9 @@ def test_where_the_localized_node_has_no_route_the_robot_routes_from_a_place_mat
 
     tmap = line_map(offset=0.3)  # no cross edges: trajectory 0's nodes have no route to trajectory 1's
     tmap = TopologicalMap(tmap.latents, tmap.frames, tmap.trajectory, tmap.odom, None, tmap.edges, tmap.weights,
-                          rgb=np.stack([frame_at(float(x), float(y)) for x, y in tmap.latents.tolist()]))
-    cfg = NavigationConfig(belief_likelihood="place", place_motion="graph", belief_stay=0.2, lost_place_quantile=0.5)
+                          rgb=np.stack([frame_at(float(x), float(y)) for x, y in tmap.latents.tolist()]),
+                          metric_pose=np.c_[tmap.latents.numpy(), np.zeros(len(tmap.latents))].astype(np.float32))
+    cfg = NavigationConfig(belief_likelihood="place", lost_place_quantile=0.5)
     nav = Navigator(PlaceStub(), tmap, cfg, None)
     nav.set_goal(frame_at(9.0, 0.3), goal_node=19)
     decision = nav.decide(frame_at(3.0, 0.1))  # the twin on trajectory 0 is the better match
@@ -218,15 +219,16 @@ def test_a_robot_localized_on_another_trajectorys_node_of_its_route_place_keeps_
 
     tmap = line_map(offset=0.3)
     tmap = TopologicalMap(tmap.latents, tmap.frames, tmap.trajectory, tmap.odom, None, tmap.edges, tmap.weights,
-                          rgb=np.stack([frame_at(float(x), float(y)) for x, y in tmap.latents.tolist()]))
-    cfg = NavigationConfig(belief_likelihood="place", place_motion="graph", belief_stay=0.2, lost_place_quantile=0.5,
-                           off_route_frames=2)
+                          rgb=np.stack([frame_at(float(x), float(y)) for x, y in tmap.latents.tolist()]),
+                          metric_pose=np.c_[tmap.latents.numpy(), np.zeros(len(tmap.latents))].astype(np.float32))
+    cfg = NavigationConfig(belief_likelihood="place", lost_place_quantile=0.5, off_route_frames=2)
     nav = Navigator(PlaceStub(), tmap, cfg, None)
     nav.set_goal(frame_at(9.0, 0.3), goal_node=19)
-    decisions = [nav.decide(frame_at(float(x), 0.1)) for x in (2, 3, 4, 5, 6)]
+    decisions = [nav.decide(frame_at(float(x), 0.1), (float(x), 0.0, 0.0)) for x in (2, 3, 4, 5, 6)]
     assert all(tmap.trajectory[d.localization.node] == 0 for d in decisions)  # the twins are the better match
     assert [d.replanned for d in decisions] == ["start", None, None, None, None]
     assert [d.route[0] for d in decisions] == [12, 13, 14, 15, 16]  # where on the route: trajectory 1's node
     strict = Navigator(PlaceStub(), tmap, cfg.model_copy(update={"route_place_margin": 0.0}), None)
     strict.set_goal(frame_at(9.0, 0.3), goal_node=19)
-    assert "off_route" in [strict.decide(frame_at(float(x), 0.1)).replanned for x in (2, 3, 4, 5, 6)]
+    replanned = [strict.decide(frame_at(float(x), 0.1), (float(x), 0.0, 0.0)).replanned for x in (2, 3, 4, 5, 6)]
+    assert "off_route" in replanned

@@ -246,7 +246,8 @@ def _line_setup():
     tmap = line_map()
     rgb = np.stack([frame_at(float(x), float(y)) for x, y in tmap.latents.tolist()])
     return Model, TopologicalMap(tmap.latents, tmap.frames, tmap.trajectory, tmap.odom, None, tmap.edges,
-                                 tmap.weights, rgb=rgb)
+                                 tmap.weights, rgb=rgb,
+                                 metric_pose=np.c_[tmap.latents.numpy(), np.zeros(20)].astype(np.float32))
 
 
 
@@ -256,7 +257,7 @@ def test_a_runs_node_descriptors_are_kept_and_served_only_to_the_same_map_and_re
     from scaleframe.navigation.precomputed import Precomputed
 
     Model, tmap = _line_setup()
-    cfg = NavigationConfig(belief_likelihood="place", place_motion="graph", belief_stay=0.2)
+    cfg = NavigationConfig(belief_likelihood="place")
     said: list[str] = []
     store = Precomputed([tmp_path / "beside", tmp_path / "cache"], said.append)
     fresh = Navigator(Model(), tmap, cfg, None).place_descriptors()
@@ -287,7 +288,7 @@ def test_a_cache_folder_that_cannot_be_written_only_costs_the_time(tmp_path):
     Model, tmap = _line_setup()
     (tmp_path / "file").write_text("a file where the cache folder would be")
     said: list[str] = []
-    cfg = NavigationConfig(belief_likelihood="place", place_motion="graph", belief_stay=0.2)
+    cfg = NavigationConfig(belief_likelihood="place")
     nav = Navigator(Model(), tmap, cfg, None, precomputed=Precomputed([tmp_path / "file" / "cache"], said.append))
     assert torch.equal(nav.place_descriptors(), Navigator(Model(), tmap, cfg, None).place_descriptors())
     assert said[0].startswith("place descriptors of the 20 map nodes: computed in") and "kept" not in said[0]

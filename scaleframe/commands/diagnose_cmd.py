@@ -149,7 +149,7 @@ def run_diagnose(args: argparse.Namespace, pm: ScaleframePluginManager) -> int:
 
             # each held-out trajectory driven through the navigation's localizer (the method's)
             out.update(localization_along(bundle, tmap, dataset, gt, ids, nav))
-            motion = f", moved by {nav.place_motion}" if by_place else ""
+            motion = ", moved by odometry" if by_place else ""
             report["localization"] = (f"bayes, {nav.belief_likelihood} likelihood{motion}, "
                                       f"{len(ids)} trajectories")
         out.update({f"map_{k}": v for k, v in map_quality(tmap).items()})

@@ -128,13 +128,15 @@ class NavigationConfig(_Section):
     # the belief's likelihood: "value", exp(V(z_t, z_n) / temperature) (the paper localizes by V);
     # "lost" is V's word at the belief's mode
     belief_likelihood: str = Field("value", pattern="^(value|place)$")
-    # "place": exp(s(x_t, x_n) / place_temperature), s the place descriptors' similarity (the
-    # bundle's place recognizer on the frame and on the map's node images), scored on the belief's
-    # support and the place_candidates most similar nodes; the robot is then lost when its best
-    # place match is below the lost_place_quantile of what the map's own nodes reach against the
-    # nodes of other trajectories (scaleframe.navigation.place_index), and V keeps its role along
-    # the route and in recovery
-    place_temperature: float = Field(0.02, gt=0)
+    # "place": the belief is poses in the map's pose-graph frame (the map's metric_pose) moved by
+    # the frames' wheel odometry and weighed by the place similarity (the bundle's place recognizer
+    # on the frame and on the map's node images) of the nodes near each
+    # (scaleframe.navigation.particles): where a drive leaves the other trajectories' coverage the
+    # poses hold its place. The robot is then lost when its best place match is below the
+    # lost_place_quantile of what the map's own nodes reach against the nodes of other trajectories
+    # (scaleframe.navigation.place_index), and V keeps its role along the route and in recovery.
+    # The poses' count, their similarity floor and the share drawn anew each frame are fixed
+    # (scaleframe.navigation.localization.PARTICLES)
     # ... and the robot is still on its route where a node of the route's stretch ahead is within
     # this much of the frame's best place match (its node may be another trajectory's of the place)
     route_place_margin: float = Field(0.1, ge=0)
@@ -144,15 +146,8 @@ class NavigationConfig(_Section):
     # pose graph joins them all) otherwise puts the robot on a node behind it as often as ahead,
     # and the waypoint with it
     route_near_rad: float = Field(0.8, gt=0)
+    # the frame's most similar nodes a robot localized on a node with no route may hand over to
     place_candidates: int = Field(256, ge=1)
-    # how the place likelihood's belief moves from frame to frame: "graph", a belief over the nodes
-    # moved along the map's edges (BeliefTracker above), or "odometry", poses in the map's
-    # pose-graph frame (the map's metric_pose) moved by the frames' wheel odometry and weighed by
-    # the place similarity of the nodes near each (scaleframe.navigation.particles): where a drive
-    # leaves the other trajectories' coverage the poses hold its place, where the node belief's mass
-    # goes to look-alike nodes. The poses' count, their similarity floor and the share drawn anew
-    # each frame are fixed (scaleframe.navigation.localization.PARTICLES)
-    place_motion: str = Field("odometry", pattern="^(graph|odometry)$")
     particle_temperature: float = Field(0.2, gt=0)  # a pose's likelihood exp((s - s_max) / temperature)
     # s: the best similarity among the nodes within particle_near_m and particle_near_rad of a pose
     particle_near_m: float = Field(1.5, gt=0)
@@ -197,6 +192,9 @@ class NavigationConfig(_Section):
     #: settings an experiment retired: (their old default, what replaced them)
     retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {
         "localization": ("bayes", "a belief over the nodes localizes every frame (navigation.belief_*)"),
+        "place_motion": ("odometry", "the place likelihood's belief is poses carried by odometry"),
+        "place_temperature": (0.02, "the place likelihood's belief is poses carried by odometry "
+                                    "(navigation.particle_temperature)"),
         "goal_candidates": (8, "the goal's place matches within 0.05 of the best are weighed, at most 8"),
         "goal_margin": (0.05, "the goal's place matches within 0.05 of the best are weighed"),
         "belief_eps": (1e-4, "the belief's chance of being anywhere is fixed at 1e-4"),

@@ -172,13 +172,11 @@ class BeliefTracker:
     - update: b <- b * exp(V(z_t, z_n) / temperature), V evaluated in one batch on the nodes that
       hold the belief's mass (its ``support`` largest) and the latent prefilter's candidates;
       every other node gets the likelihood of V_min (it looks like nowhere in particular).
-      With the ``place`` likelihood, b <- b * exp(s(x_t, x_n) / place_temperature) instead, s the
-      place descriptors' similarity, on the support and the ``place_candidates`` most similar
-      nodes; every other node gets the least similar candidate's likelihood. With
-      ``place_motion = "odometry"`` (the default) the place likelihood's belief is poses in the
-      map's pose-graph frame carried by the frames' odometry instead of a belief over nodes
-      (:class:`scaleframe.navigation.particles.ParticleBelief`): it holds the robot's place
-      where no node is near.
+
+    With the ``place`` likelihood the belief is poses in the map's pose-graph frame carried by the
+    frames' odometry and weighed by the place descriptors' similarity instead of a belief over
+    nodes (:class:`scaleframe.navigation.particles.ParticleBelief`): it holds the robot's place
+    where no node is near.
 
     The localized node is the belief's mode; the robot is lost when V at that node is below V_loc
     (with the ``place`` likelihood: when the best place match on the whole map is below the
@@ -206,12 +204,12 @@ class BeliefTracker:
                 raise ValueError("the place likelihood needs the map's place descriptors (Localizer.place)")
             self.place_threshold = localizer.place.lost_threshold(cfg.lost_place_quantile)
         self.particles: ParticleBelief | None = None
-        if cfg.belief_likelihood == "place" and cfg.place_motion == "odometry":
+        if cfg.belief_likelihood == "place":
             tmap = localizer.map
             if tmap.metric_pose is None or len(tmap.metric_pose) != tmap.num_nodes:
-                raise ConfigError("navigation.place_motion = 'odometry' needs the map's pose-graph node poses "
-                                  "(metric_pose); build the map again with `scaleframe map` (map.metric_gate_m > 0), "
-                                  "or set navigation.place_motion=graph")
+                raise ConfigError("navigation.belief_likelihood = 'place' needs the map's pose-graph node poses "
+                                  "(metric_pose); build the map again with `scaleframe map`, "
+                                  "or set navigation.belief_likelihood=value")
             self.particles = ParticleBelief(tmap.metric_pose, adj, PARTICLE_GAP_SIMILARITY, particle_settings(cfg))
 
     def reset(self) -> None:
@@ -224,14 +222,12 @@ class BeliefTracker:
                  odom: np.ndarray | None = None) -> Localization:
         """The belief's mode after frame latent ``z`` (and, for the ``place`` likelihood, the
         frame's place descriptor ``place [D]``; ``odom``: its wheel odometry (x, y, yaw), which
-        ``place_motion = "odometry"`` moves the belief by)."""
+        the place likelihood's poses move by)."""
         cfg = self.config
-        if cfg.belief_likelihood == "place":
+        if self.particles is not None:
             if place is None:
                 raise ValueError("the place likelihood needs the frame's place descriptor")
-            if self.particles is not None:
-                return self._localize_particles(z, place, odom)
-            return self._localize_place(z, place)
+            return self._localize_particles(z, place, odom)
         if self.belief is None:
             prior = np.full(self.m, 1.0 / self.m)
         else:
@@ -251,31 +247,6 @@ class BeliefTracker:
         value = float(values[at]) if at < len(cand) and cand[at] == node else \
             float(self.localizer.values(z, np.array([node]))[0])
         return Localization(node, value, value < cfg.v_loc, "belief")
-
-    def _prior(self) -> tuple[np.ndarray, np.ndarray]:
-        """The predicted belief and the ids of its ``support`` largest entries (none at the start)."""
-        cfg = self.config
-        if self.belief is None:
-            return np.full(self.m, 1.0 / self.m), np.zeros(0, np.int64)
-        prior = (1.0 - BELIEF_EPS) * (self.transition_t @ self.belief) + BELIEF_EPS / self.m
-        support = min(cfg.belief_support, self.m)
-        return prior, np.argpartition(-prior, support - 1)[:support]
-
-    def _localize_place(self, z: torch.Tensor, place: torch.Tensor) -> Localization:
-        cfg, index = self.config, self.localizer.place
-        assert index is not None and self.place_threshold is not None
-        prior, held = self._prior()
-        best_ids, best_sims = index.search(place, cfg.place_candidates)
-        cand = np.union1d(held, best_ids)
-        sims = index.similarities(place, cand).numpy().astype(np.float64)
-        # the likelihood relative to its largest value: exp((s - s_max) / T) on the candidates, the
-        # least similar candidate's everywhere else (one scale of the prior, no log or exp over M)
-        rel = np.exp((sims - sims.max()) / cfg.place_temperature)
-        post = prior * rel.min()
-        post[cand] = prior[cand] * rel
-        total = post.sum()
-        self.belief = post / total if total > 0 else np.full(self.m, 1.0 / self.m)
-        return self._placed(z, int(np.argmax(self.belief)), float(best_sims[0]), "belief")
 
     def _localize_particles(self, z: torch.Tensor, place: torch.Tensor, odom: np.ndarray | None) -> Localization:
         assert self.particles is not None and self.localizer.place is not None

@@ -1,5 +1,5 @@
 """Where the robot is, as poses in the map's pose-graph frame carried by odometry: the place
-likelihood's belief with ``navigation.place_motion = "odometry"`` (Monte Carlo localization).
+likelihood's belief (``navigation.belief_likelihood = "place"``; Monte Carlo localization).
 
 The node belief of :class:`scaleframe.navigation.localization.BeliefTracker` moves along the map's
 edges. It cannot hold a place between nodes: where a drive leaves the other trajectories' coverage

@@ -57,7 +57,7 @@ STAGE = 5
 LOCAL_PX = 7
 
 
-NormalizeMode = Literal["none", "gain", "standardize", "local"]
+NormalizeMode = Literal["gain", "standardize", "local"]
 
 
 class ContrastivePlaceConfig(ComponentConfig):
@@ -88,7 +88,7 @@ class ContrastivePlaceConfig(ComponentConfig):
     # mean and unit spread ("standardize"), each pixel brought to zero mean and unit spread over the
     # LOCAL_PX square about it ("local", the patch normalization of SeqSLAM: light that changes
     # slowly across the frame, as dusk's does, is removed too, and so is the flat colour of a
-    # surface), or left ("none"). Several: one network (a branch) for each, and the descriptor joins
+    # surface). Several: one network (a branch) for each, and the descriptor joins
     # theirs. The default has two: "gain" tells look-alike places apart by their colours, "local"
     # holds under light that changes across the frame. Several branches learn apart: each exactly
     # as a recognizer of its normalization alone would (the same initial weights, its own updates,
@@ -349,9 +349,7 @@ class ContrastivePlace(nn.Module):
             return (x - x.mean((2, 3), keepdim=True)) / x.std((2, 3), keepdim=True).clamp(min=0.02)
         if mode == "local":
             return self._local(x)
-        if mode == "gain":
-            return self._gain(x)
-        return (x - 0.5) / 0.25
+        return self._gain(x)
 
     def _descriptors(self, crop: torch.Tensor) -> list[torch.Tensor]:
         """Each branch's unit-norm descriptor of a crop in [0, 1]."""

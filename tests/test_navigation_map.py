@@ -225,18 +225,19 @@ def aliased_line_map() -> TopologicalMap:
 
 def test_the_belief_keeps_to_the_driven_track_through_an_alias_and_follows_a_kidnapped_robot():
     tmap = aliased_line_map()
-    cfg = NavigationConfig(v_loc=-10.0, prefilter=20, belief_stay=0.2)  # a node per frame, as driven here
+    cfg = NavigationConfig(v_loc=-10.0, prefilter=20)
     tracker = BeliefTracker(Localizer(tmap, StubModel(), cfg))
     global_only = Localizer(tmap, StubModel(), cfg)
     modes = []
-    for i in range(10):  # drive along trajectory 0, one node per frame
+    for i in range(10):  # drive along trajectory 0, a node in 5 frames (the belief's BELIEF_STAY)
         z = torch.tensor([float(i), 0.0])
-        modes.append(tracker.localize(z).node)
+        modes += [tracker.localize(z).node for _ in range(5)]
         if i == 5:  # one frame alone prefers the alias
             assert global_only.localize(z, None).node == 15
-    assert modes[3:] == list(range(3, 10))  # the belief stayed on the track, node 5 included
+    assert modes[4::5] == list(range(10)) and 15 not in modes  # the belief stayed on the track
     for i in range(3):  # kidnapped onto trajectory 1: the belief follows within a few frames
-        loc = tracker.localize(torch.tensor([float(i), 20.0]))
+        for _ in range(5):
+            loc = tracker.localize(torch.tensor([float(i), 20.0]))
     assert loc.node == 12 and not loc.lost and loc.searched == "belief"
     lost = tracker.localize(torch.tensor([3.0, 40.0]))  # nowhere on the map
     assert lost.lost

@@ -68,8 +68,7 @@ def navigator(recover: bool) -> Navigator:
     model = StubModel()
     planner = load_plugins(autoload=False).build("planner", "mppi")
     recovery = Recovery(model, planner, RecoveryConfig(), v_loc=-10.0) if recover else None
-    # the stub robot moves a node per frame: the belief moves on as readily
-    nav = Navigator(model, line_map(), NavigationConfig(window=2, v_reached=-1.0, belief_stay=0.2), recovery)
+    nav = Navigator(model, line_map(), NavigationConfig(window=2, v_reached=-1.0), recovery)
     nav.set_goal(frame_at(9, 0))
     return nav
 
@@ -146,7 +145,7 @@ def ground_gated(recover: bool = True) -> Navigator:
     recovery = None
     if recover:
         recovery = Recovery(model, load_plugins(autoload=False).build("planner", "mppi"), RecoveryConfig(), -10.0)
-    cfg = NavigationConfig(window=2, v_reached=-1.0, belief_stay=0.2, lost_ground_quantile=0.9)
+    cfg = NavigationConfig(window=2, v_reached=-1.0, lost_ground_quantile=0.9)
     nav = Navigator(model, tmap, cfg, recovery, GroundPolicy())
     nav.set_goal(frame_at(9, 0))
     return nav

@@ -8,6 +8,7 @@ from navigation_stubs import StubModel, StubWorld, frame_at
 from test_navigation_recovery import line_map
 
 from scaleframe.interfaces import EvaluationWorld
+from scaleframe.navigation import localization
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.judge import TrialJudge, Verdict
 from scaleframe.navigation.localization import Localization
@@ -80,7 +81,7 @@ def test_without_recovery_lost_frames_count_as_time_lost_but_no_recovery():
 
 
 def navigator(max_steps: int = 1500) -> Navigator:
-    cfg = NavigationConfig(window=2, v_reached=-1.0, belief_stay=0.2, max_steps=max_steps)
+    cfg = NavigationConfig(window=2, v_reached=-1.0, max_steps=max_steps)
     return Navigator(StubModel(), line_map(), cfg, None)
 
 
@@ -88,7 +89,10 @@ def trial(world: StubWorld, nav: Navigator, start: tuple[float, float, float] = 
     return run_trial(world, nav, load_plugins(autoload=False).hook, {"start": start, "goal": GOAL}, 0, **kw)
 
 
-def test_a_trial_along_the_map_reaches_the_goal_within_the_world_radius():
+def test_a_trial_along_the_map_reaches_the_goal_within_the_world_radius(monkeypatch):
+    # the stub robot moves a node per frame (on a real map a node takes about 5): V's belief moves on
+    # as readily here, so each step is the one the hand count below expects
+    monkeypatch.setattr(localization, "BELIEF_STAY", 0.2)
     world = StubWorld()
     assert isinstance(world, EvaluationWorld)
     result = trial(world, navigator())

@@ -39,6 +39,11 @@ def test_every_retired_key_loads_at_its_old_default(pm):
                                              "ground ahead"),
     ("navigation.particles=1000", "navigation.particles is no longer a setting: the place belief holds 500 poses"),
     ("navigation.keep_route_m=6", "navigation.keep_route_m is no longer a setting: within 3 m"),
+    ("navigation.belief_stay=0.2", "navigation.belief_stay is no longer a setting: V's node belief stays at a "
+                                   "node with chance 0.8"),
+    ("navigation.belief_temperature=10", "navigation.belief_temperature is no longer a setting"),
+    ("navigation.belief_support=1024", "navigation.belief_support is no longer a setting"),
+    ("navigation.particle_similarity_m=0", "navigation.particle_similarity_m is no longer a setting"),
     ("map.match_by=place", "map.match_by is no longer a setting: V verifies every match"),
     ("place.branch_training=together", "place.branch_training is no longer a setting: several branches always "
                                        "learn apart"),

@@ -120,12 +120,9 @@ class NavigationConfig(_Section):
     # recognizer, on the map's node images) within 0.05 of the best similarity, the one the most
     # map nodes have a route to (a look-alike node at the end of one trajectory may have none)
     goal_lookup: str = Field("value", pattern="^(value|place)$")
-    # every frame is localized by a belief over the nodes carried from frame to frame (BeliefTracker)
-    belief_stay: float = Field(0.8, gt=0, le=1)  # chance of staying at a node from one frame to the next
-    # the likelihood's exp(V / temperature), V in steps
-    belief_temperature: float = Field(5.0, gt=0)
-    belief_support: int = Field(256, ge=1)  # nodes of the belief's mass that V scores every frame
-    # the belief's likelihood: "value", exp(V(z_t, z_n) / temperature) (the paper localizes by V);
+    # every frame is localized by a belief carried from frame to frame (BeliefTracker); its
+    # likelihood: "value", a belief over the nodes weighed by exp(V(z_t, z_n) / 5) (the paper
+    # localizes by V; its stay, temperature and support are fixed: localization.BELIEF_STAY);
     # "lost" is V's word at the belief's mode
     belief_likelihood: str = Field("value", pattern="^(value|place)$")
     # "place": the belief is poses in the map's pose-graph frame (the map's metric_pose) moved by
@@ -154,9 +151,8 @@ class NavigationConfig(_Section):
     particle_near_rad: float = Field(0.6, gt=0, le=math.pi)
     # the localized node: each pose votes for the node within particle_node_m (and
     # particle_near_rad) nearest it, a turn counted at 0.5 m per rad and each unit of similarity
-    # the node falls short of the frame's best match at particle_similarity_m metres
+    # the node falls short of the frame's best match at 5 m (localization.PARTICLE_SIMILARITY_M)
     particle_node_m: float = Field(3.0, gt=0)
-    particle_similarity_m: float = Field(5.0, ge=0)
     particle_candidates: int = Field(64, ge=1)  # the best matches poses are drawn about
     # the odometry's noise per frame: this much, plus this much per metre (and per radian) moved
     particle_noise_m: float = Field(0.03, ge=0)
@@ -212,6 +208,11 @@ class NavigationConfig(_Section):
         "lost_ground_frames": (1, "the ground gate reads each frame by itself (navigation.lost_ground_quantile)"),
         "off_route_m": (0.0, "off the route after navigation.off_route_frames frames"),
         "keep_route_m": (3.0, "within 3 m of the route the robot keeps it unless the new one is cheaper"),
+        "belief_stay": (0.8, "V's node belief stays at a node with chance 0.8 each frame"),
+        "belief_temperature": (5.0, "V's node belief weighs exp(V / 5)"),
+        "belief_support": (256, "V scores the 256 nodes of the belief's largest mass every frame"),
+        "particle_similarity_m": (5.0, "a pose's vote counts each unit of similarity a node falls short "
+                                       "of the best match at 5 m"),
     }
 
     @model_validator(mode="before")

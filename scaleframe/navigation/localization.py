@@ -143,8 +143,16 @@ class Localizer:
 PARTICLES = 500
 PARTICLE_GAP_SIMILARITY = 0.75
 PARTICLE_INJECT = 0.002
-#: the node belief's chance of being anywhere each frame (kidnapping, a wrong belief)
+#: the place belief's vote: each unit of similarity a node falls short of the frame's best match
+#: counts this many metres
+PARTICLE_SIMILARITY_M = 5.0
+#: V's node belief: its chance of being anywhere each frame (kidnapping, a wrong belief), of
+#: staying at a node from one frame to the next, the temperature of its likelihood exp(V / T)
+#: (V in steps), and how many nodes of its mass V scores every frame
 BELIEF_EPS = 1e-4
+BELIEF_STAY = 0.8
+BELIEF_TEMPERATURE = 5.0
+BELIEF_SUPPORT = 256
 
 
 def particle_settings(config: NavigationConfig) -> ParticleSettings:
@@ -152,7 +160,7 @@ def particle_settings(config: NavigationConfig) -> ParticleSettings:
     return ParticleSettings(
         particles=PARTICLES, temperature=config.particle_temperature, near_m=config.particle_near_m,
         near_rad=config.particle_near_rad, node_m=config.particle_node_m,
-        similarity_m=config.particle_similarity_m, inject=PARTICLE_INJECT,
+        similarity_m=PARTICLE_SIMILARITY_M, inject=PARTICLE_INJECT,
         candidates=config.particle_candidates, noise_m=config.particle_noise_m,
         noise_per_m=config.particle_noise_per_m, noise_rad=config.particle_noise_rad,
         noise_per_rad=config.particle_noise_per_rad, seed=config.particle_seed)
@@ -167,10 +175,10 @@ class BeliefTracker:
     belief b over nodes is therefore carried from frame to frame:
 
     - predict: b <- (1 - eps) * T^T b + eps / M (eps: ``BELIEF_EPS``), where T stays at a node
-      with ``stay`` and moves to each successor along an edge with the rest (the robot covers a
+      with ``BELIEF_STAY`` and moves to each successor along an edge with the rest (the robot covers a
       1 m node in about 5 frames);
-    - update: b <- b * exp(V(z_t, z_n) / temperature), V evaluated in one batch on the nodes that
-      hold the belief's mass (its ``support`` largest) and the latent prefilter's candidates;
+    - update: b <- b * exp(V(z_t, z_n) / T) (T: ``BELIEF_TEMPERATURE``), V evaluated in one batch
+      on the nodes that hold the belief's mass (its ``BELIEF_SUPPORT`` largest) and the latent prefilter's candidates;
       every other node gets the likelihood of V_min (it looks like nowhere in particular).
 
     With the ``place`` likelihood the belief is poses in the map's pose-graph frame carried by the
@@ -194,8 +202,8 @@ class BeliefTracker:
         adj.setdiag(0.0)
         adj.eliminate_zeros()
         out_degree = np.asarray(adj.sum(1)).ravel()
-        move = np.where(out_degree > 0, (1.0 - cfg.belief_stay) / np.maximum(out_degree, 1), 0.0)
-        stay = np.where(out_degree > 0, cfg.belief_stay, 1.0)
+        move = np.where(out_degree > 0, (1.0 - BELIEF_STAY) / np.maximum(out_degree, 1), 0.0)
+        stay = np.where(out_degree > 0, BELIEF_STAY, 1.0)
         self.transition_t = (sp.diags(move) @ adj + sp.diags(stay)).T.tocsr()  # column-stochastic
         self.belief: np.ndarray | None = None
         self.place_threshold: float | None = None
@@ -232,12 +240,12 @@ class BeliefTracker:
             prior = np.full(self.m, 1.0 / self.m)
         else:
             prior = (1.0 - BELIEF_EPS) * (self.transition_t @ self.belief) + BELIEF_EPS / self.m
-        support = min(cfg.belief_support, self.m)
+        support = min(BELIEF_SUPPORT, self.m)
         held = np.argpartition(-prior, support - 1)[:support] if self.belief is not None else np.zeros(0, np.int64)
         cand = np.union1d(held, self.localizer.nearest(z, cfg.prefilter))
         values = self.localizer.values(z, cand).numpy().astype(np.float64)
-        log_like = np.full(self.m, self.v_min / cfg.belief_temperature)
-        log_like[cand] = np.maximum(values, self.v_min) / cfg.belief_temperature
+        log_like = np.full(self.m, self.v_min / BELIEF_TEMPERATURE)
+        log_like[cand] = np.maximum(values, self.v_min) / BELIEF_TEMPERATURE
         log_post = np.log(np.maximum(prior, 1e-300)) + log_like
         log_post -= log_post.max()
         post = np.exp(log_post)

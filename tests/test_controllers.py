@@ -30,6 +30,9 @@ from scaleframe_plugins.controllers.obstacles import (
 )
 from scaleframe_plugins.controllers.policy import PolicyController
 from scaleframe_plugins.controllers.pose import (
+    AVOID_GOAL_M,
+    CHECK_S,
+    LOOKAHEAD_M,
     PoseController,
     PoseControllerConfig,
     colour_statistics,
@@ -243,7 +246,7 @@ def test_beside_an_obstacle_a_turn_on_the_spot_gives_way_to_a_clear_command_towa
     ctl._field_command = lambda *args: None  # type: ignore[method-assign]
     v, w, count = ctl._avoid(step, 0.0, -2.0, goal)
     assert count > 0 and v > 0.0  # it drives: a turn on the spot would face the obstacle again
-    path = unicycle(np.array([[v, w]]), ctl.config.check_s, 10)[0][0]
+    path = unicycle(np.array([[v, w]]), CHECK_S, 10)[0][0]
     blocked = ctl._blocked.update(ctl._t, np.empty((0, 2)), (0.0, 0.0, 0.0))
     assert np.hypot(*(path[:, None, :] - blocked[None]).transpose(2, 0, 1)).min() >= ctl.config.clearance_m
     assert np.hypot(*(goal - path[-1])) < np.hypot(*goal)  # and it gets nearer the target
@@ -284,8 +287,8 @@ def _drive_past_a_car(car: tuple[float, float, float, float], arcs_only: bool = 
         xy = to_robot(route, pose)
         dist = np.hypot(*xy.T)
         passed = int(np.argmin(dist))
-        k = next((i for i in range(passed, 8) if dist[i] >= ctl.config.lookahead_m), 7)
-        far = next((i for i in range(k, 8) if dist[i] >= ctl.config.avoid_goal_m), 7)
+        k = next((i for i in range(passed, 8) if dist[i] >= LOOKAHEAD_M), 7)
+        far = next((i for i in range(k, 8) if dist[i] >= AVOID_GOAL_M), 7)
         v, w = ctl._pursue(float(xy[k, 0]), float(xy[k, 1]), float(dist[-1]))
         step = ControlInput(np.zeros((64, 64, 3), np.uint8), torch.zeros(D), tuple(pose), torch.zeros(1, D),
                             np.zeros(1, np.int64), None, None, None, None, False, None, -3.0, 3)  # type: ignore[arg-type]
@@ -381,20 +384,31 @@ def test_ground_novelty_is_high_where_the_ground_in_view_is_unlike_the_datas():
 
 def test_retired_pose_controller_settings_load_at_their_old_default_and_are_refused_otherwise():
     """A config or bundle written before the estimate modes, the arcs planner switch, the driven
-    ground and the fixed fusion weight and turn threshold were retired holds them at their
-    defaults: it loads; another value is refused in one line naming what replaced it."""
+    ground and the driving settings now fixed (the fusion weight, the turn threshold, the
+    lookahead, arriving, the novelty threshold, the clearance check's seconds, the way round's
+    goal, the obstacle memory and its forgetting) were retired holds them at their defaults: it
+    loads; another value is refused in one line naming what replaced it."""
     pm = get_plugin_manager()
     old = {"estimate": "direct", "track_gain": 0.3, "facing_rad": 0.6, "particle_count": 1024,
            "avoid_planner": "field", "obstacle_ground": "seen", "ground_ahead_m": 5.0, "fuse": 0.5,
-           "turn_in_place_rad": 1.2}
+           "turn_in_place_rad": 1.2, "lookahead_m": 1.5, "arrive_m": 0.0, "novel": 1.5, "check_s": 2.0,
+           "avoid_goal_m": 4.0, "memory_frames": 50, "forget_free": True}
     cfg = PoseControllerConfig.model_validate({"latent_dim": D, **old})
     assert cfg.latent_dim == D and not set(old) & set(cfg.model_dump())
-    loaded = load_config(pm, selections={"method": "scale"}, overrides=[f"controller.{k}={v}" for k, v in old.items()])
+    loaded = load_config(pm, selections={"method": "scale"},
+                         overrides=[f"controller.{k}={str(v).lower()}" for k, v in old.items()])
     assert "estimate" not in loaded["controller"].config.model_dump()
     for key, value, replaced in (("estimate", "track", "estimates each node directly"),
                                  ("avoid_planner", "arcs", "field planner"),
                                  ("obstacle_ground", "driven", "every patch of the near rows"),
-                                 ("fuse", 0.3, "the weight FUSE")):
+                                 ("fuse", 0.3, "the weight FUSE"),
+                                 ("lookahead_m", 2, "LOOKAHEAD_M (1.5 m)"),
+                                 ("arrive_m", 1, "only V says the robot arrived"),
+                                 ("novel", 1.8, "NOVEL (1.5)"),
+                                 ("check_s", 1.5, "CHECK_S (2 s)"),
+                                 ("avoid_goal_m", 2.5, "AVOID_GOAL_M (4 m)"),
+                                 ("memory_frames", 100, "MEMORY_FRAMES (50)"),
+                                 ("forget_free", "false", "always forgotten where a frame shows familiar ground")):
         with pytest.raises(ConfigError) as err:
             load_config(pm, selections={"method": "scale"}, overrides=[f"controller.{key}={value}"])
         message = str(err.value)

@@ -3,14 +3,15 @@
 Novel obstacles (a parked car, a barrier, a bin) never appear in the logs, so nothing labels them;
 what the logs do show is every patch of the near field the robot has seen, by the row of the image
 it was seen in. A patch of the lower image (the lower half of the grid of 8 x 8 patches) that
-looks like none of them (its nearest neighbours among the data's patches are ``novel`` times
-farther than the data's own neighbours are, at the 99th percentile of that row) is where the robot
-has never been able to see ground: it is treated as blocked, from the ground distance of the lowest
-such patch in its column outward (a column of the image is a bearing, a row a distance on the
-ground plane). This is SCALE's anti-novelty at the scale of patches, and learns from what a robot's
-log has (frames; the camera's mounting). The blocked points are kept in the odometry frame for
-``memory_frames`` frames, so that an obstacle the robot turned away from is still avoided as it
-passes it; a remembered point is forgotten where a later frame shows familiar ground in its place.
+looks like none of them (its nearest neighbours among the data's patches are the pose controller's
+``NOVEL`` times farther than the data's own neighbours are, at the 99th percentile of that row) is
+where the robot has never been able to see ground: it is treated as blocked, from the ground
+distance of the lowest such patch in its column outward (a column of the image is a bearing, a row
+a distance on the ground plane). This is SCALE's anti-novelty at the scale of patches, and learns
+from what a robot's log has (frames; the camera's mounting). The blocked points are kept in the
+odometry frame for ``MEMORY_FRAMES`` frames, so that an obstacle the robot turned away from is still
+avoided as it passes it; a remembered point is forgotten where a later frame shows familiar ground
+in its place.
 
 How the controller gets round: while blocked points lie near the way ahead it follows the
 :class:`NavigationField`, the cost to go to a route node a few metres on around them (Dijkstra on
@@ -18,7 +19,7 @@ a grid about the robot; the route's corridor costs less than the ground off it, 
 the obstacle it took less than the other, so that it does not turn back and forth as it sees more
 of a car), pursuing the point a metre down it. Where the field does not take over or finds nothing
 clear (the ``arcs`` rule) it keeps pure pursuit's command while its next
-``check_s`` seconds pass ``clearance_m`` clear of every blocked point; otherwise the clear arc
+``CHECK_S`` seconds pass ``clearance_m`` clear of every blocked point; otherwise the clear arc
 nearest it, a little slower; otherwise the clear command of a small dynamic window (two slower
 speeds, eleven turn rates) that ends nearest a route node a few metres on, facing it; and when
 nothing is clear it turns on the spot, the way it turned last.

@@ -13,7 +13,7 @@ waypoints the same way (supervised by odometry) and follow them with a simple co
 Driving (:meth:`PoseController.act`): every route node ahead gets an estimate each frame; with
 odometry, estimates of one node are fused across frames in the odometry frame (an exponential
 average, :data:`FUSE` the weight of the new one), so one bad frame does not jerk the robot. The target
-is the first node at least ``lookahead_m`` away (the goal image after the goal node, and alone on
+is the first node at least :data:`LOOKAHEAD_M` away (the goal image after the goal node, and alone on
 the final approach); pure pursuit steers ``heading_gain`` rad/s per rad of bearing, slows in bends
 and turns on the spot when the target is more than :data:`TURN_IN_PLACE_RAD` off the heading (a
 waypoint beside or behind the robot).
@@ -62,11 +62,9 @@ class PoseControllerConfig(ComponentConfig):
     How it drives (``runtime_fields``) is the run's to set; the rest is the bundle's."""
 
     runtime_fields: ClassVar[tuple[str, ...]] = (
-        "route_nodes", "lookahead_m", "arrive_m", "speed_m_s", "heading_gain",
-        "fuse_frames", "avoid_obstacles", "novel", "clearance_m", "check_s",
-        "max_curvature", "avoid_speed_m_s", "avoid_goal_m", "facing_weight", "memory_frames", "normalize_quantile",
-        "detour_gain_m", "field_radius_m", "field_resolution_m", "forget_free",
-        "field_margin_m", "corridor_m", "field_lookahead_m")
+        "route_nodes", "speed_m_s", "heading_gain", "fuse_frames", "avoid_obstacles", "clearance_m",
+        "max_curvature", "avoid_speed_m_s", "facing_weight", "normalize_quantile", "detour_gain_m",
+        "field_radius_m", "field_resolution_m", "field_margin_m", "corridor_m", "field_lookahead_m")
 
     latent_dim: int = Field(128, ge=1, description="D, must equal encoder.latent_dim")
     hidden: int = Field(256, ge=1)
@@ -87,11 +85,8 @@ class PoseControllerConfig(ComponentConfig):
     augment_gamma: float = Field(0.3, ge=0)
     # driving
     route_nodes: int = Field(8, ge=2, description="route nodes ahead the navigator passes")
-    lookahead_m: float = Field(1.5, gt=0, description="the target: the first node at least this far")
     speed_m_s: float = Field(1.0, gt=0)
     heading_gain: float = Field(1.8, gt=0, description="rad/s per rad of bearing to the target")
-    arrive_m: float = Field(0.0, ge=0, description="arrived when the goal image is estimated this near "
-                            "(0: only V says arrived)")
     fuse_frames: int = Field(10, ge=1, description="an estimate older than this many frames is replaced")
     # not driving into what it can see (scaleframe_plugins.controllers.obstacles): the data's patches
     # of the lower image (rows near_rows_from.. of the grid of 8 x 8 patches) from obstacle_frames frames (half
@@ -101,20 +96,14 @@ class PoseControllerConfig(ComponentConfig):
     obstacle_reference: int = Field(4000, ge=1)
     near_rows_from: int | None = Field(None, ge=0, description="first row of the patch grid checked "
                                        "(None: the lower half of the frame)")
-    novel: float = Field(1.5, gt=0, description="a patch this many times the data's own kNN distance "
-                         "(its row's 99th percentile) is blocked")
     clearance_m: float = Field(0.45, gt=0, description="commands pass this far from blocked points")
-    check_s: float = Field(2.0, gt=0, description="seconds of a command checked for clearance")
     max_curvature: float = Field(1.5, gt=0, description="1/m, the sharpest arc tried around an obstacle")
     avoid_speed_m_s: float = Field(0.6, gt=0, description="the slower speeds of the window")
-    avoid_goal_m: float = Field(4.0, gt=0, description="the window drives toward the first node this far")
-    facing_weight: float = Field(0.3, ge=0, description="m per rad of not facing that node at the end")
+    facing_weight: float = Field(0.3, ge=0, description="m per rad of not facing the node AVOID_GOAL_M on "
+                                 "at the end")
     detour_gain_m: float = Field(0.1, ge=0, description="instead of turning on the spot beside a blocked "
                                  "point, a clear command of the window that ends this much nearer the goal")
-    memory_frames: int = Field(50, ge=0, description="blocked points are remembered this long (odometry)")
-    forget_free: bool = Field(True, description="a remembered blocked point is forgotten where a frame "
-                              "shows familiar ground")
-    # the way round: the cost to go to the node avoid_goal_m on around the remembered blocked
+    # the way round: the cost to go to the node AVOID_GOAL_M on around the remembered blocked
     # points (NavigationField), pursued field_lookahead_m down, while blocked points lie near the
     # way ahead; else pursuit's command where it passes clear, else the clear arc nearest it, else
     # the window's command ending nearest that node, else a turn on the spot
@@ -130,7 +119,8 @@ class PoseControllerConfig(ComponentConfig):
     # brought to the data's colour statistics before the pose network and the obstacle check read it
     normalize_quantile: float | None = Field(0.999, gt=0, le=1, description="quantile of the data's frames "
                                              "beyond whose colour a frame is normalized (None: never)")
-    # the camera's mounting (the simulated Scout mini's by default; a robot's own on a robot)
+    # the camera's mounting (the simulated Scout mini's by default; a robot's own on a robot);
+    # training sets the field of view from the dataset's (camera_fov_deg, what the world recorded)
     camera_hfov_deg: float = Field(69.0, gt=0, lt=180)
     camera_height_m: float = Field(0.4, gt=0)
     camera_forward_m: float = 0.2
@@ -152,6 +142,13 @@ class PoseControllerConfig(ComponentConfig):
         **{name: (default, "the obstacle reference is every patch of the near rows the data saw")
            for name, default in (("obstacle_ground", "seen"), ("ground_ahead_m", 5.0),
                                  ("ground_half_width_m", 0.25))},
+        "lookahead_m": (1.5, "pursuit's target is the first node at least LOOKAHEAD_M (1.5 m) away"),
+        "arrive_m": (0.0, "only V says the robot arrived (ARRIVE_M, 0)"),
+        "novel": (1.5, "a patch NOVEL (1.5) times the data's own kNN distance is blocked"),
+        "check_s": (2.0, "commands are checked for clearance over CHECK_S (2 s)"),
+        "avoid_goal_m": (4.0, "the way round leads to the first node at least AVOID_GOAL_M (4 m) away"),
+        "memory_frames": (50, "blocked points are remembered for MEMORY_FRAMES (50) frames"),
+        "forget_free": (True, "a remembered blocked point is always forgotten where a frame shows familiar ground"),
     }
 
     @model_validator(mode="before")
@@ -167,6 +164,18 @@ AVOID_NONE, AVOID_FIELD, AVOID_ARCS, AVOID_TURN = 0.0, 1.0, 2.0, 3.0
 FUSE = 0.5
 #: pursuit turns on the spot where the target's bearing is beyond this (rad)
 TURN_IN_PLACE_RAD = 1.2
+#: pursuit's target: the first route node at least this far (m)
+LOOKAHEAD_M = 1.5
+#: arrived when the goal image is estimated this near (m); 0: only V says arrived
+ARRIVE_M = 0.0
+#: a patch this many times the data's own kNN distance (its row's 99th percentile) is blocked
+NOVEL = 1.5
+#: seconds of a command checked for clearance
+CHECK_S = 2.0
+#: the way round (the field, the window) leads to the first route node at least this far (m)
+AVOID_GOAL_M = 4.0
+#: frames a blocked point is remembered (odometry frame)
+MEMORY_FRAMES = 50
 
 
 def augment_frames(rgb: np.ndarray, rng: np.random.Generator, config: PoseControllerConfig) -> np.ndarray:
@@ -286,7 +295,7 @@ class PoseController(nn.Module):
         self._register_load_state_dict_pre_hook(_colour_defaults, with_module=True)
         self.horizon = cfg.route_nodes
         self._memory: dict[int, tuple[np.ndarray, int]] = {}
-        self._blocked = ObstacleMemory(cfg.memory_frames)
+        self._blocked = ObstacleMemory(MEMORY_FRAMES)
         self._camera: Camera | None = None
         self._novelty_cache: tuple[Any, np.ndarray] | None = None  # the last frame's patch novelty
         self._turn_side = 0.0  # the way it turns on the spot while nothing ahead is clear
@@ -380,17 +389,17 @@ class PoseController(nn.Module):
         if step.final:
             k = 0
         else:
-            k = next((i for i in range(1, len(xy)) if dist[i] >= cfg.lookahead_m), len(xy) - 1)
+            k = next((i for i in range(1, len(xy)) if dist[i] >= LOOKAHEAD_M), len(xy) - 1)
         to_end = float(dist[-1]) if ids[-1] == -1 or step.final else math.inf
         v, w = self._pursue(float(xy[k, 0]), float(xy[k, 1]), to_end)
         info = {"target_dx": round(float(xy[k, 0]), 3), "target_dy": round(float(xy[k, 1]), 3),
                 "normalized": float(rgb is not None)}
         if cfg.avoid_obstacles:
-            far = next((i for i in range(k, len(xy)) if dist[i] >= cfg.avoid_goal_m), len(xy) - 1)
+            far = next((i for i in range(k, len(xy)) if dist[i] >= AVOID_GOAL_M), len(xy) - 1)
             v, w, info["blocked_points"] = self._avoid(step, v, w, xy[far], xy[k:far + 1])
             info["avoid"] = self._avoided
         # the goal image is here by this estimate: on the final approach, or the route's end in sight
-        at_goal = (step.final or ids[-1] == -1) and float(dist[-1]) <= cfg.arrive_m
+        at_goal = (step.final or ids[-1] == -1) and float(dist[-1]) <= ARRIVE_M
         return ControlOutput(np.array([v, w], np.float32), min(k, len(step.ahead) - 1), info, at_goal)
 
     def _fused(self, xy: np.ndarray, ids: list[int], odom: tuple[float, float, float]) -> np.ndarray:
@@ -419,13 +428,11 @@ class PoseController(nn.Module):
         rows = near_rows(size, cfg.near_rows_from)
         novelty = self.patch_novelty(step.rgb, rows)
         # familiar ground can only forget what is remembered
-        free = familiar_points(novelty, rows, self._camera, cfg.novel, cfg.field_radius_m) \
-            if cfg.forget_free and self._blocked.points else None
-        remembered = self._blocked.update(self._t, blocked_points(novelty, rows, self._camera, cfg.novel), step.odom,
-                                          free)
+        free = familiar_points(novelty, rows, self._camera, NOVEL, cfg.field_radius_m) if self._blocked.points else None
+        remembered = self._blocked.update(self._t, blocked_points(novelty, rows, self._camera, NOVEL), step.odom, free)
         # only points a checked command can come within clearance_m of matter, each once (a robot
         # standing still remembers the same points every frame)
-        reach = cfg.check_s * max(v, cfg.avoid_speed_m_s) + cfg.clearance_m
+        reach = CHECK_S * max(v, cfg.avoid_speed_m_s) + cfg.clearance_m
         points = np.unique(remembered[np.hypot(remembered[:, 0], remembered[:, 1]) <= reach + 1e-9], axis=0)
         count = float(len(points))
         command = self._field_command(remembered, points, goal, route)
@@ -438,7 +445,7 @@ class PoseController(nn.Module):
             return command[0], command[1], count
         # nothing clear: turn on the spot, the way it turned last (else to the freer side of the frame)
         if self._turn_side == 0.0:
-            free = (novelty <= cfg.novel).all(axis=0)  # columns with nothing novel, the image's left first
+            free = (novelty <= NOVEL).all(axis=0)  # columns with nothing novel, the image's left first
             half = len(free) // 2
             self._turn_side = 1.0 if free[:half].sum() >= free[half:].sum() else -1.0  # image left: robot's left
         self._avoided = AVOID_TURN
@@ -477,7 +484,7 @@ class PoseController(nn.Module):
         w_max = cfg.action_limits[1]
         if target is not None and float(np.hypot(*target)) > 1e-6:
             pv, pw = self._pursue(float(target[0]), float(target[1]), math.inf)
-            gap = float(_gaps(unicycle(np.array([[pv, pw]]), cfg.check_s, 10)[0], points)[0])
+            gap = float(_gaps(unicycle(np.array([[pv, pw]]), CHECK_S, 10)[0], points)[0])
             if pv <= 0.0 or gap >= need:
                 return (min(pv, cfg.avoid_speed_m_s) if gap < cfg.clearance_m + cfg.field_margin_m else pv), pw
         commands, paths, _ = self._window_commands()
@@ -502,11 +509,11 @@ class PoseController(nn.Module):
             if window is not None and window[2] < float(np.hypot(*goal)) - cfg.detour_gain_m:
                 return window[0], window[1]
             return v, w
-        # the arc nearest pursuit's whose first check_s * v metres are clear, a little slower
+        # the arc nearest pursuit's whose first CHECK_S * v metres are clear, a little slower
         curvatures = np.concatenate([[w / v], np.linspace(-cfg.max_curvature, cfg.max_curvature, 15)])
         speed = min(v, cfg.avoid_speed_m_s)
         arcs, _ = unicycle(np.stack([np.full_like(curvatures, speed), speed * curvatures], -1),
-                           cfg.check_s * v / speed, 10)
+                           CHECK_S * v / speed, 10)
         clear = _gaps(arcs, points) >= cfg.clearance_m
         if clear[0]:
             return v, w
@@ -519,12 +526,12 @@ class PoseController(nn.Module):
 
     def _window_commands(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The small dynamic window: ``[C, 2]`` commands (two slower speeds x eleven turn rates),
-        where their next ``check_s`` seconds take the robot ``[C, n, 2]`` and its heading then ``[C]``."""
+        where their next :data:`CHECK_S` seconds take the robot ``[C, n, 2]`` and its heading then ``[C]``."""
         cfg = self.config
         turns = np.linspace(-1.0, 1.0, 11) * min(cfg.action_limits[1], cfg.heading_gain)
         speeds = np.array([cfg.avoid_speed_m_s / 2, cfg.avoid_speed_m_s])
         commands = np.array([[a, b] for a in speeds for b in turns])
-        paths, heading = unicycle(commands, cfg.check_s, 10)
+        paths, heading = unicycle(commands, CHECK_S, 10)
         return commands, paths, heading
 
     def _window(self, points: np.ndarray, goal: np.ndarray) -> tuple[float, float, float] | None:

@@ -179,3 +179,11 @@ def test_the_policy_takes_the_robot_limits_the_dataset_recorded():
         config = load_config(pm, selections={"method": method})
         use_robot_limits(config, SimpleNamespace(attrs={"v_max": 1.5, "w_max": 2.5235}))
         assert config["value"].config.action_limits == (1.5, 2.5235)
+    # the pose controller's camera is the one the dataset was recorded with, and its limits the robot's
+    config = load_config(pm, selections={"method": "scale"})
+    assert config["controller"].config.camera_hfov_deg == 69.0
+    use_robot_limits(config, SimpleNamespace(attrs={"camera_fov_deg": 87.0, "v_max": 1.5, "w_max": 2.5235}))
+    assert config["controller"].config.camera_hfov_deg == 87.0
+    assert config["controller"].config.action_limits == (1.5, 2.5235)
+    use_robot_limits(config, SimpleNamespace(attrs={}))  # an in-memory dataset: the component's own
+    assert config["controller"].config.camera_hfov_deg == 87.0

@@ -162,16 +162,22 @@ def _world_novelty(bundle: Bundle, dataset: Any, held: Any, count: int, seed: in
 
 
 def use_robot_limits(config: Config, dataset: Any) -> None:
-    """The policy's and the controller's action limits are the robot's, as the dataset records them
-    (``v_max``, ``w_max``: the world's action space when it was collected), so the limits have one
-    source. A value or controller component takes them by having an ``action_limits`` field; an
-    in-memory dataset without the attributes keeps the component's own."""
-    if not {"v_max", "w_max"} <= set(dataset.attrs):
-        return
+    """The robot's action limits and its camera's field of view are what the dataset records
+    (``v_max``, ``w_max``: the world's action space when it was collected; ``camera_fov_deg``, the
+    camera's horizontal field of view), so that each has one source. A value or controller
+    component takes them by having an ``action_limits`` or ``camera_hfov_deg`` field; an in-memory
+    dataset without the attributes keeps the component's own."""
+    attrs = dataset.attrs
+    recorded: dict[str, Any] = {}
+    if {"v_max", "w_max"} <= set(attrs):
+        recorded["action_limits"] = (float(attrs["v_max"]), float(attrs["w_max"]))
+    if "camera_fov_deg" in attrs:
+        recorded["camera_hfov_deg"] = float(attrs["camera_fov_deg"])
     for kind in ("value", "controller"):
         settings = config[kind].config if kind in config else None
-        if settings is not None and "action_limits" in type(settings).model_fields:
-            settings.action_limits = (float(dataset.attrs["v_max"]), float(dataset.attrs["w_max"]))
+        for field, value in recorded.items():
+            if settings is not None and field in type(settings).model_fields:
+                setattr(settings, field, value)
 
 
 def train(config: Config, dataset: Any, out: str | Path, stages: tuple[int, ...] | None = None,

@@ -53,6 +53,22 @@ class StubModel:
         return -0.5 * (u**2).sum(-1) - 0.5 * u.shape[-1] * math.log(2 * math.pi)
 
 
+class MappingStub(StubModel):
+    """The stub with a place recognizer, as building a map needs (it proposes the cross edges): a
+    frame's descriptor is a Gaussian bump (sigma 1.05) at its latent, sampled on a 0.5 grid over
+    the frames' range and normalized, so two frames' similarity is exp(-d^2 / 4.41), d their latent
+    distance: 0.6 (``map.metric_place``) at d = 1.5, where V = -2 d is -3."""
+
+    place = "a recognizer"
+    _grid = torch.arange(-4.0, 30.01, 0.5)
+
+    def describe(self, rgb) -> torch.Tensor:
+        z = self.encode(rgb)
+        bump_x, bump_y = (torch.exp(-(z[:, k, None] - self._grid) ** 2 / (2 * 1.05**2)) for k in (0, 1))
+        d = (bump_x[:, :, None] * bump_y[:, None, :]).reshape(len(z), -1)
+        return d / d.norm(dim=1, keepdim=True)
+
+
 def frame_at(x: float, y: float, size: int = 8) -> np.ndarray:
     """A frame that the stub encodes to latent (x, y) (x, y in [0, 25])."""
     frame = np.zeros((size, size, 3), np.uint8)

@@ -218,14 +218,13 @@ def _ladder_dataset(step: float = 1.1):
 
 
 def test_the_map_of_a_ladder_whose_two_streets_look_alike_keeps_the_true_joins_only():
-    from navigation_stubs import StubModel
+    from navigation_stubs import MappingStub
 
     from scaleframe.navigation.config import MapConfig
     from scaleframe.navigation.topological_map import CROSS, STEP, build_map, map_quality
 
     ds, gt = _ladder_dataset()
-    tmap = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2,
-                                                propose_by="latent"), gt_pose=gt)
+    tmap = build_map(ds, MappingStub(), MapConfig(v_edge=-3.0, v_sequence=-3.0, sequence=2), gt_pose=gt)
     cross = tmap.edges[tmap.kinds == CROSS]
     apart = np.linalg.norm(gt[cross[:, 0], :2] - gt[cross[:, 1], :2], axis=1)
     assert len(cross) > 0 and apart.max() < 2.0  # no edge joins the two streets

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from navigation_stubs import StubModel, frame_at
+from navigation_stubs import MappingStub, StubModel, frame_at
 
 from scaleframe.data import OfflineDataset
 from scaleframe.diagnostics import place_descriptor_recall, place_recognition
@@ -45,7 +45,7 @@ def test_nodes_are_kept_every_metre_or_half_radian_of_odometry():
 
 def test_edges_are_the_driven_steps_forward_costed_in_metres_and_routes_take_them(tmp_path):
     ds = straight_and_turning_dataset()
-    tmap = build_map(ds, StubModel(), MapConfig(propose_by="latent", v_edge=-3.0, candidates=6, sequence=1))
+    tmap = build_map(ds, MappingStub(), MapConfig(v_edge=-3.0, sequence=1))
     edges = {tuple(e) for e in tmap.edges.tolist()}
     # along each trajectory, forward in time only: nothing drove from node 1 back to node 0
     assert edges == {(0, 1), (1, 2), (2, 3), (4, 5), (5, 6)}
@@ -100,29 +100,20 @@ def test_cross_edges_need_verified_sequences_so_planted_look_alikes_make_no_worm
     gt[24:, 1] += 10.0
     # the sequence and odometry tests alone (the rest of the map's word is tested below, the pose
     # graph's in test_pose_graph.py)
-    tmap = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2,
-                                                sequence_sides="both", propose_by="latent",
-                                                metric_gate_m=0), gt_pose=gt)
+    config = dict(v_edge=-3.0, v_sequence=-3.0, sequence=2, metric_gate_m=0)
+    tmap = build_map(ds, MappingStub(), MapConfig(**config), gt_pose=gt)
     assert crossing(tmap, 0, 1) == set()  # the alias's neighbours do not match
     assert crossing(tmap, 0, 3) == set() and crossing(tmap, 2, 3) == set()  # alike, but it bends: odometry disagrees
     real = crossing(tmap, 0, 2)
     assert (3, 19) in real and (19, 3) in real  # the real retrace is joined both ways
+    assert (0, 16) in real  # and at its ends, where one side's sequence is enough
     assert all(k == CROSS for (i, j), k in zip(map(tuple, tmap.edges.tolist()), tmap.kinds, strict=True)
                if tmap.trajectory[i] != tmap.trajectory[j])
-    quality = map_quality(tmap)
-    assert quality["wormhole_share"] == 0 and quality["routable_of_truth_connected"] < 1.0
-    # with one side's sequence enough, the place match at the retrace's ends still holds
-    either = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2,
-                                                  sequence_sides="either", propose_by="latent",
-                                                  metric_gate_m=0),
-                       gt_pose=gt)
-    assert (0, 16) in crossing(either, 0, 2) and crossing(either, 0, 1) == set()
+    assert map_quality(tmap)["wormhole_share"] == 0
     # cross edges cost their base plus their doubt in metres: V = 0 at the retrace (identical frames)
     w = dict(zip(map(tuple, tmap.edges.tolist()), tmap.weights.tolist(), strict=True))
     assert w[(3, 19)] == pytest.approx(1.0, abs=1e-4)
-    doubtful = build_map(ds, StubModel(), MapConfig(v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2,
-                                                    doubt_m_per_step=0.5, cross_cost_m=2.0, sequence_sides="both",
-                                                    propose_by="latent", metric_gate_m=0), gt_pose=gt)
+    doubtful = build_map(ds, MappingStub(), MapConfig(**config, doubt_m_per_step=0.5, cross_cost_m=2.0), gt_pose=gt)
     w = dict(zip(map(tuple, doubtful.edges.tolist()), doubtful.weights.tolist(), strict=True))
     assert w[(3, 19)] == pytest.approx(2.0, abs=1e-4)
 
@@ -181,7 +172,7 @@ def test_large_maps_prefilter_in_a_pca_projection_and_still_find_the_node():
 def test_place_recognition_counts_frames_fooled_by_an_alias():
     ds = aliased_dataset(bending=False)
     gt = np.c_[ds.odom[:, 0], np.repeat([0.0, 20.0, 0.5], 8), np.zeros(24)].astype(np.float32)
-    tmap = build_map(ds, StubModel(), MapConfig(propose_by="latent", v_edge=-3.0, candidates=6), gt_pose=gt)
+    tmap = build_map(ds, MappingStub(), MapConfig(v_edge=-3.0), gt_pose=gt)
     out = place_recognition(StubModel(), tmap, ds, gt, count=24)
     # the second trajectory has no true match anywhere else; the alias fools frame 4 of the first
     assert out["place_recognition_ceiling"] == pytest.approx(16 / 24)
@@ -202,7 +193,7 @@ class _DescribingStub(StubModel):
 def test_place_descriptor_recall_counts_frames_fooled_by_an_alias():
     ds = aliased_dataset(bending=False)
     gt = np.c_[ds.odom[:, 0], np.repeat([0.0, 20.0, 0.5], 8), np.zeros(24)].astype(np.float32)
-    tmap = build_map(ds, StubModel(), MapConfig(propose_by="latent", v_edge=-3.0, candidates=6), gt_pose=gt)
+    tmap = build_map(ds, MappingStub(), MapConfig(v_edge=-3.0), gt_pose=gt)
     out = place_descriptor_recall(_DescribingStub(), tmap, ds, gt, count=24)
     assert out["place_heldout_ceiling"] == pytest.approx(16 / 24)
     assert 14 / 24 <= out["place_heldout_recall"] < out["place_heldout_ceiling"]
@@ -250,7 +241,7 @@ def test_the_goal_image_is_looked_up_by_its_place_descriptor_when_asked(monkeypa
 
     ds = aliased_dataset(bending=False)
     gt = np.c_[ds.odom[:, 0], np.repeat([0.0, 20.0, 0.5], 8), np.zeros(24)].astype(np.float32)
-    tmap = build_map(ds, StubModel(), MapConfig(propose_by="latent", v_edge=-3.0, candidates=6), gt_pose=gt)
+    tmap = build_map(ds, MappingStub(), MapConfig(v_edge=-3.0), gt_pose=gt)
 
     class BlindValue(_DescribingStub):
         place = "a recognizer"  # what the navigator checks for; describe() is the stub's

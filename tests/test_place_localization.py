@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
-from navigation_stubs import StubModel, frame_at
+from navigation_stubs import MappingStub, StubModel, frame_at
 
 from scaleframe.data import OfflineDataset
 from scaleframe.diagnostics import auroc, localization_along, lost_detection_poses
@@ -127,7 +129,7 @@ def test_localization_along_a_trajectory_drives_it_through_the_map_less_its_own_
     ds = OfflineDataset.from_arrays(rgb, [8, 8, 8], np.zeros((24, 2), np.float32), np.zeros(24, bool), odom,
                                     ["morning", "afternoon", "morning"])
     gt = np.c_[odom[:, 0], np.repeat([0.0, 0.2, 0.4], 8), np.zeros(24)].astype(np.float32)
-    tmap = build_map(ds, StubModel(), MapConfig(propose_by="latent", v_edge=-3.0, candidates=6), gt_pose=gt)
+    tmap = build_map(ds, MappingStub(), MapConfig(v_edge=-3.0), gt_pose=gt)
     assert tmap.metric_pose is not None  # the poses carried by the trajectory's odometry find it
     carried = localization_along(PlaceStub(), tmap, ds, gt, [0, 1], NavigationConfig(belief_likelihood="place"),
                                  near_m=1.0)
@@ -138,39 +140,44 @@ def test_localization_along_a_trajectory_drives_it_through_the_map_less_its_own_
 
 
 def test_place_proposals_keep_the_map_from_joining_look_alike_places():
-    # two parallel trajectories 20 m apart whose latents look alike (the latent proposes the wrong
-    # pairs, V cannot tell), and a third that drives the first's places again
-    xs = np.arange(8) * 1.2
-    odom = np.tile(np.c_[xs, np.zeros(8), np.zeros(8)], (3, 1)).astype(np.float32)
-    rgb = np.stack([frame_at(x, 0.0) for x in xs] + [frame_at(x, 0.5) for x in xs] + [frame_at(x, 1.0) for x in xs])
-    ds = OfflineDataset.from_arrays(rgb, [8, 8, 8], np.zeros((24, 2), np.float32), np.zeros(24, bool), odom,
-                                    ["morning"] * 3)
-    where_y = np.repeat([0.0, 20.0, 0.0], 8)
+    # two parallel trajectories 20 m apart whose latents look alike (V cannot tell them apart), a
+    # third that drives the first's places again and a fourth the second's; 25 nodes each, so a
+    # node's own trajectory and its retrace hold more than the CANDIDATES it proposes
+    from scaleframe.navigation.topological_map import CANDIDATES, MapError, pairwise_values
+
+    n = 25
+    xs = np.arange(n) * 1.05
+    odom = np.tile(np.c_[xs, np.zeros(n), np.zeros(n)], (4, 1)).astype(np.float32)
+    rgb = np.stack([frame_at(x, g) for g in (0.0, 0.5, 1.0, 1.5) for x in xs])
+    ds = OfflineDataset.from_arrays(rgb, [n] * 4, np.zeros((4 * n, 2), np.float32), np.zeros(4 * n, bool), odom,
+                                    ["morning"] * 4)
+    where_y = np.repeat([0.0, 20.0, 0.0, 20.0], n)
 
     class Sees(StubModel):  # its place descriptor sees the true y; its latent and V do not
         place = "a recognizer"
 
         def describe(self, rgb) -> torch.Tensor:
             z = self.encode(rgb)
-            y = torch.from_numpy(np.interp(z[:, 1].numpy(), [0.0, 0.5, 1.0], [0.0, 20.0, 0.0])).float()
-            return descriptor_of(torch.stack([z[:, 0], y], 1))
+            y = torch.from_numpy(np.interp(z[:, 1].numpy(), [0.0, 0.5, 1.0, 1.5], [0.0, 20.0, 0.0, 20.0])).float()
+            # x over the trajectories' 25 m within half a turn, the 20 m between them half a turn
+            x, y = z[:, 0] / 10, y * math.pi / 20
+            return torch.stack([x.cos(), x.sin(), y.cos(), y.sin()], 1) / math.sqrt(2)
 
-    cfg = dict(v_edge=-3.0, v_sequence=-3.0, candidates=3, sequence=2)  # no third trajectory to agree
-    by_latent = build_map(ds, Sees(), MapConfig(**cfg, propose_by="latent"))
-    by_place = build_map(ds, Sees(), MapConfig(**cfg, propose_by="place"))
-    y = where_y[by_latent.frames]
-
-    def joins_apart(tmap: TopologicalMap) -> int:
-        e = tmap.edges[tmap.kinds == 1]
-        return int((np.abs(y[e[:, 0]] - y[e[:, 1]]) > 5).sum())
-
-    assert joins_apart(by_latent) > 0 and joins_apart(by_place) == 0
-    assert (by_place.kinds == 1).sum() > 0  # the true revisits are still joined
-    from scaleframe.navigation.topological_map import MapError
+    assert 2 * n - 1 >= CANDIDATES
+    cfg = MapConfig(v_edge=-3.0, v_sequence=-3.0, sequence=2)
+    tmap = build_map(ds, Sees(), cfg)
+    assert tmap.num_nodes == 4 * n
+    y = where_y[tmap.frames]
+    # V alone would join the look-alike places 20 m apart: the same x, one latent step apart
+    alike = np.stack([np.arange(n), np.arange(n) + n], 1)
+    assert (pairwise_values(Sees(), tmap.latents, alike, 64) >= cfg.v_edge).all()
+    e = tmap.edges[tmap.kinds == 1]
+    assert (np.abs(y[e[:, 0]] - y[e[:, 1]]) > 5).sum() == 0  # the place recognizer never proposed them
+    assert len(e) > 0  # the true revisits are joined
 
     with pytest.raises(MapError) as err:
-        build_map(ds, StubModel(), MapConfig(**cfg, propose_by="place"))
-    assert "\n" not in str(err.value) and "propose_by" in str(err.value)
+        build_map(ds, StubModel(), cfg)  # no place recognizer to propose the cross edges
+    assert "\n" not in str(err.value) and "place recognizer" in str(err.value)
 
 
 class _Grid:

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from navigation_stubs import StubModel, frame_at
+from navigation_stubs import MappingStub, frame_at
 
 from scaleframe.data import OfflineDataset
 from scaleframe.evaluation.oracles import trial_routes
@@ -132,9 +132,9 @@ def test_the_solve_at_keyframes_agrees_with_the_solve_at_every_node():
 
 def test_a_turn_on_the_spot_no_sequence_verifies_is_joined_through_the_pose_graph():
     ds, gt = turn_on_the_spot_dataset()
-    config = dict(propose_by="latent", v_edge=-3.0, v_sequence=-3.0, candidates=12, sequence=2)
-    with_graph = build_map(ds, StubModel(), MapConfig(**config), gt_pose=gt)
-    without = build_map(ds, StubModel(), MapConfig(**config, metric_gate_m=0), gt_pose=gt)
+    config = dict(v_edge=-3.0, v_sequence=-3.0, sequence=2)
+    with_graph = build_map(ds, MappingStub(), MapConfig(**config), gt_pose=gt)
+    without = build_map(ds, MappingStub(), MapConfig(**config, metric_gate_m=0), gt_pose=gt)
     turned = int(np.flatnonzero(with_graph.trajectory == 2)[-1])  # trajectory 2 facing back at 4.8 m
     back = np.flatnonzero(with_graph.trajectory == 3)
     at = int(back[np.argmin(np.abs(with_graph.gt_pose[back, 0] - 4.8))])  # trajectory 3 passing 4.8 m

@@ -45,6 +45,9 @@ def test_every_retired_key_loads_at_its_old_default(pm):
     ("navigation.belief_support=1024", "navigation.belief_support is no longer a setting"),
     ("navigation.particle_similarity_m=0", "navigation.particle_similarity_m is no longer a setting"),
     ("map.match_by=place", "map.match_by is no longer a setting: V verifies every match"),
+    ("map.propose_by=latent", "map.propose_by is no longer a setting: the place recognizer proposes"),
+    ("map.candidates=96", "map.candidates is no longer a setting: each node proposes its 48 most similar"),
+    ("map.sequence_sides=both", "map.sequence_sides is no longer a setting: one side's sequence verifies"),
     ("place.branch_training=together", "place.branch_training is no longer a setting: several branches always "
                                        "learn apart"),
     ("place.local_px=15", "place.local_px is no longer a setting: the local normalization reads a 7 x 7 window"),

@@ -42,13 +42,11 @@ class MapConfig(_Section):
     node_min_turn_rad: float = Field(0.5, gt=0)  # ... or turned this much (odometry)
     # a cross edge's place match: V(z_i, z_j) and V(z_j, z_i) both >= v_edge (about 14 steps)
     v_edge: float = -14.0
-    # ... and its sequences: the s nodes before (or after) i and j match pairwise in order, every
-    # V(z_{i+k}, z_{j+k}) >= v_sequence, and their odometry agrees with the matched relative motion
+    # ... and its sequences: the s nodes before or after i and j (one side is enough: trajectories
+    # merge and part at a place) match pairwise in order, every V(z_{i+k}, z_{j+k}) >= v_sequence,
+    # and their odometry agrees with the matched relative motion
     sequence: int = Field(5, ge=1)
     v_sequence: float = -13.0
-    # "both": the nodes before and after must match; "either": one side (trajectories that merge or
-    # part at the place)
-    sequence_sides: str = Field("either", pattern="^(both|either)$")
     odometry_tolerance_m: float = Field(0.7, gt=0)  # relative motion of the two sequences, per node
     odometry_tolerance_rad: float = Field(0.4, gt=0)
     # ... and consistent with the rest of the data (scaleframe.navigation.loop_closure): matches
@@ -69,18 +67,17 @@ class MapConfig(_Section):
     # place match (V = -5: 1.25 m more), so no route takes a doubtful jump to save a little driving
     cross_cost_m: float = Field(1.0, ge=0)
     doubt_m_per_step: float = Field(0.25, ge=0)
-    candidates: int = Field(48, ge=1)  # nearest neighbours per node proposed as cross edges
-    # which node pairs are proposed as cross edges: each node's ``candidates`` nearest in latent
-    # space ("latent"), most similar by the place recognizer's descriptor (the bundle's, on the node
-    # images: "place"), or both; V verifies them (v_edge, v_sequence above)
-    propose_by: str = Field("place", pattern="^(latent|place|both)$")
+    # the node pairs proposed as cross edges are each node's 48 most similar by the place
+    # recognizer's descriptor (the bundle's, on the node images; topological_map.CANDIDATES); V
+    # verifies them (v_edge, v_sequence above)
+
     # the pose graph (scaleframe.navigation.pose_graph): every node placed in one metric frame from
     # the recordings' odometry and the chosen loop closures by a robust solve (GNC in gtsam); a
     # closure whose two nodes the solve still puts farther apart than metric_reject_m is dropped,
     # and node pairs it puts within metric_gate_m of each other, facing within metric_heading_rad,
-    # are matched from one frame: place similarity >= metric_place (V both ways >= v_edge without a
-    # place recognizer). These are the matches no sequence can verify: a robot turning on the spot,
-    # a junction where two recordings meet and part; metric_gate_m = 0 adds none
+    # are matched from one frame: place similarity >= metric_place. These are the matches no
+    # sequence can verify: a robot turning on the spot, a junction where two recordings meet and
+    # part; metric_gate_m = 0 adds none
     metric_gate_m: float = Field(2.5, ge=0)
     metric_heading_rad: float = Field(0.6, gt=0, le=math.pi)
     metric_place: float = Field(0.6, ge=-1, le=1)
@@ -97,6 +94,9 @@ class MapConfig(_Section):
         "match_by": ("value", "V verifies every match (map.v_edge, map.v_sequence)"),
         "place_edge": (0.85, "V verifies every match (map.v_edge)"),
         "place_sequence": (0.75, "V verifies every match's sequences (map.v_sequence)"),
+        "sequence_sides": ("either", "one side's sequence verifies a match (map.sequence)"),
+        "propose_by": ("place", "the place recognizer proposes the cross edges"),
+        "candidates": (48, "each node proposes its 48 most similar nodes by place descriptor"),
     }
 
     @model_validator(mode="before")

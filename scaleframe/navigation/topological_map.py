@@ -33,9 +33,8 @@ them. Edges are of two kinds (``kinds``):
 
 Costs are metres of driving, so a route is the shortest drive the data vouches for. Candidate pairs
 come from each node's nearest neighbours in latent space (O(M k) value evaluations, not O(M^2)).
-The place recognizer can propose pairs too (``propose_by``: each node's most similar nodes by
-place descriptor, instead of or beside the latent ones); V verifies every proposal and sets its
-doubt.
+The place recognizer proposes them: each node's ``CANDIDATES`` most similar nodes by place
+descriptor (the bundle's, on the node images); V verifies every proposal and sets its doubt.
 
 Maps of format 1 (edges wherever V vouched, costs -V in steps) still load and route.
 """
@@ -60,6 +59,8 @@ from scaleframe.navigation.config import MapConfig
 MAP_FORMAT_VERSION = 2
 #: formats this version reads (1: V-threshold edges with -V costs in steps)
 READABLE_FORMATS = (1, 2)
+#: the nodes each node proposes as cross edges: its most similar by place descriptor
+CANDIDATES = 48
 STEP, CROSS = 0, 1  # edge kinds
 
 
@@ -201,11 +202,6 @@ def _nearest_others(scores: Any, m: int, k: int, chunk: int = 2048) -> np.ndarra
 
 
 @torch.no_grad()
-def latent_neighbours(latents: torch.Tensor, k: int, chunk: int = 2048) -> np.ndarray:
-    """``[M, k]`` indices of each node's k nearest other nodes in latent space (exact)."""
-    return _nearest_others(lambda s, e: -torch.cdist(latents[s:e], latents), len(latents), k, chunk)
-
-
 def _relative(odom: np.ndarray, frm: np.ndarray, to: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pose of ``to`` seen from ``frm`` (odometry of one trajectory): (x, y) ``[N, 2]``, yaw ``[N]``."""
     d = odom[to, :2] - odom[frm, :2]
@@ -231,8 +227,8 @@ def verify_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray
     """Which place matches ``pairs`` [N, 2] (node i, node j) are verified by their sequences (see the
     module docstring): bool [N]. A side (the ``sequence`` nodes before, or after) counts only when
     every offset stays on both nodes' trajectories, every pair matches by V (>= ``v_sequence``),
-    and the relative motion agrees by odometry; ``sequence_sides`` says whether one side or both
-    must count."""
+    and the relative motion agrees by odometry; one side is enough (trajectories that merge or part
+    at the place)."""
     m, s = len(latents), config.sequence
     sides = []
     for offsets in (range(-s, 0), range(1, s + 1)):
@@ -249,12 +245,12 @@ def verify_matches(model: DeployedModel, latents: torch.Tensor, traj: np.ndarray
             if ok.any():  # V only where the cheaper tests still pass
                 ok[ok] = pairwise_values(model, latents, np.stack([a[ok], b[ok]], 1), config.batch) >= config.v_sequence
         sides.append(ok)
-    return (sides[0] & sides[1]) if config.sequence_sides == "both" else (sides[0] | sides[1])
+    return sides[0] | sides[1]
 
 
 def metric_matches(model: DeployedModel, latents: torch.Tensor, recording: np.ndarray, pose: np.ndarray,
                    component: np.ndarray, matches: np.ndarray, config: MapConfig,
-                   descriptors: torch.Tensor | None = None) -> tuple[np.ndarray, np.ndarray]:
+                   descriptors: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
     """The single-frame matches the solved pose graph confirms (see ``MapConfig.metric_gate_m``):
     node pairs it puts within ``metric_gate_m`` of each other in one part, facing within
     ``metric_heading_rad``, that are not the loop closures ``matches`` already, and whose place
@@ -271,15 +267,13 @@ def metric_matches(model: DeployedModel, latents: torch.Tensor, recording: np.nd
     if len(matches) and len(near):  # the verified ones are in already
         m, verified = len(recording), np.sort(matches, 1)
         near = near[~np.isin(near[:, 0] * m + near[:, 1], verified[:, 0] * m + verified[:, 1])]
-    if descriptors is not None and len(near):
+    if len(near):
         near = near[pairwise_similarity(descriptors, near) >= config.metric_place]
     v_new = np.zeros(0)
     if len(near):
         v_ij = pairwise_values(model, latents, near, config.batch)
         v_ji = pairwise_values(model, latents, near[:, ::-1].copy(), config.batch)
         v_new = np.minimum(v_ij, v_ji)
-        if descriptors is None:
-            near, v_new = near[v_new >= config.v_edge], v_new[v_new >= config.v_edge]
     return near.astype(np.int64).reshape(-1, 2), v_new
 
 
@@ -350,21 +344,13 @@ def build_map(dataset: OfflineDataset, model: DeployedModel, config: MapConfig, 
     steps = links[joined & ~crossed] if len(links) else links
     step_m = step_costs(metres, radians, nodes, steps, config)
 
-    # cross edges: nearest neighbours (in latent space, or by place descriptor) that are not the
-    # same stretch of one recording ...
-    descriptors = None
-    if config.propose_by != "latent":
-        if model.place is None:
-            raise MapError("map.propose_by = 'place' or 'both' needs a bundle with a place recognizer; add one "
-                           "with `scaleframe train --stage 5 --resume`, or set map.propose_by=latent")
-        descriptors = torch.cat([model.describe(dataset.rgb[nodes[s:s + 512]]) for s in range(0, len(nodes), 512)])
-    knns = []
-    if config.propose_by in ("latent", "both"):
-        knns.append(latent_neighbours(latents, config.candidates))
-    if config.propose_by in ("place", "both"):
-        assert descriptors is not None
-        knns.append(place_neighbours(descriptors, config.candidates))
-    knn = np.concatenate(knns, 1)
+    # cross edges: the most similar nodes by place descriptor that are not the same stretch of one
+    # recording ...
+    if model.place is None:
+        raise MapError("building a map needs a bundle with a place recognizer (it proposes the cross edges); "
+                       "add one with `scaleframe train --stage 5 --resume`")
+    descriptors = torch.cat([model.describe(dataset.rgb[nodes[s:s + 512]]) for s in range(0, len(nodes), 512)])
+    knn = place_neighbours(descriptors, CANDIDATES)
     near = np.stack([np.repeat(np.arange(len(nodes)), knn.shape[1]), knn.reshape(-1)], 1)
     near = np.unique(np.sort(near, 1), axis=0)
     near = near[(recording[near[:, 0]] != recording[near[:, 1]])

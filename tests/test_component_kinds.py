@@ -74,9 +74,10 @@ def scaleframe_components():
             Component("balance", "forgetful", GreyWorldConfig, Forgetful, "lacks balanced()")]
 '''
 
-TINY = ["--quiet", "--preset", "quick", "--set", "encoder.image_size=16", "--set", "train.stage1_steps=5", "--set", "train.stage2_steps=10",
-        "--set", "novelty.steps=5", "--set", "train.novelty_frames=0", "--set", "train.tensorboard=false",
-        "--set", "train.reconstructions=0", "--set", "train.diagnostic_anchors=20", "--set", "value.hidden=32",
+TINY = ["--quiet", "--preset", "quick", "--set", "encoder.image_size=16", "--set", "train.stage1_steps=5",
+        "--set", "train.stage2_steps=10", "--set", "novelty.steps=5", "--set", "train.novelty_frames=0",
+        "--set", "train.tensorboard=false", "--set", "train.reconstructions=0",
+        "--set", "train.diagnostic_anchors=20", "--set", "value.hidden=32",
         "--set", "controller.steps=5", "--set", "place.steps=5"]
 
 

@@ -106,3 +106,35 @@ def test_spec_2_draws_a_trial_again_until_the_data_saw_its_goal_and_keeps_the_re
     # spec 1 on request: no check
     assert make_trials(world, "garden", cfg.model_copy(update={"goal_seen_m": 0.0}), "easy", data_poses=poses) == v1
     world.close()
+
+
+def test_the_lost_figures_say_when_the_robot_was_lost_and_where_its_lost_spells_ended():
+    from types import SimpleNamespace
+
+    from scaleframe.evaluation.metrics import summarize
+    from scaleframe.evaluation.report import table_markdown
+    from scaleframe.evaluation.runner import lost_diagnostics
+
+    tmap = SimpleNamespace(gt_pose=np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]]))
+    # the robot starts 5 m from both nodes (off the map), is lost there for 2 frames, localizes at
+    # node 1 while at x=9 (right place); then lost on the map at x=9 for 1 frame, localized at node 0
+    # (10 m off: the wrong place); lost again at the end
+    poses = [[6.0, 0.0, 0.0], [9.0, 0.0, 0.0], [9.0, 0.0, 0.0], [9.0, 0.0, 0.0], [9.0, 0.0, 0.0], [9.0, 0.0, 0.0]]
+    records = [{"mode": "recover", "lost": True, "node": None, "pose": poses[0]},
+               {"mode": "recover", "lost": True, "node": None, "pose": poses[1]},
+               {"mode": "navigate", "lost": False, "node": 1, "pose": poses[2]},
+               {"mode": "recover", "lost": True, "node": None, "pose": poses[3]},
+               {"mode": "navigate", "lost": False, "node": 0, "pose": poses[4]},
+               {"mode": "navigate", "lost": True, "node": 1, "pose": poses[5]}]
+    figures = lost_diagnostics(tmap, records, [5.0, 0.0, 0.0], rate_hz=5.0)
+    assert figures == {"off_map_frames": 2, "off_map_lost": 2, "on_map_frames": 4, "on_map_lost": 2,
+                       "lost_spells": 3, "lost_spells_right_place": 1, "lost_spell_s": [0.4, 0.2, 0.2]}
+    assert lost_diagnostics(SimpleNamespace(gt_pose=None), records, None, 5.0)["lost_spells"] is None
+
+    row = {"method": "scale", "trial_id": "garden/easy/00", "scenario": "garden", "difficulty": "easy",
+           "condition": "active_init", "success": False, "distance_until_intervention_m": 1.0, "spl": 0.0, **figures}
+    lost = summarize([row])["scale"]["lost"]
+    assert lost["active_init"]["off_map_lost_share"] == 1.0 and lost["all"]["on_map_lost_share"] == 0.5
+    assert lost["all"]["right_place_share"] == 1 / 3 and lost["all"]["median_lost_s"] == 0.2
+    table = table_markdown(summarize([row]), ["scale"], ["garden"], ["easy"], "t")
+    assert "| SCALE w/ recovery | active_init | 1.00 (2/2) | 0.50 (2/4) | 3 | 0.33 (1/3) | 0.2 |" in table

@@ -76,8 +76,39 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
             "time_lost_s": float(np.mean([r.get("time_lost_s", 0.0) for r in rs])),
             "recoveries": int(sum(r.get("recoveries", 0) for r in rs)),
             "recoveries_succeeded": int(sum(r.get("recoveries_succeeded", 0) for r in rs)),
+            "lost": lost_figures(rs),
         }
     return out
+
+
+def lost_figures(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]] | None:
+    """Per condition (and ``"all"``), from the rows' lost diagnostics: the share of frames called
+    lost when the robot was more than 3 m from every map node (``off_map``) and when it was not
+    (``on_map``), the lost spells, the share of those that ended localized at the right place, and
+    the median length of a spell (s). None where the rows do not carry them (made before they did)."""
+    if not any(r.get("lost_spells") is not None for r in rows):
+        return None
+    groups: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        if r.get("lost_spells") is not None:
+            groups[r.get("condition", "nominal")].append(r)
+            groups["all"].append(r)
+    out = {}
+    for name, rs in groups.items():
+        total = {k: sum(int(r[k]) for r in rs) for k in ("off_map_frames", "off_map_lost", "on_map_frames",
+                                                          "on_map_lost", "lost_spells", "lost_spells_right_place")}
+        lengths = [float(x) for r in rs for x in r.get("lost_spell_s") or []]
+        ended = sum(len(r.get("lost_spell_s") or []) for r in rs)
+        out[name] = {
+            **total,
+            "off_map_lost_share": total["off_map_lost"] / total["off_map_frames"] if total["off_map_frames"] else None,
+            "on_map_lost_share": total["on_map_lost"] / total["on_map_frames"] if total["on_map_frames"] else None,
+            "right_place_share": total["lost_spells_right_place"] / total["lost_spells"] if total["lost_spells"]
+            else None,
+            "median_lost_s": float(np.median(lengths)) if lengths else None,
+            "spells_counted": ended,
+        }
+    return dict(sorted(out.items(), key=lambda kv: (kv[0] == "all", kv[0])))
 
 
 def _mean(values: Any) -> float | None:

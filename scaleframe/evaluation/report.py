@@ -99,6 +99,27 @@ def _by_condition(summary: dict[str, Any], names: list[str], first: str) -> list
     return lines
 
 
+def _lost_table(summary: dict[str, Any], names: list[str]) -> list[str]:
+    """Per method and condition: when it said it was lost, and where its lost spells ended."""
+    head = ["Method", "Condition", "Lost off the map", "Lost on the map", "Lost spells", "Ended at the right place",
+            "Median time lost (s)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for m in names:
+        figures = summary[m].get("lost") or {}
+        for condition, f in figures.items():
+            def share(value: float | None, count: int, of: int) -> str:
+                return "-" if value is None else f"{value:.2f} ({count}/{of})"
+
+            lines.append("| " + " | ".join([
+                display_name(m, summary[m]), condition,
+                share(f["off_map_lost_share"], f["off_map_lost"], f["off_map_frames"]),
+                share(f["on_map_lost_share"], f["on_map_lost"], f["on_map_frames"]),
+                str(f["lost_spells"]),
+                share(f["right_place_share"], f["lost_spells_right_place"], f["lost_spells"]),
+                _number(f["median_lost_s"], ".1f")]) + " |")
+    return lines
+
+
 def table_markdown(summary: dict[str, Any], methods: list[str], scenarios: list[str], difficulties: list[str],
                    title: str, spec_version: int | None = None,
                    worlds: dict[str, dict[str, Any]] | None = None) -> str:
@@ -122,6 +143,14 @@ def table_markdown(summary: dict[str, Any], methods: list[str], scenarios: list[
                   "node: the median distance of the goal node from the goal; no route: trials whose start route "
                   "does not reach the goal node.", ""]
         lines += _by_condition(summary, ordinary, "Method")
+        if any(summary[m].get("lost") for m in ordinary):
+            lines += ["", "## Lost and recovered, by condition", "",
+                      "Lost off the map: the share of frames called lost (recovering, or driving on from a doubted "
+                      "node) among those taken more than 3 m from every map node (ground truth); on the map: among "
+                      "the others. A lost spell is a run of lost frames; it ended at the right place when its first "
+                      "localized frame's node lies within 3 m of the robot (a spell the trial ended in counts as "
+                      "not).", ""]
+            lines += _lost_table(summary, [m for m in ordinary if summary[m].get("lost")])
     if diagnostic:
         lines += ["", "---", "", f"## {DIAGNOSTICS_TITLE}", "", DIAGNOSTICS_NOTE, ""]
         lines += _by_difficulty(summary, diagnostic, scenarios, difficulties, "Diagnostic (ground truth)", "Success")

@@ -118,6 +118,7 @@ class TrialRunner:
                                  "recovery": navigator.recovery is not None}
         extra |= map_diagnostics(navigator.map, result.records, self.start.start_pose, self.start.route,
                                  navigator.goal_node, task.spec.goal)
+        extra |= lost_diagnostics(navigator.map, result.records, self.start.start_pose, navigator.rate_hz)
         extra |= navigator.notes()
         return trial_row(task, result, extra), time.time() - started
 
@@ -155,6 +156,55 @@ def map_diagnostics(tmap: TopologicalMap, records: list[dict[str, Any]], start_p
             "route_longest_hop_m": round(float(hops.max()), 2) if len(hops) else (0.0 if route else None),
             "route_reaches_goal": bool(route) and goal_node is not None and route[-1] == goal_node,
             "goal_node_m": None if goal_node is None else round(math.dist(xy[goal_node], tuple(goal)[:2]), 3)}
+
+
+def lost_diagnostics(tmap: TopologicalMap, records: list[dict[str, Any]], start_pose: Any,
+                     rate_hz: float) -> dict[str, Any]:
+    """Per trial, where the map has ground-truth node poses: when the robot said it was lost, and
+    where its lost spells ended (issue: recovery's own figures).
+
+    - ``off_map_frames`` / ``off_map_lost``: the frames taken more than :data:`RIGHT_PLACE_M` from
+      every map node, and how many of them were lost (recovering, or driving on from a best node
+      the localization doubts); ``on_map_frames`` / ``on_map_lost`` the same for the others;
+    - ``lost_spells``: runs of lost frames; ``lost_spells_right_place``: of those that ended before
+      the trial did, the ones whose first localized frame's node lies within :data:`RIGHT_PLACE_M`
+      of the robot; ``lost_spell_s``: each spell's length in seconds, in order.
+
+    All None without ``gt_pose``.
+    """
+    keys = ("off_map_frames", "off_map_lost", "on_map_frames", "on_map_lost", "lost_spells",
+            "lost_spells_right_place", "lost_spell_s")
+    gt = tmap.gt_pose
+    if gt is None or not records:
+        return dict.fromkeys(keys)
+    nodes = np.asarray(gt, np.float64)[:, :2]
+    before = [start_pose, *[r["pose"] for r in records[:-1]]][:len(records)]
+    where = np.array([p[:2] if p is not None else (np.nan, np.nan) for p in before], np.float64)
+    nearest = np.full(len(where), np.inf)
+    for i in range(0, len(where), 256):  # frames x nodes in chunks
+        d = np.linalg.norm(where[i:i + 256, None, :] - nodes[None, :, :], axis=-1)
+        nearest[i:i + 256] = d.min(1)
+    known = np.isfinite(where).all(1)
+    lost = np.array([r["mode"] == "recover" or bool(r.get("lost")) for r in records])
+    off = known & (nearest > RIGHT_PLACE_M)
+    on = known & ~off
+    spells, right, lengths, run = 0, 0, [], 0
+    for r, p, is_lost in zip(records, before, lost, strict=True):
+        if is_lost:
+            run += 1
+            continue
+        if run:
+            spells += 1
+            lengths.append(round(run / rate_hz, 2))
+            node = r.get("node")
+            right += int(node is not None and p is not None and math.dist(nodes[int(node)], p[:2]) <= RIGHT_PLACE_M)
+            run = 0
+    if run:  # lost when the trial ended
+        spells += 1
+        lengths.append(round(run / rate_hz, 2))
+    return {"off_map_frames": int(off.sum()), "off_map_lost": int((off & lost).sum()),
+            "on_map_frames": int(on.sum()), "on_map_lost": int((on & lost).sum()),
+            "lost_spells": spells, "lost_spells_right_place": right, "lost_spell_s": lengths}
 
 
 def trial_row(task: Task, result: Any, extra: dict[str, Any] | None = None) -> dict[str, Any]:

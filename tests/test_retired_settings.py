@@ -43,6 +43,8 @@ def test_every_retired_key_loads_at_its_old_default(pm):
                                    "node with chance 0.8"),
     ("navigation.belief_temperature=10", "navigation.belief_temperature is no longer a setting"),
     ("navigation.belief_support=1024", "navigation.belief_support is no longer a setting"),
+    ("navigation.particle_node_m=10", "navigation.particle_node_m is no longer a setting: a pose votes for the "
+                                      "node within 3 m"),
     ("navigation.particle_similarity_m=0", "navigation.particle_similarity_m is no longer a setting"),
     ("map.match_by=place", "map.match_by is no longer a setting: V verifies every match"),
     ("map.propose_by=latent", "map.propose_by is no longer a setting: the place recognizer proposes"),

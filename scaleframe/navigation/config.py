@@ -149,10 +149,9 @@ class NavigationConfig(_Section):
     # s: the best similarity among the nodes within particle_near_m and particle_near_rad of a pose
     particle_near_m: float = Field(1.5, gt=0)
     particle_near_rad: float = Field(0.6, gt=0, le=math.pi)
-    # the localized node: each pose votes for the node within particle_node_m (and
-    # particle_near_rad) nearest it, a turn counted at 0.5 m per rad and each unit of similarity
-    # the node falls short of the frame's best match at 5 m (localization.PARTICLE_SIMILARITY_M)
-    particle_node_m: float = Field(3.0, gt=0)
+    # the localized node: each pose votes for the node within 3 m (and particle_near_rad) nearest
+    # it, a turn counted at 0.5 m per rad and each unit of similarity the node falls short of the
+    # frame's best match at 5 m (localization.PARTICLE_NODE_M, PARTICLE_SIMILARITY_M)
     particle_candidates: int = Field(64, ge=1)  # the best matches poses are drawn about
     # the odometry's noise per frame: this much, plus this much per metre (and per radian) moved
     particle_noise_m: float = Field(0.03, ge=0)
@@ -211,6 +210,7 @@ class NavigationConfig(_Section):
         "belief_stay": (0.8, "V's node belief stays at a node with chance 0.8 each frame"),
         "belief_temperature": (5.0, "V's node belief weighs exp(V / 5)"),
         "belief_support": (256, "V scores the 256 nodes of the belief's largest mass every frame"),
+        "particle_node_m": (3.0, "a pose votes for the node within 3 m nearest it"),
         "particle_similarity_m": (5.0, "a pose's vote counts each unit of similarity a node falls short "
                                        "of the best match at 5 m"),
     }

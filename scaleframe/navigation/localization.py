@@ -143,8 +143,10 @@ class Localizer:
 PARTICLES = 500
 PARTICLE_GAP_SIMILARITY = 0.75
 PARTICLE_INJECT = 0.002
-#: the place belief's vote: each unit of similarity a node falls short of the frame's best match
-#: counts this many metres
+#: the place belief's vote: a pose votes for the nearest node within this many metres (poses with
+#: none do not vote) ...
+PARTICLE_NODE_M = 3.0
+#: ... each unit of similarity a node falls short of the frame's best match counted at this many
 PARTICLE_SIMILARITY_M = 5.0
 #: V's node belief: its chance of being anywhere each frame (kidnapping, a wrong belief), of
 #: staying at a node from one frame to the next, the temperature of its likelihood exp(V / T)
@@ -159,7 +161,7 @@ def particle_settings(config: NavigationConfig) -> ParticleSettings:
     """The particle belief's settings: the ``navigation.particle*`` fields and the fixed ones above."""
     return ParticleSettings(
         particles=PARTICLES, temperature=config.particle_temperature, near_m=config.particle_near_m,
-        near_rad=config.particle_near_rad, node_m=config.particle_node_m,
+        near_rad=config.particle_near_rad, node_m=PARTICLE_NODE_M,
         similarity_m=PARTICLE_SIMILARITY_M, inject=PARTICLE_INJECT,
         candidates=config.particle_candidates, noise_m=config.particle_noise_m,
         noise_per_m=config.particle_noise_per_m, noise_rad=config.particle_noise_rad,

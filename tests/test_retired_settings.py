@@ -64,3 +64,18 @@ def test_a_retired_key_at_another_value_is_refused_in_one_line_naming_its_replac
 def test_the_retired_belief_likelihood_latent_is_refused():
     with pytest.raises(ValueError):
         NavigationConfig(belief_likelihood="latent")
+
+
+def test_the_shipped_bundles_map_and_navigation_sections_load_with_their_retired_keys():
+    import tomllib
+    from pathlib import Path
+
+    import scaleframe
+
+    shipped = tomllib.loads((Path(scaleframe.__file__).parent / "assets/garden-bundle/config.toml").read_text())
+    for model, name in ((MapConfig, "map"), (NavigationConfig, "navigation")):
+        section = shipped[name]
+        held = set(model.retired_fields) & set(section)
+        assert held  # the header holds retired keys, each at its old default ...
+        assert model.model_validate(section) == model.model_validate({k: v for k, v in section.items()
+                                                                      if k not in held})  # ... read as such

@@ -42,10 +42,10 @@ def asset_paths(config: Config, cache: Path) -> tuple[Path, Path, Path]:
     return cache / "data" / tag, cache / "bundles" / f"{tag}-{key}", cache / "maps" / f"{tag}-{key}.h5"
 
 
-#: wall-clock of collection per simulated minute and worker, measured here (results/README.md: the
+#: wall-clock of collection per simulated minute and worker, measured here (results/NOTEBOOK.md: the
 #: garden's 105 minutes in 81 s with 2 workers, the plaza's in 170 s with 1)
 COLLECT_S_PER_SIM_MINUTE = 1.6
-#: mapping: about 35 s for the garden's 31,571 frames (results/README.md)
+#: mapping: about 35 s for the garden's 31,571 frames (results/NOTEBOOK.md)
 MAP_S_PER_FRAME = 35.0 / 31571
 #: training rates where the shipped bundle records none (updates/s at batch 64, one thread)
 DEFAULT_RATES = {"stage1": 4.6, "stage2": 40.0, "stage3": 147.0}

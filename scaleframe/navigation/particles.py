@@ -5,7 +5,7 @@ The node belief of :class:`scaleframe.navigation.localization.BeliefTracker` mov
 edges. It cannot hold a place between nodes: where a drive leaves the other trajectories' coverage
 (no node within metres), its mass goes to whichever look-alike nodes match the frame least badly,
 and it takes frames to come back once the drive is covered again: most of the node belief's
-misses (results/README.md, "The place belief carried by odometry").
+misses (results/NOTEBOOK.md, "The place belief carried by odometry").
 
 Here the belief is ``particles`` poses ``(x, y, yaw)`` in the frame the map's pose graph gives its
 nodes (``TopologicalMap.metric_pose``; one frame per connected part of the map):
@@ -26,7 +26,7 @@ nodes (``TopologicalMap.metric_pose``; one frame per connected part of the map):
   ``node_m`` and ``near_rad`` of it that is nearest, counting a turn at 0.5 m per radian and each
   unit of similarity the node falls short of the best match at ``similarity_m`` metres (poses with
   no such node do not vote: a pose in a gap of the map's coverage says nothing of which node the
-  robot is at; results/README.md, "The place belief carried by odometry"); where no pose has one,
+  robot is at; results/NOTEBOOK.md, "The place belief carried by odometry"); where no pose has one,
   each pose votes for the node nearest it.
 
 "Lost" is the place likelihood's as before (:class:`BeliefTracker`): the frame's best match

@@ -285,6 +285,17 @@ def test_oracle_drive_reaches_the_goal_on_a_map_of_the_worlds_route_around_novel
         assert len(world.obstacles) == 2 and world.occupancy is not world.grid
         assert nav.oracle_route == tuple(range(tmap.num_nodes))
         assert result.success, (result.reason, result.final_distance_m)
+        # a map whose last node stops short of the goal: the drive ends at that node, the goal node,
+        # not at the goal's pose (the map gives no more than its nodes)
+        short = chain_map(along(route.waypoints)[:-1])
+        nav_short = oracle_navigator(OracleDriveConfig(), "oracle-drive", StubModel(), short, NavigationConfig(),
+                                     None, world, "garden", "synthetic")
+        world.reset(seed=5, options={**options, "obstacles": 0})
+        nav_short.reset()
+        nav_short.set_goal(world.render_at(route.goal))
+        end = nav_short.drive_plan.points[-1]
+        np.testing.assert_allclose(end, short.gt_pose[nav_short.goal_node, :2], atol=1e-6)
+        assert math.dist(end, route.goal[:2]) > 0.1
         assert result.distance_m < 1.5 * route.length + 3.0
         # off the path at the start (active initialization): the first leg is planned as well
         off = (route.start[0], route.start[1], route.start[2] + 2.5)

@@ -85,7 +85,8 @@ class OracleGoalConfig(_OnScale):
 def scaleframe_components() -> list[Component]:
     return [
         Component("method", "oracle-drive", OracleDriveConfig, method_composition,
-                  "diagnostic (simulator's ground truth): true localization, geometric driver on the map's route"),
+                  "diagnostic (simulator's ground truth): true localization, geometric driver on the map's route to "
+                  "the goal node"),
         Component("method", "oracle-localize", OracleLocalizeConfig, method_composition,
                   "diagnostic (simulator's ground truth): true localization and goal node, the method's controller"),
         Component("method", "oracle-localize-awr", OracleLocalizeAwrConfig, method_composition,

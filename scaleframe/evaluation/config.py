@@ -37,8 +37,9 @@ class EvalConfig(BaseModel):
 #: what each diagnostic puts in from the simulator's ground truth, and what it reads of the world
 #: (names of ``scaleframe.interfaces.GROUND_TRUTH``)
 DIAGNOSTICS: dict[str, tuple[str, frozenset[str]]] = {
-    "drive": ("true localization and goal node, a geometric driver on the map's route, giving way to the "
-              "moving things by their true paths where the world declares them",
+    "drive": ("true localization and goal node, a geometric driver on the map's route to the goal node's "
+              "true position (not on to the goal pose), giving way to the moving things by their true paths "
+              "where the world declares them",
               frozenset({"pose", "occupancy"})),
     "localize": ("true localization and goal node, the method's own controller", frozenset({"pose"})),
     "pose": ("true localization and goal node, the method's controller driving on the true relative poses of "

@@ -20,7 +20,8 @@ the recorder, the judge and the events treat it as any other:
   straight segment joining them, ``margin_m`` clear of what is blocked where it can; an edge that
   joins two places with no such path (a "wormhole": places far apart that looked alike) is driven
   straight, and fails as the map would make a robot fail. The first leg (from an off-path start)
-  and the final approach (from the last node to the goal pose) are planned the same way. Where the
+  is planned the same way; the drive ends at the goal node, the last place the map gives (it does
+  not drive on to the goal pose, which only ground truth knows). Where the
   world declares its moving things (ground truth ``"movers"``: the shuttle bus and pedestrians
   on their known paths), it gives way to them as a careful driver would (:class:`GiveWay`): what
   it measures is the map, not the bus's timetable.
@@ -585,8 +586,8 @@ class OracleDriveNavigator(OracleGoalNavigator):
         self._progress = 0
         self.drive_plan = None
         if self.oracle_route:
-            targets = np.vstack([np.asarray(pose[:2], np.float64)[None], self.truth.xy[list(self.oracle_route)],
-                                 np.asarray(goal[:2], np.float64)[None]])
+            # the route's nodes and no further: the map gives the goal node, not the goal's pose
+            targets = np.vstack([np.asarray(pose[:2], np.float64)[None], self.truth.xy[list(self.oracle_route)]])
             episode, layout = self.world.occupancy, self.world.grid
             self.drive_plan = DrivePlan(self._planner(episode), targets,
                                         None if episode is layout else self._planner(layout), self.settings.detour_m)

@@ -57,6 +57,12 @@ class NaNNovelty:
     def fit(self, latents, generator=None):
         return {}
 
+    def state_dict(self):  # the NoveltyEstimator protocol's: nothing to keep
+        return {}
+
+    def load_state_dict(self, state):
+        pass
+
     def novelty(self, z):
         out = torch.zeros(len(z))
         out[0] = float("nan")

@@ -27,6 +27,24 @@ class ToyMethodConfig(MethodConfig):
     overrides: dict[str, dict[str, object]] = {"planner": {"samples": 16}}
 
 
+class ToyWorld:
+    """The World protocol's members and nothing more (no teleoperation, no ground truth)."""
+
+    observation_space = action_space = None
+
+    def __init__(self, config: ToyWorldConfig) -> None:
+        self.config, self.control_rate_hz = config, 5.0
+
+    def reset(self, seed=None, options=None):
+        raise NotImplementedError("the toy world is built, never driven")
+
+    def step(self, action):
+        raise NotImplementedError("the toy world is built, never driven")
+
+    def close(self) -> None:
+        pass
+
+
 class ToyPlanner:
     def __init__(self, config: ToyPlannerConfig) -> None:
         self.config = config
@@ -39,7 +57,7 @@ class ToyPlugin:
     @hookimpl
     def scaleframe_components(self) -> list[Component]:
         return [
-            Component("world", "toy-world", ToyWorldConfig, lambda c: c, "a toy world"),
+            Component("world", "toy-world", ToyWorldConfig, ToyWorld, "a toy world"),
             Component("planner", "toy-planner", ToyPlannerConfig, ToyPlanner, "a toy planner"),
             Component("planner", "toy-other", ToyPlannerConfig, ToyPlanner, "another"),
             Component("method", "toy-method", ToyMethodConfig, lambda c: c, "a toy method"),

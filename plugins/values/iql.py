@@ -37,7 +37,7 @@ class IQLConfig(ComponentConfig):
     target_update: float = Field(0.005, gt=0.0, le=1.0, description="soft update rate of the target Q")
     d_max: int = Field(29, ge=1, description="largest positive goal offset; V_min = -(d_max + 1)")
     # 10 real rewards per backup: with one, V's value of a goal d_max = 29 steps away had not formed
-    # within the stage-2 budget (held-out Spearman 0.60 against 0.64 with 10 at 8k updates)
+    # within the stage-2 budget (results/NOTEBOOK.md, "Retired settings")
     n_step: int = Field(10, ge=1, description="steps of real reward in Q's target before bootstrapping "
                         "from V (1: Eq. 1 as printed)")
     negative_weight: float = Field(1.0, ge=0.0, description="weight of the V_min regression on negatives")

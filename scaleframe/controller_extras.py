@@ -25,6 +25,18 @@ class TakesPoseSource(Protocol):
 
 
 @runtime_checkable
+class ClearsCommands(Protocol):
+    """A controller that checks a command it did not choose against what it sees blocked: the
+    navigator passes recovery's command through it, so that recovery and the route's driving share
+    one picture of what is in the way. Optional."""
+
+    def cleared(self, rgb: np.ndarray, odom: tuple[float, float, float] | None, action: np.ndarray) -> np.ndarray:
+        """``float32 [2]``: ``action`` (v, w) where it passes clear of what frame ``rgb`` shows
+        blocked (and what was), else the nearest clear command toward where it led."""
+        ...
+
+
+@runtime_checkable
 class ModelsGround(Protocol):
     """A controller that models the ground the data drove on. The navigator counts the robot as
     lost while the ground just ahead is above its calibrated threshold

@@ -29,6 +29,7 @@ import torch
 
 # what a controller may offer beyond :class:`Controller`, declared in a module of its own so
 # that the configuration, which the interfaces refer to, can check for it too
+from scaleframe.controller_extras import ClearsCommands as ClearsCommands
 from scaleframe.controller_extras import ModelsGround as ModelsGround
 from scaleframe.controller_extras import TakesPoseSource as TakesPoseSource
 from scaleframe.kinds import missing_members as missing_members
@@ -253,8 +254,8 @@ class Controller(Protocol):
     function's own policy) has an empty ``state_dict``.
 
     A controller may also offer more, each declared as a protocol of its own: driving on poses
-    given to it (:class:`TakesPoseSource`), and a model of the ground the data drove on
-    (:class:`ModelsGround`).
+    given to it (:class:`TakesPoseSource`), a model of the ground the data drove on
+    (:class:`ModelsGround`), and an obstacle check for recovery's commands (:class:`ClearsCommands`).
     """
 
     horizon: int

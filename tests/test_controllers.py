@@ -418,3 +418,24 @@ def test_retired_pose_controller_settings_load_at_their_old_default_and_are_refu
     section = {k: v for k, v in tomllib.loads(shipped.read_text())["controller"].items() if k != "name"}
     assert set(PoseControllerConfig.retired_fields) <= set(section)
     assert PoseControllerConfig.model_validate(section).latent_dim == section["latent_dim"]
+
+
+def test_recoverys_command_passes_the_obstacle_check_the_routes_commands_pass():
+    """A command toward what the frame shows blocked (the right half, about 1.1 m ahead) comes back
+    as one whose next seconds pass clear of it; with nothing blocked it comes back as it was."""
+    novelty = np.zeros((4, 8))
+    novelty[1, 4:] = 10.0
+    ctl = PoseController(PoseControllerConfig(latent_dim=D))
+    ctl.reset()
+    ctl.obstacles.novelty = lambda rgb, rows: novelty  # type: ignore[method-assign]
+    rgb = np.zeros((64, 64, 3), np.uint8)
+    toward = np.array([1.0, -1.0], np.float32)  # ahead and to the right, into the blocked points
+    v, w = ctl.cleared(rgb, (0.0, 0.0, 0.0), toward)
+    assert (v, w) != tuple(toward)
+    blocked = ctl._blocked.update(ctl._t, np.empty((0, 2)), (0.0, 0.0, 0.0))
+    path = unicycle(np.array([[v, w]]), CHECK_S, 10)[0][0]
+    assert np.hypot(*(path[:, None, :] - blocked[None]).transpose(2, 0, 1)).min() >= ctl.config.clearance_m
+    free = PoseController(PoseControllerConfig(latent_dim=D))
+    free.reset()
+    free.obstacles.novelty = lambda rgb, rows: np.zeros((4, 8))  # type: ignore[method-assign]
+    np.testing.assert_array_equal(free.cleared(rgb, (0.0, 0.0, 0.0), toward), toward)

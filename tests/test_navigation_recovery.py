@@ -185,3 +185,29 @@ def test_a_novelty_estimator_orders_of_magnitude_off_the_cost_s_scale_is_named_w
     assert "hardly count" in tiny and "recovery.weight_novelty (now 1) to about 2.2e+04" in tiny
     huge = novelty_scale_warning("big", torch.full((5,), 5e4), 2.0)
     assert huge is not None and "decide alone" in huge and "to about 0.00088" in huge
+
+
+class CheckingPolicy(PolicyController):
+    """The value function's policy with an obstacle check that stops every command it is given."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.given: list[np.ndarray] = []
+
+    def cleared(self, rgb: np.ndarray, odom, action: np.ndarray) -> np.ndarray:
+        self.given.append(np.array(action))
+        return np.zeros(2, np.float32)
+
+
+def test_recoverys_command_goes_through_the_controllers_obstacle_check():
+    model = StubModel()
+    planner = load_plugins(autoload=False).build("planner", "mppi")
+    checking = CheckingPolicy()
+    nav = Navigator(model, line_map(), NavigationConfig(window=2, v_reached=-1.0),
+                    Recovery(model, planner, RecoveryConfig(), v_loc=-10.0), controller=checking)
+    nav.set_goal(frame_at(9, 0))
+    nav.decide(frame_at(2, 0))
+    lost = nav.decide(frame_at(2, 9), odom=np.zeros(3))
+    assert lost.mode == "recover" and len(checking.given) == 1
+    np.testing.assert_array_equal(checking.given[0], lost.recovery.action.numpy())  # the planner's command
+    assert not lost.action.any()  # what the check returned is what the robot drives

@@ -413,6 +413,24 @@ class PoseController(nn.Module):
             self._memory[node] = (world[n].copy(), self._t)
         return to_robot(world, odom)
 
+    @torch.no_grad()
+    def cleared(self, rgb: np.ndarray, odom: tuple[float, float, float] | None, action: np.ndarray) -> np.ndarray:
+        """Recovery's command ``action`` (v, w) through the obstacle check the route's commands
+        pass (:class:`scaleframe.interfaces.ClearsCommands`): this frame's blocked points and those
+        remembered; the command where its next seconds pass clear, else the field's or the nearest
+        clear command toward where it led in two seconds, else a turn on the spot."""
+        if not self.config.avoid_obstacles:
+            return np.asarray(action, np.float32)
+        normalized = self.normalized(rgb)
+        frame = rgb if normalized is None else normalized
+        step = ControlInput(frame, torch.zeros(0), odom, torch.zeros(0, 0), np.zeros(0, np.int64), None, None,
+                            None, None, False, None, 0.0, 0, None)  # type: ignore[arg-type]
+        v, w = float(action[0]), float(action[1])
+        ends, _ = unicycle(np.array([[max(v, 0.3), w]]), 2.0, 10)
+        v, w, _ = self._avoid(step, v, w, ends[0, -1])
+        self._t += 1
+        return np.array([v, w], np.float32)
+
     def _avoid(self, step: ControlInput, v: float, w: float, goal: np.ndarray,
                route: np.ndarray | None = None) -> tuple[float, float, float]:
         """Pursuit's command ``(v, w)``, or the way round what the frame shows blocked (and what

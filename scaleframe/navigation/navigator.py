@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from scaleframe.errors import ConfigError
-from scaleframe.interfaces import ControlInput, Controller, DeployedModel, ModelsGround
+from scaleframe.interfaces import ClearsCommands, ControlInput, Controller, DeployedModel, ModelsGround
 from scaleframe.navigation.config import NavigationConfig
 from scaleframe.navigation.localization import BeliefTracker, Localization, Localizer, best_of
 from scaleframe.navigation.place_index import PlaceIndex
@@ -276,7 +276,10 @@ class Navigator:
             if len(history) < self.history.maxlen:  # pad with the oldest latent, as in training
                 history = torch.cat([history[:1].expand(self.history.maxlen - len(history), -1), history])
             step = self.recovery.step(z_t, history, self.z_goal)
-            return Decision(step.action.numpy().astype(np.float32), "recover", loc, None, (), False, step, v_goal)
+            action = step.action.numpy().astype(np.float32)
+            if isinstance(self.controller, ClearsCommands):  # the route's obstacle check, for recovery's command
+                action = self.controller.cleared(rgb, None if odom is None else tuple(float(v) for v in odom), action)
+            return Decision(action, "recover", loc, None, (), False, step, v_goal)
 
         recovered = self.lost and not loc.lost
         self.lost = loc.lost  # without recovery a lost robot takes its best node anyway

@@ -244,7 +244,7 @@ def test_beside_an_obstacle_a_turn_on_the_spot_gives_way_to_a_clear_command_towa
     ctl.reset()
     ctl.obstacles.novelty = lambda rgb, rows: novelty  # type: ignore[method-assign]
     ctl._field_command = lambda *args: None  # type: ignore[method-assign]
-    v, w, count = ctl._avoid(step, 0.0, -2.0, goal)
+    v, w, count = ctl._avoid(step.rgb, step.odom, 0.0, -2.0, goal)
     assert count > 0 and v > 0.0  # it drives: a turn on the spot would face the obstacle again
     path = unicycle(np.array([[v, w]]), CHECK_S, 10)[0][0]
     blocked = ctl._blocked.update(ctl._t, np.empty((0, 2)), (0.0, 0.0, 0.0))
@@ -253,7 +253,7 @@ def test_beside_an_obstacle_a_turn_on_the_spot_gives_way_to_a_clear_command_towa
     free = PoseController(PoseControllerConfig(latent_dim=D))
     free.reset()
     free.obstacles.novelty = lambda rgb, rows: np.zeros((4, 8))  # type: ignore[method-assign]
-    assert free._avoid(step, 0.0, -2.0, goal)[:2] == (0.0, -2.0)
+    assert free._avoid(step.rgb, step.odom, 0.0, -2.0, goal)[:2] == (0.0, -2.0)
 
 
 def _drive_past_a_car(car: tuple[float, float, float, float], arcs_only: bool = False, steps: int = 150):
@@ -292,7 +292,7 @@ def _drive_past_a_car(car: tuple[float, float, float, float], arcs_only: bool = 
         v, w = ctl._pursue(float(xy[k, 0]), float(xy[k, 1]), float(dist[-1]))
         step = ControlInput(np.zeros((64, 64, 3), np.uint8), torch.zeros(D), tuple(pose), torch.zeros(1, D),
                             np.zeros(1, np.int64), None, None, None, None, False, None, -3.0, 3)  # type: ignore[arg-type]
-        v, w, _ = ctl._avoid(step, v, w, xy[far], xy[k:far + 1])
+        v, w, _ = ctl._avoid(step.rgb, step.odom, v, w, xy[far], xy[k:far + 1])
         ctl._t += 1
         if v == 0.0 and w * last_turn < 0.0:
             reversals += 1

@@ -396,7 +396,7 @@ class PoseController(nn.Module):
                 "normalized": float(rgb is not None)}
         if cfg.avoid_obstacles:
             far = next((i for i in range(k, len(xy)) if dist[i] >= AVOID_GOAL_M), len(xy) - 1)
-            v, w, info["blocked_points"] = self._avoid(step, v, w, xy[far], xy[k:far + 1])
+            v, w, info["blocked_points"] = self._avoid(step.rgb, step.odom, v, w, xy[far], xy[k:far + 1])
             info["avoid"] = self._avoided
         # the goal image is here by this estimate: on the final approach, or the route's end in sight
         at_goal = (step.final or ids[-1] == -1) and float(dist[-1]) <= ARRIVE_M
@@ -423,15 +423,13 @@ class PoseController(nn.Module):
             return np.asarray(action, np.float32)
         normalized = self.normalized(rgb)
         frame = rgb if normalized is None else normalized
-        step = ControlInput(frame, torch.zeros(0), odom, torch.zeros(0, 0), np.zeros(0, np.int64), None, None,
-                            None, None, False, None, 0.0, 0, None)  # type: ignore[arg-type]
         v, w = float(action[0]), float(action[1])
         ends, _ = unicycle(np.array([[max(v, 0.3), w]]), 2.0, 10)
-        v, w, _ = self._avoid(step, v, w, ends[0, -1])
+        v, w, _ = self._avoid(frame, odom, v, w, ends[0, -1])
         self._t += 1
         return np.array([v, w], np.float32)
 
-    def _avoid(self, step: ControlInput, v: float, w: float, goal: np.ndarray,
+    def _avoid(self, rgb: np.ndarray, odom: tuple[float, float, float] | None, v: float, w: float, goal: np.ndarray,
                route: np.ndarray | None = None) -> tuple[float, float, float]:
         """Pursuit's command ``(v, w)``, or the way round what the frame shows blocked (and what
         was): the ``field`` planner's toward ``goal`` (a node a few metres on, robot frame; ``route``
@@ -439,15 +437,15 @@ class PoseController(nn.Module):
         :mod:`scaleframe_plugins.controllers.obstacles`). Returns (v, w, how many blocked points a
         checked command could reach)."""
         cfg = self.config
-        size = int(step.rgb.shape[0])
+        size = int(rgb.shape[0])
         if self._camera is None or self._camera.size != size:
             self._camera = Camera(size, cfg.camera_hfov_deg, cfg.camera_height_m, cfg.camera_forward_m,
                                   cfg.camera_pitch_deg)
         rows = near_rows(size, cfg.near_rows_from)
-        novelty = self.patch_novelty(step.rgb, rows)
+        novelty = self.patch_novelty(rgb, rows)
         # familiar ground can only forget what is remembered
         free = familiar_points(novelty, rows, self._camera, NOVEL, cfg.field_radius_m) if self._blocked.points else None
-        remembered = self._blocked.update(self._t, blocked_points(novelty, rows, self._camera, NOVEL), step.odom, free)
+        remembered = self._blocked.update(self._t, blocked_points(novelty, rows, self._camera, NOVEL), odom, free)
         # only points a checked command can come within clearance_m of matter, each once (a robot
         # standing still remembers the same points every frame)
         reach = CHECK_S * max(v, cfg.avoid_speed_m_s) + cfg.clearance_m

@@ -68,7 +68,7 @@ def navigator(recover: bool) -> Navigator:
     model = StubModel()
     planner = load_plugins(autoload=False).build("planner", "mppi")
     recovery = Recovery(model, planner, RecoveryConfig(), v_loc=-10.0) if recover else None
-    nav = Navigator(model, line_map(), NavigationConfig(window=2, v_reached=-1.0), recovery)
+    nav = Navigator(model, line_map(), NavigationConfig(window=2, v_reached=-1.0, recover_after_frames=1), recovery)
     nav.set_goal(frame_at(9, 0))
     return nav
 
@@ -145,7 +145,7 @@ def ground_gated(recover: bool = True) -> Navigator:
     recovery = None
     if recover:
         recovery = Recovery(model, load_plugins(autoload=False).build("planner", "mppi"), RecoveryConfig(), -10.0)
-    cfg = NavigationConfig(window=2, v_reached=-1.0, lost_ground_quantile=0.9)
+    cfg = NavigationConfig(window=2, v_reached=-1.0, lost_ground_quantile=0.9, recover_after_frames=1)
     nav = Navigator(model, tmap, cfg, recovery, GroundPolicy())
     nav.set_goal(frame_at(9, 0))
     return nav
@@ -203,7 +203,7 @@ def test_recoverys_command_goes_through_the_controllers_obstacle_check():
     model = StubModel()
     planner = load_plugins(autoload=False).build("planner", "mppi")
     checking = CheckingPolicy()
-    nav = Navigator(model, line_map(), NavigationConfig(window=2, v_reached=-1.0),
+    nav = Navigator(model, line_map(), NavigationConfig(window=2, v_reached=-1.0, recover_after_frames=1),
                     Recovery(model, planner, RecoveryConfig(), v_loc=-10.0), controller=checking)
     nav.set_goal(frame_at(9, 0))
     nav.decide(frame_at(2, 0))
@@ -211,3 +211,19 @@ def test_recoverys_command_goes_through_the_controllers_obstacle_check():
     assert lost.mode == "recover" and len(checking.given) == 1
     np.testing.assert_array_equal(checking.given[0], lost.recovery.action.numpy())  # the planner's command
     assert not lost.action.any()  # what the check returned is what the robot drives
+
+
+def test_recovery_begins_once_the_robot_has_been_lost_a_few_frames_in_a_row():
+    """A lost frame or two drive on from the best node, as without recovery (the localization's
+    flicker); the third lost frame in a row recovers; a localized frame starts the count again."""
+    model = StubModel()
+    planner = load_plugins(autoload=False).build("planner", "mppi")
+    nav = Navigator(model, line_map(), NavigationConfig(window=2, v_reached=-1.0),
+                    Recovery(model, planner, RecoveryConfig(), v_loc=-10.0))
+    assert nav.config.recover_after_frames == 3
+    nav.set_goal(frame_at(9, 0))
+    nav.decide(frame_at(2, 0))
+    modes = [nav.decide(frame_at(2, 9)).mode for _ in range(3)]
+    assert modes == ["navigate", "navigate", "recover"]
+    assert nav.decide(frame_at(2, 0)).mode == "navigate"  # localized: the count starts again
+    assert nav.decide(frame_at(2, 9)).mode == "navigate"

@@ -167,6 +167,10 @@ class NavigationConfig(_Section):
     # drove on) is above this quantile of the map's node images' own (a method may set it:
     # SCALE's 0.99; "off" turns it off, as TOML has no null)
     lost_ground_quantile: OptionalQuantile = None
+    # recovery (Algorithm 2) begins once the robot has been lost this many frames in a row; before
+    # that it drives on from its best node, as a robot without recovery does (a lost spell of one
+    # or two frames is the localization's flicker, not the robot off the map)
+    recover_after_frames: int = Field(3, ge=1)
     v_reached: float = -3.0  # a waypoint counts as reached when V(z_t, z_wp) >= v_reached
     lookahead: int = Field(3, ge=1)  # waypoint at most this many nodes ahead on the route
     # the route is planned once and kept while the robot is localized on or near it (a node of the

@@ -94,6 +94,7 @@ class Navigator:
         self.history: deque[torch.Tensor] = deque(maxlen=max(1, int(model.history_len)))
         self.last_node: int | None = None
         self.lost = False
+        self.lost_run = 0  # frames lost in a row
         self.field: RouteField | None = None
         self.z_goal: torch.Tensor | None = None
         self.goal_node: int | None = None
@@ -120,6 +121,7 @@ class Navigator:
         self._clear_route()
         self.history.clear()
         self.last_node, self.lost = None, False
+        self.lost_run = 0  # frames lost in a row
         self.controller.reset()
         self.tracker.reset()
         if self.recovery is not None:
@@ -269,7 +271,8 @@ class Navigator:
         loc = dataclasses.replace(loc, lost_by=lost_by)
         v_goal = float(self.model.value(z_t[None], self.z_goal[None])[0])
 
-        if loc.lost and self.recovery is not None:
+        self.lost_run = self.lost_run + 1 if loc.lost else 0
+        if loc.lost and self.recovery is not None and self.lost_run >= cfg.recover_after_frames:
             self.lost = True
             past = list(self.history)[-(self.history.maxlen - 1):] if self.history.maxlen > 1 else []
             history = torch.stack([*past, z_t]) if past else z_t[None]

@@ -1,14 +1,16 @@
 """Settings an experiment retired: a config or bundle written before still loads.
 
-A model lists its retired fields in a ``retired_fields`` class variable, ``{name: (old default,
-what replaced it)}``, and reads its input through :func:`drop_retired` in a ``mode="before"``
-validator. The config loader lets a retired key through to that validator, which reads it as its
-old default (and drops it) or refuses any other value in one line naming what replaced it.
+A model derives from :class:`RetiringSettings` and lists its retired fields in a ``retired_fields``
+class variable, ``{name: (old default, what replaced it)}``, with ``retired_section`` the name its
+messages use. The config loader lets a retired key through to the model's validator, which reads
+it as its old default (and drops it) or refuses any other value in one line naming what replaced it.
 """
 
 from __future__ import annotations
 
 from typing import Any, ClassVar, Protocol, runtime_checkable
+
+from pydantic import BaseModel, model_validator
 
 
 @runtime_checkable
@@ -39,3 +41,16 @@ def drop_retired(data: Any, section: str, retired: dict[str, tuple[Any, str]]) -
             if value != default and not (default is None and _is_off(value)):
                 raise ValueError(f"{section}.{key} is no longer a setting: {replaced}; remove it")
     return out
+
+
+class RetiringSettings(BaseModel):
+    """Base of a settings model with retired fields: its input goes through :func:`drop_retired`
+    (``retired_section``: the section's name in the messages, e.g. ``navigation``)."""
+
+    retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {}
+    retired_section: ClassVar[str] = ""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _drop_retired(cls, data: Any) -> Any:
+        return drop_retired(data, cls.retired_section, cls.retired_fields) if cls.retired_fields else data

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 import torch
 import torch.nn.functional as F
-from pydantic import Field, model_validator
+from pydantic import Field
 from scaleframe_plugins.controllers.obstacles import (
     PATCH,
     Camera,
@@ -50,14 +50,14 @@ from torch import nn
 
 from scaleframe.components import ComponentConfig
 from scaleframe.interfaces import ControlInput, ControlOutput
-from scaleframe.retired import drop_retired
+from scaleframe.retired import RetiringSettings
 from scaleframe.training.loop import stage_loop
 
 if TYPE_CHECKING:
     from scaleframe.training.run import TrainingRun
 
 
-class PoseControllerConfig(ComponentConfig):
+class PoseControllerConfig(ComponentConfig, RetiringSettings):
     """Settings of the ``pose`` controller: its network and training (stage 4), and how it drives.
     How it drives (``runtime_fields``) is the run's to set; the rest is the bundle's."""
 
@@ -129,6 +129,7 @@ class PoseControllerConfig(ComponentConfig):
     action_limits: tuple[float, float] = (3.0, 2.52)
 
     #: settings an experiment retired: (their old default, what replaced them)
+    retired_section: ClassVar[str] = "controller"
     retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {
         **{name: (default, "the pose controller estimates each node directly (the estimate modes chain, "
                            "track and particles are retired)")
@@ -151,10 +152,6 @@ class PoseControllerConfig(ComponentConfig):
         "forget_free": (True, "a remembered blocked point is always forgotten where a frame shows familiar ground"),
     }
 
-    @model_validator(mode="before")
-    @classmethod
-    def _retired(cls, data: Any) -> Any:
-        return drop_retired(data, "controller", cls.retired_fields)
 
 
 #: ``control.avoid`` of the record: pursuit's own command, the field's, the arcs' or window's, a turn

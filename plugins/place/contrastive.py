@@ -46,7 +46,7 @@ from pydantic import Field, field_validator, model_validator
 from torch import nn
 
 from scaleframe.components import ComponentConfig
-from scaleframe.retired import drop_retired
+from scaleframe.retired import RetiringSettings
 from scaleframe.training.loop import stage_loop
 
 if TYPE_CHECKING:
@@ -60,7 +60,7 @@ LOCAL_PX = 7
 NormalizeMode = Literal["gain", "standardize", "local"]
 
 
-class ContrastivePlaceConfig(ComponentConfig):
+class ContrastivePlaceConfig(ComponentConfig, RetiringSettings):
     """Settings of the ``contrastive`` place recognizer: its network and its training (stage 5)."""
 
     rows: int = Field(43, ge=8)  # the top rows of a 64-row frame it reads (scaled with the frame's height)
@@ -96,16 +96,13 @@ class ContrastivePlaceConfig(ComponentConfig):
     normalize_colour: tuple[NormalizeMode, ...] = ("gain", "local")
 
     #: settings an experiment retired: (their old default, what replaced them)
+    retired_section: ClassVar[str] = "place"
     retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {
         "local_px": (7, "the local normalization reads a 7 x 7 window"),
         "branch_training": ("apart", "several branches always learn apart, each as a recognizer of its "
                                      "normalization alone"),
     }
 
-    @model_validator(mode="before")
-    @classmethod
-    def _retired(cls, data: Any) -> Any:
-        return drop_retired(data, "place", cls.retired_fields)
 
     @field_validator("normalize_colour", mode="before")
     @classmethod

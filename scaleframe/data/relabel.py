@@ -22,13 +22,13 @@ from typing import Any, ClassVar
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import ConfigDict, Field
 
 from scaleframe.data.reader import OfflineDataset
-from scaleframe.retired import drop_retired
+from scaleframe.retired import RetiringSettings
 
 
-class RelabelConfig(BaseModel):
+class RelabelConfig(RetiringSettings):
     """Goal relabelling settings (the paper's defaults, as the official SCALE code sets them)."""
 
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
@@ -43,15 +43,12 @@ class RelabelConfig(BaseModel):
     collision_reward: float = -10.0
 
     #: settings an experiment retired: (their old default, what replaced them)
+    retired_section: ClassVar[str] = "relabel"
     retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {
         "other_same_condition": (True, "negatives on other trajectories always come from ones of the same "
                                        "condition where there are any"),
     }
 
-    @model_validator(mode="before")
-    @classmethod
-    def _retired(cls, data: Any) -> Any:
-        return drop_retired(data, "relabel", cls.retired_fields)
 
     @property
     def v_min(self) -> float:

@@ -6,9 +6,9 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, ClassVar
 
-from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, model_validator
+from pydantic import AfterValidator, BeforeValidator, ConfigDict, Field
 
-from scaleframe.retired import drop_retired
+from scaleframe.retired import RetiringSettings
 
 
 def off_is_none(value: Any) -> Any:
@@ -26,7 +26,7 @@ def _open_unit(value: float | None) -> float | None:
 OptionalQuantile = Annotated[float | None, BeforeValidator(off_is_none), AfterValidator(_open_unit)]
 
 
-class _Section(BaseModel):
+class _Section(RetiringSettings):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
 
@@ -85,6 +85,7 @@ class MapConfig(_Section):
     batch: int = Field(8192, ge=1)  # value evaluations per batch
 
     #: settings an experiment retired: (their old default, what replaced them)
+    retired_section: ClassVar[str] = "map"
     retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {
         "detour_max_m": (40.0, "loop closures are chosen for global consistency (map.consistency_chi2)"),
         "detour_cross_m": (5.0, "loop closures are chosen for global consistency (map.consistency_chi2)"),
@@ -99,10 +100,6 @@ class MapConfig(_Section):
         "candidates": (48, "each node proposes its 48 most similar nodes by place descriptor"),
     }
 
-    @model_validator(mode="before")
-    @classmethod
-    def _retired(cls, data: Any) -> Any:
-        return drop_retired(data, "map", cls.retired_fields)
 
 
 class NavigationConfig(_Section):
@@ -189,6 +186,7 @@ class NavigationConfig(_Section):
     # the judge reads (no setting here)
 
     #: settings an experiment retired: (their old default, what replaced them)
+    retired_section: ClassVar[str] = "navigation"
     retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {
         "localization": ("bayes", "a belief over the nodes localizes every frame (navigation.belief_*)"),
         "place_motion": ("odometry", "the place likelihood's belief is poses carried by odometry"),
@@ -219,10 +217,6 @@ class NavigationConfig(_Section):
                                        "of the best match at 5 m"),
     }
 
-    @model_validator(mode="before")
-    @classmethod
-    def _retired(cls, data: Any) -> Any:
-        return drop_retired(data, "navigation", cls.retired_fields)
 
 
 class RecoveryConfig(_Section):

@@ -6,16 +6,16 @@ import tomllib
 from pathlib import Path
 from typing import Any, ClassVar
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import ConfigDict, Field
 
 from scaleframe.errors import ConfigError
-from scaleframe.retired import drop_retired
+from scaleframe.retired import RetiringSettings
 
 #: ``presets/NAME.toml``: the preset NAME (``--preset NAME``, or ``preset = "NAME"`` in a config)
 PRESET_DIR = Path(__file__).with_name("presets")
 
 
-class TrainConfig(BaseModel):
+class TrainConfig(RetiringSettings):
     """How the three stages of Algorithm 1 run; the networks' own sizes live in their components."""
 
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
@@ -43,15 +43,12 @@ class TrainConfig(BaseModel):
                                 "for the novelty AUROC (0: skip; needs a dataset of a simulated world)")
 
     #: settings an experiment retired: (their old default, what replaced them)
+    retired_section: ClassVar[str] = "train"
     retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {
         "negatives_same_condition": (True, "negatives on other trajectories always come from ones recorded "
                                            "under the same condition where there are any"),
     }
 
-    @model_validator(mode="before")
-    @classmethod
-    def _retired(cls, data: Any) -> Any:
-        return drop_retired(data, "train", cls.retired_fields)
 
 
 def preset_names() -> list[str]:

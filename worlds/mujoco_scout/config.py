@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from typing import Any, ClassVar, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import ConfigDict, Field, ValidationError
 
 from scaleframe.components import ComponentConfig
 from scaleframe.errors import ConfigError
-from scaleframe.retired import drop_retired
+from scaleframe.retired import RetiringSettings
 
 Lighting = Literal["morning", "afternoon", "noon", "dusk", "overcast"]
 LIGHTINGS: tuple[str, ...] = get_args(Lighting)
@@ -19,7 +19,7 @@ Scenario = Literal["garden", "office_park", "plaza"]
 SCENARIOS: tuple[str, ...] = get_args(Scenario)
 
 
-class BehaviourConfig(BaseModel):
+class BehaviourConfig(RetiringSettings):
     """How the simulated teleoperator drives when collecting data (``behaviour.py``)."""
 
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
@@ -47,15 +47,12 @@ class BehaviourConfig(BaseModel):
 
     #: settings no longer read: (their old default, what replaced them); a config or bundle written
     #: before still loads with the old default, another value is refused
+    retired_section: ClassVar[str] = "world.behaviour"
     retired_fields: ClassVar[dict[str, tuple[Any, str]]] = {
         "tour_overlap_m": (12.0, "a collection's trajectories are chunks of one continuous drive per lighting, "
                                  "which need no overlap"),
     }
 
-    @model_validator(mode="before")
-    @classmethod
-    def _retired(cls, data: Any) -> Any:
-        return drop_retired(data, "world.behaviour", cls.retired_fields)
 
 
 class ScoutWorldConfig(ComponentConfig):

@@ -98,7 +98,6 @@ def lost_figures(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]] | None
         total = {k: sum(int(r[k]) for r in rs) for k in ("off_map_frames", "off_map_lost", "on_map_frames",
                                                           "on_map_lost", "lost_spells", "lost_spells_right_place")}
         lengths = [float(x) for r in rs for x in r.get("lost_spell_s") or []]
-        ended = sum(len(r.get("lost_spell_s") or []) for r in rs)
         out[name] = {
             **total,
             "off_map_lost_share": total["off_map_lost"] / total["off_map_frames"] if total["off_map_frames"] else None,
@@ -106,7 +105,6 @@ def lost_figures(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]] | None
             "right_place_share": total["lost_spells_right_place"] / total["lost_spells"] if total["lost_spells"]
             else None,
             "median_lost_s": float(np.median(lengths)) if lengths else None,
-            "spells_counted": ended,
         }
     return dict(sorted(out.items(), key=lambda kv: (kv[0] == "all", kv[0])))
 

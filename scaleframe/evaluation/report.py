@@ -104,12 +104,11 @@ def _lost_table(summary: dict[str, Any], names: list[str]) -> list[str]:
     head = ["Method", "Condition", "Lost off the map", "Lost on the map", "Lost spells", "Ended at the right place",
             "Median time lost (s)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for m in names:
-        figures = summary[m].get("lost") or {}
-        for condition, f in figures.items():
-            def share(value: float | None, count: int, of: int) -> str:
-                return "-" if value is None else f"{value:.2f} ({count}/{of})"
+    def share(value: float | None, count: int, of: int) -> str:
+        return "-" if value is None else f"{value:.2f} ({count}/{of})"
 
+    for m in names:
+        for condition, f in (summary[m].get("lost") or {}).items():
             lines.append("| " + " | ".join([
                 display_name(m, summary[m]), condition,
                 share(f["off_map_lost_share"], f["off_map_lost"], f["off_map_frames"]),

@@ -127,6 +127,12 @@ class TrialRunner:
 RIGHT_PLACE_M = 3.0
 
 
+def frame_poses(records: list[dict[str, Any]], start_pose: Any) -> list[Any]:
+    """The true pose each recorded decision's frame was taken at: the start, then where the step
+    before ended."""
+    return [start_pose, *[r["pose"] for r in records[:-1]]][:len(records)]
+
+
 def map_diagnostics(tmap: TopologicalMap, records: list[dict[str, Any]], start_pose: Any, start_route: Sequence[int],
                     goal_node: int | None, goal: Any) -> dict[str, Any]:
     """Per trial, where the map has ground-truth node poses (``gt_pose``), for every method:
@@ -146,8 +152,7 @@ def map_diagnostics(tmap: TopologicalMap, records: list[dict[str, Any]], start_p
     from scaleframe.navigation.topological_map import route_hops
 
     xy = np.asarray(gt, np.float64)[:, :2]
-    # the pose each recorded decision's frame was taken at: the start, then where the step before ended
-    before = [start_pose, *[r["pose"] for r in records[:-1]]][:len(records)]
+    before = frame_poses(records, start_pose)
     right = [r["mode"] != "recover" and r.get("node") is not None and p is not None
              and math.dist(xy[int(r["node"])], p[:2]) <= RIGHT_PLACE_M for r, p in zip(records, before, strict=True)]
     route = [int(n) for n in start_route]
@@ -178,33 +183,30 @@ def lost_diagnostics(tmap: TopologicalMap, records: list[dict[str, Any]], start_
     if gt is None or not records:
         return dict.fromkeys(keys)
     nodes = np.asarray(gt, np.float64)[:, :2]
-    before = [start_pose, *[r["pose"] for r in records[:-1]]][:len(records)]
+    before = frame_poses(records, start_pose)
     where = np.array([p[:2] if p is not None else (np.nan, np.nan) for p in before], np.float64)
     nearest = np.full(len(where), np.inf)
     for i in range(0, len(where), 256):  # frames x nodes in chunks
-        d = np.linalg.norm(where[i:i + 256, None, :] - nodes[None, :, :], axis=-1)
-        nearest[i:i + 256] = d.min(1)
+        nearest[i:i + 256] = np.linalg.norm(where[i:i + 256, None, :] - nodes[None, :, :], axis=-1).min(1)
     known = np.isfinite(where).all(1)
-    lost = np.array([r["mode"] == "recover" or bool(r.get("lost")) for r in records])
+    lost = np.array([bool(r["lost"]) for r in records])  # a recovering frame's localization is lost too
     off = known & (nearest > RIGHT_PLACE_M)
     on = known & ~off
-    spells, right, lengths, run = 0, 0, [], 0
+    right, lengths, run = 0, [], 0
     for r, p, is_lost in zip(records, before, lost, strict=True):
         if is_lost:
             run += 1
             continue
         if run:
-            spells += 1
             lengths.append(round(run / rate_hz, 2))
             node = r.get("node")
             right += int(node is not None and p is not None and math.dist(nodes[int(node)], p[:2]) <= RIGHT_PLACE_M)
             run = 0
     if run:  # lost when the trial ended
-        spells += 1
         lengths.append(round(run / rate_hz, 2))
     return {"off_map_frames": int(off.sum()), "off_map_lost": int((off & lost).sum()),
             "on_map_frames": int(on.sum()), "on_map_lost": int((on & lost).sum()),
-            "lost_spells": spells, "lost_spells_right_place": right, "lost_spell_s": lengths}
+            "lost_spells": len(lengths), "lost_spells_right_place": right, "lost_spell_s": lengths}
 
 
 def trial_row(task: Task, result: Any, extra: dict[str, Any] | None = None) -> dict[str, Any]:

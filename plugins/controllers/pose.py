@@ -415,13 +415,13 @@ class PoseController(nn.Module):
         """Recovery's command ``action`` (v, w) through the obstacle check the route's commands
         pass (:class:`scaleframe.interfaces.ClearsCommands`): this frame's blocked points and those
         remembered; the command where its next seconds pass clear, else the field's or the nearest
-        clear command toward where it led in two seconds, else a turn on the spot."""
+        clear command toward where it led in :data:`CHECK_S`, else a turn on the spot."""
         if not self.config.avoid_obstacles:
             return np.asarray(action, np.float32)
         normalized = self.normalized(rgb)
         frame = rgb if normalized is None else normalized
         v, w = float(action[0]), float(action[1])
-        ends, _ = unicycle(np.array([[max(v, 0.3), w]]), 2.0, 10)
+        ends, _ = unicycle(np.array([[max(v, 0.3), w]]), CHECK_S, 10)
         v, w, _ = self._avoid(frame, odom, v, w, ends[0, -1])
         self._t += 1
         return np.array([v, w], np.float32)

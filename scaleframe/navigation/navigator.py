@@ -261,6 +261,7 @@ class Navigator:
         z_t = self.model.encode(rgb[None])[0]
         self._frame_place = self.model.describe(rgb[None])[0] if self.localizes_by_place else None
         self._frame_odom = None if odom is None else np.asarray(odom, np.float64)
+        odom_t = None if odom is None else tuple(float(v) for v in odom)  # as the controller takes it
         loc = self.localize(z_t, self._frame_place)
         own_lost = loc.lost  # what the localization itself says, before the gate
         if self.ground_threshold is not None:
@@ -281,7 +282,7 @@ class Navigator:
             step = self.recovery.step(z_t, history, self.z_goal)
             action = step.action.numpy().astype(np.float32)
             if isinstance(self.controller, ClearsCommands):  # the route's obstacle check, for recovery's command
-                action = self.controller.cleared(rgb, None if odom is None else tuple(float(v) for v in odom), action)
+                action = self.controller.cleared(rgb, odom_t, action)
             return Decision(action, "recover", loc, None, (), False, step, v_goal)
 
         recovered = self.lost and not loc.lost
@@ -308,7 +309,7 @@ class Navigator:
             ahead = self.map.latents[torch.from_numpy(ids)]
             ahead_odom, ahead_traj = self.map.odom[ids], self.map.trajectory[ids]
             ahead_pose = None if self.map.metric_pose is None else self.map.metric_pose[ids]
-        step = ControlInput(rgb, z_t, None if odom is None else tuple(float(v) for v in odom), ahead, ids,
+        step = ControlInput(rgb, z_t, odom_t, ahead, ids,
                             ahead_odom, ahead_traj, self.z_goal, self.goal_node, self.final, self.model,
                             cfg.v_reached, cfg.lookahead, ahead_pose)
         out = self.controller.act(step)

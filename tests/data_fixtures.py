@@ -53,3 +53,14 @@ def write_single_file(path, trajectories: list[Trajectory], partial: Trajectory 
                                 "index": traj.index, "length": traj.length})
             if prefix == "traj_":
                 group.attrs["complete"] = True
+
+
+def write_lit_dataset(path, size: int = 8, trajectories: int = 5, length: int = 30):
+    """A dataset folder of ``trajectories`` synthetic drives of ``size`` x ``size`` frames,
+    morning and afternoon in turn; returns ``path``."""
+    from scaleframe.data import DatasetWriter
+
+    with DatasetWriter(path, {**ATTRS, "image_size": [size, size]}) as writer:
+        for i in range(trajectories):
+            writer.write(make_trajectory(i, length, size=size, lighting=("morning", "afternoon")[i % 2]))
+    return path

@@ -5,6 +5,8 @@ from __future__ import annotations
 import importlib
 import sys
 import textwrap
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -38,3 +40,20 @@ def deactivate(entries: list[str], modules: tuple[str, ...] = ()) -> None:
     for module in modules:
         sys.modules.pop(module, None)
     importlib.invalidate_caches()
+
+
+@contextmanager
+def installed_plugin(tmp_path: Path, monkeypatch, dist: str, entry: str, module: str, source: str) -> Iterator[None]:
+    """One distribution ``dist`` with entry point ``entry`` = ``module`` (its ``source``) installed
+    on a temporary path for the ``with`` block, with the plugin environment variables unset."""
+    from scaleframe.plugins import AUTOLOAD_ENV, EXPLICIT_ENV
+
+    monkeypatch.delenv(AUTOLOAD_ENV, raising=False)
+    monkeypatch.delenv(EXPLICIT_ENV, raising=False)
+    site = tmp_path / "site"
+    make_distribution(site, dist, {entry: module}, {module: source})
+    entries = activate(site)
+    try:
+        yield
+    finally:
+        deactivate(entries, (module,))

@@ -9,16 +9,15 @@ import json
 
 import numpy as np
 import pytest
-from data_fixtures import ATTRS, make_trajectory
-from plugin_fixtures import activate, deactivate, make_distribution
+from data_fixtures import make_trajectory, write_lit_dataset
+from plugin_fixtures import installed_plugin
 
 from scaleframe.bundle import load_bundle, required_files
 from scaleframe.cli import main
 from scaleframe.config import load_config
-from scaleframe.data import DatasetWriter
 from scaleframe.errors import ConfigError, PluginError
 from scaleframe.kinds import ComponentKind, declared, get_kind, kind_names, stage_owners, stages, withdraw_kind
-from scaleframe.plugins import AUTOLOAD_ENV, EXPLICIT_ENV, load_plugins
+from scaleframe.plugins import load_plugins
 
 # What a stranger writes: the kind's protocol and declaration, and one component of it that trains
 # itself in stage 6 (a stage no built-in kind has) and keeps what it learnt as a buffer.
@@ -83,24 +82,15 @@ TINY = ["--quiet", "--preset", "quick", "--set", "encoder.image_size=16", "--set
 
 @pytest.fixture
 def plugin(tmp_path, monkeypatch):
-    monkeypatch.delenv(AUTOLOAD_ENV, raising=False)
-    monkeypatch.delenv(EXPLICIT_ENV, raising=False)
-    site = tmp_path / "site"
-    make_distribution(site, "scaleframe-white-balance", {"white-balance": "scaleframe_white_balance"},
-                      {"scaleframe_white_balance": WHITE_BALANCE})
-    entries = activate(site)
-    yield
-    deactivate(entries, ("scaleframe_white_balance",))
+    with installed_plugin(tmp_path, monkeypatch, "scaleframe-white-balance", "white-balance",
+                          "scaleframe_white_balance", WHITE_BALANCE):
+        yield
     withdraw_kind("balance")
 
 
 @pytest.fixture
 def dataset_folder(tmp_path):
-    path = tmp_path / "data"
-    with DatasetWriter(path, {**ATTRS, "image_size": [16, 16]}) as writer:
-        for i in range(5):
-            writer.write(make_trajectory(i, 30, size=16, lighting=("morning", "afternoon")[i % 2]))
-    return path
+    return write_lit_dataset(tmp_path / "data", size=16)
 
 
 def test_a_kind_declared_by_a_plugin_trains_in_its_own_stage_and_comes_back_from_the_bundle(

@@ -11,15 +11,15 @@ from pathlib import Path
 
 import pytest
 import torch
-from data_fixtures import ATTRS, make_trajectory
-from plugin_fixtures import REPO, activate, deactivate, make_distribution
+from data_fixtures import write_lit_dataset
+from plugin_fixtures import REPO, installed_plugin
 
 from scaleframe.bundle import load_bundle
 from scaleframe.cli import main
-from scaleframe.data import DatasetWriter, OfflineDataset
+from scaleframe.data import OfflineDataset
 from scaleframe.navigation.config import MapConfig
 from scaleframe.navigation.topological_map import build_map
-from scaleframe.plugins import AUTOLOAD_ENV, EXPLICIT_ENV, load_plugins
+from scaleframe.plugins import load_plugins
 
 # What a stranger writes: a Component from the hook's docstring, TrainsItself for stage 1 and
 # CodeCachingEncoder for the default stage 2 (scaleframe.interfaces), stage_loop for the updates.
@@ -112,23 +112,14 @@ TINY = ["--quiet", "--preset", "quick", "--set", "train.stage2_steps=30", "--set
 
 @pytest.fixture
 def plugin(tmp_path, monkeypatch):
-    monkeypatch.delenv(AUTOLOAD_ENV, raising=False)
-    monkeypatch.delenv(EXPLICIT_ENV, raising=False)
-    site = tmp_path / "site"
-    make_distribution(site, "scaleframe-pooled-encoder", {"pooled-encoder": "scaleframe_pooled_encoder"},
-                      {"scaleframe_pooled_encoder": POOLED_ENCODER})
-    entries = activate(site)
-    yield
-    deactivate(entries, ("scaleframe_pooled_encoder",))
+    with installed_plugin(tmp_path, monkeypatch, "scaleframe-pooled-encoder", "pooled-encoder",
+                          "scaleframe_pooled_encoder", POOLED_ENCODER):
+        yield
 
 
 @pytest.fixture
 def dataset_folder(tmp_path) -> Path:
-    path = tmp_path / "data"
-    with DatasetWriter(path, ATTRS) as writer:
-        for i in range(5):
-            writer.write(make_trajectory(i, 30, lighting=("morning", "afternoon")[i % 2]))
-    return path
+    return write_lit_dataset(tmp_path / "data")
 
 
 def test_a_third_party_encoder_with_its_own_stage_trains_into_a_bundle_that_encodes_and_maps(
